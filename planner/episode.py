@@ -1,0 +1,161 @@
+"""Grid-level mission loop and its metrics (the paper's Section V.B).
+
+Each step: sense (every private region whose centre is within the view radius R, Euclidean in
+cells, of the UAV becomes known; obstacles are known from the start), plan (the planner's
+``step``), then move one cell with the planned camera mode. The loop stops at the goal, when the
+planner aborts (no safe trajectory), on a collision, or after a hard cap of steps.
+
+Metrics (all over the flown steps, i.e. the cells entered after the start):
+
+* ``risk``: accumulated PR of eq (2) over the *true* regions with the camera mode actually used.
+* ``steps``: completion time tau_{s,e} in steps (cells moved).
+* ``intrusion_rate``: share of flown steps inside some true region's r_high sphere (d <= r_high).
+* ``exposure_rate``: share of flown steps inside some r_high sphere with the camera nominal.
+* ``reconfiguration_rate``: share of flown steps with a non-nominal camera mode.
+* ``replanning_rate``: share of planning steps whose trajectory differs from the one planned at
+  the previous step (its tail after the move): the UAV changed where it will fly.
+* ``plan_time_*``: wall time of the planner's ``step`` calls, seconds.
+* ``status``: ``reached``, ``infeasible`` (no reference path, or the planner aborted),
+  ``collision`` (entered an obstacle or a true r_low zone) or ``timeout``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .exact import Infeasible
+from .model import GridWorld
+from .online import Knowledge, Mission, OnlinePlanner, Trajectory
+from .risk import influence_mask, true_fields
+
+
+@dataclass(frozen=True, eq=False)
+class EpisodeResult:
+    planner: str
+    status: str
+    steps: int
+    risk: float
+    intrusion_rate: float
+    exposure_rate: float
+    reconfiguration_rate: float
+    replanning_rate: float
+    plan_time_mean_s: float
+    plan_time_median_s: float
+    plan_time_max_s: float
+    detail: str = ""
+    path: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), dtype=np.int64))
+    modes: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int8))
+    reference: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), dtype=np.int64))
+
+    @property
+    def reached(self) -> bool:
+        return self.status == "reached"
+
+    def metrics(self) -> dict:
+        return {k: getattr(self, k) for k in (
+            "planner", "status", "steps", "risk", "intrusion_rate", "exposure_rate",
+            "reconfiguration_rate", "replanning_rate", "plan_time_mean_s", "plan_time_median_s",
+            "plan_time_max_s")}
+
+
+class Sensor:
+    """View-radius sensing: regions whose centre is within R cells (Euclidean) of the UAV."""
+
+    def __init__(self, world: GridWorld, view_radius: float):
+        self.centres = world.region_centres.astype(np.float64)
+        self.r2 = float(view_radius) ** 2
+
+    def sense(self, position) -> np.ndarray:
+        if len(self.centres) == 0:
+            return np.zeros(0, dtype=np.int64)
+        d2 = np.sum((self.centres - np.asarray(position, dtype=np.float64)) ** 2, axis=1)
+        return np.flatnonzero(d2 <= self.r2)
+
+
+class GroundTruth:
+    """True-world lookups shared by all planners run on one world (computed once)."""
+
+    def __init__(self, mission: Mission):
+        w = mission.world
+        self.fields = true_fields(w, mission.camera)
+        self.inside = influence_mask(w.shape, w.region_centres, w.region_classes, w.risk_classes)
+        self.forbidden = w.obstacles | ~np.isfinite(self.fields[mission.camera.nominal])
+
+
+def run_episode(mission: Mission, planner: OnlinePlanner, prior: np.ndarray, view_radius: float,
+                truth: GroundTruth | None = None, max_steps: int | None = None,
+                record: bool = False) -> EpisodeResult:
+    """Fly one grid mission with ``planner``; ``prior`` marks the regions known before flight."""
+    world = mission.world
+    truth = truth or GroundTruth(mission)
+    knowledge = Knowledge(world, mission.camera, prior)
+    sensor = Sensor(world, view_radius)
+    nominal = mission.camera.nominal
+    cap = max_steps if max_steps is not None else int(4 * mission.budget.t_plan) + 10
+
+    # The reference is planned offline, from the prior map only; sensing starts at step 0.
+    ref = planner.start(mission, knowledge)
+    if isinstance(ref, Infeasible):
+        return EpisodeResult(planner.name, "infeasible", 0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+                             detail=f"reference: {ref}")
+    reference = ref.cells.copy()
+    traj: Trajectory = ref
+    pos = tuple(world.start)
+    flown_cells = [pos]
+    flown_modes = [int(traj.modes[0])]
+    times: list[float] = []
+    replans = 0
+    status, detail = "reached", ""
+    t = 0
+    while pos != tuple(world.goal):
+        if t >= cap:
+            status, detail = "timeout", f"not at the goal after {cap} steps"
+            break
+        knowledge.detect(sensor.sense(pos))
+        t0 = time.perf_counter()
+        new, info = planner.step(t, traj, knowledge)
+        times.append(time.perf_counter() - t0)
+        if info.aborted:
+            status, detail = "infeasible", info.detail
+            break
+        if not np.array_equal(new.cells, traj.cells):
+            replans += 1
+        if new.steps < 1:
+            status, detail = "infeasible", "planner returned no move"
+            break
+        nxt = tuple(int(v) for v in new.cells[1])
+        mode = int(new.modes[1])
+        flown_cells.append(nxt)
+        flown_modes.append(mode)
+        t += 1
+        if truth.forbidden[nxt]:
+            status, detail = "collision", f"entered forbidden cell {nxt} at step {t}"
+            pos = nxt
+            break
+        pos = nxt
+        traj = Trajectory(new.cells[1:], new.modes[1:])
+
+    cells = np.array(flown_cells, dtype=np.int64)
+    modes = np.array(flown_modes, dtype=np.int8)
+    fc, fm = cells[1:], modes[1:]
+    n = len(fc)
+    if n:
+        risk = float(np.sum(truth.fields[fm, fc[:, 0], fc[:, 1], fc[:, 2]]))
+        inside = truth.inside[fc[:, 0], fc[:, 1], fc[:, 2]]
+        intrusion = float(np.mean(inside))
+        exposure = float(np.mean(inside & (fm == nominal)))
+        reconf = float(np.mean(fm != nominal))
+    else:
+        risk = intrusion = exposure = reconf = 0.0
+    tarr = np.array(times) if times else np.zeros(1)
+    return EpisodeResult(
+        planner.name, status, n, risk, intrusion, exposure, reconf,
+        replans / len(times) if times else 0.0,
+        float(tarr.mean()), float(np.median(tarr)), float(tarr.max()), detail,
+        cells if record else np.zeros((0, 3), dtype=np.int64),
+        modes if record else np.zeros(0, dtype=np.int8),
+        reference if record else np.zeros((0, 3), dtype=np.int64),
+    )

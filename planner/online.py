@@ -1,0 +1,336 @@
+"""Online planners: SC-MP (Algorithm 1) and the baselines PP, SC, EXACT, EXACT-NOCAM.
+
+All planners share one interface, :class:`OnlinePlanner`: ``start`` plans the reference
+trajectory from the prior map, ``step`` is called once per time step after sensing, with the
+trajectory planned at the previous step (whose first cell is the current position), and returns
+the trajectory to follow from now on. The mission loop (grid level in :mod:`planner.episode`,
+physical in ``scmp_sim``) then moves to ``cells[1]`` with camera mode ``modes[1]``.
+
+Decisions on what the paper leaves open (Algorithm 1), each applied by :class:`SCMP`:
+
+* U (eq 5) holds the trajectory cells after the current one whose known risk at ws_0 is > 0,
+  plus cells now known to be forbidden (obstacles, r_low zones: risk inf), so that a trajectory
+  through a newly known obstacle is also repaired.
+* A segment U_1 = p_{i+1..j-1} is replanned from p_i to p_j. If it runs to the end of the
+  trajectory (the goal itself is risky), p_j is the goal and the goal's own risk is counted in
+  (7)/(8); otherwise p_j is risk-free and counting it changes nothing.
+* Windows follow eq (6) with tau_{s,i} = elapsed steps + i and tau_{j,e} = the steps from p_j
+  to the goal on the current trajectory, which already includes earlier spliced segments.
+* Line 1 resets the camera plan to nominal each step (omega_t = omega_t^0): segments that needed
+  (8) at the last step are in U again and re-solved, so the camera plan is always current.
+* After U_1 is replaced, scanning resumes at p_j (U = U - U_1); the new segment's own cells are
+  not re-examined in the same step (with (8) they may keep a non-zero risk by design).
+* If neither (7) nor (8) has a solution, the old segment is kept and its camera set to the least
+  risky allowed mode per cell. If that old segment enters a forbidden cell, the planner falls
+  back to a full-horizon (8) from the current position; if that fails too, the step reports
+  ``aborted`` (no safe trajectory exists within the budget) and the mission loop stops.
+* Start or goal inside a risk zone: the current cell is never in U (its risk is already
+  incurred); a risky goal is handled as above. A start inside an r_low zone may be left.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from .exact import Infeasible, Plan, Window, solve
+from .model import CameraConfig, GridWorld, PlannerInputError, TimeBudget
+from .risk import RiskMap
+
+
+@dataclass(frozen=True, eq=False)
+class Mission:
+    """A grid mission: the true world, the time budget and the camera's modes."""
+
+    world: GridWorld
+    budget: TimeBudget
+    camera: CameraConfig = field(default_factory=CameraConfig)
+
+    def __post_init__(self) -> None:
+        self.world.check_endpoints()
+
+
+class Knowledge:
+    """What the UAV knows: the obstacle grid and the detected private regions (a RiskMap).
+
+    The planning costs derived from it (inf on obstacles) are cached per RiskMap version, so a
+    step that detects nothing costs no field work.
+    """
+
+    def __init__(self, world: GridWorld, camera: CameraConfig, prior: np.ndarray | None = None,
+                 obstacles: np.ndarray | None = None):
+        self.world = world
+        self.camera = camera
+        self.obstacles = world.obstacles if obstacles is None else np.asarray(obstacles, dtype=bool)
+        self.risk = RiskMap(world, camera, prior)
+        self._cache: dict[str, tuple[int, object]] = {}
+
+    @property
+    def known(self) -> np.ndarray:
+        return self.risk.known
+
+    def detect(self, region_ids: np.ndarray) -> np.ndarray:
+        """Add detected regions (ids into the world); returns the ids that were new."""
+        return self.risk.add(region_ids)
+
+    def _cached(self, key: str, make):
+        v = self._cache.get(key)
+        if v is None or v[0] != self.risk.version:
+            v = (self.risk.version, make())
+            self._cache[key] = v
+        return v[1]
+
+    def cost_nominal(self) -> np.ndarray:
+        """Known eq (2) field at ws_0 with obstacles as inf: the cost of (4) and (7)."""
+        return self._cached("nominal", lambda: np.where(self.obstacles, np.inf, self.risk.nominal))
+
+    def cost_best(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per-cell least risk over the allowed modes, obstacles inf, and that mode: cost of (8)."""
+        def make():
+            best, modes = self.risk.best_allowed()
+            return np.where(self.obstacles, np.inf, best), modes
+        return self._cached("best", make)
+
+
+@dataclass(frozen=True, eq=False)
+class Trajectory:
+    """Cells (n+1, 3) from the current position to the goal and the camera mode in each cell
+    (modes[k] is the mode while in cells[k]; modes[0] is the current one)."""
+
+    cells: np.ndarray
+    modes: np.ndarray
+
+    @property
+    def steps(self) -> int:
+        return len(self.cells) - 1
+
+    @staticmethod
+    def from_plan(plan: Plan, mode0: int) -> "Trajectory":
+        return Trajectory(plan.path.copy(), np.concatenate([[mode0], plan.modes]).astype(np.int8))
+
+
+@dataclass(frozen=True)
+class StepInfo:
+    """What one planning step did, for the replanning/reconfiguration metrics."""
+
+    segments: int = 0          # maximal risky segments found (|U| split into runs)
+    solved_by_7: int = 0       # segments replaced by a risk-free (7) solution
+    solved_by_8: int = 0       # segments that needed the camera (8)
+    kept: int = 0              # segments with no solution, kept as they were
+    full_replan: bool = False  # fell back to a full-horizon solve
+    aborted: bool = False      # no safe trajectory exists: the mission must stop
+    detail: str = ""
+
+
+class OnlinePlanner(Protocol):
+    name: str
+
+    def start(self, mission: Mission, knowledge: Knowledge) -> Trajectory | Infeasible: ...
+
+    def step(self, t: int, traj: Trajectory, knowledge: Knowledge) -> tuple[Trajectory, StepInfo]: ...
+
+
+def full_window(budget: TimeBudget, elapsed: int) -> Window:
+    """Eq (3) window at step t: T_opt = T_b - tau_{s,t}, T_plan = (1 + delta) T_b - tau_{s,t}."""
+    return Window(budget.t_b - elapsed, budget.t_plan - elapsed, budget.eta)
+
+
+def reference_plan(mission: Mission, knowledge: Knowledge) -> Plan | Infeasible:
+    """The offline reference path: problem (4) on the prior map (known obstacles and regions)."""
+    cost = knowledge.cost_nominal()
+    return solve(cost, mission.world.start, mission.world.goal, full_window(mission.budget, 0))
+
+
+def solve_full(mission: Mission, knowledge: Knowledge, position, elapsed: int,
+               with_camera: bool) -> Plan | Infeasible:
+    """Full-horizon (8) (or (4) without camera changes) from ``position`` to the goal."""
+    w = full_window(mission.budget, elapsed)
+    if with_camera:
+        cost, modes = knowledge.cost_best()
+        return solve(cost, tuple(position), mission.world.goal, w, modes)
+    return solve(knowledge.cost_nominal(), tuple(position), mission.world.goal, w)
+
+
+def _runs(flags: np.ndarray, begin: int) -> tuple[int, int] | None:
+    """First maximal run [a, b] of True in flags[begin:], or None."""
+    idx = np.flatnonzero(flags[begin:])
+    if len(idx) == 0:
+        return None
+    a = begin + int(idx[0])
+    rest = np.flatnonzero(~flags[a:])
+    b = (a + int(rest[0]) - 1) if len(rest) else len(flags) - 1
+    return a, b
+
+
+class _Base:
+    name = "base"
+
+    def __init__(self) -> None:
+        self.mission: Mission | None = None
+
+    def start(self, mission: Mission, knowledge: Knowledge) -> Trajectory | Infeasible:
+        self.mission = mission
+        ref = reference_plan(mission, knowledge)
+        if isinstance(ref, Infeasible):
+            return ref
+        return Trajectory.from_plan(ref, mission.camera.nominal)
+
+    def _abort_or_full(self, t: int, traj: Trajectory, knowledge: Knowledge,
+                       info: dict) -> Trajectory | None:
+        """Full-horizon (8) from the current cell: the last resort when a kept trajectory is unsafe."""
+        assert self.mission is not None
+        plan = solve_full(self.mission, knowledge, traj.cells[0], t, with_camera=len(self.mission.camera.allowed) > 1)
+        info["full_replan"] = True
+        if isinstance(plan, Infeasible):
+            info["aborted"] = True
+            info["detail"] = str(plan)
+            return None
+        return Trajectory.from_plan(plan, int(traj.modes[0]))
+
+
+class SCMP(_Base):
+    """Algorithm 1. ``phase2=False`` gives the PP baseline (camera nominal, no (8))."""
+
+    name = "SC-MP"
+
+    def __init__(self, phase2: bool = True):
+        super().__init__()
+        self.phase2 = phase2
+        if not phase2:
+            self.name = "PP"
+
+    def step(self, t: int, traj: Trajectory, knowledge: Knowledge) -> tuple[Trajectory, StepInfo]:
+        assert self.mission is not None, "start() first"
+        m = self.mission
+        nominal = m.camera.nominal
+        cost7 = knowledge.cost_nominal()
+        cells = traj.cells
+        modes = np.full(len(cells), nominal, dtype=np.int8)  # line 1: omega_t = omega_t^0
+        modes[0] = traj.modes[0]
+        c7 = cost7[cells[:, 0], cells[:, 1], cells[:, 2]]
+        flags = c7 > 0
+        flags[0] = False  # the current position is never replanned
+        info = dict(segments=0, solved_by_7=0, solved_by_8=0, kept=0)
+        unsafe = False
+        scan = 1
+        pieces_cells = []
+        pieces_modes = []
+        last = 0  # cells[last] is the first not yet emitted
+        while True:
+            run = _runs(flags, scan)
+            if run is None:
+                break
+            a, b = run
+            i = a - 1
+            n = len(cells) - 1
+            j = b + 1 if b < n else n
+            info["segments"] += 1
+            # Time already used before p_i (emitted cells count) and left after p_j.
+            emitted = sum(len(p) for p in pieces_cells) + (i - last)
+            tau_si = t + emitted
+            tau_je = n - j
+            w = Window(m.budget.t_b - tau_si - tau_je, m.budget.t_plan - tau_si - tau_je, m.budget.eta)
+            pi, pj = tuple(cells[i]), tuple(cells[j])
+            r7 = solve(cost7, pi, pj, w)
+            new_cells = new_modes = None
+            if isinstance(r7, Plan) and r7.objective == 0.0:
+                new_cells, new_modes = r7.path, r7.modes
+                info["solved_by_7"] += 1
+            elif self.phase2:
+                cost8, mode8 = knowledge.cost_best()
+                r8 = solve(cost8, pi, pj, w, mode8)
+                if isinstance(r8, Plan):
+                    new_cells, new_modes = r8.path, r8.modes
+                    info["solved_by_8"] += 1
+            elif isinstance(r7, Plan):
+                new_cells, new_modes = r7.path, r7.modes  # PP keeps the least-risk nominal path
+                info["solved_by_7"] += 1
+            if new_cells is None:
+                info["kept"] += 1
+                new_cells = cells[i:j + 1]
+                seg = new_cells[1:]
+                if self.phase2:
+                    _, mode8 = knowledge.cost_best()
+                    new_modes = mode8[seg[:, 0], seg[:, 1], seg[:, 2]]
+                else:
+                    new_modes = np.full(len(seg), nominal, dtype=np.int8)
+                if not np.all(np.isfinite(c7[i + 1:j + 1])):
+                    unsafe = True
+            # Emit cells[last..i-1], then the new segment p_i..p_{j-1} (p_j starts what follows).
+            pieces_cells.append(cells[last:i])
+            pieces_modes.append(modes[last:i])
+            pieces_cells.append(new_cells[:-1])
+            pieces_modes.append(np.concatenate([[modes[i]], new_modes[:-1]]).astype(np.int8))
+            last = j
+            modes[j] = new_modes[-1] if len(new_modes) else modes[j]
+            if j == n:
+                break
+            scan = j + 1
+        pieces_cells.append(cells[last:])
+        pieces_modes.append(modes[last:])
+        new_traj = Trajectory(np.concatenate(pieces_cells).astype(np.int64),
+                              np.concatenate(pieces_modes).astype(np.int8))
+        if unsafe:
+            fixed = self._abort_or_full(t, traj, knowledge, info)
+            new_traj = fixed if fixed is not None else new_traj
+        return new_traj, StepInfo(**info)
+
+
+class PP(SCMP):
+    """Path planning only: Algorithm 1's segment replanning by (7), camera nominal, no phase 2."""
+
+    def __init__(self) -> None:
+        super().__init__(phase2=False)
+
+
+class SC(_Base):
+    """Sensor configuration only: the reference waypoints, privacy mode wherever known risk > 0."""
+
+    name = "SC"
+
+    def step(self, t: int, traj: Trajectory, knowledge: Knowledge) -> tuple[Trajectory, StepInfo]:
+        assert self.mission is not None, "start() first"
+        cam = self.mission.camera
+        cells = traj.cells
+        c7 = knowledge.cost_nominal()[cells[:, 0], cells[:, 1], cells[:, 2]]
+        modes = np.where(c7 > 0, cam.privacy, cam.nominal).astype(np.int8)
+        modes[0] = traj.modes[0]
+        info: dict = {}
+        if not np.all(np.isfinite(c7[1:])):
+            info["aborted"] = True
+            info["detail"] = "the reference trajectory enters a forbidden cell and SC does not replan"
+        return Trajectory(cells, modes), StepInfo(**info)
+
+
+class Exact(_Base):
+    """Full-horizon exact re-solve every step: of (8) (``camera=True``) or of (4)."""
+
+    def __init__(self, camera: bool = True):
+        super().__init__()
+        self.camera = camera
+        self.name = "EXACT" if camera else "EXACT-NOCAM"
+
+    def step(self, t: int, traj: Trajectory, knowledge: Knowledge) -> tuple[Trajectory, StepInfo]:
+        assert self.mission is not None, "start() first"
+        plan = solve_full(self.mission, knowledge, traj.cells[0], t, self.camera)
+        if isinstance(plan, Infeasible):
+            return traj, StepInfo(aborted=True, detail=str(plan))
+        return Trajectory.from_plan(plan, int(traj.modes[0])), StepInfo(full_replan=True)
+
+
+PLANNERS = {
+    "SC-MP": lambda: SCMP(),
+    "PP": lambda: PP(),
+    "SC": lambda: SC(),
+    "EXACT": lambda: Exact(camera=True),
+    "EXACT-NOCAM": lambda: Exact(camera=False),
+}
+
+
+def make_planner(name: str) -> OnlinePlanner:
+    try:
+        return PLANNERS[name.upper()]()
+    except KeyError:
+        raise PlannerInputError(f"unknown planner {name!r}; choose from {', '.join(PLANNERS)}") from None

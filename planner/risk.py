@@ -1,0 +1,151 @@
+"""Privacy-risk model: eq (1) per region, eq (2) summed, as whole-grid fields.
+
+pr((p, ws), M_m) = inf                        if d <= r_low
+                 = h_m * exp(-(ws / 2) d^2)    if r_low < d <= r_high
+                 = 0                           if d > r_high
+with d the Euclidean distance (cells) between the cell centre p and the region centre c_m.
+
+The field for a set of regions is the per-cell sum over regions (the inner sum of eq 2). It is
+built by scattering a precomputed per-class stencil (the offsets within r_high and their values)
+for all regions of that class at once, so it costs O(N * stencil) and never loops over cells.
+:class:`RiskMap` keeps one field per camera mode and adds regions incrementally as they are
+detected, which is what the online planner needs each step.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+
+import numpy as np
+
+from .model import CameraConfig, GridWorld, RiskClass
+
+
+def pr(d: float, risk_class: RiskClass, ws: float) -> float:
+    """Eq (1) for one region at distance d (cells) under camera configuration ws. Reference form."""
+    if d <= risk_class.r_low:
+        return math.inf
+    if d <= risk_class.r_high:
+        return risk_class.h * math.exp(-(ws / 2.0) * d * d)
+    return 0.0
+
+
+@lru_cache(maxsize=256)
+def _stencil(h: float, r_low: float, r_high: float, ws: float) -> tuple[np.ndarray, np.ndarray]:
+    """Offsets (M, 3) with d <= r_high and the eq (1) value at each (inf inside r_low)."""
+    r = int(math.floor(r_high))
+    ax = np.arange(-r, r + 1)
+    off = np.stack(np.meshgrid(ax, ax, ax, indexing="ij"), axis=-1).reshape(-1, 3)
+    d2 = np.sum(off * off, axis=1).astype(np.float64)
+    d = np.sqrt(d2)
+    keep = d <= r_high
+    off, d, d2 = off[keep], d[keep], d2[keep]
+    vals = np.where(d <= r_low, np.inf, h * np.exp(-(ws / 2.0) * d2))
+    off.setflags(write=False)
+    vals.setflags(write=False)
+    return off, vals
+
+
+def stencil(risk_class: RiskClass, ws: float) -> tuple[np.ndarray, np.ndarray]:
+    return _stencil(float(risk_class.h), float(risk_class.r_low), float(risk_class.r_high), float(ws))
+
+
+def _scatter(shape: tuple[int, int, int], centres: np.ndarray, off: np.ndarray, vals: np.ndarray,
+             out: np.ndarray) -> None:
+    if len(centres) == 0 or len(off) == 0:
+        return
+    pts = centres[:, None, :] + off[None, :, :]
+    ok = np.all((pts >= 0) & (pts < np.array(shape)), axis=2)
+    pts = pts[ok]
+    v = np.broadcast_to(vals, ok.shape)[ok]
+    flat = np.ravel_multi_index((pts[:, 0], pts[:, 1], pts[:, 2]), shape)
+    np.add.at(out.reshape(-1), flat, v)  # inf + finite stays inf: r_low zones stay denied
+
+
+def risk_field(shape: tuple[int, int, int], centres: np.ndarray, classes: np.ndarray,
+               risk_classes: tuple[RiskClass, ...], ws: float) -> np.ndarray:
+    """Per-cell sum over regions of eq (1) under one camera configuration ws. float64 (X, Y, Z)."""
+    out = np.zeros(shape, dtype=np.float64)
+    add_regions(out, centres, classes, risk_classes, ws)
+    return out
+
+
+def add_regions(out: np.ndarray, centres: np.ndarray, classes: np.ndarray,
+                risk_classes: tuple[RiskClass, ...], ws: float) -> None:
+    """Add the eq (1) contribution of the given regions to ``out`` in place."""
+    centres = np.asarray(centres, dtype=np.int64).reshape(-1, 3)
+    classes = np.asarray(classes, dtype=np.int64).reshape(-1)
+    for ci, rc in enumerate(risk_classes):
+        sel = centres[classes == ci]
+        if len(sel):
+            off, vals = stencil(rc, ws)
+            _scatter(out.shape, sel, off, vals, out)
+
+
+def influence_mask(shape: tuple[int, int, int], centres: np.ndarray, classes: np.ndarray,
+                   risk_classes: tuple[RiskClass, ...]) -> np.ndarray:
+    """Cells within r_high of some region (d <= r_high): where the UAV is 'inside' a region."""
+    out = np.zeros(shape, dtype=np.float64)
+    centres = np.asarray(centres, dtype=np.int64).reshape(-1, 3)
+    for ci, rc in enumerate(risk_classes):
+        sel = centres[np.asarray(classes) == ci]
+        if len(sel):
+            off, _ = stencil(rc, 1.0)
+            _scatter(shape, sel, off, np.ones(len(off)), out)
+    return out > 0
+
+
+class RiskMap:
+    """The planner's knowledge of private regions: one eq (2) field per camera mode.
+
+    ``known`` marks which of the world's regions have been detected (or were in the prior map).
+    Fields are updated incrementally by :meth:`add`, costing only the new regions' stencils.
+    """
+
+    def __init__(self, world: GridWorld, camera: CameraConfig, known: np.ndarray | None = None):
+        self.world = world
+        self.camera = camera
+        self.known = np.zeros(world.n_regions, dtype=bool)
+        self.fields = np.zeros((len(camera.modes),) + world.shape, dtype=np.float64)
+        self.version = 0
+        if known is not None:
+            self.add(np.flatnonzero(known))
+
+    def add(self, region_ids: np.ndarray) -> np.ndarray:
+        """Mark regions as known; returns the ids that were new. Updates all fields."""
+        ids = np.asarray(region_ids, dtype=np.int64).reshape(-1)
+        new = ids[~self.known[ids]]
+        new = np.unique(new)
+        if len(new):
+            self.known[new] = True
+            for k, mode in enumerate(self.camera.modes):
+                add_regions(self.fields[k], self.world.region_centres[new], self.world.region_classes[new],
+                            self.world.risk_classes, mode.ws)
+            self.version += 1
+        return new
+
+    @property
+    def nominal(self) -> np.ndarray:
+        """The field at ws_0, used by eq (5) and (7)."""
+        return self.fields[self.camera.nominal]
+
+    def best_allowed(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per-cell min over allowed modes (ws_k >= ws_0) and the argmin mode index.
+
+        Eq (8) has no cost for switching modes, so its per-step mode choice is independent: the
+        optimal mode in a cell is the one with the least risk there. Ties keep the nominal mode
+        (then the lowest index), so the camera is only reconfigured when it lowers the risk.
+        """
+        allowed = list(self.camera.allowed)
+        order = [self.camera.nominal] + [k for k in allowed if k != self.camera.nominal]
+        sub = self.fields[order]
+        idx = np.argmin(sub, axis=0)  # first minimum wins: nominal first
+        best = np.take_along_axis(sub, idx[None], axis=0)[0]
+        modes = np.asarray(order, dtype=np.int8)[idx]
+        return best, modes
+
+
+def true_fields(world: GridWorld, camera: CameraConfig) -> np.ndarray:
+    """Fields of all the world's regions, one per camera mode: the ground truth for metrics."""
+    return RiskMap(world, camera, np.ones(world.n_regions, dtype=bool)).fields
