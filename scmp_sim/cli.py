@@ -1,0 +1,45 @@
+"""The ``scmp-sim`` command line: ``plan``, ``experiment``, ``bench``.
+
+Each subcommand lives in its own module exposing ``register(subparsers)``, which adds its parser
+and sets ``func(args) -> int``. Bad input anywhere surfaces as one line on stderr and exit code 2,
+never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from planner.model import PlannerInputError
+
+
+class UserError(Exception):
+    """A problem with what the user asked for (bad file, bad option); printed as one line."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from . import bench, experiments, plan_cmd
+
+    p = argparse.ArgumentParser(prog="scmp-sim", description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    plan_cmd.register(sub)
+    experiments.register(sub)
+    bench.register(sub)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (UserError, PlannerInputError) as e:
+        print(f"scmp-sim: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("scmp-sim: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

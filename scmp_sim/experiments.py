@@ -1,0 +1,366 @@
+"""Grid-level evaluation of the paper's Section V.B: ``scmp-sim experiment table1|table2|fig3``.
+
+Every experiment is a list of *conditions* (lambda_o, lambda_p, T_b, delta, R, ER). Worlds are
+drawn per (lambda_o, lambda_p, T_b, delta) group and world index from
+``SeedSequence([seed, group, index])``, so the same worlds are flown under every R and ER of a
+group and by every planner (paired comparison), and any run is reproducible from ``--seed``.
+The prior map (ER) of world i is drawn from ``SeedSequence([seed, group, index, ER*1000])``.
+
+Outputs (``--out DIR``, default ``out/<experiment>``): ``episodes.csv`` (one row per planner,
+world and condition), ``summary.csv`` and ``summary.json`` (means with 95% confidence
+intervals, normal approximation mean +- 1.96 s / sqrt(n)), and for fig3 ``fig3.png``.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from planner.episode import GroundTruth, run_episode
+from planner.exact import phi
+from planner.generate import prior_mask, random_world
+from planner.model import TimeBudget
+from planner.online import Mission, make_planner
+
+DEFAULT_PLANNERS = ("SC", "PP", "SC-MP", "EXACT")
+
+#: Metrics aggregated per condition and planner (names as in planner.episode.EpisodeResult).
+METRICS = ("risk", "objective", "steps", "intrusion_rate", "exposure_rate", "reconfiguration_rate",
+           "replanning_rate", "plan_time_mean_s", "reached", "infeasible", "collision", "timeout")
+
+
+@dataclass(frozen=True)
+class Condition:
+    lambda_o: float
+    lambda_p: float
+    t_b: float
+    delta: float
+    view_radius: float
+    exploration_rate: float
+    shape: tuple[int, int, int] = (10, 10, 10)
+
+    @property
+    def group(self) -> tuple:
+        return (self.lambda_o, self.lambda_p, self.t_b, self.delta, self.shape)
+
+
+def _group_id(group: tuple) -> int:
+    """A stable integer for a world group (seeds must not depend on Python's hash salt)."""
+    lo, lp, tb, de, shape = group
+    return (int(round(lo * 1000)) * 1_000_003 + int(round(lp * 1000)) * 10_007
+            + int(round(tb * 100)) * 101 + int(round(de * 1000)) + 7919 * int(np.prod(shape)))
+
+
+def table1_conditions() -> list[Condition]:
+    return [Condition(0.3, 0.1, 32, 0.125, r, er) for r in (1, 2, 3) for er in (0.3, 0.7)]
+
+
+def table2_conditions() -> list[Condition]:
+    return [Condition(0.2, 0.1, tb, 0.125, 3, 0.5) for tb in (30, 36)]
+
+
+#: Fig. 3 panels: (lambda_o, lambda_p) settings, as in the authors' public code (4 maps).
+FIG3_PANELS = ((0.1, 0.05), (0.1, 0.1), (0.1, 0.15), (0.2, 0.1))
+FIG3_R = (1, 2, 3)
+FIG3_ER = (0.3, 0.5, 0.7)
+
+
+def fig3_conditions() -> list[Condition]:
+    return [Condition(lo, lp, 32, 0.125, r, er) for lo, lp in FIG3_PANELS for r in FIG3_R for er in FIG3_ER]
+
+
+EXPERIMENTS = {"table1": table1_conditions, "table2": table2_conditions, "fig3": fig3_conditions}
+
+
+def run_world(seed: int, group: tuple, index: int, conditions: list[Condition],
+              planners: tuple[str, ...]) -> list[dict]:
+    """Fly every planner under every condition of one group on world ``index``. One task."""
+    lo, lp, tb, de, shape = group
+    budget = TimeBudget(tb, de)
+    rng = np.random.default_rng(np.random.SeedSequence([seed, _group_id(group), index]))
+    draw = random_world(rng, shape, lo, lp, max_moves=int(math.floor(budget.t_plan + 1e-9)))
+    mission = Mission(draw.world, budget)
+    truth = GroundTruth(mission)
+    rows = []
+    for c in conditions:
+        prng = np.random.default_rng(
+            np.random.SeedSequence([seed, _group_id(group), index, int(round(c.exploration_rate * 1000))]))
+        prior = prior_mask(prng, draw.world.n_regions, c.exploration_rate)
+        for name in planners:
+            r = run_episode(mission, make_planner(name), prior, c.view_radius, truth)
+            row = {**{k: v for k, v in asdict(c).items() if k != "shape"}, "world": index,
+                   "rejected_draws": draw.rejected, **r.metrics()}
+            row["objective"] = (phi(r.steps, budget.t_b, budget.t_plan, budget.eta) * r.risk
+                                if r.reached else math.nan)
+            for s in ("reached", "infeasible", "collision", "timeout"):
+                row[s] = float(r.status == s)
+            rows.append(row)
+    return rows
+
+
+def _tasks(conditions: list[Condition], runs: int):
+    groups: dict[tuple, list[Condition]] = {}
+    for c in conditions:
+        groups.setdefault(c.group, []).append(c)
+    for g, cs in groups.items():
+        for i in range(runs):
+            yield g, i, cs
+
+
+def run_experiment(conditions: list[Condition], runs: int, seed: int, jobs: int,
+                   planners: tuple[str, ...], progress: bool = True) -> list[dict]:
+    """Run all tasks, in parallel over ``jobs`` processes; rows come back in a stable order."""
+    tasks = list(_tasks(conditions, runs))
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=len(tasks), unit="world", file=sys.stderr, dynamic_ncols=True)
+    results: dict[tuple, list[dict]] = {}
+    try:
+        if jobs <= 1:
+            for g, i, cs in tasks:
+                results[(g, i)] = run_world(seed, g, i, cs, planners)
+                if bar:
+                    bar.update()
+        else:
+            with ProcessPoolExecutor(max_workers=jobs) as ex:
+                futs = {ex.submit(run_world, seed, g, i, cs, planners): (g, i) for g, i, cs in tasks}
+                for f in as_completed(futs):
+                    results[futs[f]] = f.result()
+                    if bar:
+                        bar.update()
+    finally:
+        if bar:
+            bar.close()
+    return [row for g, i, _ in tasks for row in results[(g, i)]]
+
+
+def _ci(values: np.ndarray) -> tuple[float, float, int]:
+    v = values[np.isfinite(values)]
+    n = len(v)
+    if n == 0:
+        return math.nan, math.nan, 0
+    m = float(v.mean())
+    half = 1.96 * float(v.std(ddof=1)) / math.sqrt(n) if n > 1 else math.nan
+    return m, half, n
+
+
+def summarise(rows: list[dict]) -> list[dict]:
+    """Per (condition, planner): mean, 95% CI half-width and n of every metric."""
+    keys = ("lambda_o", "lambda_p", "t_b", "delta", "view_radius", "exploration_rate", "planner")
+    groups: dict[tuple, list[dict]] = {}
+    for r in rows:
+        groups.setdefault(tuple(r[k] for k in keys), []).append(r)
+    out = []
+    for k, rs in groups.items():
+        s = dict(zip(keys, k))
+        s["worlds"] = len(rs)
+        for m in METRICS:
+            mean, half, n = _ci(np.array([float(r[m]) for r in rs], dtype=np.float64))
+            s[m] = mean
+            s[m + "_ci95"] = half
+            s[m + "_n"] = n
+        out.append(s)
+    return out
+
+
+def paper_tables() -> dict:
+    return json.loads(resources.files("scmp_sim").joinpath("data/paper_tables.json").read_text())
+
+
+def _pct(mean: float, half: float) -> str:
+    if not math.isfinite(mean):
+        return "n/a"
+    return f"{100 * mean:5.1f}±{100 * half:3.1f}" if math.isfinite(half) else f"{100 * mean:5.1f}"
+
+
+def _find(summary: list[dict], planner: str, **cond) -> dict | None:
+    for s in summary:
+        if s["planner"] == planner and all(math.isclose(s[k], v) for k, v in cond.items()):
+            return s
+    return None
+
+
+def format_table1(summary: list[dict], planners: tuple[str, ...]) -> str:
+    paper = paper_tables()["table1"]
+    cols = paper["columns"]
+    head = "Table I: probability of privacy intrusion (%), lambda_o=0.3 lambda_p=0.1 T_b=32 delta=0.125\n"
+    head += "ours: mean ± 95% CI over worlds; paper: Luo et al. Table I\n"
+    hdr = f"{'strategy':<12}" + "".join(f"{f'R={r} ER={er}':>22}" for r, er in cols)
+    lines = [head, hdr, f"{'':<12}" + "".join(f"{'ours':>13}{'paper':>9}" for _ in cols)]
+    for p in planners:
+        cells = []
+        for ci, (r, er) in enumerate(cols):
+            s = _find(summary, p, view_radius=r, exploration_rate=er)
+            ours = _pct(s["intrusion_rate"], s["intrusion_rate_ci95"]) if s else "n/a"
+            pv = paper["rows"].get(p)
+            cells.append(f"{ours:>13}{(f'{pv[ci]:.1f}' if pv else '/'):>9}")
+        lines.append(f"{p:<12}" + "".join(cells))
+    lines.append(_extra(summary, planners, [dict(view_radius=r, exploration_rate=er) for r, er in cols],
+                        [f"R={r} ER={er}" for r, er in cols]))
+    return "\n".join(lines)
+
+
+def format_table2(summary: list[dict], planners: tuple[str, ...]) -> str:
+    paper = paper_tables()["table2"]
+    tbs = paper["columns"]
+    lines = ["Table II: probability of camera configuration / trajectory replanning (%),",
+             "lambda_o=0.2 lambda_p=0.1 R=3 ER=0.5; ours: mean ± 95% CI; paper: Luo et al. Table II", ""]
+    hdr = f"{'strategy':<12}" + "".join(f"{f'camera T_b={t}':>22}" for t in tbs) + "".join(
+        f"{f'replanning T_b={t}':>22}" for t in tbs)
+    lines += [hdr, f"{'':<12}" + f"{'ours':>13}{'paper':>9}" * (2 * len(tbs))]
+    for p in planners:
+        cells = []
+        for metric, key in (("reconfiguration_rate", "reconfiguration_rate"), ("replanning_rate", "replanning_rate")):
+            for ti, tb in enumerate(tbs):
+                s = _find(summary, p, t_b=tb)
+                ours = _pct(s[metric], s[metric + "_ci95"]) if s else "n/a"
+                pv = paper[key].get(p)
+                cells.append(f"{ours:>13}{(f'{pv[ti]:.1f}' if pv else '/'):>9}")
+        lines.append(f"{p:<12}" + "".join(cells))
+    lines.append(_extra(summary, planners, [dict(t_b=t) for t in tbs], [f"T_b={t}" for t in tbs]))
+    return "\n".join(lines)
+
+
+def _extra(summary: list[dict], planners: tuple[str, ...], conds: list[dict], labels: list[str]) -> str:
+    """The other metrics per condition: PR, completion time, exposure, outcomes, planning time."""
+    lines = ["", "Other metrics (mean ± 95% CI): PR = accumulated privacy risk (eq 2, true regions),",
+             "time = completion steps, expo = exposure rate %, reach = share reached %, ms = planning ms/step"]
+    for cond, label in zip(conds, labels):
+        lines.append(f"  {label}")
+        for p in planners:
+            s = _find(summary, p, **cond)
+            if not s:
+                continue
+            lines.append(
+                f"    {p:<12} PR {s['risk']:7.2f}±{s['risk_ci95']:5.2f}  time {s['steps']:5.2f}±{s['steps_ci95']:4.2f}"
+                f"  expo {_pct(s['exposure_rate'], s['exposure_rate_ci95'])}  reach {100 * s['reached']:5.1f}"
+                f"  ms {1000 * s['plan_time_mean_s']:6.3f}")
+    return "\n".join(lines)
+
+
+def format_fig3(summary: list[dict], planners: tuple[str, ...]) -> str:
+    lines = ["Fig. 3 data: PR and completion time (mean ± 95% CI), T_b=32 delta=0.125"]
+    for lo, lp in FIG3_PANELS:
+        lines.append(f"  lambda_o={lo} lambda_p={lp}")
+        for er in FIG3_ER:
+            for r in FIG3_R:
+                parts = []
+                for p in planners:
+                    s = _find(summary, p, lambda_o=lo, lambda_p=lp, view_radius=r, exploration_rate=er)
+                    if s:
+                        parts.append(f"{p} PR {s['risk']:6.2f}±{s['risk_ci95']:4.2f} t {s['steps']:5.2f}")
+                lines.append(f"    ER={er} R={r}: " + " | ".join(parts))
+    return "\n".join(lines)
+
+
+def plot_fig3(summary: list[dict], planners: tuple[str, ...], path: Path) -> None:
+    """Fig. 3 layout: one column per (lambda_o, lambda_p); PR on top, completion time below;
+    x = view radius R, one colour per method, one line style per ER."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    colours = {"SC": "tab:orange", "PP": "tab:blue", "SC-MP": "tab:green", "EXACT": "tab:gray",
+               "EXACT-NOCAM": "tab:purple"}
+    styles = dict(zip(FIG3_ER, ("-", "--", ":")))
+    n = len(FIG3_PANELS)
+    fig, axes = plt.subplots(2, n, figsize=(4.2 * n, 7.0), sharex=True, squeeze=False)
+    for col, (lo, lp) in enumerate(FIG3_PANELS):
+        for row, metric, ylabel in ((0, "risk", "privacy violation risk PR"), (1, "steps", "completion time (steps)")):
+            ax = axes[row][col]
+            for p in planners:
+                for er in FIG3_ER:
+                    pts = [_find(summary, p, lambda_o=lo, lambda_p=lp, view_radius=r, exploration_rate=er)
+                           for r in FIG3_R]
+                    if not all(pts):
+                        continue
+                    y = np.array([s[metric] for s in pts])
+                    e = np.array([s[metric + "_ci95"] for s in pts])
+                    ax.errorbar(FIG3_R, y, yerr=e, color=colours.get(p), linestyle=styles[er], marker="o",
+                                markersize=3, capsize=2, label=f"{p} ER={er}")
+            if row == 0:
+                ax.set_title(f"({chr(97 + col)}) λo={lo}, λp={lp}")
+            else:
+                ax.set_xlabel("view radius R (cells)")
+            if col == 0:
+                ax.set_ylabel(ylabel)
+            ax.set_xticks(FIG3_R)
+            ax.grid(alpha=0.3)
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 6), fontsize=8, frameon=False)
+    fig.suptitle("Mission completion time and privacy violation risk (10x10x10, T_b=32, δ=0.125)")
+    fig.tight_layout(rect=(0, 0.08, 1, 0.96))
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def _write_csv(path: Path, rows: list[dict]) -> None:
+    if not rows:
+        return
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0].keys()))
+        w.writeheader()
+        w.writerows(rows)
+
+
+FORMATTERS = {"table1": format_table1, "table2": format_table2, "fig3": format_fig3}
+
+
+def cmd_experiment(args) -> int:
+    from .cli import UserError
+
+    if args.runs < 1:
+        raise UserError(f"--runs must be >= 1, got {args.runs}")
+    jobs = args.jobs if args.jobs and args.jobs > 0 else (os.cpu_count() or 1)
+    planners = tuple(p.strip().upper() for p in args.planners.split(",") if p.strip())
+    for p in planners:
+        make_planner(p)  # validates the name
+    out = Path(args.out) if args.out else Path("out") / args.name
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise UserError(f"cannot create output folder {out}: {e.strerror}") from None
+    conditions = EXPERIMENTS[args.name]()
+    t0 = time.perf_counter()
+    rows = run_experiment(conditions, args.runs, args.seed, jobs, planners, progress=not args.no_progress)
+    wall = time.perf_counter() - t0
+    summary = summarise(rows)
+    _write_csv(out / "episodes.csv", rows)
+    _write_csv(out / "summary.csv", summary)
+    meta = {"experiment": args.name, "runs": args.runs, "seed": args.seed, "jobs": jobs,
+            "planners": list(planners), "episodes": len(rows), "wall_s": wall,
+            "conditions": [asdict(c) for c in conditions]}
+    (out / "summary.json").write_text(json.dumps({"meta": meta, "summary": summary}, indent=1, default=float))
+    print(FORMATTERS[args.name](summary, planners))
+    if args.name == "fig3":
+        plot_fig3(summary, planners, out / "fig3.png")
+        print(f"\nfigure: {out / 'fig3.png'}")
+    rejected = sum(r["rejected_draws"] for r in rows if r["planner"] == planners[0]) / max(1, len(conditions))
+    print(f"\n{len(rows)} episodes in {wall:.1f} s ({60 * len(rows) / wall:.0f}/min, {jobs} jobs); "
+          f"worlds redrawn for an unreachable goal: {rejected:.0f}; results in {out}/")
+    return 0
+
+
+def register(sub) -> None:
+    p = sub.add_parser("experiment", help="grid-level evaluation of Section V.B (Tables I, II, Fig. 3)",
+                       description="Run PP, SC, SC-MP and EXACT on the same seeded random worlds.")
+    p.add_argument("name", choices=sorted(EXPERIMENTS), help="which table or figure to reproduce")
+    p.add_argument("--runs", type=int, default=200, help="worlds per condition (default 200)")
+    p.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
+    p.add_argument("--jobs", type=int, default=0, help="worker processes (default: all cores)")
+    p.add_argument("--planners", default=",".join(DEFAULT_PLANNERS),
+                   help=f"comma-separated planners (default {','.join(DEFAULT_PLANNERS)}; also EXACT-NOCAM)")
+    p.add_argument("--out", default=None, help="output folder (default out/<name>)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_experiment)

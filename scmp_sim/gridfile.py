@@ -1,0 +1,217 @@
+"""Grid mission files (TOML): a hand-written grid world for ``scmp-sim plan``.
+
+Format (every table optional unless marked)::
+
+    [grid]                        # required
+    shape = [10, 10, 10]          # X, Y, Z cells
+    start = [0, 0, 0]
+    goal = [9, 9, 9]              # default: the corner opposite the start
+    obstacles = [[4, 4, 0], ...]  # obstacle cells
+    obstacle_boxes = [[x0, y0, z0, x1, y1, z1], ...]  # inclusive boxes of obstacle cells
+
+    [[regions]]                   # one table per private region
+    centre = [3, 5, 2]
+    class = "sparse"              # a name from [risk_classes] (default table: sparse/medium/dense)
+    known = true                  # in the prior map (default false: found by sensing)
+    building = true               # the centre cell is a building, i.e. an obstacle (default true)
+
+    [random]                      # instead of / besides explicit cells: a seeded random world
+    obstacle_density = 0.3        # planner.generate's definitions
+    private_density = 0.1
+    exploration_rate = 0.5        # share of random regions known before flight
+    seed = 0
+
+    [budget]
+    t_b = 32                      # steps; default: Manhattan(start, goal) * 32 / 27
+    delta = 0.125
+    eta = 1.0
+
+    [sensing]
+    view_radius = 3               # cells
+
+    [camera]
+    modes = [{name = "nominal", ws = 0.5}, {name = "privacy", ws = 1.0}]
+    nominal = "nominal"
+
+    [risk_classes.sparse]         # override or extend the class table
+    h = 8
+    r_low = 0.5
+    r_high = 2
+
+Any problem is reported as a :class:`GridFileError` with one line naming the file and field.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from planner.generate import prior_mask, random_world
+from planner.model import (DEFAULT_RISK_CLASSES, CameraConfig, CameraMode, GridWorld, PlannerInputError,
+                           TimeBudget, manhattan, risk_classes_from_mapping)
+from planner.online import Mission
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+
+class GridFileError(ValueError):
+    """A malformed grid mission file."""
+
+
+@dataclass(frozen=True, eq=False)
+class GridMission:
+    mission: Mission
+    prior: np.ndarray
+    view_radius: float
+    source: str
+
+
+def _cells(value, what: str, shape) -> np.ndarray:
+    try:
+        arr = np.asarray(value, dtype=np.float64).reshape(-1, 3)
+    except (TypeError, ValueError):
+        raise GridFileError(f"{what} must be a list of [x, y, z] cells") from None
+    if not np.all(np.isfinite(arr)) or np.any(arr != np.round(arr)):
+        raise GridFileError(f"{what} must hold integer cells")
+    arr = arr.astype(np.int64)
+    if shape is not None and len(arr) and (np.any(arr < 0) or np.any(arr >= np.array(shape))):
+        bad = arr[np.any((arr < 0) | (arr >= np.array(shape)), axis=1)][0]
+        raise GridFileError(f"{what}: cell {tuple(int(v) for v in bad)} is outside the grid {tuple(shape)}")
+    return arr
+
+
+def _num(table: dict, key: str, default, what: str) -> float:
+    v = table.get(key, default)
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise GridFileError(f"{what}.{key} must be a finite number, got {v!r}")
+    return float(v)
+
+
+def parse_grid_mission(data: dict, source: str = "<mission>") -> GridMission:
+    try:
+        return _parse(data, source)
+    except PlannerInputError as e:
+        raise GridFileError(f"{source}: {e}") from None
+    except GridFileError as e:
+        raise GridFileError(f"{source}: {e}") from None
+
+
+def _parse(data: dict, source: str) -> GridMission:
+    grid = data.get("grid")
+    if not isinstance(grid, dict):
+        raise GridFileError("missing [grid] table")
+    try:
+        shape = tuple(int(v) for v in grid["shape"])
+        if len(shape) != 3 or min(shape) < 1:
+            raise ValueError
+    except (KeyError, TypeError, ValueError):
+        raise GridFileError("grid.shape must be three positive integers") from None
+    start = tuple(_cells(grid.get("start", [0, 0, 0]), "grid.start", shape)[0])
+    goal = tuple(_cells(grid.get("goal", [k - 1 for k in shape]), "grid.goal", shape)[0])
+
+    classes = DEFAULT_RISK_CLASSES
+    if "risk_classes" in data:
+        table = {c.name: {"h": c.h, "r_low": c.r_low, "r_high": c.r_high} for c in classes}
+        rc = data["risk_classes"]
+        if not isinstance(rc, dict):
+            raise GridFileError("[risk_classes] must be a table of classes")
+        for name, row in rc.items():
+            if not isinstance(row, dict):
+                raise GridFileError(f"risk_classes.{name} must be a table with h, r_low, r_high")
+            table[name] = {**table.get(name, {}), **row}
+        classes = risk_classes_from_mapping(table)
+    names = [c.name for c in classes]
+
+    obstacles = np.zeros(shape, dtype=bool)
+    obs = _cells(grid.get("obstacles", []), "grid.obstacles", shape)
+    obstacles[obs[:, 0], obs[:, 1], obs[:, 2]] = True
+    for k, box in enumerate(grid.get("obstacle_boxes", [])):
+        if not isinstance(box, list) or len(box) != 6:
+            raise GridFileError(f"grid.obstacle_boxes[{k}] must be [x0, y0, z0, x1, y1, z1]")
+        b = _cells(box, f"grid.obstacle_boxes[{k}]", shape)
+        lo, hi = np.minimum(b[0], b[1]), np.maximum(b[0], b[1])
+        obstacles[lo[0]:hi[0] + 1, lo[1]:hi[1] + 1, lo[2]:hi[2] + 1] = True
+
+    centres, cls, known = [], [], []
+    regions = data.get("regions", [])
+    if not isinstance(regions, list):
+        raise GridFileError("regions must be an array of tables ([[regions]])")
+    for k, r in enumerate(regions):
+        if not isinstance(r, dict) or "centre" not in r:
+            raise GridFileError(f"regions[{k}] needs a centre = [x, y, z]")
+        c = _cells(r["centre"], f"regions[{k}].centre", shape)[0]
+        name = r.get("class", "medium")
+        if name not in names:
+            raise GridFileError(f"regions[{k}].class {name!r} is not one of {names}")
+        centres.append(c)
+        cls.append(names.index(name))
+        known.append(bool(r.get("known", False)))
+        if r.get("building", True):
+            obstacles[tuple(c)] = True
+
+    rnd = data.get("random")
+    if rnd is not None:
+        if not isinstance(rnd, dict):
+            raise GridFileError("[random] must be a table")
+        seed = int(_num(rnd, "seed", 0, "random"))
+        rng = np.random.default_rng(seed)
+        draw = random_world(rng, shape, _num(rnd, "obstacle_density", 0.3, "random"),
+                            _num(rnd, "private_density", 0.1, "random"), start, goal, classes)
+        obstacles |= draw.world.obstacles
+        er = _num(rnd, "exploration_rate", 0.5, "random")
+        pm = prior_mask(rng, draw.world.n_regions, er)
+        centres += list(draw.world.region_centres)
+        cls += list(draw.world.region_classes)
+        known += list(pm)
+    budget_t = data.get("budget", {})
+    if not isinstance(budget_t, dict):
+        raise GridFileError("[budget] must be a table")
+    d = manhattan(start, goal)
+    budget = TimeBudget(_num(budget_t, "t_b", d * 32 / 27, "budget"), _num(budget_t, "delta", 0.125, "budget"),
+                        _num(budget_t, "eta", 1.0, "budget"))
+    sensing = data.get("sensing", {})
+    view_radius = _num(sensing, "view_radius", 3, "sensing")
+    if view_radius < 0:
+        raise GridFileError(f"sensing.view_radius must be >= 0, got {view_radius}")
+
+    camera = CameraConfig()
+    cam = data.get("camera")
+    if cam is not None:
+        try:
+            modes = tuple(CameraMode(str(m["name"]), m["ws"]) for m in cam.get("modes", []))
+        except (KeyError, TypeError):
+            raise GridFileError("camera.modes must be a list of {name, ws} tables") from None
+        if not modes:
+            raise GridFileError("camera.modes is empty")
+        nominal = cam.get("nominal", modes[0].name)
+        mnames = [m.name for m in modes]
+        if nominal not in mnames:
+            raise GridFileError(f"camera.nominal {nominal!r} is not one of {mnames}")
+        camera = CameraConfig(modes, mnames.index(nominal))
+
+    world = GridWorld(obstacles, np.array(centres, dtype=np.int64).reshape(-1, 3),
+                      np.array(cls, dtype=np.int64), start, goal, classes)
+    mission = Mission(world, budget, camera)
+    return GridMission(mission, np.array(known, dtype=bool), view_radius, source)
+
+
+def load_grid_mission(path: str | Path) -> GridMission:
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except FileNotFoundError:
+        raise GridFileError(f"{p}: no such file") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise GridFileError(f"{p}: cannot read: {e}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise GridFileError(f"{p}: not valid TOML: {e}") from None
+    return parse_grid_mission(data, str(p))

@@ -1,0 +1,90 @@
+"""``scmp-sim plan``: fly one grid mission with one or more planners and report the result.
+
+Without a mission file it flies the embedded default: a seeded random 10x10x10 world with the
+paper's Table I settings (lambda_o 0.3, lambda_p 0.1, T_b 32, delta 0.125, R 3, ER 0.5).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from planner.episode import GroundTruth, run_episode
+from planner.exact import Infeasible
+from planner.online import PLANNERS, Knowledge, make_planner, reference_plan
+
+from .gridfile import GridFileError, load_grid_mission, parse_grid_mission
+
+
+def default_mission_data(seed: int) -> dict:
+    return {"grid": {"shape": [10, 10, 10]}, "budget": {"t_b": 32, "delta": 0.125},
+            "sensing": {"view_radius": 3},
+            "random": {"obstacle_density": 0.3, "private_density": 0.1, "exploration_rate": 0.5, "seed": seed}}
+
+
+def _fmt_path(cells: np.ndarray, modes: np.ndarray, nominal: int) -> str:
+    parts = []
+    for c, m in zip(cells, modes):
+        s = f"({c[0]},{c[1]},{c[2]})"
+        parts.append(s + ("*" if m != nominal else ""))
+    return " ".join(parts)
+
+
+def cmd_plan(args) -> int:
+    from .cli import UserError
+
+    try:
+        gm = load_grid_mission(args.mission) if args.mission else parse_grid_mission(
+            default_mission_data(args.seed), f"<default world, seed {args.seed}>")
+    except GridFileError as e:
+        raise UserError(str(e)) from None
+    mission = gm.mission
+    view_radius = gm.view_radius if args.view_radius is None else args.view_radius
+    if view_radius < 0:
+        raise UserError(f"--view-radius must be >= 0, got {view_radius}")
+    names = list(PLANNERS) if args.planner.lower() == "all" else [p.strip() for p in args.planner.split(",")]
+    planners = [make_planner(n) for n in names]
+
+    ref = reference_plan(mission, Knowledge(mission.world, mission.camera, gm.prior))
+    if isinstance(ref, Infeasible):
+        raise UserError(f"{gm.source}: impossible mission: {ref}")
+    w = mission.world
+    b = mission.budget
+    print(f"mission {gm.source}: grid {w.shape}, {int(w.obstacles.sum())} obstacle cells, "
+          f"{w.n_regions} private regions ({int(gm.prior.sum())} known before flight), "
+          f"start {w.start} goal {w.goal}, T_b {b.t_b:g} T_plan {b.t_plan:g}, R {view_radius:g}")
+    print(f"reference path ({ref.steps} steps, prior-map risk {ref.risk:.3f}): "
+          f"{_fmt_path(ref.path, np.zeros(len(ref.path), dtype=int), 0)}")
+    truth = GroundTruth(mission)
+    results = []
+    for p in planners:
+        r = run_episode(mission, p, gm.prior, view_radius, truth, record=True)
+        results.append(r)
+        print(f"\n{r.planner}: {r.status}" + (f" ({r.detail})" if r.detail else ""))
+        print(f"  path ({r.steps} steps; * = camera reconfigured): "
+              f"{_fmt_path(r.path, r.modes, mission.camera.nominal)}")
+        print(f"  PR {r.risk:.3f}  intrusion {100 * r.intrusion_rate:.1f}%  exposure {100 * r.exposure_rate:.1f}%"
+              f"  reconfigured {100 * r.reconfiguration_rate:.1f}%  replanned {100 * r.replanning_rate:.1f}%"
+              f"  planning {1000 * r.plan_time_mean_s:.3f} ms/step")
+    if args.json:
+        doc = {"mission": gm.source, "reference": ref.path.tolist(),
+               "results": [{**r.metrics(), "path": r.path.tolist(), "modes": r.modes.tolist()} for r in results]}
+        try:
+            Path(args.json).write_text(json.dumps(doc, indent=1))
+        except OSError as e:
+            raise UserError(f"cannot write {args.json}: {e.strerror}") from None
+    return 0 if all(r.reached for r in results) else 1
+
+
+def register(sub) -> None:
+    p = sub.add_parser("plan", help="fly one grid mission (TOML file or the embedded default)",
+                       description=__doc__.splitlines()[0])
+    p.add_argument("mission", nargs="?", help="grid mission file (TOML); default: embedded random world")
+    p.add_argument("--planner", default="SC-MP",
+                   help=f"planner(s), comma-separated, or 'all' ({', '.join(PLANNERS)}); default SC-MP")
+    p.add_argument("--view-radius", type=float, default=None, help="override the sensing radius R (cells)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the embedded default world")
+    p.add_argument("--json", default=None, help="also write the result as JSON to this file")
+    p.set_defaults(func=cmd_plan)
