@@ -14,6 +14,9 @@ Metrics (all over the flown steps, i.e. the cells entered after the start):
 * ``reconfiguration_rate``: share of flown steps with a non-nominal camera mode.
 * ``replanning_rate``: share of planning steps whose trajectory differs from the one planned at
   the previous step (its tail after the move): the UAV changed where it will fly.
+* ``replan_attempt_rate``: share of planning steps that solved a replanning problem at all
+  (SC-MP/PP: U of eq 5 was not empty; EXACT: every step; SC: never). The authors' public code
+  counts these attempts.
 * ``plan_time_*``: wall time of the planner's ``step`` calls, seconds.
 * ``status``: ``reached``, ``infeasible`` (no reference path, or the planner aborted),
   ``collision`` (entered an obstacle or a true r_low zone) or ``timeout``.
@@ -42,6 +45,7 @@ class EpisodeResult:
     exposure_rate: float
     reconfiguration_rate: float
     replanning_rate: float
+    replan_attempt_rate: float
     plan_time_mean_s: float
     plan_time_median_s: float
     plan_time_max_s: float
@@ -57,8 +61,8 @@ class EpisodeResult:
     def metrics(self) -> dict:
         return {k: getattr(self, k) for k in (
             "planner", "status", "steps", "risk", "intrusion_rate", "exposure_rate",
-            "reconfiguration_rate", "replanning_rate", "plan_time_mean_s", "plan_time_median_s",
-            "plan_time_max_s")}
+            "reconfiguration_rate", "replanning_rate", "replan_attempt_rate", "plan_time_mean_s",
+            "plan_time_median_s", "plan_time_max_s")}
 
 
 class Sensor:
@@ -99,7 +103,7 @@ def run_episode(mission: Mission, planner: OnlinePlanner, prior: np.ndarray, vie
     # The reference is planned offline, from the prior map only; sensing starts at step 0.
     ref = planner.start(mission, knowledge)
     if isinstance(ref, Infeasible):
-        return EpisodeResult(planner.name, "infeasible", 0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+        return EpisodeResult(planner.name, "infeasible", 0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
                              detail=f"reference: {ref}")
     reference = ref.cells.copy()
     traj: Trajectory = ref
@@ -108,6 +112,7 @@ def run_episode(mission: Mission, planner: OnlinePlanner, prior: np.ndarray, vie
     flown_modes = [int(traj.modes[0])]
     times: list[float] = []
     replans = 0
+    attempts = 0
     status, detail = "reached", ""
     t = 0
     while pos != tuple(world.goal):
@@ -123,6 +128,8 @@ def run_episode(mission: Mission, planner: OnlinePlanner, prior: np.ndarray, vie
             break
         if not np.array_equal(new.cells, traj.cells):
             replans += 1
+        if info.segments > 0 or info.full_replan:
+            attempts += 1
         if new.steps < 1:
             status, detail = "infeasible", "planner returned no move"
             break
@@ -154,6 +161,7 @@ def run_episode(mission: Mission, planner: OnlinePlanner, prior: np.ndarray, vie
     return EpisodeResult(
         planner.name, status, n, risk, intrusion, exposure, reconf,
         replans / len(times) if times else 0.0,
+        attempts / len(times) if times else 0.0,
         float(tarr.mean()), float(np.median(tarr)), float(tarr.max()), detail,
         cells if record else np.zeros((0, 3), dtype=np.int64),
         modes if record else np.zeros(0, dtype=np.int8),

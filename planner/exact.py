@@ -126,11 +126,17 @@ def shortest_free_distance(cost: np.ndarray, start: Cell, goal: Cell) -> int | N
 
 
 def solve(cost: np.ndarray, start: Cell, goal: Cell, window: Window,
-          modes: np.ndarray | None = None) -> Plan | Infeasible:
-    """Minimise phi(tau) * PR from start to goal within ``window`` (see module docstring).
+          modes: np.ndarray | None = None, incurred: float = 0.0) -> Plan | Infeasible:
+    """Minimise phi(tau) * (incurred + PR) from start to goal within ``window`` (module docstring).
 
     cost: float (X, Y, Z), >= 0, inf where the cell may not be entered.
     modes: optional int array (X, Y, Z), the camera mode used in each cell (eq 8); default 0.
+    incurred: risk already accumulated before ``start`` (default 0, as in eq 4/7/8). A
+      full-flight objective phi(tau_total) * PR_total is minimised from mid-flight by passing
+      the risk flown so far; the scan over layers stays exact since it is still a function of
+      t and C_t[goal] only.
+    Returns a Plan whose ``risk`` is the PR of the new path alone and ``objective`` includes
+    ``incurred``.
     """
     cost = np.asarray(cost, dtype=np.float64)
     shape = cost.shape
@@ -139,7 +145,8 @@ def solve(cost: np.ndarray, start: Cell, goal: Cell, window: Window,
     T = window.max_steps
     d = manhattan(start, goal)
     if start == goal and T >= 0:
-        return Plan(np.array([start], dtype=np.int64), np.zeros(0, dtype=np.int8), 0.0, 1.0, 0.0)
+        ph0 = phi(0, window.t_opt, window.t_plan, window.eta)
+        return Plan(np.array([start], dtype=np.int64), np.zeros(0, dtype=np.int8), 0.0, ph0, ph0 * incurred)
     if not math.isfinite(cost[goal]):
         return Infeasible(InfeasibleReason.GOAL_BLOCKED, f"goal {goal} is in an obstacle or r_low zone")
     if d > T:
@@ -210,7 +217,7 @@ def solve(cost: np.ndarray, start: Cell, goal: Cell, window: Window,
         if a <= g_rank < b:
             cg = float(vals[t][g_rank - a])
             if math.isfinite(cg):
-                obj = phi(t, window.t_opt, window.t_plan, window.eta) * cg
+                obj = phi(t, window.t_opt, window.t_plan, window.eta) * (incurred + cg)
                 if best_t < 0 or obj < best_obj - 1e-12 * max(1.0, abs(best_obj)):
                     best_obj, best_t, best_risk = obj, t, cg
                 if cg == 0.0:

@@ -42,7 +42,12 @@ def random_world(rng: np.random.Generator, shape: tuple[int, int, int] = (10, 10
             raise PlannerInputError(f"{name} must be in [0, 1], got {v}")
     if obstacle_density + private_density >= 1.0:
         raise PlannerInputError("obstacle density + private density must be < 1")
-    goal = tuple(k - 1 for k in shape) if goal is None else goal
+    goal = tuple(k - 1 for k in shape) if goal is None else tuple(goal)
+    for name, c in (("start", start), ("goal", goal)):
+        if len(c) != 3 or not all(0 <= int(c[i]) < shape[i] for i in range(3)):
+            raise PlannerInputError(f"{name} {tuple(c)} lies outside the grid {tuple(shape)}")
+    if tuple(start) == goal:
+        raise PlannerInputError(f"start and goal are the same cell {goal}")
     total = int(np.prod(shape))
     n_obs = int(round(obstacle_density * total))
     n_prv = int(round(private_density * total))

@@ -77,8 +77,9 @@ def solve(cost: np.ndarray, start: Cell, goal: Cell, window: Window,
     goal = tuple(int(v) for v in goal)
     T = window.max_steps
     d = manhattan(start, goal)
-    if start == goal and T >= 0:
-        return Plan(np.array([start], dtype=np.int64), np.zeros(0, dtype=np.int8), 0.0, 1.0, 0.0)
+    if start == goal and T >= 0:  # phi is eq (3)'s value at tau = 0 (> 1 when T_opt < 0)
+        return Plan(np.array([start], dtype=np.int64), np.zeros(0, dtype=np.int8), 0.0,
+                    phi(0, window.t_opt, window.t_plan, window.eta), 0.0)
     if not math.isfinite(cost[goal]):
         return Infeasible(InfeasibleReason.GOAL_BLOCKED, f"goal {goal} is in an obstacle or r_low zone")
     if d > T:

@@ -11,8 +11,8 @@ Everything is a frozen dataclass validated on construction, so a malformed world
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
-from typing import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Mapping, Sequence
 
 import numpy as np
 
@@ -242,9 +242,10 @@ def risk_classes_from_mapping(table: Mapping[str, Mapping[str, float]]) -> tuple
     out = []
     for name, row in table.items():
         try:
-            out.append(RiskClass(name, float(row["h"]), float(row["r_low"]), float(row["r_high"])))
+            h, r_low, r_high = float(row["h"]), float(row["r_low"]), float(row["r_high"])
         except KeyError as e:
             raise PlannerInputError(f"risk class {name!r}: missing field {e.args[0]!r}") from None
         except (TypeError, ValueError):
             raise PlannerInputError(f"risk class {name!r}: h, r_low, r_high must be numbers") from None
+        out.append(RiskClass(name, h, r_low, r_high))
     return tuple(out)

@@ -144,13 +144,15 @@ def reference_plan(mission: Mission, knowledge: Knowledge) -> Plan | Infeasible:
 
 
 def solve_full(mission: Mission, knowledge: Knowledge, position, elapsed: int,
-               with_camera: bool) -> Plan | Infeasible:
-    """Full-horizon (8) (or (4) without camera changes) from ``position`` to the goal."""
+               with_camera: bool, incurred: float = 0.0) -> Plan | Infeasible:
+    """Full-horizon (8) (or (4) without camera changes) from ``position`` to the goal.
+
+    ``incurred``: risk already flown (see :func:`planner.exact.solve`)."""
     w = full_window(mission.budget, elapsed)
     if with_camera:
         cost, modes = knowledge.cost_best()
-        return solve(cost, tuple(position), mission.world.goal, w, modes)
-    return solve(knowledge.cost_nominal(), tuple(position), mission.world.goal, w)
+        return solve(cost, tuple(position), mission.world.goal, w, modes, incurred)
+    return solve(knowledge.cost_nominal(), tuple(position), mission.world.goal, w, None, incurred)
 
 
 def _runs(flags: np.ndarray, begin: int) -> tuple[int, int] | None:
@@ -305,16 +307,35 @@ class SC(_Base):
 
 
 class Exact(_Base):
-    """Full-horizon exact re-solve every step: of (8) (``camera=True``) or of (4)."""
+    """Full-horizon exact re-solve every step: of (8) (``camera=True``) or of (4).
+
+    Unlike the paper's per-step problems, it minimises the whole flight's objective
+    phi(tau_total) * (risk flown so far + risk ahead), the risk flown so far re-evaluated on
+    the current knowledge: with full prior knowledge it then keeps its t = 0 optimum, so it is an
+    upper reference for every method (eq 4 alone would trade a risk already taken for a longer,
+    risk-free tail whose penalty multiplies that risk).
+    """
 
     def __init__(self, camera: bool = True):
         super().__init__()
         self.camera = camera
         self.name = "EXACT" if camera else "EXACT-NOCAM"
+        self._flown: list[tuple[int, int, int, int]] = []
+
+    def start(self, mission: Mission, knowledge: Knowledge) -> Trajectory | Infeasible:
+        self._flown = []
+        return super().start(mission, knowledge)
 
     def step(self, t: int, traj: Trajectory, knowledge: Knowledge) -> tuple[Trajectory, StepInfo]:
         assert self.mission is not None, "start() first"
-        plan = solve_full(self.mission, knowledge, traj.cells[0], t, self.camera)
+        if t > 0:
+            c = traj.cells[0]
+            self._flown.append((int(traj.modes[0]), int(c[0]), int(c[1]), int(c[2])))
+        incurred = 0.0
+        if self._flown:
+            f = np.array(self._flown)
+            incurred = float(np.sum(knowledge.risk.fields[f[:, 0], f[:, 1], f[:, 2], f[:, 3]]))
+        plan = solve_full(self.mission, knowledge, traj.cells[0], t, self.camera, incurred)
         if isinstance(plan, Infeasible):
             return traj, StepInfo(aborted=True, detail=str(plan))
         return Trajectory.from_plan(plan, int(traj.modes[0])), StepInfo(full_replan=True)

@@ -41,5 +41,7 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
-if __name__ == "__main__":
-    sys.exit(main())
+if __name__ == "__main__":  # run as scmp_sim.cli, so UserError is the same class everywhere
+    from scmp_sim.cli import main as _main
+
+    sys.exit(_main())

@@ -36,7 +36,7 @@ DEFAULT_PLANNERS = ("SC", "PP", "SC-MP", "EXACT")
 
 #: Metrics aggregated per condition and planner (names as in planner.episode.EpisodeResult).
 METRICS = ("risk", "objective", "steps", "intrusion_rate", "exposure_rate", "reconfiguration_rate",
-           "replanning_rate", "plan_time_mean_s", "reached", "infeasible", "collision", "timeout")
+           "replanning_rate", "replan_attempt_rate", "plan_time_mean_s", "reached", "infeasible", "collision", "timeout")
 
 
 @dataclass(frozen=True)
@@ -235,7 +235,8 @@ def format_table2(summary: list[dict], planners: tuple[str, ...]) -> str:
 def _extra(summary: list[dict], planners: tuple[str, ...], conds: list[dict], labels: list[str]) -> str:
     """The other metrics per condition: PR, completion time, exposure, outcomes, planning time."""
     lines = ["", "Other metrics (mean ± 95% CI): PR = accumulated privacy risk (eq 2, true regions),",
-             "time = completion steps, expo = exposure rate %, reach = share reached %, ms = planning ms/step"]
+             "time = completion steps, expo = exposure rate %, reach = share reached %,",
+             "attempts = steps that solved a replanning problem %, ms = planning ms/step"]
     for cond, label in zip(conds, labels):
         lines.append(f"  {label}")
         for p in planners:
@@ -245,6 +246,7 @@ def _extra(summary: list[dict], planners: tuple[str, ...], conds: list[dict], la
             lines.append(
                 f"    {p:<12} PR {s['risk']:7.2f}±{s['risk_ci95']:5.2f}  time {s['steps']:5.2f}±{s['steps_ci95']:4.2f}"
                 f"  expo {_pct(s['exposure_rate'], s['exposure_rate_ci95'])}  reach {100 * s['reached']:5.1f}"
+                f"  attempts {_pct(s['replan_attempt_rate'], s['replan_attempt_rate_ci95'])}"
                 f"  ms {1000 * s['plan_time_mean_s']:6.3f}")
     return "\n".join(lines)
 
