@@ -150,12 +150,8 @@ def test_random_world_unreachable_after_max_draws():
 
 @pytest.mark.parametrize("which", ["start", "goal"])
 def test_random_world_endpoint_outside_grid(which):
-    """An endpoint outside the grid is bad planner input like any other.
-
-    FAILS: planner/generate.py calls np.ravel_multi_index on start/goal before any check, so
-    numpy's bare ValueError ("invalid entry in coordinates array") escapes instead of a
-    PlannerInputError naming the endpoint.
-    """
+    """An endpoint outside the grid is bad planner input like any other: a PlannerInputError
+    naming the endpoint, not numpy's bare ValueError from index arithmetic."""
     kw = {which: (5, 0, 0)}
     msg = _raises(which, random_world, np.random.default_rng(0), (5, 5, 5), 0.1, 0.05, **kw)
     assert "outside" in msg

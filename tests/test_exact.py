@@ -241,11 +241,7 @@ def test_start_equals_goal():
 
 
 def test_start_equals_goal_phi_is_eq3_at_tau_0():
-    """Plan.phi is documented as the penalty at tau = n; with T_opt < 0 that is > 1 at tau = 0.
-
-    The objective is 0 either way (no risk), but the reported phi is not eq (3)'s value:
-    solve() hard-codes phi = 1.0 on its start == goal shortcut (planner/exact.py).
-    """
+    """Plan.phi is the penalty at tau = n; with T_opt < 0 that is > 1 even at tau = 0."""
     cost = np.zeros((2, 2, 2))
     w = Window(-1.0, 3.0, 2.0)
     res = solve(cost, (1, 1, 1), (1, 1, 1), w)

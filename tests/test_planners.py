@@ -179,10 +179,8 @@ def test_full_knowledge_step0_optimum_bounds_every_planner(case, view_radius):
 def test_full_knowledge_exact_never_worse(case, view_radius):
     """ER = 1: EXACT's flown objective <= SC-MP, PP and SC; EXACT-NOCAM's <= PP's.
 
-    FAILS (planner bug, see test_exact_full_knowledge_keeps_its_optimal_plan): EXACT re-solves
-    from the current cell minimising phi(t + tau) * PR(remaining), ignoring the risk already
-    accrued, so it abandons its own optimal plan for a longer zero-risk tail whose penalty
-    multiplies the risk already incurred.
+    This holds because EXACT re-solves the whole flight's objective, risk already flown
+    included (see test_exact_full_knowledge_keeps_its_optimal_plan).
     """
     mission, _ = case.build()
     prior = np.ones(mission.world.n_regions, dtype=bool)
@@ -382,11 +380,10 @@ def _inconsistency_world():
 
 
 def test_exact_full_knowledge_keeps_its_optimal_plan():
-    """FAILS (bug in planner/online.py Exact.step): with every region known, EXACT's plan at
-    t = 0 is the straight route, objective D' + x' = 8 e^-0.5 + 2 e^-0.5 = 6.07 (privacy
-    camera). Once D is incurred, its re-solve minimises phi(t + tau) * PR(remaining) and
-    prefers the 13-move zero-risk tail (remaining objective 0 < x'), so it flies
-    phi(13) * D' = 2.36 * 4.85 = 11.43, worse than its own plan and than SC and SC-MP (6.07)."""
+    """With every region known, EXACT's plan at t = 0 is the straight route, objective
+    D' + x' = 8 e^-0.5 + 2 e^-0.5 = 6.07 (privacy camera). Once D is incurred, a re-solve of
+    phi(t + tau) * PR(remaining) alone would prefer the 13-move zero-risk tail and fly
+    phi(13) * D' = 2.36 * 4.85 = 11.43; minimising the whole-flight objective keeps 6.07."""
     mission = _inconsistency_world()
     prior = np.ones(2, dtype=bool)
     kn = Knowledge(mission.world, mission.camera, prior)
