@@ -204,9 +204,12 @@ def solve(cost: np.ndarray, start: Cell, goal: Cell, window: Window,
         spans.append((a, b))
         if b > a:
             p = pred[:, a:b]
-            m = cur[p[0]]
-            for k in range(1, 6):
-                np.minimum(m, cur[p[k]], out=m)
+            if b - a < 4096:  # small layers: fewest numpy calls
+                m = cur[p].min(axis=0)
+            else:  # large layers: six cache-friendly passes
+                m = cur[p[0]]
+                for k in range(1, 6):
+                    np.minimum(m, cur[p[k]], out=m)
             m += ccost[a:b]
             cur[flat[a:b]] = m
             vals.append(m)
@@ -246,8 +249,7 @@ def solve(cost: np.ndarray, start: Cell, goal: Cell, window: Window,
         c = best_p
         path_flat.append(c)
     path_flat.append(s_flat)
-    px, py, pz = np.unravel_index(np.array(path_flat[::-1]), pn)
-    path = np.stack([px - 1 + lo[0], py - 1 + lo[1], pz - 1 + lo[2]], axis=1).astype(np.int64)
+    path = np.array(np.unravel_index(np.array(path_flat[::-1]), pn), dtype=np.int64).T + (lo - 1)
     step_modes = (np.zeros(best_t, dtype=np.int8) if modes is None
                   else np.asarray(modes)[path[1:, 0], path[1:, 1], path[1:, 2]].astype(np.int8))
     ph = phi(best_t, window.t_opt, window.t_plan, window.eta)

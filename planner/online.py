@@ -202,6 +202,30 @@ class SCMP(_Base):
         self.phase2 = phase2
         if not phase2:
             self.name = "PP"
+        self._memo: dict = {}
+        self._memo_version = (None, -1)
+
+    def _solve(self, knowledge: Knowledge, which: int, pi, pj, w: Window) -> Plan | Infeasible:
+        """(7) (``which`` = 7) or (8) on a segment, memoised while the knowledge is unchanged.
+
+        Moving one step along an unchanged trajectory leaves tau_{s,i} and tau_{j,e} as they
+        were, so the same segment problems recur step after step (a segment solved by (8) stays
+        risky and is in U again); their solutions are a pure function of the key below.
+        """
+        version = (id(knowledge), knowledge.risk.version)
+        if version != self._memo_version:
+            self._memo.clear()
+            self._memo_version = version
+        key = (which, pi, pj, w)
+        res = self._memo.get(key)
+        if res is None:
+            if which == 7:
+                res = solve(knowledge.cost_nominal(), pi, pj, w)
+            else:
+                cost8, mode8 = knowledge.cost_best()
+                res = solve(cost8, pi, pj, w, mode8)
+            self._memo[key] = res
+        return res
 
     def step(self, t: int, traj: Trajectory, knowledge: Knowledge) -> tuple[Trajectory, StepInfo]:
         assert self.mission is not None, "start() first"
@@ -234,15 +258,14 @@ class SCMP(_Base):
             tau_si = t + emitted
             tau_je = n - j
             w = Window(m.budget.t_b - tau_si - tau_je, m.budget.t_plan - tau_si - tau_je, m.budget.eta)
-            pi, pj = tuple(cells[i]), tuple(cells[j])
-            r7 = solve(cost7, pi, pj, w)
+            pi, pj = tuple(int(v) for v in cells[i]), tuple(int(v) for v in cells[j])
+            r7 = self._solve(knowledge, 7, pi, pj, w)
             new_cells = new_modes = None
             if isinstance(r7, Plan) and r7.objective == 0.0:
                 new_cells, new_modes = r7.path, r7.modes
                 info["solved_by_7"] += 1
             elif self.phase2:
-                cost8, mode8 = knowledge.cost_best()
-                r8 = solve(cost8, pi, pj, w, mode8)
+                r8 = self._solve(knowledge, 8, pi, pj, w)
                 if isinstance(r8, Plan):
                     new_cells, new_modes = r8.path, r8.modes
                     info["solved_by_8"] += 1
