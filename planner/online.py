@@ -72,8 +72,27 @@ class Knowledge:
         return self.risk.known
 
     def detect(self, region_ids: np.ndarray) -> np.ndarray:
-        """Add detected regions (ids into the world); returns the ids that were new."""
-        return self.risk.add(region_ids)
+        """Add detected regions (ids into the world); returns the ids that were new.
+
+        The cached planning costs are patched inside the new regions' box only, so a detection
+        costs the size of its stencils, not of the grid.
+        """
+        before = self.risk.version
+        new = self.risk.add(region_ids)
+        if len(new) and self._cache:
+            box = self.risk.box_of(new)
+            for key, (version, value) in list(self._cache.items()):
+                if version != before:
+                    del self._cache[key]  # stale for another reason: rebuild on demand
+                    continue
+                if key == "nominal":
+                    value[box] = np.where(self.obstacles[box], np.inf, self.risk.nominal[box])
+                else:
+                    best, modes = self.risk.best_allowed(box)
+                    value[0][box] = np.where(self.obstacles[box], np.inf, best)
+                    value[1][box] = modes
+                self._cache[key] = (self.risk.version, value)
+        return new
 
     def _cached(self, key: str, make):
         v = self._cache.get(key)

@@ -130,16 +130,26 @@ class RiskMap:
         """The field at ws_0, used by eq (5) and (7)."""
         return self.fields[self.camera.nominal]
 
-    def best_allowed(self) -> tuple[np.ndarray, np.ndarray]:
+    def box_of(self, region_ids: np.ndarray) -> tuple[slice, slice, slice]:
+        """The smallest box of cells holding every stencil of the given regions."""
+        ids = np.asarray(region_ids, dtype=np.int64)
+        c = self.world.region_centres[ids]
+        r = max(int(np.floor(self.world.risk_classes[k].r_high)) for k in np.unique(self.world.region_classes[ids]))
+        lo = np.maximum(c.min(axis=0) - r, 0)
+        hi = np.minimum(c.max(axis=0) + r + 1, self.world.shape)
+        return tuple(slice(int(a), int(b)) for a, b in zip(lo, hi))  # type: ignore[return-value]
+
+    def best_allowed(self, box: tuple[slice, slice, slice] | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Per-cell min over allowed modes (ws_k >= ws_0) and the argmin mode index.
 
         Eq (8) has no cost for switching modes, so its per-step mode choice is independent: the
         optimal mode in a cell is the one with the least risk there. Ties keep the nominal mode
         (then the lowest index), so the camera is only reconfigured when it lowers the risk.
+        ``box``: compute only inside this box of cells.
         """
         allowed = list(self.camera.allowed)
         order = [self.camera.nominal] + [k for k in allowed if k != self.camera.nominal]
-        sub = self.fields[order]
+        sub = self.fields[order] if box is None else self.fields[(order,) + tuple(box)]
         idx = np.argmin(sub, axis=0)  # first minimum wins: nominal first
         best = np.take_along_axis(sub, idx[None], axis=0)[0]
         modes = np.asarray(order, dtype=np.int8)[idx]
