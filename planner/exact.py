@@ -125,6 +125,15 @@ def shortest_free_distance(cost: np.ndarray, start: Cell, goal: Cell) -> int | N
         steps += 1
 
 
+def no_path_reason(cost: np.ndarray, start: Cell, goal: Cell, max_steps: int) -> Infeasible:
+    """Why no path of <= max_steps moves exists: walled off, or the budget is too small."""
+    sd = shortest_free_distance(cost, start, goal)
+    if sd is None:
+        return Infeasible(InfeasibleReason.GOAL_UNREACHABLE, f"no obstacle-free path from {start} to {goal}")
+    return Infeasible(InfeasibleReason.BUDGET_TOO_SMALL,
+                      f"the shortest obstacle-free path takes {sd} moves but the budget allows {max_steps}")
+
+
 def solve(cost: np.ndarray, start: Cell, goal: Cell, window: Window,
           modes: np.ndarray | None = None, incurred: float = 0.0) -> Plan | Infeasible:
     """Minimise phi(tau) * (incurred + PR) from start to goal within ``window`` (module docstring).
@@ -227,12 +236,7 @@ def solve(cost: np.ndarray, start: Cell, goal: Cell, window: Window,
                     break
 
     if best_t < 0:
-        sd = shortest_free_distance(cost, start, goal)
-        if sd is None:
-            return Infeasible(InfeasibleReason.GOAL_UNREACHABLE,
-                              f"no obstacle-free path from {start} to {goal}")
-        return Infeasible(InfeasibleReason.BUDGET_TOO_SMALL,
-                          f"the shortest obstacle-free path takes {sd} moves but the budget allows {T}")
+        return no_path_reason(cost, start, goal, T)
 
     # Walk back: at each layer take the predecessor holding the least value (the one the
     # forward minimum used; the first in MOVES order on ties).

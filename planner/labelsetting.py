@@ -32,7 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .exact import Infeasible, InfeasibleReason, Plan, Window, phi, shortest_free_distance
+from .exact import Infeasible, InfeasibleReason, Plan, Window, no_path_reason, phi
 from .model import Cell, manhattan
 
 
@@ -168,12 +168,7 @@ def solve(cost: np.ndarray, start: Cell, goal: Cell, window: Window,
     if capped:
         return Capped(elapsed, n_settled, inc_obj)
     if inc_t < 0:
-        sd = shortest_free_distance(cost, start, goal)
-        if sd is None:
-            return Infeasible(InfeasibleReason.GOAL_UNREACHABLE,
-                              f"no obstacle-free path from {start} to {goal}")
-        return Infeasible(InfeasibleReason.BUDGET_TOO_SMALL,
-                          f"the shortest obstacle-free path takes {sd} moves but the budget allows {T}")
+        return no_path_reason(cost, start, goal, T)
 
     flat_path = []
     sid = inc_state

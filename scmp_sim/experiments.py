@@ -36,7 +36,8 @@ DEFAULT_PLANNERS = ("SC", "PP", "SC-MP", "EXACT")
 
 #: Metrics aggregated per condition and planner (names as in planner.episode.EpisodeResult).
 METRICS = ("risk", "objective", "steps", "intrusion_rate", "exposure_rate", "reconfiguration_rate",
-           "replanning_rate", "replan_attempt_rate", "plan_time_mean_s", "reached", "infeasible", "collision", "timeout")
+           "replanning_rate", "replan_attempt_rate", "plan_time_mean_s",
+           "reached", "infeasible", "collision", "timeout")
 
 
 @dataclass(frozen=True)

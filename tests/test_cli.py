@@ -121,7 +121,8 @@ def test_experiment_writes_csv_json_and_paper_table(tmp_path):
     r2 = run("experiment", "table2", "--runs", "6", "--jobs", "1", "--seed", "3", "--no-progress", "--out", str(out2))
     assert r2.returncode == 0
     a = [(r["world"], r["planner"], r["t_b"], r["risk"], r["steps"]) for r in rows]
-    b = [(r["world"], r["planner"], r["t_b"], r["risk"], r["steps"]) for r in csv.DictReader(open(out2 / "episodes.csv"))]
+    rows2 = csv.DictReader(open(out2 / "episodes.csv"))
+    b = [(r["world"], r["planner"], r["t_b"], r["risk"], r["steps"]) for r in rows2]
     assert a == b
 
 
