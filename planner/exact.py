@@ -126,7 +126,11 @@ def shortest_free_distance(cost: np.ndarray, start: Cell, goal: Cell) -> int | N
 
 
 def no_path_reason(cost: np.ndarray, start: Cell, goal: Cell, max_steps: int) -> Infeasible:
-    """Why no path of <= max_steps moves exists: walled off, or the budget is too small."""
+    """Why no path of <= max_steps moves exists: start boxed in, walled off, or too little time."""
+    free_moves = [tuple(int(v) for v in np.add(start, m)) for m in MOVES
+                  if all(0 <= start[i] + m[i] < cost.shape[i] for i in range(3))]
+    if not any(math.isfinite(cost[c]) for c in free_moves):
+        return Infeasible(InfeasibleReason.START_BLOCKED, f"every cell next to the start {start} is blocked")
     sd = shortest_free_distance(cost, start, goal)
     if sd is None:
         return Infeasible(InfeasibleReason.GOAL_UNREACHABLE, f"no obstacle-free path from {start} to {goal}")

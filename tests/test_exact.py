@@ -345,3 +345,13 @@ def test_large_grid_matches_reference_dp():
         assert res.steps == best_t, seed
         check_plan(res, cost, start, goal, w)
     assert feasible >= 3  # the instances exercise the optimum, not only infeasibility
+
+
+def test_start_boxed_in_is_start_blocked():
+    cost = np.zeros((3, 3, 3))
+    for c in [(1, 0, 0), (0, 1, 0), (0, 0, 1)]:
+        cost[c] = np.inf
+    res = solve(cost, (0, 0, 0), (2, 2, 2), Window(6, 8))
+    assert isinstance(res, Infeasible) and res.reason is InfeasibleReason.START_BLOCKED
+    cost[0, 0, 1] = 0.0  # one way out: the goal is reachable again
+    assert isinstance(solve(cost, (0, 0, 0), (2, 2, 2), Window(6, 8)), Plan)
