@@ -304,7 +304,7 @@ def plot_fig3(summary: list[dict], planners: tuple[str, ...], path: Path) -> Non
     fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 6), fontsize=8, frameon=False)
     fig.suptitle("Mission completion time and privacy violation risk (10x10x10, T_b=32, δ=0.125)")
     fig.tight_layout(rect=(0, 0.08, 1, 0.96))
-    fig.savefig(path, dpi=120)
+    fig.savefig(path, dpi=100)
     plt.close(fig)
 
 
