@@ -484,7 +484,10 @@ def render_markdown(res: dict, machine: dict | None = None) -> str:
         "over (cell, steps) states with a binary heap, on the (8) problem of (a), capped at "
         f"{cap:g} s of wall time. Its objective is checked against (a) on every world. When a run "
         "hits the cap the figure is '> cap', the ratio a lower bound (cap / exact), and the "
-        "remaining repeats of that size are skipped.",
+        "remaining repeats of that size are skipped. It stops as soon as no label left in the heap "
+        "can beat the best goal label found (phi >= 1 times its PR), a standard bound; a variant "
+        "that settles every (cell, step) label before stopping did not finish within 60 s on "
+        "100x100x10 when the project was planned.",
         f"- (d) **throughput**: {s['episodes']} SC-MP grid episodes on "
         f"{size_name(THROUGHPUT_SHAPE)}, {s['jobs']} worker processes "
         "(`concurrent.futures.ProcessPoolExecutor`, each task flying a chunk of episodes); "
