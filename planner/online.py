@@ -35,8 +35,8 @@ from typing import Protocol
 
 import numpy as np
 
-from .exact import Infeasible, Plan, Window, solve
-from .model import CameraConfig, GridWorld, PlannerInputError, TimeBudget
+from .exact import Infeasible, Plan, Window, phi, solve
+from .model import CameraConfig, GridWorld, PlannerInputError, TimeBudget, manhattan
 from .risk import RiskMap
 
 
@@ -47,9 +47,17 @@ class Mission:
     world: GridWorld
     budget: TimeBudget
     camera: CameraConfig = field(default_factory=CameraConfig)
+    #: Cells the offline reference path must pass through, in order (e.g. an operator's
+    #: straight-line survey route, as in the paper's field test); empty: free reference.
+    via: tuple[tuple[int, int, int], ...] = ()
 
     def __post_init__(self) -> None:
         self.world.check_endpoints()
+        for c in self.via:
+            if not self.world.in_bounds(c):
+                raise PlannerInputError(f"mission: via cell {tuple(c)} lies outside the grid {self.world.shape}")
+            if self.world.obstacles[tuple(c)]:
+                raise PlannerInputError(f"mission: via cell {tuple(c)} is inside an obstacle")
 
 
 class Knowledge:
@@ -157,9 +165,30 @@ def full_window(budget: TimeBudget, elapsed: int) -> Window:
 
 
 def reference_plan(mission: Mission, knowledge: Knowledge) -> Plan | Infeasible:
-    """The offline reference path: problem (4) on the prior map (known obstacles and regions)."""
+    """The offline reference path: problem (4) on the prior map (known obstacles and regions).
+
+    With ``mission.via`` the path is solved leg by leg through the via cells; each leg may use
+    the budget left after the Manhattan distance of the legs after it.
+    """
     cost = knowledge.cost_nominal()
-    return solve(cost, mission.world.start, mission.world.goal, full_window(mission.budget, 0))
+    w = mission.world
+    if not mission.via:
+        return solve(cost, w.start, w.goal, full_window(mission.budget, 0))
+    stops = [tuple(w.start), *[tuple(int(v) for v in c) for c in mission.via], tuple(w.goal)]
+    rest = [sum(manhattan(stops[k], stops[k + 1]) for k in range(i + 1, len(stops) - 1)) for i in range(len(stops) - 1)]
+    used, risk, paths = 0, 0.0, [np.array([stops[0]], dtype=np.int64)]
+    for i in range(len(stops) - 1):
+        b = mission.budget
+        leg = solve(cost, stops[i], stops[i + 1],
+                    Window(b.t_b - used - rest[i], b.t_plan - used - rest[i], b.eta))
+        if isinstance(leg, Infeasible):
+            return Infeasible(leg.reason, f"reference leg {i + 1} to {stops[i + 1]}: {leg.detail}")
+        paths.append(leg.path[1:])
+        used += leg.steps
+        risk += leg.risk
+    path = np.concatenate(paths)
+    ph = phi(used, mission.budget.t_b, mission.budget.t_plan, mission.budget.eta)
+    return Plan(path, np.zeros(used, dtype=np.int8), risk, ph, ph * risk)
 
 
 def solve_full(mission: Mission, knowledge: Knowledge, position, elapsed: int,

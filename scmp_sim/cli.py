@@ -1,4 +1,4 @@
-"""The ``scmp-sim`` command line: ``plan``, ``experiment``, ``bench``.
+"""The ``scmp-sim`` command line: ``plan``, ``experiment``, ``bench``, ``world``.
 
 Each subcommand lives in its own module exposing ``register(subparsers)``, which adds its parser
 and sets ``func(args) -> int``. Bad input anywhere surfaces as one line on stderr and exit code 2,
@@ -12,19 +12,22 @@ import sys
 
 from planner.model import PlannerInputError
 
+from .world.city import WorldDataError
+
 
 class UserError(Exception):
     """A problem with what the user asked for (bad file, bad option); printed as one line."""
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from . import bench, experiments, plan_cmd
+    from . import bench, experiments, plan_cmd, world_cmd
 
     p = argparse.ArgumentParser(prog="scmp-sim", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", metavar="COMMAND", required=True)
     plan_cmd.register(sub)
     experiments.register(sub)
     bench.register(sub)
+    world_cmd.register(sub)
     return p
 
 
@@ -33,7 +36,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (UserError, PlannerInputError) as e:
+    except (UserError, PlannerInputError, WorldDataError) as e:
         print(f"scmp-sim: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -94,6 +94,41 @@ def _num(table: dict, key: str, default, what: str) -> float:
     return float(v)
 
 
+def risk_classes_from_doc(data: dict) -> tuple:
+    """The default class table with the file's [risk_classes] rows overriding or extending it."""
+    classes = DEFAULT_RISK_CLASSES
+    if "risk_classes" in data:
+        table = {c.name: {"h": c.h, "r_low": c.r_low, "r_high": c.r_high} for c in classes}
+        rc = data["risk_classes"]
+        if not isinstance(rc, dict):
+            raise GridFileError("[risk_classes] must be a table of classes")
+        for name, row in rc.items():
+            if not isinstance(row, dict):
+                raise GridFileError(f"risk_classes.{name} must be a table with h, r_low, r_high")
+            table[name] = {**table.get(name, {}), **row}
+        classes = risk_classes_from_mapping(table)
+    return classes
+
+
+def camera_from_table(cam) -> CameraConfig:
+    """[camera] modes = [{name, ws}, ...], nominal = name; default: nominal 0.5, privacy 1.0."""
+    if cam is None:
+        return CameraConfig()
+    if not isinstance(cam, dict):
+        raise GridFileError("[camera] must be a table")
+    try:
+        modes = tuple(CameraMode(str(m["name"]), m["ws"]) for m in cam.get("modes", []))
+    except (KeyError, TypeError):
+        raise GridFileError("camera.modes must be a list of {name, ws} tables") from None
+    if not modes:
+        raise GridFileError("camera.modes is empty")
+    nominal = cam.get("nominal", modes[0].name)
+    mnames = [m.name for m in modes]
+    if nominal not in mnames:
+        raise GridFileError(f"camera.nominal {nominal!r} is not one of {mnames}")
+    return CameraConfig(modes, mnames.index(nominal))
+
+
 def parse_grid_mission(data: dict, source: str = "<mission>") -> GridMission:
     try:
         return _parse(data, source)
@@ -116,17 +151,7 @@ def _parse(data: dict, source: str) -> GridMission:
     start = tuple(_cells(grid.get("start", [0, 0, 0]), "grid.start", shape)[0])
     goal = tuple(_cells(grid.get("goal", [k - 1 for k in shape]), "grid.goal", shape)[0])
 
-    classes = DEFAULT_RISK_CLASSES
-    if "risk_classes" in data:
-        table = {c.name: {"h": c.h, "r_low": c.r_low, "r_high": c.r_high} for c in classes}
-        rc = data["risk_classes"]
-        if not isinstance(rc, dict):
-            raise GridFileError("[risk_classes] must be a table of classes")
-        for name, row in rc.items():
-            if not isinstance(row, dict):
-                raise GridFileError(f"risk_classes.{name} must be a table with h, r_low, r_high")
-            table[name] = {**table.get(name, {}), **row}
-        classes = risk_classes_from_mapping(table)
+    classes = risk_classes_from_doc(data)
     names = [c.name for c in classes]
 
     obstacles = np.zeros(shape, dtype=bool)
@@ -181,20 +206,7 @@ def _parse(data: dict, source: str) -> GridMission:
     if view_radius < 0:
         raise GridFileError(f"sensing.view_radius must be >= 0, got {view_radius}")
 
-    camera = CameraConfig()
-    cam = data.get("camera")
-    if cam is not None:
-        try:
-            modes = tuple(CameraMode(str(m["name"]), m["ws"]) for m in cam.get("modes", []))
-        except (KeyError, TypeError):
-            raise GridFileError("camera.modes must be a list of {name, ws} tables") from None
-        if not modes:
-            raise GridFileError("camera.modes is empty")
-        nominal = cam.get("nominal", modes[0].name)
-        mnames = [m.name for m in modes]
-        if nominal not in mnames:
-            raise GridFileError(f"camera.nominal {nominal!r} is not one of {mnames}")
-        camera = CameraConfig(modes, mnames.index(nominal))
+    camera = camera_from_table(data.get("camera"))
 
     world = GridWorld(obstacles, np.array(centres, dtype=np.int64).reshape(-1, 3),
                       np.array(cls, dtype=np.int64), start, goal, classes)

@@ -1,4 +1,4 @@
-"""``scmp-sim plan``: fly one grid mission with one or more planners and report the result.
+"""``scmp-sim plan``: plan the reference and exact paths on a world, then fly it with planners.
 
 Without a mission file it flies the embedded default: a seeded random 10x10x10 world with the
 paper's Table I settings (lambda_o 0.3, lambda_p 0.1, T_b 32, delta 0.125, R 3, ER 0.5).
@@ -13,9 +13,7 @@ import numpy as np
 
 from planner.episode import GroundTruth, run_episode
 from planner.exact import Infeasible
-from planner.online import PLANNERS, Knowledge, make_planner, reference_plan
-
-from .gridfile import GridFileError, load_grid_mission, parse_grid_mission
+from planner.online import PLANNERS, Knowledge, make_planner, reference_plan, solve_full
 
 
 def default_mission_data(seed: int) -> dict:
@@ -32,35 +30,56 @@ def _fmt_path(cells: np.ndarray, modes: np.ndarray, nominal: int) -> str:
     return " ".join(parts)
 
 
+def _load(args):
+    from .cli import UserError
+    from .world.city import WorldDataError
+    from .world.scenario import load_scenario, scenario_from_dict
+
+    try:
+        if args.mission:
+            return load_scenario(args.mission, args.data_dir)
+        return scenario_from_dict(default_mission_data(args.seed), "default", f"<default world, seed {args.seed}>",
+                                  None)
+    except WorldDataError as e:
+        raise UserError(str(e)) from None
+
+
 def cmd_plan(args) -> int:
     from .cli import UserError
 
-    try:
-        gm = load_grid_mission(args.mission) if args.mission else parse_grid_mission(
-            default_mission_data(args.seed), f"<default world, seed {args.seed}>")
-    except GridFileError as e:
-        raise UserError(str(e)) from None
-    mission = gm.mission
-    view_radius = gm.view_radius if args.view_radius is None else args.view_radius
+    sc = _load(args)
+    mission = sc.mission
+    view_radius = sc.view_radius if args.view_radius is None else args.view_radius
     if view_radius < 0:
         raise UserError(f"--view-radius must be >= 0, got {view_radius}")
     names = list(PLANNERS) if args.planner.lower() == "all" else [p.strip() for p in args.planner.split(",")]
-    planners = [make_planner(n) for n in names]
+    planners = [make_planner(n) for n in names if n]
 
-    ref = reference_plan(mission, Knowledge(mission.world, mission.camera, gm.prior))
+    ref = reference_plan(mission, Knowledge(mission.world, mission.camera, sc.prior))
     if isinstance(ref, Infeasible):
-        raise UserError(f"{gm.source}: impossible mission: {ref}")
+        raise UserError(f"{sc.source}: impossible mission: {ref}")
     w = mission.world
     b = mission.budget
-    print(f"mission {gm.source}: grid {w.shape}, {int(w.obstacles.sum())} obstacle cells, "
-          f"{w.n_regions} private regions ({int(gm.prior.sum())} known before flight), "
+    print(f"mission {sc.source}: grid {w.shape}, {int(w.obstacles.sum())} obstacle cells, "
+          f"{w.n_regions} private regions ({int(sc.prior.sum())} known before flight), "
           f"start {w.start} goal {w.goal}, T_b {b.t_b:g} T_plan {b.t_plan:g}, R {view_radius:g}")
-    print(f"reference path ({ref.steps} steps, prior-map risk {ref.risk:.3f}): "
+    print(f"reference path ((4) on the prior map; {ref.steps} steps, prior-map risk {ref.risk:.3f}): "
           f"{_fmt_path(ref.path, np.zeros(len(ref.path), dtype=int), 0)}")
+    full = Knowledge(mission.world, mission.camera, np.ones(w.n_regions, dtype=bool))
+    ex = solve_full(mission, full, w.start, 0, with_camera=True)
+    if isinstance(ex, Infeasible):
+        print(f"exact path: {ex}")
+    else:
+        print(f"exact path ((8) with every region known; {ex.steps} steps, PR {ex.risk:.3f}, "
+              f"objective {ex.objective:.3f}): {_fmt_path(ex.path, np.concatenate([[0], ex.modes]), mission.camera.nominal)}")
+    if args.gps and sc.grid is not None:
+        gps = sc.grid.cell_to_gps(ref.path)
+        print("reference waypoints (lat, lon, alt m): "
+              + " ".join(f"({la:.7f},{lo:.7f},{al:.1f})" for la, lo, al in gps))
     truth = GroundTruth(mission)
     results = []
     for p in planners:
-        r = run_episode(mission, p, gm.prior, view_radius, truth, record=True)
+        r = run_episode(mission, p, sc.prior, view_radius, truth, record=True)
         results.append(r)
         print(f"\n{r.planner}: {r.status}" + (f" ({r.detail})" if r.detail else ""))
         print(f"  path ({r.steps} steps; * = camera reconfigured): "
@@ -69,7 +88,7 @@ def cmd_plan(args) -> int:
               f"  reconfigured {100 * r.reconfiguration_rate:.1f}%  replanned {100 * r.replanning_rate:.1f}%"
               f"  planning {1000 * r.plan_time_mean_s:.3f} ms/step")
     if args.json:
-        doc = {"mission": gm.source, "reference": ref.path.tolist(),
+        doc = {"mission": sc.source, "reference": ref.path.tolist(),
                "results": [{**r.metrics(), "path": r.path.tolist(), "modes": r.modes.tolist()} for r in results]}
         try:
             Path(args.json).write_text(json.dumps(doc, indent=1))
@@ -81,7 +100,10 @@ def cmd_plan(args) -> int:
 def register(sub) -> None:
     p = sub.add_parser("plan", help="fly one grid mission (TOML file or the embedded default)",
                        description=__doc__.splitlines()[0])
-    p.add_argument("mission", nargs="?", help="grid mission file (TOML); default: embedded random world")
+    p.add_argument("mission", nargs="?", metavar="WORLD",
+                   help="a world name under worlds/ or a world file; default: an embedded random 10x10x10 world")
+    p.add_argument("--data-dir", default=None, help="data directory for real-city worlds (default $SCMP_DATA_DIR)")
+    p.add_argument("--gps", action="store_true", help="also print the reference waypoints as lat/lon/alt")
     p.add_argument("--planner", default="SC-MP",
                    help=f"planner(s), comma-separated, or 'all' ({', '.join(PLANNERS)}); default SC-MP")
     p.add_argument("--view-radius", type=float, default=None, help="override the sensing radius R (cells)")

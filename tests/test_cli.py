@@ -55,7 +55,7 @@ def test_plan_default_world_all_planners(tmp_path):
 def test_plan_shipped_worlds_show_detour_and_reconfiguration():
     r = run("plan", str(ROOT / "worlds/grid_detour.toml"), "--planner", "SC-MP,PP")
     assert r.returncode == 0, r.stderr
-    assert r.stdout.count("PR 0.000") == 2  # both detour around the block, risk-free
+    assert r.stdout.count("  PR 0.000") == 2  # both detour around the block, risk-free
     r = run("plan", str(ROOT / "worlds/grid_tight.toml"), "--planner", "SC-MP,PP")
     assert r.returncode == 0, r.stderr
     blocks = r.stdout.split("\n\n")
@@ -98,7 +98,7 @@ def test_plan_bad_input_is_one_line(tmp_path, text, needle):
 
 def test_plan_missing_file_and_unknown_planner(tmp_path):
     r = run("plan", str(tmp_path / "nope.toml"))
-    assert r.returncode == 2 and "no such file" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert r.returncode == 2 and "no world" in r.stderr and len(r.stderr.strip().splitlines()) == 1
     r = run("plan", str(write(tmp_path, GOOD.format(t_b=16))), "--planner", "ASTAR")
     assert r.returncode == 2 and "unknown planner 'ASTAR'" in r.stderr
 

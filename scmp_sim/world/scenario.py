@@ -1,0 +1,307 @@
+"""World files (``worlds/*.toml``): everything one run needs, loaded into a :class:`Scenario`.
+
+Schema (tables and keys; every key but ``source.kind`` has a default)::
+
+    name = "portland-gateway-100"
+    description = "..."
+
+    [source]
+    kind = "osm"              # random | synthetic | osm | geojson | boxes | grid
+    files = ["portland/1n2e34a.osm"]   # osm/geojson: relative to the data directory
+    # random:    obstacle_density, private_density, seed       (planner.generate)
+    # synthetic: seed, size_m = [east, north]                  (scmp_sim.world.synthetic)
+    # boxes:     [[source.boxes]] min = [e, n], max = [e, n], height = m, class = "sparse", base = 0
+    # grid:      the cell-level tables of scmp_sim/gridfile.py ([grid] obstacles, [[regions]], ...)
+    [source.mapping]          # osm/geojson: overrides of scmp_sim.world.mapping.TagMapping
+
+    [frame]                   # origin of the local ENU frame (default: centre of the data)
+    lat = 45.5263
+    lon = -122.5479
+    alt = 0.0
+
+    [grid]
+    cell_size = 10.0          # metres
+    shape = [100, 100, 10]
+    centre = [0.0, 0.0]       # grid centre, local metres (default: centre of the buildings)
+    start = [0, 0, 2]         # cells; default (0, 0, 0) and the opposite corner
+    goal = [99, 99, 2]
+
+    [mission]
+    t_b = 240                 # steps; default Manhattan(start, goal) * 32 / 27 (the paper's ratio)
+    delta = 0.125
+    eta = 1.0
+    view_radius = 3           # cells
+    exploration_rate = 0.5    # ER: share of regions known before flight
+    seed = 0                  # draws the prior map
+    cruise_speed = 5.0        # m/s; one step = cell_size / cruise_speed seconds
+    reference_via = [[5, 5, 2]]   # cells the offline reference must pass through (default none)
+
+    [camera]                  # as in scmp_sim/gridfile.py
+    [risk_classes.sparse]     # as in scmp_sim/gridfile.py
+
+The data directory comes from ``--data-dir`` or the environment variable ``SCMP_DATA_DIR``;
+worlds never hold copies of data files. Errors are :class:`WorldDataError`, one line naming the
+world file (and the data file and feature where there is one).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from planner.generate import prior_mask, random_world
+from planner.model import PlannerInputError, TimeBudget, manhattan
+from planner.online import Mission
+
+from .city import Building, BuildingClass, City, WorldDataError
+from .geo import GeoFrame
+from .grid import GridMap, GridSpec, discretise
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+REPO_WORLDS = Path(__file__).resolve().parents[2] / "worlds"
+#: Origin used by worlds with no real location (random, synthetic, boxes): Portland Gateway.
+DEFAULT_FRAME = GeoFrame(45.5263, -122.5479, 0.0)
+KINDS = ("random", "synthetic", "osm", "geojson", "boxes", "grid")
+
+
+@dataclass(frozen=True, eq=False)
+class Scenario:
+    """A loaded world: the city (None for pure grid worlds), its grid, and the mission on it."""
+
+    name: str
+    kind: str
+    source: str
+    description: str
+    mission: Mission
+    prior: np.ndarray
+    view_radius: float
+    cell_size: float
+    cruise_speed: float
+    city: City | None = None
+    grid: GridMap | None = None
+    warnings: tuple[str, ...] = field(default_factory=tuple)
+
+    @property
+    def step_seconds(self) -> float:
+        return self.cell_size / self.cruise_speed
+
+
+def resolve_world(world: str | Path) -> Path:
+    """A world name under worlds/ (with or without .toml), or a path."""
+    p = Path(world)
+    if p.suffix == ".toml" and p.exists():
+        return p
+    for cand in (p, Path("worlds") / p, REPO_WORLDS / p):
+        for c in (cand, cand.with_name(cand.name + ".toml")):
+            if c.is_file():
+                return c
+    names = sorted(x.stem for x in REPO_WORLDS.glob("*.toml")) if REPO_WORLDS.is_dir() else []
+    raise WorldDataError(f"no world {str(world)!r}: give a path or one of {', '.join(names)}")
+
+
+def data_dir(explicit: str | Path | None) -> Path | None:
+    d = explicit if explicit is not None else os.environ.get("SCMP_DATA_DIR")
+    return Path(d) if d else None
+
+
+def _table(data: dict, key: str) -> dict:
+    v = data.get(key, {})
+    if not isinstance(v, dict):
+        raise WorldDataError(f"[{key}] must be a table")
+    return v
+
+
+def _num(t: dict, key: str, default, where: str, lo: float | None = None) -> float:
+    v = t.get(key, default)
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise WorldDataError(f"{where}.{key} must be a finite number, got {v!r}")
+    if lo is not None and v < lo:
+        raise WorldDataError(f"{where}.{key} must be >= {lo:g}, got {v!r}")
+    return float(v)
+
+
+def _cell(t: dict, key: str, default) -> tuple[int, int, int]:
+    v = t.get(key, default)
+    if not (isinstance(v, list) and len(v) == 3 and all(isinstance(x, int) and not isinstance(x, bool) for x in v)):
+        raise WorldDataError(f"grid.{key} must be three integers [x, y, z], got {v!r}")
+    return tuple(v)  # type: ignore[return-value]
+
+
+def load_scenario(world: str | Path, data: str | Path | None = None) -> Scenario:
+    path = resolve_world(world)
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as e:
+        raise WorldDataError(f"{path}: cannot read: {e}") from None
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise WorldDataError(f"{path}: not valid TOML: {e}") from None
+    try:
+        return scenario_from_dict(doc, path.stem, str(path), data_dir(data))
+    except (WorldDataError, PlannerInputError, ValueError) as e:
+        msg = str(e)
+        raise WorldDataError(msg if msg.startswith(str(path)) else f"{path}: {msg}") from None
+
+
+def _files(src: dict, ddir: Path | None, name: str) -> list[Path]:
+    files = src.get("files")
+    if not (isinstance(files, list) and files and all(isinstance(f, str) for f in files)):
+        raise WorldDataError("source.files must be a non-empty list of file names")
+    if ddir is None:
+        raise WorldDataError(f"world {name!r} reads {files[0]} from a data directory: "
+                             "pass --data-dir DIR or set SCMP_DATA_DIR")
+    out = []
+    for f in files:
+        p = Path(f) if Path(f).is_absolute() else ddir / f
+        if not p.is_file():
+            raise WorldDataError(f"data file {f} not found under {ddir}")
+        out.append(p)
+    return out
+
+
+def _frame(doc: dict, default: GeoFrame | None) -> GeoFrame | None:
+    fr = _table(doc, "frame")
+    if not fr:
+        return default
+    try:
+        return GeoFrame(_num(fr, "lat", None, "frame"), _num(fr, "lon", None, "frame"), _num(fr, "alt", 0.0, "frame"))
+    except ValueError as e:
+        raise WorldDataError(f"frame: {e}") from None
+
+
+def _boxes_city(src: dict, frame: GeoFrame, name: str) -> City:
+    import shapely
+
+    boxes = src.get("boxes")
+    if not isinstance(boxes, list) or not boxes:
+        raise WorldDataError("source.boxes must be a non-empty array of tables ([[source.boxes]])")
+    out = []
+    for k, b in enumerate(boxes):
+        where = f"source.boxes[{k}]"
+        if not isinstance(b, dict):
+            raise WorldDataError(f"{where} must be a table")
+        try:
+            (e0, n0), (e1, n1) = b["min"], b["max"]
+            e0, n0, e1, n1 = float(e0), float(n0), float(e1), float(n1)
+        except (KeyError, TypeError, ValueError):
+            raise WorldDataError(f"{where} needs min = [east, north] and max = [east, north] in metres") from None
+        if not (e1 > e0 and n1 > n0):
+            raise WorldDataError(f"{where}: max must exceed min")
+        try:
+            cls = BuildingClass(b.get("class", "obstacle"))
+        except ValueError:
+            raise WorldDataError(f"{where}.class {b.get('class')!r} is not one of "
+                                 f"{[c.value for c in BuildingClass if c is not BuildingClass.IGNORED]}") from None
+        h = _num(b, "height", None, where, lo=0.0)
+        out.append(Building(shapely.box(e0, n0, e1, n1), h, cls, f"box/{k}", _num(b, "base", 0.0, where, lo=0.0),
+                            "height"))
+    return City(name, frame, tuple(out), source="inline boxes")
+
+
+def scenario_from_dict(doc: dict, name: str, source: str, ddir: Path | None) -> Scenario:
+    src = _table(doc, "source")
+    kind = src.get("kind", "grid")
+    if kind not in KINDS:
+        raise WorldDataError(f"source.kind {kind!r} is not one of {', '.join(KINDS)}")
+    name = str(doc.get("name", name))
+    description = str(doc.get("description", ""))
+
+    if kind == "grid":
+        from ..gridfile import GridFileError, parse_grid_mission
+        try:
+            gm = parse_grid_mission(doc, source)
+        except GridFileError as e:
+            raise WorldDataError(str(e)) from None
+        return Scenario(name, kind, source, description, gm.mission, gm.prior, gm.view_radius, 10.0, 5.0)
+
+    g = _table(doc, "grid")
+    m = _table(doc, "mission")
+    cell = _num(g, "cell_size", 10.0, "grid")
+    if cell <= 0:
+        raise WorldDataError(f"grid.cell_size must be > 0 m, got {cell:g}")
+    shape_v = g.get("shape", [10, 10, 10])
+    if not (isinstance(shape_v, list) and len(shape_v) == 3 and all(isinstance(x, int) and x >= 1 for x in shape_v)):
+        raise WorldDataError(f"grid.shape must be three positive integers, got {shape_v!r}")
+    shape = tuple(shape_v)
+    start = _cell(g, "start", [0, 0, 0])
+    goal = _cell(g, "goal", [shape[0] - 1, shape[1] - 1, shape[2] - 1])
+    seed = int(_num(m, "seed", 0, "mission"))
+    warnings: tuple[str, ...] = ()
+
+    if kind == "random":
+        frame = _frame(doc, DEFAULT_FRAME)
+        lo = _num(src, "obstacle_density", 0.3, "source")
+        lp = _num(src, "private_density", 0.1, "source")
+        rng = np.random.default_rng(int(_num(src, "seed", 0, "source")))
+        world = random_world(rng, shape, lo, lp, start, goal).world
+        from .mesh import grid_city
+        city = grid_city(world, cell, frame)
+        spec = GridSpec((0.0, 0.0), cell, shape)
+    else:
+        if kind == "synthetic":
+            from .synthetic import synthetic_city
+            size = src.get("size_m", [shape[0] * cell, shape[1] * cell])
+            frame = _frame(doc, DEFAULT_FRAME)
+            city = synthetic_city(int(_num(src, "seed", 0, "source")), (float(size[0]), float(size[1])), frame=frame)
+        elif kind in ("osm", "geojson"):
+            files = _files(src, ddir, name)
+            frame = _frame(doc, None)
+            mapping_t = src.get("mapping")
+            from .mapping import TagMapping
+            mapping = TagMapping.from_dict(mapping_t) if mapping_t else None
+            if kind == "osm":
+                from .osm import load_osm
+                city = load_osm(files, frame=frame, mapping=mapping, name=name)
+            else:
+                from .geojson import load_geojson
+                city = load_geojson(files, frame=frame, mapping=mapping, name=name)
+            warnings = tuple(city.warnings)
+        else:  # boxes
+            frame = _frame(doc, DEFAULT_FRAME)
+            city = _boxes_city(src, frame, name)
+        if "centre" in g:
+            c = g["centre"]
+            if not (isinstance(c, list) and len(c) == 2):
+                raise WorldDataError("grid.centre must be [east, north] metres")
+            centre = (_num({"e": c[0]}, "e", None, "grid.centre"), _num({"n": c[1]}, "n", None, "grid.centre"))
+            spec = GridSpec.centred(centre, cell, shape)
+        elif "origin" in g:
+            o = g["origin"]
+            if not (isinstance(o, list) and len(o) == 2):
+                raise WorldDataError("grid.origin must be [east, north] metres")
+            spec = GridSpec((float(o[0]), float(o[1])), cell, shape)
+        else:
+            b = city.bounds()
+            spec = GridSpec.centred(((b[0] + b[2]) / 2, (b[1] + b[3]) / 2), cell, shape)
+
+    gmap = discretise(city, spec)
+    if kind != "random" and not city.modelled():
+        raise WorldDataError("the world has no buildings to fly among")
+    from ..gridfile import camera_from_table, risk_classes_from_doc
+    classes = risk_classes_from_doc(doc)
+    world = gmap.grid_world(start, goal, classes)
+    d = manhattan(start, goal)
+    budget = TimeBudget(_num(m, "t_b", d * 32 / 27, "mission", lo=0.0), _num(m, "delta", 0.125, "mission", lo=0.0),
+                        _num(m, "eta", 1.0, "mission"))
+    camera = camera_from_table(doc.get("camera"))
+    via_v = m.get("reference_via", [])
+    if not (isinstance(via_v, list) and all(isinstance(c, list) and len(c) == 3 for c in via_v)):
+        raise WorldDataError("mission.reference_via must be a list of [x, y, z] cells")
+    mission = Mission(world, budget, camera, tuple(tuple(int(v) for v in c) for c in via_v))
+    er = _num(m, "exploration_rate", 0.5, "mission")
+    prior = prior_mask(np.random.default_rng(seed), world.n_regions, er)
+    view_radius = _num(m, "view_radius", 3.0, "mission", lo=0.0)
+    speed = _num(m, "cruise_speed", 5.0, "mission")
+    if speed <= 0:
+        raise WorldDataError(f"mission.cruise_speed must be > 0 m/s, got {speed:g}")
+    return Scenario(name, kind, source, description, mission, prior, view_radius, cell, speed, city, gmap, warnings)
