@@ -163,9 +163,11 @@ def cmd_build(args) -> int:
     ms = build_meshes(sc.city, Path(args.cache_dir) if args.cache_dir else None)
     dt = time.perf_counter() - t0
     print(f"meshes of {sc.name}: {len(sc.city.modelled())} buildings in {dt:.2f} s "
-          f"({'from the cache' if ms.cached else 'built and cached'}) in {ms.directory}")
-    for p in ms.files:
-        print(f"  {p}")
+          f"({'from the cache' if ms.from_cache else 'built and cached'}) in {ms.paths.directory}")
+    for cls, mesh in ms.meshes.items():
+        print(f"  {cls.value:<9} {len(mesh.faces):>7} faces  {ms.paths.obj[cls]}")
+    print(f"  scene     {ms.paths.glb}")
+    print(f"  manifest  {ms.paths.manifest}")
     return 0
 
 
