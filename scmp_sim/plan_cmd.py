@@ -1,7 +1,7 @@
 """``scmp-sim plan``: plan the reference and exact paths on a world, then fly it with planners.
 
-Without a mission file it flies the embedded default: a seeded random 10x10x10 world with the
-paper's Table I settings (lambda_o 0.3, lambda_p 0.1, T_b 32, delta 0.125, R 3, ER 0.5).
+Without a world it flies the embedded default: a seeded synthetic city (scmp_sim.world.synthetic)
+of 500 m x 500 m on a 50x50x10 grid of 10 m cells, R 3, ER 0.5.
 """
 
 from __future__ import annotations
@@ -17,9 +17,13 @@ from planner.online import PLANNERS, Knowledge, make_planner, reference_plan, so
 
 
 def default_mission_data(seed: int) -> dict:
-    return {"grid": {"shape": [10, 10, 10]}, "budget": {"t_b": 32, "delta": 0.125},
-            "sensing": {"view_radius": 3},
-            "random": {"obstacle_density": 0.3, "private_density": 0.1, "exploration_rate": 0.5, "seed": seed}}
+    """The embedded default world: a seeded synthetic 500 m x 500 m city on a 50x50x10 grid."""
+    return {"name": f"synthetic-default-{seed}",
+            "description": "embedded default: a synthetic city (no data directory needed)",
+            "source": {"kind": "synthetic", "seed": seed, "size_m": [500, 500]},
+            "grid": {"cell_size": 10.0, "shape": [50, 50, 10], "origin": [0.0, 0.0], "start": [0, 0, 0],
+                     "goal": [49, 49, 0]},
+            "mission": {"delta": 0.125, "view_radius": 3, "exploration_rate": 0.5, "seed": seed}}
 
 
 def _fmt_path(cells: np.ndarray, modes: np.ndarray, nominal: int) -> str:
@@ -38,8 +42,8 @@ def _load(args):
     try:
         if args.mission:
             return load_scenario(args.mission, args.data_dir)
-        return scenario_from_dict(default_mission_data(args.seed), "default", f"<default world, seed {args.seed}>",
-                                  None)
+        return scenario_from_dict(default_mission_data(args.seed), "default",
+                                  f"<embedded synthetic city, seed {args.seed}>", None)
     except WorldDataError as e:
         raise UserError(str(e)) from None
 
@@ -101,12 +105,12 @@ def register(sub) -> None:
     p = sub.add_parser("plan", help="fly one grid mission (TOML file or the embedded default)",
                        description=__doc__.splitlines()[0])
     p.add_argument("mission", nargs="?", metavar="WORLD",
-                   help="a world name under worlds/ or a world file; default: an embedded random 10x10x10 world")
+                   help="a world name under worlds/ or a world file; default: an embedded synthetic city")
     p.add_argument("--data-dir", default=None, help="data directory for real-city worlds (default $SCMP_DATA_DIR)")
     p.add_argument("--gps", action="store_true", help="also print the reference waypoints as lat/lon/alt")
     p.add_argument("--planner", default="SC-MP",
                    help=f"planner(s), comma-separated, or 'all' ({', '.join(PLANNERS)}); default SC-MP")
     p.add_argument("--view-radius", type=float, default=None, help="override the sensing radius R (cells)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the embedded default world")
+    p.add_argument("--seed", type=int, default=0, help="seed of the embedded synthetic default world")
     p.add_argument("--json", default=None, help="also write the result as JSON to this file")
     p.set_defaults(func=cmd_plan)

@@ -48,8 +48,8 @@ def test_plan_default_world_all_planners(tmp_path):
     doc = json.loads(out.read_text())
     assert {d["planner"] for d in doc["results"]} == {"SC-MP", "PP", "SC", "EXACT", "EXACT-NOCAM"}
     for d in doc["results"]:
-        assert d["path"][0] == [0, 0, 0] and d["path"][-1] == [9, 9, 9]
-        assert d["steps"] == len(d["path"]) - 1 <= 36
+        assert d["path"][0] == [0, 0, 0] and d["path"][-1] == [49, 49, 0]
+        assert d["steps"] == len(d["path"]) - 1 <= 130
 
 
 def test_plan_shipped_worlds_show_detour_and_reconfiguration():

@@ -1,0 +1,720 @@
+"""Source tags / attribute fields -> building class, height and base: the overridable mapping.
+
+One building in the source (an OSM way or relation, a GeoJSON feature) arrives here as a dict
+of OSM-style tags and a footprint area in m2; :meth:`TagMapping.classify` turns it into
+``(BuildingClass, height, height_rule, ignored_reason)``.
+
+Class (tag ``building``, case-insensitive, first value of a ``;`` list):
+
+=====================================================  ==========================================
+``house``, ``detached``                                sparse (high privacy impact)
+``duplex``, ``semidetached_house``, ``terrace``,       medium
+``residential``
+``apartments``, ``dormitory``                          dense
+``garage``, ``garages``, ``shed``, ``carport``,        ignored, reason ``'garage/shed'``
+``hut``, ``roof``
+``yes``, ``commercial``, ``retail``, ``industrial``,   obstacle (``default_class``)
+... and every value not listed
+=====================================================  ==========================================
+
+``building=no`` (and no ``building`` tag at all) is not a building. Any footprint under
+``min_area_m2`` (30 m2) is ignored with reason ``'footprint < 30 m2'``, whatever its class.
+A tag ``scmp:class`` (:data:`CLASS_TAG`) holding a class name overrides the table; the GeoJSON
+field mapping uses it for value tables that name classes directly.
+
+Height, first rule that gives a usable number wins, recorded in ``Building.height_rule``:
+
+1. ``'height'``: the ``height`` tag, leniently parsed: ``12``, ``12 m``, ``12.5m``, ``12,5``,
+   ``40 ft``, ``40'``, ``40'6"``; bare numbers are in ``height_unit`` (metres). Garbage, zero,
+   negative, non-finite or above ``max_height_m`` (1000 m) falls through to the next rule.
+2. ``'levels'``: ``building:levels`` x ``level_height_m`` (3 m); must be a number > 0.
+3. ``'class_default'``: ``class_heights`` (sparse 4.6 m, medium 7 m, dense 12 m, obstacle 6 m,
+   ignored 3 m).
+
+Base: 0 unless ``use_ele`` is set, then ``ele`` (metres) minus the frame origin's ``alt``.
+
+:class:`FieldMapping` turns the properties of a GeoJSON feature (e.g. Portland's ``BLDG_TYPE``,
+``AVG_HEIGHT``, ``NUM_STORY``) into such tags. Both are dataclasses constructible from a dict
+such as a TOML table (:meth:`TagMapping.from_dict`, :meth:`FieldMapping.from_dict`), e.g.::
+
+    [mapping]
+    min_area_m2 = 20
+    level_height_m = 3.2
+    use_ele = true
+    classes = { bungalow = "sparse", garage = "obstacle" }
+    class_heights = { sparse = 5.0 }
+
+    [fields]
+    class_field = "BLDG_TYPE"
+    values = { "Single Family Residential" = "sparse", "Garage" = "ignored" }
+    height_fields = ["AVG_HEIGHT"]
+    height_unit = "ft"
+    levels_fields = ["NUM_STORY"]
+
+This module also holds the shared last step of every importer, :func:`build_city`: rings in
+lon/lat -> validated shapely footprints in the local frame -> classified :class:`Building`\\ s.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from dataclasses import fields as dc_fields
+from typing import Any, NamedTuple
+
+import numpy as np
+import shapely
+import shapely.errors
+from shapely.geometry import MultiPolygon, Polygon
+from shapely.geometry.base import BaseGeometry
+
+from .city import Building, BuildingClass, City, WorldDataError
+from .geo import GeoFrame
+
+__all__ = [
+    "CLASS_TAG",
+    "REASON_TAG",
+    "Classification",
+    "FieldMapping",
+    "RawFeature",
+    "TagMapping",
+    "build_city",
+    "classify_feature",
+    "parse_height",
+    "parse_levels",
+]
+
+#: A tag naming a class directly ('sparse', ..., 'ignored'); overrides the value table.
+CLASS_TAG = "scmp:class"
+#: With ``CLASS_TAG = 'ignored'``: the ignored reason to record.
+REASON_TAG = "scmp:ignored_reason"
+
+GARAGE_SHED = "garage/shed"
+
+_DEFAULT_CLASSES: dict[str, BuildingClass] = {
+    "house": BuildingClass.SPARSE, "detached": BuildingClass.SPARSE,
+    "duplex": BuildingClass.MEDIUM, "semidetached_house": BuildingClass.MEDIUM,
+    "terrace": BuildingClass.MEDIUM, "residential": BuildingClass.MEDIUM,
+    "apartments": BuildingClass.DENSE, "dormitory": BuildingClass.DENSE,
+    **{v: BuildingClass.IGNORED for v in ("garage", "garages", "shed", "carport", "hut", "roof")},
+    **{v: BuildingClass.OBSTACLE for v in (
+        "yes", "commercial", "retail", "industrial", "office", "warehouse", "school", "church",
+        "university", "college", "hospital", "hotel", "public", "civic", "government", "kindergarten",
+        "supermarket", "train_station", "transportation", "service", "barn", "farm_auxiliary",
+        "construction", "chapel", "cathedral", "mosque", "temple", "synagogue", "religious",
+        "sports_hall", "stadium", "parking", "hangar", "greenhouse", "manufacture", "fire_station")},
+}
+_DEFAULT_REASONS = {v: GARAGE_SHED for v, c in _DEFAULT_CLASSES.items() if c is BuildingClass.IGNORED}
+_DEFAULT_HEIGHTS = {BuildingClass.SPARSE: 4.6, BuildingClass.MEDIUM: 7.0, BuildingClass.DENSE: 12.0,
+                    BuildingClass.OBSTACLE: 6.0, BuildingClass.IGNORED: 3.0}
+
+_FT = 0.3048
+_UNITS = {"m": 1.0, "meter": 1.0, "meters": 1.0, "metre": 1.0, "metres": 1.0,
+          "ft": _FT, "feet": _FT, "foot": _FT, "'": _FT}
+_NUM = r"[+-]?(?:\d+(?:[.,]\d*)?|[.,]\d+)"
+_RE_HEIGHT = re.compile(rf"^\s*({_NUM})\s*([a-z']*)\.?\s*$", re.IGNORECASE)
+_RE_FEET_INCHES = re.compile(rf"^\s*({_NUM})\s*'\s*({_NUM})\s*(?:\"|''|in)\s*$")
+
+
+def _num(s: str) -> float:
+    return float(s.replace(",", "."))
+
+
+def parse_height(value: Any, unit: str = "m", max_m: float = 1000.0) -> float | None:
+    """A height in metres from a tag/field value, or None when it is not a usable height.
+
+    Numbers are taken as ``unit`` ('m' or 'ft'); strings may carry their unit ('12 m', '12.5m',
+    '40 ft', "40'", '40\\'6"'); a decimal comma is accepted. Garbage, <= 0, NaN/inf and heights
+    above ``max_m`` give None.
+    """
+    if value is None or isinstance(value, bool):
+        return None
+    scale = _UNITS[unit.lower()]
+    if isinstance(value, (int, float, np.integer, np.floating)):
+        h = float(value) * scale
+    else:
+        s = str(value).strip()
+        m = _RE_FEET_INCHES.match(s)
+        if m:
+            h = (_num(m.group(1)) + _num(m.group(2)) / 12.0) * _FT
+        else:
+            m = _RE_HEIGHT.match(s)
+            if not m:
+                return None
+            u = m.group(2).lower()
+            if u and u not in _UNITS:
+                return None
+            h = _num(m.group(1)) * (_UNITS[u] if u else scale)
+    if not math.isfinite(h) or h <= 0.0 or h > max_m:
+        return None
+    return h
+
+
+def parse_levels(value: Any, max_levels: float = 300.0) -> float | None:
+    """A number of storeys (> 0, may be fractional: '2.5') or None."""
+    if value is None or isinstance(value, bool):
+        return None
+    try:
+        n = float(value) if isinstance(value, (int, float, np.integer, np.floating)) else _num(str(value).strip())
+    except ValueError:
+        return None
+    if not math.isfinite(n) or n <= 0.0 or n > max_levels:
+        return None
+    return n
+
+
+def _parse_class(v: Any, where: str) -> BuildingClass:
+    if isinstance(v, BuildingClass):
+        return v
+    try:
+        return BuildingClass(str(v).strip().lower())
+    except ValueError:
+        names = ", ".join(c.value for c in BuildingClass)
+        raise WorldDataError(f"{where}: unknown building class {v!r} (one of {names})") from None
+
+
+def _positive(v: Any, where: str, allow_zero: bool = False) -> float:
+    try:
+        x = float(v)
+    except (TypeError, ValueError):
+        raise WorldDataError(f"{where}: expected a number, got {v!r}") from None
+    if not math.isfinite(x) or x < 0 or (x == 0 and not allow_zero):
+        raise WorldDataError(f"{where}: expected a number {'>=' if allow_zero else '>'} 0, got {v!r}")
+    return x
+
+
+def _keys(v: Any, where: str) -> tuple[str, ...]:
+    if isinstance(v, str):
+        return (v,)
+    if isinstance(v, (list, tuple)) and all(isinstance(x, str) for x in v):
+        return tuple(v)
+    raise WorldDataError(f"{where}: expected a string or a list of strings, got {v!r}")
+
+
+def _table(v: Any, where: str) -> dict:
+    if not isinstance(v, Mapping):
+        raise WorldDataError(f"{where}: expected a table (dict), got {type(v).__name__}")
+    return dict(v)
+
+
+def _check_keys(d: Mapping, cls: type, what: str) -> None:
+    known = {f.name for f in dc_fields(cls)}
+    unknown = sorted(set(d) - known)
+    if unknown:
+        raise WorldDataError(f"{what}: unknown key {unknown[0]!r} (known: {', '.join(sorted(known))})")
+
+
+class Classification(NamedTuple):
+    """What :meth:`TagMapping.classify` returns (unpacks as a 4-tuple)."""
+
+    cls: BuildingClass
+    height: float
+    height_rule: str
+    ignored_reason: str
+
+
+@dataclass
+class TagMapping:
+    """OSM-style tags -> class, height and base. Every field is documented in the module docstring.
+
+    ``classes``: building value -> class (merged over the defaults by :meth:`from_dict`);
+    ``ignored_reasons``: value -> reason for values that map to IGNORED (default
+    ``'<class_key>=<value>'`` for values added without one).
+    """
+
+    class_key: str = "building"
+    classes: dict[str, BuildingClass] = field(default_factory=lambda: dict(_DEFAULT_CLASSES))
+    ignored_reasons: dict[str, str] = field(default_factory=lambda: dict(_DEFAULT_REASONS))
+    default_class: BuildingClass = BuildingClass.OBSTACLE
+    min_area_m2: float = 30.0
+    height_keys: tuple[str, ...] = ("height",)
+    height_unit: str = "m"
+    max_height_m: float = 1000.0
+    levels_keys: tuple[str, ...] = ("building:levels",)
+    level_height_m: float = 3.0
+    class_heights: dict[BuildingClass, float] = field(default_factory=lambda: dict(_DEFAULT_HEIGHTS))
+    use_ele: bool = False
+    ele_key: str = "ele"
+
+    def __post_init__(self) -> None:
+        self.classes = {str(k).strip().lower(): _parse_class(v, f"mapping.classes.{k}")
+                        for k, v in self.classes.items()}
+        self.ignored_reasons = {str(k).strip().lower(): str(v) for k, v in self.ignored_reasons.items()}
+        self.default_class = _parse_class(self.default_class, "mapping.default_class")
+        self.class_heights = {**_DEFAULT_HEIGHTS, **{
+            _parse_class(k, "mapping.class_heights"): _positive(v, f"mapping.class_heights.{k}")
+            for k, v in self.class_heights.items()}}
+        self.min_area_m2 = _positive(self.min_area_m2, "mapping.min_area_m2", allow_zero=True)
+        self.level_height_m = _positive(self.level_height_m, "mapping.level_height_m")
+        self.max_height_m = _positive(self.max_height_m, "mapping.max_height_m")
+        self.height_keys = _keys(self.height_keys, "mapping.height_keys")
+        self.levels_keys = _keys(self.levels_keys, "mapping.levels_keys")
+        if str(self.height_unit).lower() not in ("m", "ft"):
+            raise WorldDataError(f"mapping.height_unit: expected 'm' or 'ft', got {self.height_unit!r}")
+        self.height_unit = str(self.height_unit).lower()
+        if not isinstance(self.use_ele, bool):
+            raise WorldDataError(f"mapping.use_ele: expected true or false, got {self.use_ele!r}")
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any] | None) -> TagMapping:
+        """From a dict / TOML table. ``classes``, ``ignored_reasons`` and ``class_heights`` are
+        merged over the defaults; unknown keys or bad values raise a one-line WorldDataError."""
+        d = dict(d or {})
+        _check_keys(d, cls, "mapping")
+        kw = dict(d)
+        if "classes" in d:
+            kw["classes"] = {**_DEFAULT_CLASSES, **_table(d["classes"], "mapping.classes")}
+        if "ignored_reasons" in d:
+            kw["ignored_reasons"] = {**_DEFAULT_REASONS, **_table(d["ignored_reasons"], "mapping.ignored_reasons")}
+        if "class_heights" in d:
+            kw["class_heights"] = _table(d["class_heights"], "mapping.class_heights")
+        return cls(**kw)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The inverse of :meth:`from_dict` (plain strings, numbers, lists and tables)."""
+        return {"class_key": self.class_key,
+                "classes": {k: v.value for k, v in self.classes.items()},
+                "ignored_reasons": dict(self.ignored_reasons),
+                "default_class": self.default_class.value, "min_area_m2": self.min_area_m2,
+                "height_keys": list(self.height_keys), "height_unit": self.height_unit,
+                "max_height_m": self.max_height_m, "levels_keys": list(self.levels_keys),
+                "level_height_m": self.level_height_m,
+                "class_heights": {k.value: v for k, v in self.class_heights.items()},
+                "use_ele": self.use_ele, "ele_key": self.ele_key}
+
+    # -- per feature -------------------------------------------------------------------------
+
+    def building_value(self, tags: Mapping[str, Any]) -> str | None:
+        """The normalised class-key value ('yes', 'house', ...), or None when not a building."""
+        v = tags.get(self.class_key)
+        if v is None:
+            return "yes" if tags.get(CLASS_TAG) else None
+        v = str(v).split(";")[0].strip().lower()
+        if v in ("", "no"):
+            return "yes" if tags.get(CLASS_TAG) else None
+        return v
+
+    def is_building(self, tags: Mapping[str, Any]) -> bool:
+        return self.building_value(tags) is not None
+
+    def known_value(self, value: str) -> bool:
+        return str(value).strip().lower() in self.classes
+
+    def base_class(self, tags: Mapping[str, Any]) -> tuple[BuildingClass, str]:
+        """(class, ignored reason) from the tags alone, before the area rule."""
+        direct = str(tags.get(CLASS_TAG) or "").strip().lower()
+        if direct in BuildingClass._value2member_map_:
+            c = BuildingClass(direct)
+            return c, (str(tags.get(REASON_TAG) or f"{CLASS_TAG}=ignored") if c is BuildingClass.IGNORED else "")
+        v = self.building_value(tags) or "yes"
+        c = self.classes.get(v, self.default_class)
+        if c is BuildingClass.IGNORED:
+            return c, self.ignored_reasons.get(v, f"{self.class_key}={v}")
+        return c, ""
+
+    def height(self, tags: Mapping[str, Any], cls: BuildingClass) -> tuple[float, str]:
+        """(height m, rule) by the rules height tag -> levels x level height -> class default."""
+        for k in self.height_keys:
+            h = parse_height(tags.get(k), self.height_unit, self.max_height_m)
+            if h is not None:
+                return h, "height"
+        for k in self.levels_keys:
+            n = parse_levels(tags.get(k))
+            if n is not None and n * self.level_height_m <= self.max_height_m:
+                return n * self.level_height_m, "levels"
+        return float(self.class_heights[cls]), "class_default"
+
+    def unusable_height_values(self, tags: Mapping[str, Any]) -> list[str]:
+        """'key=value' for height/levels tags present but not usable (for the import summary)."""
+        bad = [f"{k}={tags[k]!r}" for k in self.height_keys
+               if tags.get(k) not in (None, "") and parse_height(tags[k], self.height_unit, self.max_height_m) is None]
+        bad += [f"{k}={tags[k]!r}" for k in self.levels_keys
+                if tags.get(k) not in (None, "") and parse_levels(tags[k]) is None]
+        return bad
+
+    def classify(self, tags: Mapping[str, Any], area_m2: float) -> Classification:
+        """One feature: (tags, footprint area m2) -> (class, height m, height rule, ignored reason)."""
+        c, reason = self.base_class(tags)
+        if c is not BuildingClass.IGNORED and not area_m2 >= self.min_area_m2:
+            c, reason = BuildingClass.IGNORED, f"footprint < {self.min_area_m2:g} m2"
+        h, rule = self.height(tags, c)
+        return Classification(c, h, rule, reason)
+
+    def base(self, tags: Mapping[str, Any], origin_alt: float = 0.0) -> float:
+        """Base elevation (m, relative to the frame origin): 0 unless ``use_ele``."""
+        if not self.use_ele:
+            return 0.0
+        e = _ele(tags.get(self.ele_key))
+        return 0.0 if e is None else e - origin_alt
+
+
+def _ele(v: Any) -> float | None:
+    if v is None or isinstance(v, bool):
+        return None
+    try:
+        e = float(v) if isinstance(v, (int, float)) else _num(str(v).strip().removesuffix("m").strip())
+    except ValueError:
+        return None
+    return e if math.isfinite(e) and -1000.0 < e < 10000.0 else None
+
+
+def classify_feature(tags: Mapping[str, Any], area_m2: float, mapping: TagMapping | None = None) -> Classification:
+    """(tags dict, area m2) -> (BuildingClass, height, height_rule, ignored_reason)."""
+    return (mapping or TagMapping()).classify(tags, area_m2)
+
+
+# -- GeoJSON / shapefile-style attribute fields -------------------------------------------------
+
+
+@dataclass
+class FieldMapping:
+    """Feature properties -> OSM-style tags for :class:`TagMapping`.
+
+    class_field: property (or list, first non-empty wins) holding the building type, e.g.
+    'BLDG_TYPE', 'BLDG_USE', 'building', a zoning code. values: raw value (case-insensitive) ->
+    a class name ('sparse', 'medium', 'dense', 'obstacle', 'ignored') or an OSM building value
+    ('house', 'garage', ...); raw values not in the table are used as the building value
+    themselves (so OSM-style values work unmapped; anything else becomes an obstacle, counted in
+    a warning). default_value: building value when no class field is present. height_fields
+    (e.g. 'height', 'MAX_HEIGHT', 'AVG_HEIGHT', a roof height), first usable wins, bare numbers in
+    height_unit ('m' or 'ft'); levels_fields (e.g. 'NUM_STORY', 'building:levels'); ele_fields
+    with ele_unit; id_field: property used in the source id when the feature has no 'id'.
+    """
+
+    class_field: tuple[str, ...] = ("building", "BLDG_TYPE", "BLDG_USE")
+    values: dict[str, str] = field(default_factory=dict)
+    default_value: str = "yes"
+    height_fields: tuple[str, ...] = ("height", "MAX_HEIGHT", "AVG_HEIGHT")
+    height_unit: str = "m"
+    levels_fields: tuple[str, ...] = ("building:levels", "NUM_STORY")
+    ele_fields: tuple[str, ...] = ("ele",)
+    ele_unit: str = "m"
+    id_field: str | None = None
+
+    def __post_init__(self) -> None:
+        self.class_field = _keys(self.class_field, "fields.class_field")
+        self.height_fields = _keys(self.height_fields, "fields.height_fields")
+        self.levels_fields = _keys(self.levels_fields, "fields.levels_fields")
+        self.ele_fields = _keys(self.ele_fields, "fields.ele_fields")
+        self.values = {str(k).strip().lower(): str(v).strip() for k, v in _table(self.values, "fields.values").items()}
+        for u in ("height_unit", "ele_unit"):
+            if str(getattr(self, u)).lower() not in ("m", "ft"):
+                raise WorldDataError(f"fields.{u}: expected 'm' or 'ft', got {getattr(self, u)!r}")
+            setattr(self, u, str(getattr(self, u)).lower())
+        if self.id_field is not None and not isinstance(self.id_field, str):
+            raise WorldDataError(f"fields.id_field: expected a string, got {self.id_field!r}")
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any] | None) -> FieldMapping:
+        d = dict(d or {})
+        _check_keys(d, cls, "fields")
+        return cls(**d)
+
+    def class_value(self, props: Mapping[str, Any]) -> tuple[str | None, Any]:
+        """(field name, raw value) of the first non-empty class field, or (None, None)."""
+        for f in self.class_field:
+            v = props.get(f)
+            if v is not None and not isinstance(v, (dict, list)) and str(v).strip() != "":
+                return f, v
+        return None, None
+
+    def to_tags(self, props: Mapping[str, Any]) -> dict[str, str]:
+        """OSM-style tags ('building', 'height', 'building:levels', 'ele', 'scmp:class') plus the
+        original properties (as strings) for reference."""
+        tags = {str(k): ("" if v is None else str(v)) for k, v in props.items()
+                if not isinstance(v, (dict, list))}
+        for k in ("building", "height", "building:levels", "ele", CLASS_TAG, REASON_TAG):
+            tags.pop(k, None)
+        f, raw = self.class_value(props)
+        if f is None:
+            tags["building"] = self.default_value
+        else:
+            target = self.values.get(str(raw).strip().lower(), str(raw).strip())
+            if target.lower() in {c.value for c in BuildingClass}:
+                tags[CLASS_TAG] = target.lower()
+                tags["building"] = str(raw)
+                if target.lower() == BuildingClass.IGNORED.value:
+                    tags[REASON_TAG] = f"{f}={raw}"
+            else:
+                tags["building"] = target
+        for f in self.height_fields:
+            h = parse_height(props.get(f), self.height_unit)
+            if h is not None:
+                tags["height"] = f"{h:.3f} m"
+                break
+            if props.get(f) not in (None, ""):  # present but unusable: keep it visible to the summary
+                tags.setdefault("height", str(props.get(f)))
+        for f in self.levels_fields:
+            n = parse_levels(props.get(f))
+            if n is not None:
+                tags["building:levels"] = f"{n:g}"
+                break
+            if props.get(f) not in (None, ""):
+                tags.setdefault("building:levels", str(props.get(f)))
+        for f in self.ele_fields:
+            e = _ele(props.get(f))
+            if e is not None:
+                tags["ele"] = f"{e * (_FT if self.ele_unit == 'ft' else 1.0):.3f}"
+                break
+        return tags
+
+
+# -- rings -> buildings: the last step shared by the importers ----------------------------------
+
+
+@dataclass
+class RawFeature:
+    """One source building before projection: rings as (n, 2) lon/lat arrays.
+
+    parts: [(shell, [holes])] (GeoJSON polygons, OSM outer rings with no holes yet);
+    loose_inners: inner rings to assign to the smallest part containing them (OSM relations).
+    file: the file name used in warnings; fid: 'way/-12', 'relation/-5', 'feature/3'.
+    """
+
+    file: str
+    fid: str
+    tags: dict
+    parts: list[tuple[np.ndarray, list[np.ndarray]]]
+    loose_inners: list[np.ndarray] = field(default_factory=list)
+    source_id: str = ""
+
+    def lonlat_bounds(self) -> tuple[float, float, float, float]:
+        a = np.concatenate([p[0] for p in self.parts])
+        return float(a[:, 0].min()), float(a[:, 1].min()), float(a[:, 0].max()), float(a[:, 1].max())
+
+
+#: Rings enclosing less than this (m2) are degenerate (collinear points, slivers of rounding).
+_MIN_RING_AREA = 0.01
+
+
+class FeatureError(Exception):
+    """A problem with one feature: skipped, reported as one warning line."""
+
+
+def _ring_polygon(xy: np.ndarray, what: str, notes: list[str]) -> BaseGeometry | None:
+    """A valid polygonal geometry from one ring in metres, or None (reason in ``notes``)."""
+    if not np.all(np.isfinite(xy)):
+        notes.append(f"{what}: not projectable (too far from the frame origin)")
+        return None
+    keep = np.ones(len(xy), bool)
+    keep[1:] = np.any(np.diff(xy, axis=0) != 0, axis=1)
+    xy = xy[keep]
+    if len(xy) > 1 and np.array_equal(xy[0], xy[-1]):
+        xy = xy[:-1]
+    if len(np.unique(xy, axis=0)) < 3:
+        notes.append(f"{what}: degenerate ring ({len(xy)} distinct points)")
+        return None
+    poly = Polygon(xy)
+    if poly.is_valid:
+        if poly.area < _MIN_RING_AREA:
+            notes.append(f"{what}: degenerate ring (zero area)")
+            return None
+        return poly
+    why = shapely.is_valid_reason(poly).split("[")[0].strip()
+    fixed = _polygonal(shapely.make_valid(poly))
+    if fixed is None or fixed.area < _MIN_RING_AREA:
+        notes.append(f"{what}: degenerate ring ({why}), dropped")
+        return None
+    notes.append(f"{what}: invalid ring repaired with make_valid ({why})")
+    return fixed
+
+
+def _polygonal(g: BaseGeometry) -> BaseGeometry | None:
+    """Only the polygonal part of g (Polygon or MultiPolygon), None if there is none."""
+    if g is None or g.is_empty:
+        return None
+    if isinstance(g, (Polygon, MultiPolygon)):
+        return g
+    polys: list[Polygon] = []
+    for sub in getattr(g, "geoms", []):
+        p = _polygonal(sub)
+        if p is not None:
+            polys.extend(p.geoms if isinstance(p, MultiPolygon) else [p])
+    if not polys:
+        return None
+    return polys[0] if len(polys) == 1 else shapely.union_all(polys)
+
+
+def footprint(feat: RawFeature, frame: GeoFrame, notes: list[str]) -> BaseGeometry:
+    """The feature's validated footprint in metres (holes removed); FeatureError if none is left.
+
+    Repairs and dropped rings are appended to ``notes`` (one short phrase each)."""
+
+    def proj(ring: np.ndarray) -> np.ndarray:
+        e, n = frame.to_local(ring[:, 0], ring[:, 1])
+        return np.column_stack([np.atleast_1d(e), np.atleast_1d(n)])
+
+    shells: list[BaseGeometry] = []
+    for i, (shell, holes) in enumerate(feat.parts):
+        what = "outer ring" if len(feat.parts) == 1 else f"outer ring {i + 1}"
+        g = _ring_polygon(proj(shell), what, notes)
+        if g is None:
+            continue
+        for j, h in enumerate(holes):
+            hg = _ring_polygon(proj(h), f"inner ring {j + 1}" if len(holes) > 1 else "inner ring", notes)
+            if hg is not None:
+                g = g.difference(hg)
+        g = _polygonal(g)
+        if g is not None:
+            shells.append(g)
+    if not shells:
+        raise FeatureError(notes.pop() if notes else "no polygon")
+    if feat.loose_inners:
+        # each inner ring goes to the smallest outer ring that holds most of it
+        original = list(shells)
+        order = sorted(range(len(shells)), key=lambda k: original[k].area)
+        for j, h in enumerate(feat.loose_inners):
+            what = "inner ring" if len(feat.loose_inners) == 1 else f"inner ring {j + 1}"
+            hg = _ring_polygon(proj(h), what, notes)
+            if hg is None:
+                continue
+            k = next((k for k in order if original[k].intersection(hg).area > 0.5 * hg.area), None)
+            if k is None:
+                notes.append(f"{what}: outside every outer ring, ignored")
+                continue
+            g = _polygonal(shells[k].difference(hg))
+            if g is None:
+                notes.append(f"{what}: covers its whole outer ring, ignored")
+            else:
+                shells[k] = g
+    g = shells[0] if len(shells) == 1 else _polygonal(shapely.union_all(shells))
+    if g is None or g.is_empty or g.area <= 0.0:
+        raise FeatureError("empty footprint after removing inner rings")
+    return g
+
+
+def default_frame(feats: Sequence[RawFeature], alt: float = 0.0) -> GeoFrame:
+    """Centre of the lon/lat bounding box of the features, at altitude ``alt``."""
+    b = np.array([f.lonlat_bounds() for f in feats])
+    return GeoFrame(lat=float((b[:, 1].min() + b[:, 3].max()) / 2), lon=float((b[:, 0].min() + b[:, 2].max()) / 2),
+                    alt=alt)
+
+
+def source_ids(feats: Sequence[RawFeature], stems: Mapping[str, str], warnings: list[str] | None = None) -> None:
+    """Set ``source_id``: the plain fid, or '<file stem>:<fid>' for every feature when ids collide
+    across files (``stems``: file label -> stem). An id repeated inside one file gets '~2', '~3'...
+    (with a warning line)."""
+    seen: dict[str, str] = {}
+    collide = False
+    for f in feats:
+        if seen.setdefault(f.fid, f.file) != f.file:
+            collide = True
+            break
+    count: dict[str, int] = {}
+    for f in feats:
+        sid = f"{stems[f.file]}:{f.fid}" if collide else f.fid
+        count[sid] = count.get(sid, 0) + 1
+        if count[sid] > 1:
+            if warnings is not None:
+                warnings.append(f"{f.file} {f.fid}: id repeated in the file, imported as {sid}~{count[sid]}")
+            sid = f"{sid}~{count[sid]}"
+        f.source_id = sid
+
+
+def build_city(feats: Sequence[RawFeature], *, frame: GeoFrame | None, mapping: TagMapping, name: str,
+               source: str, warnings: list[str], files: Sequence[str], stems: Mapping[str, str] | None = None,
+               empty_detail: Mapping[str, str] | None = None) -> City:
+    """Project, validate and classify raw features into a City; WorldDataError when none is left.
+
+    ``warnings`` (lines already collected by the reader) is extended with one line per skipped or
+    repaired feature, a line per file that holds no building, and per file one summary line for
+    class-default heights and one for unusable height values. ``files``: the file labels in
+    order; ``stems``: label -> stem for prefixed source ids; ``empty_detail``: per file, what it
+    held instead of buildings (e.g. '12 nodes, 3 ways, no building tags').
+    """
+    stems = dict(stems or {f: f for f in files})
+    empty_detail = dict(empty_detail or {})
+    label = " + ".join(files) if len(files) <= 3 else f"{files[0]} + {len(files) - 1} more files"
+    feats = [f for f in feats if f.parts]
+    have = {f.file for f in feats}
+    empty = [fl for fl in files if fl not in have]
+    if not feats:
+        if len(files) == 1:
+            d = empty_detail.get(files[0], "")
+            raise WorldDataError(f"{source}: no buildings" + (f" ({d})" if d else ""))
+        raise WorldDataError(f"{label}: no buildings in any file")
+    for fl in empty:
+        d = empty_detail.get(fl, "")
+        warnings.append(f"{fl}: no buildings" + (f" ({d})" if d else ""))
+    if frame is None:
+        alt = 0.0
+        if mapping.use_ele:
+            eles = [e for e in (_ele(f.tags.get(mapping.ele_key)) for f in feats) if e is not None]
+            alt = float(min(eles)) if eles else 0.0
+        frame = default_frame(feats, alt)
+    b = np.array([f.lonlat_bounds() for f in feats])
+    span_e = (b[:, 2].max() - b[:, 0].min()) * 111.32 * math.cos(math.radians(frame.lat))
+    span_n = (b[:, 3].max() - b[:, 1].min()) * 111.2
+    if not (span_e < 100.0 and span_n < 100.0):
+        warnings.append(f"{label}: data span {span_e:.0f} km x {span_n:.0f} km; the local frame is "
+                        "accurate over a few km only")
+    source_ids(feats, stems, warnings)
+    buildings: list[Building] = []
+    stats = {fl: {"n": 0, "default": 0, "bad": []} for fl in files}
+    for f in feats:
+        notes: list[str] = []
+        try:
+            g = footprint(f, frame, notes)
+        except (FeatureError, ValueError, shapely.errors.GEOSException) as e:
+            warnings.extend(f"{f.file} {f.fid}: {n}" for n in notes)
+            warnings.append(f"{f.file} {f.fid}: {e} (skipped)")
+            continue
+        warnings.extend(f"{f.file} {f.fid}: {n}" for n in notes)
+        c = mapping.classify(f.tags, float(g.area))
+        st = stats.setdefault(f.file, {"n": 0, "default": 0, "bad": []})
+        st["n"] += 1
+        st["default"] += c.height_rule == "class_default"
+        bad = mapping.unusable_height_values(f.tags)
+        if bad:
+            st["bad"].append(f"{f.fid} {bad[0]}")
+        buildings.append(Building(footprint=g, height=float(c.height), cls=c.cls, source_id=f.source_id,
+                                  base=float(mapping.base(f.tags, frame.alt)), height_rule=c.height_rule,
+                                  tags=dict(f.tags), ignored_reason=c.ignored_reason))
+    for fl, st in stats.items():
+        if st["bad"]:
+            warnings.append(f"{fl}: {len(st['bad'])} unusable height/levels values ignored (first: {st['bad'][0]})")
+        if st["default"]:
+            warnings.append(f"{fl}: {st['default']} of {st['n']} buildings have no usable height or levels; "
+                            "class default heights used")
+    if not buildings:
+        first = next((w for w in warnings if w.endswith(" (skipped)")), "")
+        where = source if len(files) == 1 else label
+        raise WorldDataError(f"{where}: no buildings imported ({len(feats)} building features, all skipped"
+                             + (f"; first: {first}" if first else "") + ")")
+    return City(name=name, frame=frame, buildings=tuple(buildings), source=source, warnings=tuple(warnings))
+
+
+def as_paths(paths: Any) -> list:
+    """A single path or an iterable of paths -> list."""
+    from os import PathLike
+    if isinstance(paths, (str, bytes, PathLike)):
+        return [paths]
+    try:
+        out = list(paths)
+    except TypeError:
+        raise WorldDataError(f"expected a path or a list of paths, got {type(paths).__name__}") from None
+    if not out:
+        raise WorldDataError("no input files given")
+    return out
+
+
+def unique_labels(paths: Iterable) -> tuple[list[str], dict[str, str]]:
+    """File labels for warnings (the base name, or the full path when names repeat) and stems."""
+    from pathlib import Path
+    ps = [Path(p) for p in paths]
+    names = [p.name for p in ps]
+    labels = names if len(set(names)) == len(names) else [str(p) for p in ps]
+    if len(set(labels)) != len(labels):
+        dup = next(x for x in labels if labels.count(x) > 1)
+        raise WorldDataError(f"{dup}: file given twice")
+    stems = {}
+    for lab, p in zip(labels, ps):
+        s = p.name
+        for suf in (".osm.pbf", ".osm.xml", ".osm.gz", ".osm.bz2", ".geojson", ".json", ".osm", ".pbf", ".xml"):
+            if s.lower().endswith(suf):
+                s = s[: -len(suf)]
+                break
+        stems[lab] = s if lab == p.name else str(p.with_name(s))
+    return labels, stems

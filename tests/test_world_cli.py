@@ -1,0 +1,95 @@
+"""`scmp-sim world ...` and `scmp-sim plan WORLD` as a user runs them: subprocesses, real files."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+DATA = Path(os.environ.get("SCMP_DATA_DIR", ROOT.parent / "shared" / "data"))
+needs_portland = pytest.mark.skipif(not (DATA / "portland" / "1n2e34a.osm").is_file(),
+                                    reason=f"Portland OSM files not found under {DATA} (set SCMP_DATA_DIR)")
+
+
+def run(*args: str, env: dict | None = None) -> subprocess.CompletedProcess:
+    e = {**os.environ, **(env or {})}
+    return subprocess.run([sys.executable, "-m", "scmp_sim", *args], capture_output=True, text=True, cwd=ROOT,
+                          timeout=600, env=e)
+
+
+def test_every_shipped_world_loads(tmp_path):
+    names = sorted(p.stem for p in (ROOT / "worlds").glob("*.toml"))
+    for required in ("random-10", "synthetic-50", "synthetic-100", "portland-gateway-50", "portland-gateway-100",
+                     "field-10m"):
+        assert required in names
+    for n in names:
+        if n.startswith("portland") and not (DATA / "portland").is_dir():
+            continue
+        r = run("world", "info", n, "--data-dir", str(DATA))
+        assert r.returncode == 0, (n, r.stderr)
+        assert "mission: start" in r.stdout
+
+
+def test_world_info_synthetic_reports_classes_and_lambdas():
+    r = run("world", "info", "synthetic-50")
+    assert r.returncode == 0, r.stderr
+    assert "(synthetic)" in r.stdout and "lambda_o" in r.stdout and "lambda_p" in r.stdout
+    for c in ("sparse", "medium", "dense", "obstacle", "ignored"):
+        assert f"  {c}" in r.stdout
+    assert "footprint < 30 m2" in r.stdout
+
+
+def test_world_map_writes_png(tmp_path):
+    out = tmp_path / "m.png"
+    r = run("world", "map", "random-10", "-o", str(out), "--path")
+    assert r.returncode == 0, r.stderr
+    data = out.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
+
+
+def test_world_build_then_cache_hit(tmp_path):
+    env = {"SCMP_CACHE_DIR": str(tmp_path)}
+    r1 = run("world", "build", "synthetic-50", env=env)
+    assert r1.returncode == 0 and "built and cached" in r1.stdout, r1.stderr
+    r2 = run("world", "build", "synthetic-50", env=env)
+    assert r2.returncode == 0 and "from the cache" in r2.stdout
+    objs = list(tmp_path.rglob("*.obj"))
+    assert {p.stem for p in objs} >= {"sparse", "dense", "obstacle"}
+    r3 = run("world", "build", "grid_tight")
+    assert r3.returncode == 2 and "pure grid world" in r3.stderr
+
+
+def test_plan_on_world_names_prints_reference_and_exact():
+    r = run("plan", "field-10m", "--planner", "SC-MP,SC", "--gps")
+    assert r.returncode == 0, r.stderr
+    assert "reference path" in r.stdout and "exact path" in r.stdout and "reference waypoints (lat, lon, alt m)" in r.stdout
+    assert "SC-MP: reached" in r.stdout
+
+
+def test_world_errors_are_one_line(tmp_path):
+    r = run("world", "info", "no-such-world")
+    assert r.returncode == 2 and "no world 'no-such-world'" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    env = {k: v for k, v in os.environ.items() if k != "SCMP_DATA_DIR"}
+    r = subprocess.run([sys.executable, "-m", "scmp_sim", "world", "info", "portland-gateway-50"], capture_output=True,
+                       text=True, cwd=ROOT, env=env, timeout=120)
+    assert r.returncode == 2 and "pass --data-dir DIR or set SCMP_DATA_DIR" in r.stderr
+    bad = tmp_path / "w.toml"
+    bad.write_text('[source]\nkind = "boxes"\n[[source.boxes]]\nmin = [0, 0]\nmax = [20, 20]\nheight = 9\n'
+                   'class = "dense"\n[grid]\nshape = [5, 5, 2]\norigin = [0.0, 0.0]\nstart = [1, 1, 0]\n')
+    r = run("world", "info", str(bad))
+    assert r.returncode == 2 and "start (1, 1, 0) is inside building box/0" in r.stderr
+    assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+@needs_portland
+def test_portland_world_info_and_plan():
+    r = run("world", "info", "portland-gateway-100", "--data-dir", str(DATA))
+    assert r.returncode == 0, r.stderr
+    assert "grid (100, 100, 10)" in r.stdout and "lambda_o" in r.stdout
+    r = run("plan", "portland-gateway-50", "--data-dir", str(DATA), "--planner", "SC-MP")
+    assert r.returncode == 0, r.stderr
+    assert "SC-MP: reached" in r.stdout
