@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
+
 import numpy as np
 import pytest
 import shapely
@@ -123,3 +126,50 @@ def test_missing_data_file_is_named(tmp_path):
     doc = {**BOXES, "source": {"kind": "osm", "files": ["portland/nope.osm"]}}
     with pytest.raises(WorldDataError, match=r"data file portland/nope.osm not found under"):
         scenario_from_dict(doc, "b", "<test>", tmp_path)
+
+
+def test_reclass_rule_turns_small_low_apartments_into_duplexes():
+    from scmp_sim.world.mapping import TagMapping
+
+    m = TagMapping.from_dict({"reclass": [{"value": "apartments", "to": "medium", "max_area_m2": 250,
+                                           "max_levels": 2}]})
+    apt = {"building": "apartments", "building:levels": "2"}
+    assert m.classify(apt, 200.0).cls is BuildingClass.MEDIUM
+    assert m.classify({**apt, "building:levels": "3"}, 200.0).cls is BuildingClass.DENSE
+    assert m.classify(apt, 400.0).cls is BuildingClass.DENSE
+    assert m.classify({"building": "apartments"}, 200.0).cls is BuildingClass.DENSE  # levels unknown: no
+    assert TagMapping().classify(apt, 200.0).cls is BuildingClass.DENSE  # not without the rule
+    for bad, needle in (([{"value": "x"}], "expected a table with value and to"),
+                        ([{"value": "x", "to": "villa"}], "villa"),
+                        ([{"value": "x", "to": "medium", "max_area": 3}], "unknown key 'max_area'")):
+        with pytest.raises(WorldDataError, match=needle):
+            TagMapping.from_dict({"reclass": bad})
+
+
+DATA = Path(os.environ.get("SCMP_DATA_DIR", Path(__file__).resolve().parents[2] / "shared" / "data"))
+
+
+@pytest.mark.skipif(not (DATA / "portland" / "1n2e34a.osm").is_file(),
+                    reason=f"Portland OSM files not found under {DATA} (set SCMP_DATA_DIR)")
+@pytest.mark.parametrize("name, n", [("portland-gateway-100", 100), ("portland-gateway-50", 50)])
+def test_portland_grids_lie_inside_the_section_and_are_built_up(name, n):
+    from scmp_sim.world.scenario import load_scenario
+
+    sc = load_scenario(name, DATA)
+    g = sc.grid
+    assert g.shape == (n, n, 10) and g.spec.cell_size == 10.0
+    e0, n0, e1, n1 = g.spec.extent
+    b = sc.city.bounds()
+    assert b[0] <= e0 and b[1] <= n0 and e1 <= b[2] and n1 <= b[3]  # every cell is covered by the data
+    top = g.cell_class.max(axis=2)
+    h = n // 2
+    for qx in (slice(0, h), slice(h, n)):
+        for qy in (slice(0, h), slice(h, n)):
+            assert (top[qx, qy] > 0).mean() > 0.03  # buildings in every quadrant
+    st = g.stats()
+    assert st["cells_per_class"]["sparse"] > 0 and st["cells_per_class"]["obstacle"] > 0
+    assert 0 < st["lambda_o"] < 0.05 and 0 < st["lambda_p"] < 0.05
+    apartments = sum(1 for x in sc.city.buildings if x.tags.get("building") == "apartments")
+    assert len(sc.city.of_class(BuildingClass.MEDIUM)) + len(sc.city.of_class(BuildingClass.DENSE)) == apartments
+    assert len(sc.city.of_class(BuildingClass.MEDIUM)) > 0
+    assert sc.mission.world.n_regions == sum(st["cells_per_class"][c] for c in ("sparse", "medium", "dense"))

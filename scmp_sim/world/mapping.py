@@ -237,6 +237,11 @@ class TagMapping:
     class_heights: dict[BuildingClass, float] = field(default_factory=lambda: dict(_DEFAULT_HEIGHTS))
     use_ele: bool = False
     ele_key: str = "ele"
+    #: Re-classification rules applied after the class table, e.g. Portland's import tags
+    #: duplexes as 'apartments', so {value = "apartments", to = "medium", max_area_m2 = 250,
+    #: max_levels = 2} turns small low apartment buildings into duplexes. Keys: value (the
+    #: class-key value), to (class), optional max_area_m2 and max_levels (both must hold).
+    reclass: tuple = ()
 
     def __post_init__(self) -> None:
         self.classes = {str(k).strip().lower(): _parse_class(v, f"mapping.classes.{k}")
@@ -256,6 +261,17 @@ class TagMapping:
         self.height_unit = str(self.height_unit).lower()
         if not isinstance(self.use_ele, bool):
             raise WorldDataError(f"mapping.use_ele: expected true or false, got {self.use_ele!r}")
+        rules = []
+        for k, r in enumerate(self.reclass or ()):
+            where = f"mapping.reclass[{k}]"
+            if not isinstance(r, Mapping) or "value" not in r or "to" not in r:
+                raise WorldDataError(f"{where}: expected a table with value and to")
+            extra = set(r) - {"value", "to", "max_area_m2", "max_levels"}
+            if extra:
+                raise WorldDataError(f"{where}: unknown key {sorted(extra)[0]!r}")
+            rules.append({"value": str(r["value"]).strip().lower(), "to": _parse_class(r["to"], f"{where}.to"),
+                          **{k: _positive(r[k], f"{where}.{k}") for k in ("max_area_m2", "max_levels") if k in r}})
+        self.reclass = tuple(rules)
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any] | None) -> TagMapping:
@@ -282,7 +298,8 @@ class TagMapping:
                 "max_height_m": self.max_height_m, "levels_keys": list(self.levels_keys),
                 "level_height_m": self.level_height_m,
                 "class_heights": {k.value: v for k, v in self.class_heights.items()},
-                "use_ele": self.use_ele, "ele_key": self.ele_key}
+                "use_ele": self.use_ele, "ele_key": self.ele_key,
+                "reclass": [{**r, "to": r["to"].value} for r in self.reclass]}
 
     # -- per feature -------------------------------------------------------------------------
 
@@ -337,6 +354,16 @@ class TagMapping:
     def classify(self, tags: Mapping[str, Any], area_m2: float) -> Classification:
         """One feature: (tags, footprint area m2) -> (class, height m, height rule, ignored reason)."""
         c, reason = self.base_class(tags)
+        if self.reclass and not tags.get(CLASS_TAG):
+            v = self.building_value(tags) or "yes"
+            for r in self.reclass:
+                if v != r["value"] or not area_m2 <= r.get("max_area_m2", math.inf):
+                    continue
+                levels = next((n for n in (parse_levels(tags.get(k)) for k in self.levels_keys) if n is not None), None)
+                if "max_levels" in r and (levels is None or levels > r["max_levels"]):
+                    continue
+                c, reason = r["to"], ("reclass" if r["to"] is BuildingClass.IGNORED else "")
+                break
         if c is not BuildingClass.IGNORED and not area_m2 >= self.min_area_m2:
             c, reason = BuildingClass.IGNORED, f"footprint < {self.min_area_m2:g} m2"
         h, rule = self.height(tags, c)
