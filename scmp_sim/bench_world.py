@@ -74,7 +74,7 @@ def run_world_bench(args) -> int:
              "- import + discretise = `load_scenario` (parse the files, classify, project, rasterise, build the "
              "planner world); discretise = the rasterisation alone; meshes = `build_meshes` (extrude, merge per "
              "class, export OBJ/GLB into the cache, or load them from it)", "",
-             "| run | import + discretise | of which discretise | meshes | total |", "|---|---|---|---|---|"]
+             "| run | import + discretise | discretise alone | meshes | total |", "|---|---|---|---|---|"]
     for label, load, disc, mesh, total in rows:
         lines.append(f"| {label} | {load:.2f} s | {disc:.3f} s | {mesh:.2f} s | {total:.2f} s |")
     lines += ["", f"Cached over cold, meshes: {rows[0][3] / max(rows[1][3], 1e-9):.0f}x faster.",
