@@ -85,6 +85,16 @@ def test_world_errors_are_one_line(tmp_path):
     assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
 
 
+@pytest.mark.parametrize("name, needle", [("start_in_building", "start (1, 1, 0) is inside building box/0"),
+                                           ("goal_in_building", "goal (0, 1, 0) is inside building box/0")])
+def test_bad_world_files_in_corpus(name, needle):
+    path = ROOT / "tests" / "data" / "bad" / f"{name}.toml"
+    for cmd in (("world", "info"), ("plan",)):
+        r = run(*cmd, str(path))
+        assert r.returncode == 2 and needle in r.stderr and str(path) in r.stderr
+        assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
+
+
 @needs_portland
 def test_portland_world_info_and_plan():
     r = run("world", "info", "portland-gateway-100", "--data-dir", str(DATA))
