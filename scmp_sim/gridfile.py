@@ -1,4 +1,7 @@
-"""Grid mission files (TOML): a hand-written grid world for ``scmp-sim plan``.
+"""Grid worlds given cell by cell (TOML): the ``grid`` source kind of a world file.
+
+World files are read by :func:`scmp_sim.world.scenario.load_scenario`; a file with no
+``[source]`` table (or ``kind = "grid"``) is parsed here.
 
 Format (every table optional unless marked)::
 
@@ -44,9 +47,7 @@ Any problem is reported as a :class:`GridFileError` with one line naming the fil
 from __future__ import annotations
 
 import math
-import sys
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
@@ -55,10 +56,6 @@ from planner.model import (DEFAULT_RISK_CLASSES, CameraConfig, CameraMode, GridW
                            TimeBudget, manhattan, risk_classes_from_mapping)
 from planner.online import Mission
 
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
 
 
 class GridFileError(ValueError):
@@ -212,18 +209,3 @@ def _parse(data: dict, source: str) -> GridMission:
                       np.array(cls, dtype=np.int64), start, goal, classes)
     mission = Mission(world, budget, camera)
     return GridMission(mission, np.array(known, dtype=bool), view_radius, source)
-
-
-def load_grid_mission(path: str | Path) -> GridMission:
-    p = Path(path)
-    try:
-        text = p.read_text()
-    except FileNotFoundError:
-        raise GridFileError(f"{p}: no such file") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise GridFileError(f"{p}: cannot read: {e}") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise GridFileError(f"{p}: not valid TOML: {e}") from None
-    return parse_grid_mission(data, str(p))
