@@ -77,7 +77,8 @@ PARTIAL = {
 
 
 def test_every_file_is_covered():
-    files = {p.name for p in BAD.iterdir() if p.suffix != ".py" and p.name != "README.md"}
+    # *.toml are world files (start/goal inside a building), tested in tests/test_world_cli.py
+    files = {p.name for p in BAD.iterdir() if p.suffix not in (".py", ".toml") and p.name != "README.md"}
     assert files == set(ERRORS) | set(PARTIAL)
     assert len(files) >= 15
 
