@@ -55,6 +55,13 @@ MODES = ("idle", "takeoff", "position", "velocity", "land")
 # --------------------------------------------------------------------------------------------
 
 
+def _cross(a, b) -> np.ndarray:
+    """3-vector cross product (np.cross costs ~20 us a call; this runs every physics step)."""
+    a0, a1, a2 = float(a[0]), float(a[1]), float(a[2])
+    b0, b1, b2 = float(b[0]), float(b[1]), float(b[2])
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
 @dataclass(frozen=True)
 class FlightState:
     """What the controller reads each step.
@@ -179,12 +186,12 @@ def matrix_to_quat(r: np.ndarray) -> np.ndarray:
 
 def quat_between(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Shortest-arc rotation taking unit vector u onto unit vector v."""
-    c = np.cross(u, v)
+    c = _cross(u, v)
     d = float(np.dot(u, v))
     if d < -1.0 + 1e-9:  # antiparallel: any axis perpendicular to u
-        axis = np.cross(u, [1.0, 0.0, 0.0])
+        axis = _cross(u, [1.0, 0.0, 0.0])
         if np.linalg.norm(axis) < 1e-6:
-            axis = np.cross(u, [0.0, 1.0, 0.0])
+            axis = _cross(u, [0.0, 1.0, 0.0])
         axis /= np.linalg.norm(axis)
         return np.array([axis[0], axis[1], axis[2], 0.0])
     q = np.array([c[0], c[1], c[2], 1.0 + d])
@@ -545,9 +552,9 @@ class FlightController:
         # thrust vector + yaw -> attitude setpoint
         zb = f / np.linalg.norm(f)
         yc = np.array([-math.sin(self._yaw_sp), math.cos(self._yaw_sp), 0.0])
-        xb = np.cross(yc, zb)
+        xb = _cross(yc, zb)
         xb /= np.linalg.norm(xb)
-        yb = np.cross(zb, xb)
+        yb = _cross(zb, xb)
         q_sp = matrix_to_quat(np.column_stack([xb, yb, zb]))
         R = quat_to_matrix(q)
         thrust = float(np.dot(f, R[:, 2]))
@@ -562,7 +569,7 @@ class FlightController:
         # rates -> torques (PI, inertia-scaled, gyroscopic term cancelled)
         er = rate_sp - w
         alpha = np.asarray(g.rate_p) * er + self._rate_int
-        torque = self.inertia * alpha + np.cross(w, self.inertia * w)
+        torque = self.inertia * alpha + _cross(w, self.inertia * w)
 
         speeds = self.mixer.speeds(thrust, torque)
         if not freeze:

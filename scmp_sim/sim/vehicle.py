@@ -1,0 +1,313 @@
+"""``SimVehicle``: the :class:`scmp_sim.vehicle.Vehicle` protocol flown in PyBullet.
+
+One physics client (240 Hz, never real time) holds the M100 URDF, the ground and the city as a
+few merged static meshes; the scene's render clients draw the camera frames. Each physics step:
+read the state, run the cascaded controller, lag the rotors and apply thrust, torque and drag
+(``dynamics``), move the gimbal at its rate limit, step, then check contacts: touching a
+building, or the ground outside take-off and landing (or hard), is a crash event; after a crash
+every command raises :class:`VehicleError`.
+
+Commands block, stepping the simulation, until done or ``timeout_s`` of simulated time.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+import pybullet as p
+
+from ..vehicle import CameraFrame, VehicleError, VehicleEvent, VehicleState
+from ..world.city import City
+from ..world.grid import GridMap
+from .airframe import ASSETS, Airframe, load_airframe
+from .camera import Renderer, camera_intrinsics
+from .controller import FlightController
+from .dynamics import RotorDynamics, Wind, configure_body, read_state
+from .gimbal import Gimbal
+from .scene import CityScene
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+URDF = ASSETS / "m100.urdf"
+
+
+@dataclass(frozen=True)
+class CameraModeSetting:
+    """A planner camera mode as gimbal set-points (assets/m100/params.toml [camera_modes])."""
+
+    pitch_deg: float
+    yaw_deg: float
+    hfov_deg: float
+
+
+def load_camera_modes(path: Path = ASSETS / "params.toml") -> dict[str, CameraModeSetting]:
+    doc = tomllib.loads(Path(path).read_text())
+    return {name: CameraModeSetting(float(t["pitch_deg"]), float(t.get("yaw_deg", 0.0)), float(t["hfov_deg"]))
+            for name, t in doc.get("camera_modes", {}).items()}
+
+
+class SimVehicle:
+    """The simulated M100 over ``city``.
+
+    city, mesh_set: the world's City and its built meshes (scmp_sim.world.mesh.build_meshes);
+    grid: the world's GridMap, for :meth:`goto_cell`; start: ENU (x, y) where it stands on the
+    ground at t = 0 (default: the centre of the grid's start column, or the origin);
+    cruise_speed: m/s for :meth:`goto` when no speed is given; wind: a dynamics.Wind;
+    renderer: 'auto' | 'tiny' | 'egl'; resolution: camera frame size (default params).
+    """
+
+    def __init__(self, city: City, mesh_set, grid: GridMap | None = None, start: Sequence[float] | None = None,
+                 cruise_speed: float = 5.0, airframe: Airframe | None = None, wind: Wind | None = None,
+                 renderer: str | None = None, resolution: tuple[int, int] | None = None,
+                 start_cell: Sequence[int] | None = None) -> None:
+        self.airframe = airframe or load_airframe()
+        self.grid = grid
+        self.cruise_speed = float(cruise_speed)
+        self.dt = 1.0 / self.airframe.controller.physics_hz
+        self.client = p.connect(p.DIRECT)
+        c = self.client
+        p.setGravity(0, 0, -9.81, physicsClientId=c)
+        p.setTimeStep(self.dt, physicsClientId=c)
+        self.scene = CityScene(city, mesh_set, c)
+        if start is None:
+            if grid is not None and start_cell is not None:
+                start = grid.cell_centre_local(start_cell)[:2]
+            else:
+                start = (0.0, 0.0)
+        z0 = self.airframe.body.landing_gear_height_m + 0.01
+        self.body = p.loadURDF(str(URDF), [float(start[0]), float(start[1]), z0], [0, 0, 0, 1],
+                               flags=p.URDF_USE_INERTIA_FROM_FILE, physicsClientId=c)
+        configure_body(c, self.body)
+        self._joints = {p.getJointInfo(self.body, j, physicsClientId=c)[1].decode(): j
+                        for j in range(p.getNumJoints(self.body, physicsClientId=c))}
+        self.rotors = RotorDynamics(self.airframe)
+        self.controller = FlightController(self.airframe)
+        self.gimbal = Gimbal(self.airframe)
+        self.wind = wind
+        self.renderer = Renderer(renderer)
+        self.resolution = tuple(resolution) if resolution else tuple(self.airframe.camera.sim_resolution)
+        self.camera_modes = load_camera_modes()
+        self._hfov = self.airframe.camera.hfov_wide_deg
+        self.t = 0.0
+        self.armed = False
+        self.crashed = False
+        self._airborne = False
+        self._events: list[VehicleEvent] = []
+        self._ground_z = 0.0
+        # settle on the gear
+        for _ in range(int(0.5 / self.dt)):
+            p.stepSimulation(physicsClientId=c)
+        self.t = 0.0
+
+    # --- the loop ---------------------------------------------------------------------------
+    def _event(self, kind: str, detail: str) -> None:
+        st = read_state(self.client, self.body)
+        self._events.append(VehicleEvent(self.t, kind, detail, np.asarray(st.position, dtype=float)))
+
+    def _check_contacts(self, state) -> None:
+        c = self.client
+        for cp in p.getContactPoints(bodyA=self.body, physicsClientId=c):
+            other = cp[2]
+            hit = self.scene.identify(other, cp[6])
+            if hit.kind == "building":
+                self._crash(f"hit building {hit.describe()} at ({cp[6][0]:.1f}, {cp[6][1]:.1f}, {cp[6][2]:.1f}) m")
+                return
+            if hit.kind == "ground" and self._airborne:
+                mode = self.controller.mode
+                vz = float(state.velocity[2])
+                tilt = self._tilt_deg(state.attitude)
+                if mode not in ("land", "idle", "takeoff") or vz < -2.5 or tilt > 45.0:
+                    self._crash(f"hit the ground at {abs(vz):.1f} m/s down, tilt {tilt:.0f} deg ({mode} mode)")
+                    return
+
+    @staticmethod
+    def _tilt_deg(q) -> float:
+        x, y, z, w = q
+        cz = 1 - 2 * (x * x + y * y)  # body z . world z
+        return math.degrees(math.acos(max(-1.0, min(1.0, cz))))
+
+    def _crash(self, detail: str) -> None:
+        self.crashed = True
+        self.armed = False
+        self.controller.idle()
+        self._event("crash", detail)
+
+    def step(self, n: int = 1) -> None:
+        """Advance the simulation by ``n`` physics steps (1/240 s each)."""
+        c = self.client
+        for _ in range(n):
+            state = read_state(c, self.body, self.scene.ground_body)
+            if self.armed and not self.crashed:
+                cmd = self.controller.update(state, self.dt)
+            else:
+                cmd = np.zeros(self.airframe.rotor.count)
+            wind = self.wind.step(self.dt) if self.wind is not None else None
+            self.rotors.apply(c, self.body, self.dt, cmd, wind)
+            self.gimbal.step(self.dt)
+            for name, ang in (("gimbal_yaw_joint", self.gimbal.yaw), ("gimbal_pitch_joint", self.gimbal.pitch)):
+                j = self._joints.get(name)
+                if j is not None:
+                    p.resetJointState(self.body, j, ang, physicsClientId=c)
+            p.stepSimulation(physicsClientId=c)
+            self.t += self.dt
+            height = float(state.position[2]) - self._ground_z - self.airframe.body.landing_gear_height_m
+            if not self._airborne and height > 0.5:
+                self._airborne = True
+                self._event("takeoff", f"airborne at t = {self.t:.2f} s")
+            if self.controller.mode == "idle" and self._airborne and self.controller.landed:
+                self._airborne = False
+                self._event("landed", f"landed at ({state.position[0]:.1f}, {state.position[1]:.1f}) m")
+            self._check_contacts(state)
+            if self.crashed:
+                return
+
+    def _run_until(self, done: Callable[[], bool], timeout_s: float) -> bool:
+        end = self.t + float(timeout_s)
+        while self.t < end:
+            self.step(12)  # 50 ms between checks
+            if self.crashed:
+                return False
+            if done():
+                return True
+        return False
+
+    def _require_flying(self, what: str) -> None:
+        if self.crashed:
+            raise VehicleError(f"cannot {what}: the vehicle crashed ({self._last('crash')})")
+        if not self.armed:
+            raise VehicleError(f"cannot {what}: not armed")
+
+    def _last(self, kind: str) -> str:
+        for e in reversed(self._events):
+            if e.kind == kind:
+                return e.detail
+        return ""
+
+    # --- Vehicle protocol -----------------------------------------------------------------
+    def arm(self) -> None:
+        if self.crashed:
+            raise VehicleError(f"cannot arm: the vehicle crashed ({self._last('crash')})")
+        self.armed = True
+
+    def takeoff(self, altitude_m: float, timeout_s: float = 30.0) -> bool:
+        """Climb to ``altitude_m`` above the ground (of the base link) and hover there."""
+        self._require_flying("take off")
+        if not (math.isfinite(altitude_m) and altitude_m > 0):
+            raise VehicleError(f"take-off altitude must be > 0 m, got {altitude_m}")
+        z = self._ground_z + float(altitude_m)
+        self.controller.takeoff(z)
+        return self._run_until(lambda: self._near(z_only=z, tol=0.3), timeout_s)
+
+    def _near(self, target=None, z_only: float | None = None, tol: float = 0.3) -> bool:
+        st = read_state(self.client, self.body)
+        v = float(np.linalg.norm(st.velocity))
+        if z_only is not None:
+            return abs(float(st.position[2]) - z_only) < tol and v < 0.5
+        return float(np.linalg.norm(np.asarray(st.position) - target)) < tol
+
+    def goto(self, position: Sequence[float], speed_m_s: float | None = None, yaw: float | None = None,
+             tolerance_m: float = 0.3, timeout_s: float = 120.0) -> bool:
+        """Fly a straight line to the ENU ``position`` at ``speed_m_s`` (default cruise)."""
+        self._require_flying("fly")
+        target = np.asarray(position, dtype=float).reshape(3)
+        if not np.all(np.isfinite(target)):
+            raise VehicleError(f"goto target must be finite, got {list(target)}")
+        self.controller.set_position_target(target, speed_m_s or self.cruise_speed, yaw)
+        return self._run_until(lambda: self._near(target, tol=tolerance_m), timeout_s)
+
+    def goto_cell(self, cell: Sequence[int], speed_m_s: float | None = None, timeout_s: float = 120.0,
+                  tolerance_m: float = 0.3) -> bool:
+        """Fly to the centre of a grid cell of the world."""
+        if self.grid is None:
+            raise VehicleError("this vehicle has no grid: give SimVehicle(grid=...) to fly to cells")
+        c = tuple(int(v) for v in cell)
+        if not all(0 <= c[i] < self.grid.shape[i] for i in range(3)):
+            raise VehicleError(f"cell {c} lies outside the grid {self.grid.shape}")
+        return self.goto(self.grid.cell_centre_local(c), speed_m_s, None, tolerance_m, timeout_s)
+
+    def set_velocity(self, velocity: Sequence[float], yaw_rate: float = 0.0, duration_s: float = 0.0) -> None:
+        self._require_flying("set a velocity")
+        self.controller.set_velocity_target(np.asarray(velocity, dtype=float), yaw_rate)
+        if duration_s > 0:
+            self.step(int(round(duration_s / self.dt)))
+
+    def set_gimbal(self, pitch_deg: float, yaw_deg: float = 0.0, wait: bool = True) -> bool:
+        """Command the gimbal (Z3 limits saturate: returns False then); ``wait`` steps until reached."""
+        if not (math.isfinite(pitch_deg) and math.isfinite(yaw_deg)):
+            raise VehicleError(f"gimbal angles must be finite, got {pitch_deg}, {yaw_deg}")
+        ok = self.gimbal.command(pitch_deg, yaw_deg)
+        if not ok:
+            self._event("limit", f"gimbal command ({pitch_deg:g}, {yaw_deg:g}) deg saturated to "
+                                 f"({self.gimbal.target_deg[0]:g}, {self.gimbal.target_deg[1]:g})")
+        if wait:
+            n = int(math.ceil(self.gimbal.time_to_reach / self.dt)) + 1
+            self.step(n)
+        return ok
+
+    def set_camera_mode(self, mode: str) -> None:
+        try:
+            m = self.camera_modes[mode]
+        except KeyError:
+            raise VehicleError(f"unknown camera mode {mode!r}; known: {', '.join(self.camera_modes)}") from None
+        self._hfov = m.hfov_deg
+        self.set_gimbal(m.pitch_deg, m.yaw_deg, wait=False)
+
+    def state(self) -> VehicleState:
+        st = read_state(self.client, self.body)
+        return VehicleState(self.t, np.asarray(st.position, dtype=float), np.asarray(st.velocity, dtype=float),
+                            np.asarray(st.attitude, dtype=float), np.asarray(st.angular_velocity, dtype=float),
+                            self.rotors.w.copy(), self.gimbal.pitch, self.gimbal.yaw, self.armed, self._airborne,
+                            self.crashed)
+
+    def camera_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        st = read_state(self.client, self.body)
+        return self.gimbal.camera_pose(st.position, st.attitude)
+
+    def capture(self) -> CameraFrame:
+        st = read_state(self.client, self.body)
+        pos, rot = self.gimbal.camera_pose(st.position, st.attitude)
+        k = camera_intrinsics(self.airframe, self.resolution, hfov_deg=self._hfov)
+        return self.renderer.capture(self.scene, pos, rot, k, self.t, uav_pose=(st.position, st.attitude))
+
+    def land(self, timeout_s: float = 60.0) -> bool:
+        self._require_flying("land")
+        self.controller.land()
+        ok = self._run_until(lambda: self.controller.landed, timeout_s)
+        if ok:
+            self.armed = False
+        return ok
+
+    def events(self) -> list[VehicleEvent]:
+        return list(self._events)
+
+    def close(self) -> None:
+        try:
+            self.scene.close()
+        finally:
+            if p.isConnected(self.client):
+                p.disconnect(self.client)
+
+    def __enter__(self) -> "SimVehicle":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def sim_vehicle_for(scenario, **kw) -> SimVehicle:
+    """A SimVehicle standing at the scenario's start column, over its city."""
+    from ..world.mesh import build_meshes
+
+    if scenario.city is None:
+        raise VehicleError(f"world {scenario.name} has no city to fly in (a pure grid world)")
+    ms = build_meshes(scenario.city, kw.pop("cache_dir", None))
+    return SimVehicle(scenario.city, ms, scenario.grid, start_cell=scenario.mission.world.start,
+                      cruise_speed=scenario.cruise_speed, **kw)
