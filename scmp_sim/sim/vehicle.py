@@ -61,21 +61,31 @@ class SimVehicle:
     grid: the world's GridMap, for :meth:`goto_cell`; start: ENU (x, y) where it stands on the
     ground at t = 0 (default: the centre of the grid's start column, or the origin);
     cruise_speed: m/s for :meth:`goto` when no speed is given; wind: a dynamics.Wind;
-    renderer: 'auto' | 'tiny' | 'egl'; resolution: camera frame size (default params).
+    renderer: 'auto' | 'tiny' | 'egl'; resolution: camera frame size (default params);
+    control_hz: controller rate (default the physics rate, 240 Hz; a divisor such as 60 runs
+    PyBullet's substeps under one control step: faster, less accurate).
     """
 
     def __init__(self, city: City, mesh_set, grid: GridMap | None = None, start: Sequence[float] | None = None,
                  cruise_speed: float = 5.0, airframe: Airframe | None = None, wind: Wind | None = None,
                  renderer: str | None = None, resolution: tuple[int, int] | None = None,
-                 start_cell: Sequence[int] | None = None) -> None:
+                 start_cell: Sequence[int] | None = None, control_hz: int | None = None) -> None:
         self.airframe = airframe or load_airframe()
         self.grid = grid
         self.cruise_speed = float(cruise_speed)
-        self.dt = 1.0 / self.airframe.controller.physics_hz
+        physics_hz = int(self.airframe.controller.physics_hz)
+        control_hz = int(control_hz or physics_hz)
+        if control_hz < 1 or physics_hz % control_hz:
+            raise VehicleError(f"control_hz must divide the physics rate {physics_hz} Hz, got {control_hz}")
+        # The controller, motor lag and forces run at control_hz; PyBullet integrates at
+        # physics_hz, holding the forces over its substeps (numSubSteps).
+        self.dt = 1.0 / control_hz
+        self.physics_dt = 1.0 / physics_hz
         self.client = p.connect(p.DIRECT)
         c = self.client
         p.setGravity(0, 0, -9.81, physicsClientId=c)
-        p.setTimeStep(self.dt, physicsClientId=c)
+        p.setPhysicsEngineParameter(fixedTimeStep=self.dt, numSubSteps=physics_hz // control_hz,
+                                    physicsClientId=c)
         self.scene = CityScene(city, mesh_set, c)
         if start is None:
             if grid is not None and start_cell is not None:
@@ -116,9 +126,9 @@ class SimVehicle:
         c = self.client
         for cp in p.getContactPoints(bodyA=self.body, physicsClientId=c):
             other = cp[2]
-            hit = self.scene.identify(other, cp[6])
+            hit = self.scene.identify(other, cp[6], cp[7])  # position and normal on the scene's body
             if hit.kind == "building":
-                self._crash(f"hit building {hit.describe()} at ({cp[6][0]:.1f}, {cp[6][1]:.1f}, {cp[6][2]:.1f}) m")
+                self._crash(f"hit {hit.describe()} at ({cp[6][0]:.1f}, {cp[6][1]:.1f}, {cp[6][2]:.1f}) m")
                 return
             if hit.kind == "ground" and self._airborne:
                 mode = self.controller.mode
@@ -141,7 +151,7 @@ class SimVehicle:
         self._event("crash", detail)
 
     def step(self, n: int = 1) -> None:
-        """Advance the simulation by ``n`` physics steps (1/240 s each)."""
+        """Advance the simulation by ``n`` control steps (``self.dt`` s each)."""
         c = self.client
         for _ in range(n):
             state = read_state(c, self.body, self.scene.ground_body)
@@ -172,7 +182,7 @@ class SimVehicle:
     def _run_until(self, done: Callable[[], bool], timeout_s: float) -> bool:
         end = self.t + float(timeout_s)
         while self.t < end:
-            self.step(12)  # 50 ms between checks
+            self.step(max(1, int(round(0.05 / self.dt))))  # 50 ms between checks
             if self.crashed:
                 return False
             if done():
@@ -248,7 +258,7 @@ class SimVehicle:
             self._event("limit", f"gimbal command ({pitch_deg:g}, {yaw_deg:g}) deg saturated to "
                                  f"({self.gimbal.target_deg[0]:g}, {self.gimbal.target_deg[1]:g})")
         if wait:
-            n = int(math.ceil(self.gimbal.time_to_reach / self.dt)) + 1
+            n = int(math.ceil(self.gimbal.time_to_reach() / self.dt)) + 1
             self.step(n)
         return ok
 
@@ -283,6 +293,7 @@ class SimVehicle:
         ok = self._run_until(lambda: self.controller.landed, timeout_s)
         if ok:
             self.armed = False
+            self._run_until(lambda: float(self.rotors.w.max()) == 0.0, 2.0)  # rotors spin down
         return ok
 
     def events(self) -> list[VehicleEvent]:

@@ -1,0 +1,347 @@
+"""The Zenmuse Z3 camera in PyBullet: intrinsics, renderer choice, and rendered frames.
+
+* :func:`camera_intrinsics`: a :class:`~scmp_sim.vehicle.CameraIntrinsics` from the ``[camera]``
+  table (resolution, zoom between ``hfov_wide_deg`` and ``hfov_tele_deg``, near / far).
+* :class:`Renderer`: TinyRenderer (PyBullet's CPU rasteriser, always there) or EGL (the
+  ``eglRenderer`` plugin: OpenGL through EGL, on a GPU or Mesa's llvmpipe). ``kind``: 'tiny',
+  'egl' or 'auto' (default; also from the environment variable ``SCMP_RENDERER``). 'auto'
+  probes EGL once per process in a child process (the plugin calls exit() when EGL cannot
+  start, so the probe must not run in this one) and uses it when it loads, renders and runs
+  on a GPU; else TinyRenderer (as fast or faster at 416x416 on a software GL such as Mesa's
+  llvmpipe, and with exact depth where llvmpipe's EGL depth buffer is 16-bit). A forced 'egl'
+  that does not pass the probe raises :class:`RendererError`. ``renderer.name`` says which
+  one renders.
+* :meth:`Renderer.render` -> (rgb uint8 HxWx3, depth HxW metres along the optical axis (inf
+  where nothing is hit), segmentation int32 HxW in the CameraFrame convention);
+  :meth:`Renderer.capture` wraps it into a :class:`~scmp_sim.vehicle.CameraFrame`.
+
+The projection matches the pinhole intrinsics exactly: with the principal point at the image
+centre and square pixels it is ``p.computeProjectionMatrixFOV(vfov, W / H, near, far)``
+(PyBullet's fov is vertical), otherwise the equivalent off-centre OpenGL matrix. Pixel (u, v)
+(integer indices, row v from the top) samples the ray through (u + 0.5, v + 0.5), as
+``CameraFrame.unproject`` assumes: TinyRenderer samples half a pixel off that (at a corner),
+which the matrix given to it undoes (:data:`SAMPLE_OFFSET`). The view is
+``p.computeViewMatrix(eye, eye + z_opt, -y_opt)``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import pkgutil
+import subprocess
+import sys
+import time
+from dataclasses import replace
+
+import numpy as np
+import pybullet as p
+
+from ..vehicle import CameraFrame, CameraIntrinsics
+from .scene import SKY, CityScene
+
+RENDERERS = ("tiny", "egl")
+
+
+class RendererError(RuntimeError):
+    """A renderer that was asked for cannot be used (one line)."""
+
+
+# --- intrinsics -------------------------------------------------------------------------------
+
+def _camera_params(params):
+    if params is None:
+        from .airframe import load_airframe
+        params = load_airframe()
+    return getattr(params, "camera", params)
+
+
+def zoom_range(params=None) -> tuple[float, float]:
+    """(1, max zoom): focal-length multiples from the wide to the tele end,
+    tan(hfov_wide / 2) / tan(hfov_tele / 2) (3.28x for 92 / 35 deg)."""
+    c = _camera_params(params)
+    return 1.0, math.tan(math.radians(c.hfov_wide_deg) / 2) / math.tan(math.radians(c.hfov_tele_deg) / 2)
+
+
+def hfov_for_zoom(zoom: float, params=None) -> float:
+    """Horizontal FOV (deg) at ``zoom`` (focal-length multiple of the wide end, clipped to
+    :func:`zoom_range`): 1 -> hfov_wide_deg, max -> hfov_tele_deg."""
+    c = _camera_params(params)
+    lo, hi = zoom_range(c)
+    z = min(max(float(zoom), lo), hi)
+    return math.degrees(2 * math.atan(math.tan(math.radians(c.hfov_wide_deg) / 2) / z))
+
+
+def camera_intrinsics(params=None, resolution=None, zoom: float = 1.0, hfov_deg: float | None = None) -> CameraIntrinsics:
+    """Intrinsics of the Z3 at ``resolution`` (width, height; default ``sim_resolution``) and
+    ``zoom`` (see :func:`hfov_for_zoom`; or give ``hfov_deg`` directly), square pixels,
+    principal point at the centre, near / far from ``[camera]``. params: an Airframe or its
+    ``.camera``; default assets/m100/params.toml."""
+    c = _camera_params(params)
+    w, h = (int(x) for x in (resolution if resolution is not None else c.sim_resolution))
+    if w <= 0 or h <= 0:
+        raise ValueError(f"resolution must be positive, got {resolution!r}")
+    hfov = float(hfov_deg) if hfov_deg is not None else hfov_for_zoom(zoom, c)
+    if not 0 < hfov < 180:
+        raise ValueError(f"hfov must be in (0, 180) deg, got {hfov!r}")
+    return CameraIntrinsics.from_fov(w, h, hfov, near=float(c.near_m), far=float(c.far_m))
+
+
+# --- matrices ---------------------------------------------------------------------------------
+
+def view_matrix(position, rotation) -> list[float]:
+    """PyBullet view matrix of a camera at ``position`` (ENU) with ``rotation`` optical -> ENU."""
+    eye = np.asarray(position, dtype=float).reshape(3)
+    r = np.asarray(rotation, dtype=float).reshape(3, 3)
+    return list(p.computeViewMatrix(eye.tolist(), (eye + r[:, 2]).tolist(), (-r[:, 1]).tolist()))
+
+
+#: Where each renderer samples pixel (u, v), in continuous pixel coordinates of the projection,
+#: minus (u, v). OpenGL (EGL) samples pixel centres (+0.5, +0.5), as CameraFrame assumes;
+#: TinyRenderer samples (u, v + 1) (a pixel corner, rows flipped). Measured with box edges at
+#: quarter-pixel offsets (tests/test_scene_camera.py::test_pixel_sampling_matches_the_pinhole).
+SAMPLE_OFFSET = {"egl": (0.5, 0.5), "tiny": (0.0, 1.0)}
+
+
+def projection_matrix(k: CameraIntrinsics, renderer: str = "egl") -> list[float]:
+    """PyBullet (OpenGL, column-major) projection matrix for which ``renderer``'s pixel (u, v)
+    samples the pinhole ray through (u + 0.5, v + 0.5). For EGL with a centred principal point
+    and square pixels that is ``p.computeProjectionMatrixFOV(vfov, W / H, near, far)``; else the
+    general off-centre matrix (for TinyRenderer with the principal point moved by half a pixel
+    to undo its sampling offset)."""
+    su, sv = SAMPLE_OFFSET[renderer]
+    k = replace(k, cx=k.cx + su - 0.5, cy=k.cy + sv - 0.5) if (su, sv) != (0.5, 0.5) else k
+    centred = abs(k.cx - k.width / 2) < 1e-9 and abs(k.cy - k.height / 2) < 1e-9 and abs(k.fx - k.fy) < 1e-9
+    if centred:
+        return list(p.computeProjectionMatrixFOV(k.vfov_deg, k.width / k.height, k.near, k.far))
+    return list(_projection_general(k).T.reshape(-1))
+
+
+def _projection_general(k: CameraIntrinsics) -> np.ndarray:
+    """Row-major 4x4: eye coords (x right, y up, looking -z) -> clip, pixel rows from the top."""
+    w, h, n, f = k.width, k.height, k.near, k.far
+    return np.array([
+        [2 * k.fx / w, 0.0, 1 - 2 * k.cx / w, 0.0],
+        [0.0, 2 * k.fy / h, 2 * k.cy / h - 1, 0.0],
+        [0.0, 0.0, -(f + n) / (f - n), -2 * f * n / (f - n)],
+        [0.0, 0.0, -1.0, 0.0],
+    ])
+
+
+def linearise_depth(zbuffer: np.ndarray, near: float, far: float) -> np.ndarray:
+    """PyBullet / OpenGL z-buffer values in [0, 1] -> metres along the optical axis; 1 -> inf."""
+    d = np.asarray(zbuffer, dtype=np.float64)
+    with np.errstate(divide="ignore"):
+        z = far * near / (far - (far - near) * d)
+    return np.where(d >= 1.0, np.inf, z).astype(np.float32)
+
+
+# --- EGL --------------------------------------------------------------------------------------
+
+def egl_plugin_path() -> str | None:
+    """File of PyBullet's eglRenderer plugin, or None if this PyBullet has none."""
+    try:
+        loader = pkgutil.get_loader("eglRenderer")
+    except (ImportError, ValueError):
+        return None
+    return loader.get_filename() if loader is not None else None
+
+
+def _flush_all() -> None:
+    for s in (sys.stdout, sys.stderr):
+        try:
+            s.flush()
+        except (AttributeError, ValueError, OSError):
+            pass
+    try:
+        import ctypes
+        ctypes.CDLL(None).fflush(None)
+    except (OSError, AttributeError):
+        pass
+
+
+@contextlib.contextmanager
+def quiet_native_output(enabled: bool = True):
+    """Send what native code prints to fds 1 and 2 (the EGL plugin's GL banner) to /dev/null."""
+    if not enabled:
+        yield
+        return
+    _flush_all()
+    saved = []
+    try:
+        null = os.open(os.devnull, os.O_WRONLY)
+    except OSError:
+        yield
+        return
+    try:
+        for fd in (1, 2):
+            try:
+                saved.append((fd, os.dup(fd)))
+                os.dup2(null, fd)
+            except OSError:
+                pass
+        yield
+    finally:
+        _flush_all()             # C stdio buffers what the plugin printed: flush it to /dev/null
+        for fd, old in saved:
+            os.dup2(old, fd)
+            os.close(old)
+        os.close(null)
+
+
+def load_egl_plugin(client: int, quiet: bool = True) -> int:
+    """Load the EGL renderer plugin into ``client`` (before creating its visual bodies);
+    returns the plugin id, or raises RendererError. quiet: hide the plugin's GL banner."""
+    path = egl_plugin_path()
+    if path is None:
+        raise RendererError("PyBullet's eglRenderer plugin is not installed")
+    with quiet_native_output(quiet):
+        pid = p.loadPlugin(path, "_eglRendererPlugin", physicsClientId=client)
+    if pid < 0:
+        raise RendererError(f"cannot load the EGL renderer plugin {path}")
+    return int(pid)
+
+
+_PROBE = r"""
+import sys, pybullet as p
+c = p.connect(p.DIRECT)
+pid = p.loadPlugin(sys.argv[1], "_eglRendererPlugin", physicsClientId=c)
+if pid < 0:
+    print("SCMP_EGL fail: loadPlugin returned", pid, flush=True); sys.exit(3)
+v = p.createVisualShape(p.GEOM_BOX, halfExtents=[1, 1, 1], rgbaColor=[1, 0, 0, 1], physicsClientId=c)
+b = p.createMultiBody(0, -1, v, [0, 0, 0], physicsClientId=c)
+vm = p.computeViewMatrix([0, 0, 10], [0, 0, 0], [0, 1, 0])
+pm = p.computeProjectionMatrixFOV(60, 1, 0.1, 100)
+w, h, rgb, d, seg = p.getCameraImage(32, 32, vm, pm, renderer=p.ER_BULLET_HARDWARE_OPENGL, physicsClientId=c)
+import numpy as np
+seg = np.asarray(seg).reshape(h, w)
+ok = seg[16, 16] == b and seg[0, 0] == -1
+print("SCMP_EGL ok" if ok else "SCMP_EGL fail: wrong image", flush=True)
+sys.exit(0 if ok else 4)
+"""
+
+_egl_probe: tuple[bool, str] | None = None
+
+
+def egl_status(timeout_s: float = 60.0) -> tuple[bool, str]:
+    """(whether EGL loads and renders, one line: the GL renderer or why not), probed once per
+    process in a child process."""
+    global _egl_probe
+    if _egl_probe is not None:
+        return _egl_probe
+    path = egl_plugin_path()
+    if path is None:
+        _egl_probe = (False, "no eglRenderer plugin in this PyBullet")
+        return _egl_probe
+    try:
+        r = subprocess.run([sys.executable, "-c", _PROBE, path], capture_output=True, text=True, timeout=timeout_s, check=False)
+    except (OSError, subprocess.TimeoutExpired) as e:
+        _egl_probe = (False, f"EGL probe failed: {e}")
+        return _egl_probe
+    out = r.stdout + r.stderr
+    gl = next((ln.split("=", 1)[1].strip() for ln in out.splitlines() if ln.startswith("GL_RENDERER=")), "")
+    if r.returncode == 0 and "SCMP_EGL ok" in out:
+        _egl_probe = (True, gl or "EGL")
+    else:
+        why = next((ln for ln in out.splitlines() if ln.startswith("SCMP_EGL")), f"exit status {r.returncode}")
+        _egl_probe = (False, f"{why}{' (' + gl + ')' if gl else ''}")
+    return _egl_probe
+
+
+#: GL renderers that rasterise on the CPU: EGL through them is slower than TinyRenderer
+#: (measured: 416x416 over portland-gateway-100, llvmpipe on 2 cores ~60 ms, TinyRenderer
+#: ~35 ms), so 'auto' keeps TinyRenderer there.
+SOFTWARE_GL = ("llvmpipe", "softpipe", "swrast", "swiftshader", "software rasterizer")
+
+
+def egl_is_hardware() -> bool:
+    """Whether EGL works and renders on a GPU (not a software rasteriser such as llvmpipe)."""
+    ok, gl = egl_status()
+    return ok and not any(s in gl.lower() for s in SOFTWARE_GL)
+
+
+def resolve_renderer(kind: str | None = None) -> str:
+    """'tiny' or 'egl' for a requested kind: 'tiny', 'egl', 'auto' or None (= $SCMP_RENDERER,
+    default 'auto'). 'auto': EGL if :func:`egl_status` says it loads and renders and its GL is a
+    GPU's (:func:`egl_is_hardware`); else TinyRenderer, which is faster than EGL on a software
+    GL (llvmpipe). Force 'egl' to use EGL on llvmpipe anyway."""
+    k = (kind or os.environ.get("SCMP_RENDERER") or "auto").strip().lower()
+    if k in RENDERERS:
+        return k
+    if k != "auto":
+        raise ValueError(f"renderer must be 'tiny', 'egl' or 'auto', got {kind!r}")
+    return "egl" if egl_is_hardware() else "tiny"
+
+
+# --- rendering --------------------------------------------------------------------------------
+
+class Renderer:
+    """Renders a :class:`CityScene` from a camera pose. ``kind``: 'tiny', 'egl' or 'auto'
+    (default: $SCMP_RENDERER or 'auto'); ``name``: the one in use. light_direction: ENU
+    vector toward the light (default sun from the south-east, high)."""
+
+    def __init__(self, kind: str | None = None, *, light_direction=(0.4, -0.5, 1.0), shadow: bool = False) -> None:
+        self.requested = (kind or os.environ.get("SCMP_RENDERER") or "auto").strip().lower()
+        self.name = resolve_renderer(self.requested)
+        self.light_direction = [float(x) for x in light_direction]
+        self.shadow = bool(shadow)
+        self.last_render_s = 0.0
+
+    def __repr__(self) -> str:
+        return f"Renderer({self.name!r}, requested {self.requested!r})"
+
+    def _world(self, scene: CityScene):
+        try:
+            return scene.render_world(self.name)
+        except RendererError:
+            if self.requested != "auto" or self.name == "tiny":
+                raise
+            self.name = "tiny"          # auto: EGL probed fine but failed here; fall back
+            return scene.render_world("tiny")
+
+    def render_raw(self, scene: CityScene, position, rotation, intrinsics: CameraIntrinsics, uav_pose=None):
+        """(rgba uint8 HxWx4, z-buffer float HxW, PyBullet segmentation HxW) as PyBullet gives them.
+        uav_pose: (position, quaternion) to pose the UAV's visual body first (see
+        :meth:`CityScene.set_uav_pose`)."""
+        rw = self._world(scene)
+        k = intrinsics
+        if uav_pose is not None:
+            scene.set_uav_pose(*uav_pose)
+        t0 = time.perf_counter()
+        with quiet_native_output(rw.kind == "egl" and rw.frames < 3):     # early EGL frames print a banner
+            w, h, rgba, zbuf, seg = p.getCameraImage(
+                k.width, k.height, view_matrix(position, rotation), projection_matrix(k, rw.kind),
+                lightDirection=self.light_direction, shadow=int(self.shadow),
+                renderer=p.ER_BULLET_HARDWARE_OPENGL if rw.kind == "egl" else p.ER_TINY_RENDERER,
+                flags=p.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX, physicsClientId=rw.client)
+        self.last_render_s = time.perf_counter() - t0
+        rw.frames += 1
+        rgba = np.asarray(rgba, dtype=np.uint8).reshape(h, w, 4)
+        zbuf = np.asarray(zbuf, dtype=np.float32).reshape(h, w)
+        seg = np.asarray(seg, dtype=np.int64).reshape(h, w)
+        return rgba, zbuf, seg
+
+    def render(self, scene: CityScene, position, rotation, intrinsics: CameraIntrinsics, uav_pose=None):
+        """(rgb uint8 HxWx3, depth float32 HxW metres along the optical axis (inf: nothing hit),
+        segmentation int32 HxW: building index into city.buildings, -1 sky, -2 ground, -3 UAV)."""
+        rgba, zbuf, seg_raw = self.render_raw(scene, position, rotation, intrinsics, uav_pose)
+        seg = scene.segmentation_to_buildings(seg_raw, self.name)
+        depth = linearise_depth(zbuf, intrinsics.near, intrinsics.far)
+        depth[seg == SKY] = np.inf
+        return np.ascontiguousarray(rgba[..., :3]), depth, seg
+
+    def capture(self, scene: CityScene, position, rotation, intrinsics: CameraIntrinsics, t: float = 0.0,
+                uav_pose=None) -> CameraFrame:
+        """A :class:`CameraFrame` rendered at the pose (time ``t`` s)."""
+        return camera_frame(self, scene, t, position, rotation, intrinsics, uav_pose)
+
+
+def camera_frame(renderer: Renderer, scene: CityScene, t: float, position, rotation,
+                 intrinsics: CameraIntrinsics, uav_pose=None) -> CameraFrame:
+    """Render and wrap: CameraFrame(t, rgb, depth, segmentation (building indices), position,
+    rotation (optical -> ENU), intrinsics, renderer name)."""
+    pos = np.asarray(position, dtype=float).reshape(3).copy()
+    rot = np.asarray(rotation, dtype=float).reshape(3, 3).copy()
+    rgb, depth, seg = renderer.render(scene, pos, rot, intrinsics, uav_pose)
+    return CameraFrame(float(t), rgb, depth, seg, pos, rot, intrinsics, renderer.name)

@@ -1,0 +1,462 @@
+"""The city in PyBullet: merged static collision meshes for physics, per-building visuals for
+the camera.
+
+* PHYSICS client (the one that steps): a ground plane (z = 0) and the city as a few merged
+  static concave triangle meshes, one body per class (split into chunks only if a class
+  exceeds PyBullet's 131,072 vertices / 524,288 indices per mesh shape). One merged body steps
+  orders of magnitude faster than thousands. ``body_class`` maps body id -> class;
+  :meth:`CityScene.identify` names what a contact or ray hit (ground, or which building,
+  found by footprint via a shapely STRtree).
+* RENDER clients (never stepped; one per renderer kind, made on first use or at
+  construction): one visual body per building (its own OBJ file, flat normals, coloured by
+  :func:`scmp_sim.world.mesh.building_colour`), a ground slab (top at z = 0) and the UAV's
+  visual body (a centre box and two arm bars, posed by :meth:`set_uav_pose`). PyBullet's
+  segmentation buffer holds body unique ids; :meth:`segmentation_to_buildings` maps them to
+  the :class:`scmp_sim.vehicle.CameraFrame` convention: building index into
+  ``city.buildings``, -1 none / sky, -2 ground, -3 the UAV.
+
+Why one OBJ file per building: PyBullet's EGL renderer plugin cannot build visual shapes from
+in-memory vertices (``createVisualShape(vertices=...)``), only from files, and loading files is
+also ~3x faster with TinyRenderer. The files are written once per city into
+``<mesh cache>/<key[:24]>.render-v1/`` next to the mesh cache entry (temp folder + rename),
+or into a temporary folder removed on :meth:`close` if the cache is not writable.
+
+The EGL plugin must be loaded into a client before any visual body is created in it (bodies
+created earlier are invisible to it), so a render client is fixed to one renderer kind.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import tempfile
+import time
+import uuid
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pybullet as p
+import shapely
+from shapely.strtree import STRtree
+
+from ..world.city import BuildingClass, City
+from ..world.mesh import MESHED_CLASSES, MeshSet, building_colour
+
+SKY = -1
+GROUND = -2
+UAV = -3
+
+#: PyBullet's per-shape limits for createCollisionShape(GEOM_MESH, vertices=..., indices=...).
+MAX_MESH_VERTICES = 131072
+MAX_MESH_INDICES = 524288
+
+RENDER_FORMAT_VERSION = 1
+GROUND_RGBA = (0.55, 0.60, 0.50, 1.0)
+UAV_RGBA = (0.15, 0.15, 0.17, 1.0)
+
+
+@dataclass(frozen=True)
+class Hit:
+    """What a contact or ray hit: kind 'building' (``building`` = index into city.buildings,
+    ``cls`` its class), 'ground', or 'other' (a body the scene does not own)."""
+
+    kind: str
+    building: int | None = None
+    cls: BuildingClass | None = None
+    source_id: str = ""
+
+    def describe(self) -> str:
+        if self.kind == "building":
+            return f"building {self.building} ({self.source_id}, {self.cls.value})"
+        return self.kind
+
+
+@dataclass
+class RenderWorld:
+    """One render client: its id, renderer kind, and uid -> segmentation value table."""
+
+    client: int
+    kind: str
+    lut: np.ndarray          # int32, indexed by body unique id
+    uav_body: int | None
+    owned: bool
+    egl_plugin: int | None
+    load_s: float
+    frames: int = 0          # frames rendered so far
+
+
+def _flat_normals(v: np.ndarray, f: np.ndarray) -> np.ndarray:
+    n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    ln = np.linalg.norm(n, axis=1)
+    bad = ln < 1e-12
+    n[bad] = (0.0, 0.0, 1.0)
+    ln[bad] = 1.0
+    return n / ln[:, None]
+
+
+def _obj_text(v: np.ndarray, f: np.ndarray) -> str:
+    n = _flat_normals(v, f)
+    out = ["# scmp-sim building visual (flat normals)"]
+    out += [f"v {a:.4f} {b:.4f} {c:.4f}" for a, b, c in v.tolist()]
+    out += [f"vn {a:.5f} {b:.5f} {c:.5f}" for a, b, c in n.tolist()]
+    out += [f"f {a}//{k} {b}//{k} {c}//{k}" for k, (a, b, c) in enumerate((f + 1).tolist(), start=1)]
+    return "\n".join(out) + "\n"
+
+
+class CityScene:
+    """The city in a PyBullet physics client and in render clients.
+
+    city, mesh_set: the :class:`~scmp_sim.world.city.City` and its
+    :func:`~scmp_sim.world.mesh.build_meshes` result. physics_client: a connected PyBullet
+    client id (the caller owns it); the ground and class bodies are added to it now.
+    render_client: an existing client to load the visuals into now (``render_kind`` says what
+    it renders with: 'tiny' (default) or 'egl', for which the EGL plugin must already be
+    loaded in it); with None (default) render clients are created and owned by the scene, per
+    kind, at the first render or now if ``render_kind`` is given ('tiny', 'egl' or 'auto').
+    ground_margin_m: how far the ground extends beyond the buildings (default 1000 m, beyond
+    the camera's 500 m far plane). ``load_times`` records seconds per stage.
+    """
+
+    def __init__(self, city: City, mesh_set: MeshSet, physics_client: int, render_client: int | None = None, *,
+                 render_kind: str | None = None, uav_visual: bool = True, ground_margin_m: float = 1000.0,
+                 render_dir: str | Path | None = None) -> None:
+        self.city = city
+        self.mesh_set = mesh_set
+        self.physics_client = int(physics_client)
+        self.uav_visual = uav_visual
+        self.ground_margin_m = float(ground_margin_m)
+        self.load_times: dict[str, float] = {}
+        self._render: dict[str, RenderWorld] = {}
+        self._uav_pose = (np.array([0.0, 0.0, -1000.0]), np.array([0.0, 0.0, 0.0, 1.0]))
+        self._tmp_dirs: list[Path] = []
+        self._render_dir_arg = Path(render_dir) if render_dir is not None else None
+        self._obj_files: dict[int, Path] | None = None
+        self.closed = False
+
+        t0 = time.perf_counter()
+        self._records = {r.index: r for r in mesh_set.records}
+        idx = np.array([r.index for r in mesh_set.records], dtype=np.int64)
+        self._tree_index = idx
+        self._tree = STRtree([city.buildings[i].footprint for i in idx]) if len(idx) else None
+        self._base = np.array([float(city.buildings[i].base) for i in idx])
+        self._top = np.array([float(city.buildings[i].base + city.buildings[i].height) for i in idx])
+        self.load_times["index"] = time.perf_counter() - t0
+
+        t0 = time.perf_counter()
+        self.body_class: dict[int, BuildingClass] = {}
+        self.body_buildings: dict[int, np.ndarray] = {}   # body id -> building indices in it
+        self._body_sets: dict[int, frozenset] = {}
+        self.ground_body = self._load_physics()
+        self.load_times["physics"] = time.perf_counter() - t0
+
+        if render_client is not None:
+            kind = render_kind or "tiny"
+            if kind not in ("tiny", "egl"):
+                raise ValueError(f"render_kind for a given render_client must be 'tiny' or 'egl', got {kind!r}")
+            self._render[kind] = self._load_render(int(render_client), kind, owned=False, egl_plugin=None)
+        elif render_kind is not None:
+            self.render_world(render_kind)
+
+    # --- physics --------------------------------------------------------------------------
+    def _load_physics(self) -> int:
+        c = self.physics_client
+        plane = p.createCollisionShape(p.GEOM_PLANE, physicsClientId=c)
+        ground = p.createMultiBody(0, plane, -1, [0.0, 0.0, 0.0], physicsClientId=c)
+        for cls in MESHED_CLASSES:
+            if cls not in self.mesh_set.meshes:
+                continue
+            m = self.mesh_set.meshes[cls]
+            verts = np.asarray(m.vertices, dtype=np.float64)
+            faces = np.asarray(m.faces, dtype=np.int64)
+            recs = [r for r in self.mesh_set.records if r.cls is cls]
+            for chunk in self._chunks(recs):
+                v0, v1 = chunk[0].vertex_start, chunk[-1].vertex_stop
+                f0, f1 = chunk[0].face_start, chunk[-1].face_stop
+                shape = p.createCollisionShape(
+                    p.GEOM_MESH, vertices=verts[v0:v1].tolist(), indices=(faces[f0:f1] - v0).reshape(-1).tolist(),
+                    flags=p.GEOM_FORCE_CONCAVE_TRIMESH, physicsClientId=c)
+                body = p.createMultiBody(0, shape, -1, [0.0, 0.0, 0.0], physicsClientId=c)
+                p.changeDynamics(body, -1, lateralFriction=1.0, restitution=0.0, physicsClientId=c)
+                self.body_class[body] = cls
+                self.body_buildings[body] = np.array([r.index for r in chunk], dtype=np.int64)
+        p.changeDynamics(ground, -1, lateralFriction=1.0, restitution=0.0, physicsClientId=c)
+        return ground
+
+    @staticmethod
+    def _chunks(recs):
+        """Split a class's records into runs within PyBullet's per-mesh vertex / index limits."""
+        out, cur, nv, nf = [], [], 0, 0
+        for r in recs:
+            dv, df = r.vertex_stop - r.vertex_start, r.face_stop - r.face_start
+            if cur and (nv + dv > MAX_MESH_VERTICES or 3 * (nf + df) > MAX_MESH_INDICES):
+                out.append(cur)
+                cur, nv, nf = [], 0, 0
+            cur.append(r)
+            nv, nf = nv + dv, nf + df
+        if cur:
+            out.append(cur)
+        return out
+
+    @property
+    def city_bodies(self) -> list[int]:
+        """Body ids of the merged building meshes in the physics client."""
+        return list(self.body_class)
+
+    # --- which building -------------------------------------------------------------------
+    def building_at(self, x: float, y: float, z: float | None = None, tol: float = 0.5) -> int | None:
+        """Index into ``city.buildings`` of the (meshed) building whose footprint contains or
+        lies within ``tol`` m of (x, y), or None. Several candidates (neighbours sharing a
+        wall, stacked grid voxels): those containing the point first, then, with ``z``, the
+        one whose vertical extent [base, base + height] is nearest z, else the tallest."""
+        if self._tree is None:
+            return None
+        pt = shapely.Point(float(x), float(y))
+        cand = self._tree.query(pt, predicate="dwithin", distance=float(tol))
+        if len(cand) == 0:
+            return None
+        if len(cand) == 1:
+            return int(self._tree_index[cand[0]])
+        geoms = self._tree.geometries.take(cand)
+        dist = shapely.distance(geoms, pt)
+        if z is not None:
+            dz = np.maximum(0.0, np.maximum(self._base[cand] - z, z - self._top[cand]))
+        else:
+            dz = -self._top[cand]   # tallest first
+        order = np.lexsort((dz, np.round(dist, 6)))
+        return int(self._tree_index[cand[order[0]]])
+
+    def identify(self, body_id: int, position=None, normal=None) -> Hit:
+        """What a physics contact / ray with ``body_id`` at ``position`` (ENU) hit. normal:
+        the surface normal there, pointing out of the hit body (``p.getContactPoints``'
+        contactNormalOnB with the scene's body as B, ``p.rayTest``'s hitNormal): it settles
+        faces shared by two buildings (stacked grid voxels, party walls) by probing 5 cm inside."""
+        if body_id == self.ground_body:
+            return Hit("ground")
+        cls = self.body_class.get(int(body_id))
+        if cls is None:
+            return Hit("other")
+        if position is None:
+            return Hit("building", None, cls)
+        x, y, z = (float(v) for v in position)
+        if normal is not None:
+            n = np.asarray(normal, dtype=float).reshape(3)
+            if np.linalg.norm(n) > 1e-9:
+                x, y, z = np.array([x, y, z]) - 0.05 * n / np.linalg.norm(n)
+        i = self._building_in_body(int(body_id), x, y, z)
+        if i is None:
+            return Hit("building", None, cls)
+        return Hit("building", i, self.city.buildings[i].cls, self.city.buildings[i].source_id)
+
+    def _building_in_body(self, body: int, x: float, y: float, z: float) -> int | None:
+        members = self._body_sets.setdefault(body, frozenset(self.body_buildings[body].tolist()))
+        i = self.building_at(x, y, z)
+        if i is not None and i in members:
+            return i
+        # else the nearest footprint (within 2 m) among this body's buildings: a contact on the
+        # wall of a building that touches one of another class
+        if not members:
+            return None
+        pt = shapely.Point(x, y)
+        cand = self._tree.query(pt, predicate="dwithin", distance=2.0)
+        ok = [k for k in cand if int(self._tree_index[k]) in members]
+        if not ok:
+            return None
+        d = shapely.distance(self._tree.geometries.take(ok), pt)
+        if z is not None:
+            dz = np.maximum(0.0, np.maximum(self._base[ok] - z, z - self._top[ok]))
+            d = d + dz
+        return int(self._tree_index[ok[int(np.argmin(d))]])
+
+    # --- render clients -------------------------------------------------------------------
+    def render_world(self, kind: str) -> RenderWorld:
+        """The render client for renderer ``kind`` ('tiny', 'egl'; 'auto' = what
+        :func:`scmp_sim.sim.camera.resolve_renderer` picks), created on first use."""
+        if self.closed:
+            raise RuntimeError("the scene is closed")
+        if kind == "auto":
+            from .camera import resolve_renderer
+            kind = resolve_renderer("auto")
+        if kind in self._render:
+            return self._render[kind]
+        if kind not in ("tiny", "egl"):
+            raise ValueError(f"renderer kind must be 'tiny', 'egl' or 'auto', got {kind!r}")
+        if kind == "egl":          # probe in a child first: the plugin exit()s when EGL cannot start
+            from .camera import RendererError, egl_status
+            ok, why = egl_status()
+            if not ok:
+                raise RendererError(f"the EGL renderer does not work here: {why}")
+        client = p.connect(p.DIRECT)
+        plugin = None
+        try:
+            if kind == "egl":
+                from .camera import load_egl_plugin
+                plugin = load_egl_plugin(client)
+            rw = self._load_render(client, kind, owned=True, egl_plugin=plugin)
+        except BaseException:
+            p.disconnect(client)
+            raise
+        self._render[kind] = rw
+        return rw
+
+    @property
+    def render_worlds(self) -> dict[str, RenderWorld]:
+        return dict(self._render)
+
+    def _render_dir(self) -> Path:
+        if self._render_dir_arg is not None:
+            return self._render_dir_arg
+        entry = self.mesh_set.paths.directory
+        return entry.parent / f"{entry.name}.render-v{RENDER_FORMAT_VERSION}"
+
+    def _obj_paths(self) -> dict[int, Path]:
+        """One OBJ file per meshed building, written once (atomically) per city."""
+        if self._obj_files is not None:
+            return self._obj_files
+        final = self._render_dir()
+        names = {r.index: f"{r.index}.obj" for r in self.mesh_set.records}
+        stamp = f"{self.mesh_set.key}\n{len(names)}\n"
+        ok = (final / "key.txt").is_file() and (final / "key.txt").read_text() == stamp
+        if not ok:
+            try:
+                final.parent.mkdir(parents=True, exist_ok=True)
+                tmp = final.parent / f".tmp-render-{final.name}-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+                self._write_objs(tmp, stamp)
+                try:
+                    os.rename(tmp, final)
+                except OSError:       # another process made it, or a stale one is in the way
+                    if (final / "key.txt").is_file() and (final / "key.txt").read_text() == stamp:
+                        shutil.rmtree(tmp, ignore_errors=True)
+                    else:
+                        shutil.rmtree(final, ignore_errors=True)
+                        os.rename(tmp, final)
+            except OSError:
+                final = Path(tempfile.mkdtemp(prefix="scmp-render-"))
+                self._tmp_dirs.append(final)
+                self._write_objs(final, stamp, into=True)
+        self._obj_files = {i: final / n for i, n in names.items()}
+        return self._obj_files
+
+    def _write_objs(self, folder: Path, stamp: str, into: bool = False) -> None:
+        if not into:
+            folder.mkdir()
+        for cls, m in self.mesh_set.meshes.items():
+            verts = np.asarray(m.vertices, dtype=np.float64)
+            faces = np.asarray(m.faces, dtype=np.int64)
+            for r in self.mesh_set.records:
+                if r.cls is not cls:
+                    continue
+                v = verts[r.vertex_start:r.vertex_stop]
+                f = faces[r.face_start:r.face_stop] - r.vertex_start
+                (folder / f"{r.index}.obj").write_text(_obj_text(v, f))
+        (folder / "key.txt").write_text(stamp)
+
+    def _load_render(self, client: int, kind: str, owned: bool, egl_plugin: int | None) -> RenderWorld:
+        t0 = time.perf_counter()
+        files = self._obj_paths()
+        t_files = time.perf_counter() - t0
+        values: dict[int, int] = {}
+        for r in self.mesh_set.records:
+            rgba = (building_colour(r.cls, r.height) / 255.0).tolist()
+            vs = p.createVisualShape(p.GEOM_MESH, fileName=str(files[r.index]), rgbaColor=rgba, physicsClientId=client)
+            if vs < 0:
+                raise RuntimeError(f"cannot load the visual of building {r.index} from {files[r.index]}")
+            uid = p.createMultiBody(0, -1, vs, [0.0, 0.0, 0.0], physicsClientId=client)
+            values[uid] = r.index
+        # ground slab: top at z = 0
+        b = self.city.bounds()
+        mg = self.ground_margin_m
+        half = [max(1.0, (b[2] - b[0]) / 2 + mg), max(1.0, (b[3] - b[1]) / 2 + mg), 0.05]
+        gvs = p.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=list(GROUND_RGBA), physicsClientId=client)
+        g = p.createMultiBody(0, -1, gvs, [(b[0] + b[2]) / 2, (b[1] + b[3]) / 2, -0.05], physicsClientId=client)
+        p.changeVisualShape(g, -1, specularColor=[0.0, 0.0, 0.0], physicsClientId=client)
+        values[g] = GROUND
+        uav = None
+        if self.uav_visual:
+            uav = self._uav_body(client)
+            values[uav] = UAV
+        lut = np.full(max(values) + 2, SKY, dtype=np.int32)
+        for uid, val in values.items():
+            lut[uid] = val
+        rw = RenderWorld(client, kind, lut, uav, owned, egl_plugin, time.perf_counter() - t0)
+        self.load_times[f"render:{kind}"] = rw.load_s
+        self.load_times[f"render:{kind}:files"] = t_files
+        if uav is not None:
+            pos, q = self._uav_pose
+            p.resetBasePositionAndOrientation(uav, pos.tolist(), q.tolist(), physicsClientId=client)
+        return rw
+
+    def _uav_body(self, client: int) -> int:
+        """A simple M100 silhouette: centre box, two crossed arm bars (FLU body frame)."""
+        from .airframe import load_airframe
+
+        try:
+            a = load_airframe()
+            sx, sy, sz = a.body.centre_size_m
+            arm = a.body.arm_length_m
+        except Exception:  # noqa: BLE001 - the silhouette is cosmetic
+            sx, sy, sz, arm = 0.28, 0.28, 0.09, 0.325
+        q1 = p.getQuaternionFromEuler([0, 0, math.pi / 4])
+        q2 = p.getQuaternionFromEuler([0, 0, -math.pi / 4])
+        vs = p.createVisualShapeArray(
+            shapeTypes=[p.GEOM_BOX, p.GEOM_BOX, p.GEOM_BOX],
+            halfExtents=[[sx / 2, sy / 2, sz / 2], [arm, 0.015, 0.015], [arm, 0.015, 0.015]],
+            rgbaColors=[list(UAV_RGBA)] * 3,
+            visualFramePositions=[[0, 0, 0], [0, 0, 0.02], [0, 0, 0.02]],
+            visualFrameOrientations=[[0, 0, 0, 1], list(q1), list(q2)], physicsClientId=client)
+        return p.createMultiBody(0, -1, vs, [0.0, 0.0, -1000.0], physicsClientId=client)
+
+    def set_uav_pose(self, position, quaternion) -> None:
+        """Pose the UAV's visual body (ENU position, quaternion x, y, z, w body FLU -> ENU) in
+        every render client; clients made later start at this pose."""
+        pos = np.asarray(position, dtype=float).reshape(3)
+        q = np.asarray(quaternion, dtype=float).reshape(4)
+        self._uav_pose = (pos, q)
+        for rw in self._render.values():
+            if rw.uav_body is not None:
+                p.resetBasePositionAndOrientation(rw.uav_body, pos.tolist(), q.tolist(), physicsClientId=rw.client)
+
+    def segmentation_to_buildings(self, seg_buffer, kind: str | None = None) -> np.ndarray:
+        """PyBullet segmentation buffer (body unique id, or with
+        ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX id + (link + 1) << 24; -1 background) of the
+        render client of renderer ``kind`` (default: the only / first one) -> int32 array of
+        building indices into city.buildings, -1 sky / none, -2 ground, -3 the UAV."""
+        if not self._render:
+            raise RuntimeError("no render client yet: render once or pass render_kind")
+        rw = self._render[kind] if kind is not None else next(iter(self._render.values()))
+        seg = np.asarray(seg_buffer).astype(np.int64, copy=False)
+        uid = np.where(seg >= 0, seg & ((1 << 24) - 1), -1)
+        ok = (uid >= 0) & (uid < len(rw.lut))
+        out = np.full(seg.shape, SKY, dtype=np.int32)
+        out[ok] = rw.lut[uid[ok]]
+        return out
+
+    # --- lifetime -------------------------------------------------------------------------
+    def close(self) -> None:
+        """Disconnect the render clients the scene made and remove its temporary files; the
+        physics client (the caller's) is left connected."""
+        if self.closed:
+            return
+        for rw in self._render.values():
+            if rw.owned:
+                from .camera import quiet_native_output
+                try:  # disconnecting also unloads the EGL plugin (which says so on stdout)
+                    with quiet_native_output(rw.egl_plugin is not None):
+                        p.disconnect(rw.client)
+                except p.error:
+                    pass
+        self._render.clear()
+        for d in self._tmp_dirs:
+            shutil.rmtree(d, ignore_errors=True)
+        self.closed = True
+
+    def __enter__(self) -> CityScene:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        return (f"CityScene({self.city.name!r}, {len(self.mesh_set)} buildings, "
+                f"physics bodies {sorted(self.body_class)}, render {sorted(self._render)})")
