@@ -56,7 +56,10 @@ def test_is_a_vehicle_and_hovers(vehicle):
         w.append(s.rotor_speeds.mean())
     assert max(abs(z - target_z) for z in zs) < 0.2
     assert max(xy) < 0.3
-    m_urdf = a.body.mass_kg + 7e-3  # the URDF's seven 1 g frame links
+    import pybullet as pb
+    m_urdf = sum(pb.getDynamicsInfo(vehicle.body, j, physicsClientId=vehicle.client)[0]
+                 for j in range(-1, pb.getNumJoints(vehicle.body, physicsClientId=vehicle.client)))
+    assert abs(m_urdf / a.body.mass_kg - 1) < 0.01  # params mass plus the frame links' grams
     theory = math.sqrt(m_urdf * GRAVITY / (4 * a.rotor.thrust_coefficient))
     assert abs(np.mean(w) / theory - 1) < 0.02
     assert not vehicle.state().crashed and vehicle.state().airborne

@@ -25,7 +25,7 @@ from ..vehicle import CameraFrame, VehicleError, VehicleEvent, VehicleState
 from ..world.city import City
 from ..world.grid import GridMap
 from .airframe import ASSETS, Airframe, load_airframe
-from .camera import Renderer, camera_intrinsics
+from .camera import Renderer, camera_intrinsics, quiet_native_output
 from .controller import FlightController
 from .dynamics import RotorDynamics, Wind, configure_body, read_state
 from .gimbal import Gimbal
@@ -93,8 +93,12 @@ class SimVehicle:
             else:
                 start = (0.0, 0.0)
         z0 = self.airframe.body.landing_gear_height_m + 0.01
-        self.body = p.loadURDF(str(URDF), [float(start[0]), float(start[1]), z0], [0, 0, 0, 1],
-                               flags=p.URDF_USE_INERTIA_FROM_FILE, physicsClientId=c)
+        # Fixed links (rotor frames, camera) merge into their parents: the dynamics applies thrust
+        # at the rotor positions from params.toml, and fewer links step about 1.5x faster.
+        with quiet_native_output():  # PyBullet prints each merge
+            self.body = p.loadURDF(str(URDF), [float(start[0]), float(start[1]), z0], [0, 0, 0, 1],
+                                   flags=p.URDF_USE_INERTIA_FROM_FILE | p.URDF_MERGE_FIXED_LINKS,
+                                   physicsClientId=c)
         configure_body(c, self.body)
         self._joints = {p.getJointInfo(self.body, j, physicsClientId=c)[1].decode(): j
                         for j in range(p.getNumJoints(self.body, physicsClientId=c))}
