@@ -174,3 +174,13 @@ def test_bad_commands(vehicle):
         vehicle.goto_cell((99, 0, 0))
     with pytest.raises(VehicleError, match="take-off altitude"):
         vehicle.takeoff(-1.0)
+
+
+def test_flying_into_the_ground_is_a_crash_but_landing_is_not(vehicle):
+    vehicle.arm()
+    assert vehicle.takeoff(10.0)
+    vehicle.set_velocity((0.0, 0.0, -4.0), duration_s=6.0)  # the spec's max descent rate, into the ground
+    assert vehicle.crashed
+    crash = [e for e in vehicle.events() if e.kind == "crash"]
+    assert len(crash) == 1 and "hit the ground" in crash[0].detail and "velocity mode" in crash[0].detail
+    assert [e.kind for e in vehicle.events()].count("landed") == 0
