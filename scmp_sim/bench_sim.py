@@ -136,11 +136,11 @@ def run_sim_bench(args) -> int:
     for label, r in rts.items():
         goal = "" if label.startswith("PyBullet") else (">= 500x: " + ("PASS" if r["rt"] >= 500 else "MISS"))
         lines.append(f"| {label} | {r['rt']:,.0f}x | {goal} |")
-    lines += ["", "Why the goal is missed: PyBullet alone, with no Python in the loop, steps this body over this "
-              "scene at the rate in the middle row (the M100 multibody keeps its two gimbal joints; its fixed "
-              "links are merged), and each control step adds about 0.2-0.3 ms of Python (controller, rotor "
-              "lag and forces, state and contact queries). Reaching 500x needs both a cheaper body (the "
-              "gimbal as a kinematic model only) and a compiled or much leaner control loop.", "",
+    lines += ["", "Why the goal is missed: PyBullet itself steps the flight body (one rigid body: the gimbal is "
+              "kinematic) over this scene well above 500x (middle row); the full loop is bound by Python, about "
+              "0.2-0.3 ms per control step (controller, rotor lag and forces, state and contact queries). "
+              "500x at 60 Hz control leaves ~30 us per control step for all of it: the control loop must be "
+              "compiled or batched (several vehicles per call) to get there.", "",
               f"Camera frame time (median of {args.frames}, 60 m up, straight down over the grid centre; "
               "whole `Renderer.render`: image, depth, segmentation mapped to buildings):", "",
               "| renderer | 416x416 | 640x480 |", "|---|---|---|"]

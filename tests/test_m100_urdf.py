@@ -135,3 +135,19 @@ def test_build_is_deterministic(tmp_path):
     for name in built:
         assert (tmp_path / "meshes" / name).read_bytes() == (M100 / "meshes" / name).read_bytes(), name
     assert sum((M100 / "meshes" / n).stat().st_size for n in built) < 200_000
+
+
+def test_flight_urdf_is_one_rigid_body_with_the_same_mass_and_inertia():
+    import pybullet as pb
+
+    c = pb.connect(pb.DIRECT)
+    try:
+        b = pb.loadURDF(str(M100 / "m100_flight.urdf"), flags=pb.URDF_USE_INERTIA_FROM_FILE | pb.URDF_MERGE_FIXED_LINKS,
+                        physicsClientId=c)
+        assert pb.getNumJoints(b, physicsClientId=c) == 0
+        info = pb.getDynamicsInfo(b, -1, physicsClientId=c)
+        af = load_airframe()
+        assert abs(info[0] / af.body.mass_kg - 1) < 0.01
+        assert info[2] == pytest.approx((af.body.ixx_kg_m2, af.body.iyy_kg_m2, af.body.izz_kg_m2), rel=0.02)
+    finally:
+        pb.disconnect(c)

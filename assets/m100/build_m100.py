@@ -36,6 +36,7 @@ except ImportError:  # run from a checkout without the package installed
     from scmp_sim.sim.airframe import load_airframe
 
 URDF_NAME = "m100.urdf"
+FLIGHT_URDF_NAME = "m100_flight.urdf"
 MESH_DIR = "meshes"
 DIGITS = 5          # OBJ coordinates to 10 um: plenty for a visual, keeps the files small
 SECTIONS = 16       # facets on every cylinder
@@ -216,7 +217,10 @@ def _tiny_link(name: str, visual: list[str] | None = None) -> list[str]:
             + (visual or []) + ["  </link>"])
 
 
-def build_urdf(af) -> str:
+def build_urdf(af, flight: bool = False) -> str:
+    """The URDF; ``flight=True`` leaves out the gimbal and camera links (m100_flight.urdf: the
+    simulator's physics body, one rigid body, about 2.5x faster to step; the gimbal is modelled
+    kinematically by scmp_sim.sim.gimbal and drawn in the render clients)."""
     b, g = af.body, af.gimbal
     sx, sy, sz = b.centre_size_m
     d = b.arm_length_m / math.sqrt(2.0)
@@ -258,6 +262,9 @@ def build_urdf(af) -> str:
                 f'    <origin xyz="{_v(pos)}" rpy="0 0 0"/>',
                 "  </joint>"]
 
+    if flight:
+        out += ["  <!-- flight body: no gimbal links (see build_m100.build_urdf) -->", "</robot>"]
+        return "\n".join(out) + "\n"
     rate = math.radians(g.max_rate_deg_s)
     out += ["  <!-- gimbal: yaw about +z at the mount; positive = pan left (CCW seen from above) -->"]
     out += _tiny_link("gimbal_yaw", _mesh_visual("gimbal_yoke", "yoke"))
@@ -299,6 +306,9 @@ def build(out_dir: Path, params: Path | None = None) -> list[Path]:
         written.append(p)
     p = out_dir / URDF_NAME
     p.write_text(build_urdf(af), newline="\n")
+    written.append(p)
+    p = out_dir / FLIGHT_URDF_NAME
+    p.write_text(build_urdf(af, flight=True), newline="\n")
     written.append(p)
     return written
 

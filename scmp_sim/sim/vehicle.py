@@ -36,7 +36,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-URDF = ASSETS / "m100.urdf"
+URDF = ASSETS / "m100_flight.urdf"  # the airframe without gimbal links: the gimbal is kinematic
 
 
 @dataclass(frozen=True)
@@ -93,8 +93,9 @@ class SimVehicle:
             else:
                 start = (0.0, 0.0)
         z0 = self.airframe.body.landing_gear_height_m + 0.01
-        # Fixed links (rotor frames, camera) merge into their parents: the dynamics applies thrust
-        # at the rotor positions from params.toml, and fewer links step about 1.5x faster.
+        # The flight URDF is one rigid body once its fixed rotor frames merge into the base (the
+        # dynamics applies thrust at the rotor positions from params.toml): over the Portland
+        # scene it steps ~2.5x faster than the full model with its gimbal joints.
         with quiet_native_output():  # PyBullet prints each merge
             self.body = p.loadURDF(str(URDF), [float(start[0]), float(start[1]), z0], [0, 0, 0, 1],
                                    flags=p.URDF_USE_INERTIA_FROM_FILE | p.URDF_MERGE_FIXED_LINKS,
