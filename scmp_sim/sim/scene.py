@@ -432,6 +432,38 @@ class CityScene:
         out[ok] = rw.lut[uid[ok]]
         return out
 
+    # --- appearance (render clients only; physics and segmentation are untouched) ----------
+    def _render_world_of(self, kind: str | None) -> RenderWorld:
+        if kind is not None:
+            return self.render_world(kind)
+        if not self._render:
+            raise RuntimeError("no render client yet: render once or pass render_kind")
+        return next(iter(self._render.values()))
+
+    def building_bodies(self, kind: str | None = None) -> dict[int, int]:
+        """Building index (into ``city.buildings``) -> its visual body id in the render client
+        of renderer ``kind`` (default: the only / first one; a given kind is made if needed)."""
+        rw = self._render_world_of(kind)
+        uids = np.nonzero(rw.lut >= 0)[0]
+        return {int(rw.lut[u]): int(u) for u in uids}
+
+    def set_building_colours(self, colours, kind: str | None = None) -> None:
+        """Re-colour building visuals in one render client: ``colours`` maps building index ->
+        RGBA (floats 0..1; RGB alone gets alpha 1). Unknown indices raise KeyError."""
+        rw = self._render_world_of(kind)
+        bodies = self.building_bodies(rw.kind)
+        for i, c in dict(colours).items():
+            rgba = [float(x) for x in c] + ([1.0] if len(c) == 3 else [])
+            p.changeVisualShape(bodies[int(i)], -1, rgbaColor=rgba, physicsClientId=rw.client)
+
+    def set_ground_colour(self, rgba, kind: str | None = None) -> None:
+        """Colour of the ground slab in one render client (RGBA or RGB floats 0..1; default
+        :data:`GROUND_RGBA`)."""
+        rw = self._render_world_of(kind)
+        c = [float(x) for x in rgba] + ([1.0] if len(rgba) == 3 else [])
+        for u in np.nonzero(rw.lut == GROUND)[0]:
+            p.changeVisualShape(int(u), -1, rgbaColor=c, physicsClientId=rw.client)
+
     # --- lifetime -------------------------------------------------------------------------
     def close(self) -> None:
         """Disconnect the render clients the scene made and remove its temporary files; the

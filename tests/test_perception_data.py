@@ -1,0 +1,257 @@
+"""The detector's training data (scmp_sim.perception_data): boxes from the segmentation mask
+agree with an independent pinhole projection of the buildings' corners on a hand-made scene,
+the label rule drops small / sparse / hidden buildings and never labels ignored ones, the YOLO
+files, dataset.yaml and JSON sidecar parse back and agree, output is deterministic per seed,
+domain randomisation changes pixels but not boxes, and a small run over synthetic and random
+worlds covers several classes."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from shapely import affinity
+from shapely.geometry import box
+
+from scmp_sim.perception_data import (
+    CLASSES,
+    Appearance,
+    LabelRule,
+    Source,
+    SourceScene,
+    boxes_from_segmentation,
+    camera_pose,
+    generate_dataset,
+    read_dataset_yaml,
+    render_sample,
+)
+from scmp_sim.world.city import Building, BuildingClass, City
+from scmp_sim.world.synthetic import PORTLAND_GATEWAY
+
+SIZE = 256
+NO_CLUTTER = Appearance(trees_per_ha=0.0, patches_per_ha=0.0)
+
+
+def _b(fp, h, cls, sid, reason=""):
+    return Building(footprint=fp, height=h, cls=cls, source_id=sid, height_rule="height", ignored_reason=reason)
+
+
+#: Camera at (0, 0, 150) looking straight down, hfov 80 deg, 256 px: 1 m at 145 m ~ 1 px.
+HAND = [
+    _b(box(-60, -45, -46, -33), 5.0, BuildingClass.SPARSE, "house"),            # 0: labelled
+    _b(box(-12, 20, 6, 34), 7.0, BuildingClass.MEDIUM, "duplex"),               # 1: labelled
+    _b(box(15, -70, 50, -40), 15.0, BuildingClass.DENSE, "apartments"),         # 2: labelled
+    _b(box(-75, 15, -45, 50), 8.0, BuildingClass.OBSTACLE, "shop"),             # 3: labelled, commercial
+    _b(box(60, 60, 61.5, 61.5), 3.0, BuildingClass.SPARSE, "tiny"),             # 4: < 64 px: dropped
+    _b(box(0, -12, 4, -8), 2.5, BuildingClass.IGNORED, "shed", "footprint < 30 m2"),   # 5: never labelled
+    _b(affinity.translate(affinity.rotate(box(-25, -1.5, 25, 1.5), 45, origin=(0, 0)), -20, -60),
+       4.0, BuildingClass.SPARSE, "strip"),                                     # 6: fill < 30 %: dropped
+    _b(box(35, -8, 47, 8), 50.0, BuildingClass.OBSTACLE, "tower"),              # 7: labelled
+    _b(box(48.5, -2, 52, 2), 3.0, BuildingClass.SPARSE, "hidden"),              # 8: behind the tower: no pixels
+]
+LABELLED = {0: 0, 1: 1, 2: 2, 3: 3, 7: 3}
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory):
+    return tmp_path_factory.mktemp("meshes")
+
+
+@pytest.fixture(scope="module")
+def hand_scene(cache):
+    city = City("hand", PORTLAND_GATEWAY, tuple(HAND), source="test")
+    with SourceScene(Source("city:hand", city), cache, NO_CLUTTER) as ss:
+        yield ss
+
+
+def down_pose(heading_deg=0.0):
+    return camera_pose((0.0, 0.0, 150.0), -90.0, heading_deg, SIZE, 80.0)
+
+
+def projected_bbox(b: Building, pose) -> tuple[int, int, int, int]:
+    """Pixel box (inclusive indices) of a prism projected with the pinhole: pixel (u, v) is
+    covered when its centre (u + 0.5, v + 0.5) lies inside the projection; the silhouette's
+    box is the box of its 8 (or more) projected corners, roof and base."""
+    k = pose.intrinsics
+    xy = np.asarray(b.footprint.exterior.coords)[:-1]
+    pts = np.vstack([np.c_[xy, np.full(len(xy), b.base)], np.c_[xy, np.full(len(xy), b.base + b.height)]])
+    cam = (pts - pose.position) @ pose.rotation          # rows: R^T (p - c)
+    assert np.all(cam[:, 2] > 0)
+    u = k.fx * cam[:, 0] / cam[:, 2] + k.cx
+    v = k.fy * cam[:, 1] / cam[:, 2] + k.cy
+    return (math.ceil(u.min() - 0.5), math.ceil(v.min() - 0.5), math.floor(u.max() - 0.5), math.floor(v.max() - 0.5))
+
+
+@pytest.mark.parametrize("heading", [0.0, 30.0])
+def test_boxes_match_projected_corners(hand_scene, heading):
+    pose = down_pose(heading)
+    s = render_sample(hand_scene, pose, None)
+    got = {b.building: b for b in s.boxes}
+    assert set(got) == set(LABELLED), f"boxes for buildings {sorted(got)}"
+    for i, cls in LABELLED.items():
+        b = got[i]
+        assert b.cls == cls and b.source_id == HAND[i].source_id
+        want = projected_bbox(HAND[i], pose)
+        assert all(0 <= x < SIZE for x in want), "test building must lie fully in view"
+        assert np.max(np.abs(np.subtract((b.x0, b.y0, b.x1, b.y1), want))) <= 2, (i, (b.x0, b.y0, b.x1, b.y1), want)
+        assert b.fill > 0.3 and b.pixels >= 64
+    seg = s.segmentation
+    assert not np.any(seg == 8), "the hidden building must be hidden by the tower"
+    assert np.any(seg == 4) and np.sum(seg == 4) < 64, "the tiny building is visible but too small"
+    strip = np.sum(seg == 6)
+    assert strip >= 64, "the strip has enough pixels: it is the fill rule that drops it"
+    # the ignored shed is drawn (as clutter) but reported as nothing and never labelled
+    k = pose.intrinsics
+    c = (np.array([2.0, -10.0, 2.5]) - pose.position) @ pose.rotation
+    u, v = int(k.fx * c[0] / c[2] + k.cx), int(k.fy * c[1] / c[2] + k.cy)
+    assert seg[v, u] == -1
+    ground = s.rgb[seg == -2].astype(float).mean(axis=0)
+    assert np.abs(s.rgb[v, u].astype(float) - ground).max() > 20
+
+
+def test_label_rule_on_a_hand_made_mask():
+    city = City("m", PORTLAND_GATEWAY, tuple(_b(box(0, 0, 1, 1), 3.0, c, f"b{i}") for i, c in enumerate(
+        [BuildingClass.SPARSE, BuildingClass.MEDIUM, BuildingClass.DENSE, BuildingClass.OBSTACLE, BuildingClass.IGNORED])))
+    seg = np.full((60, 60), -2, dtype=np.int32)
+    seg[2:12, 2:12] = 0                     # 100 px, full: kept
+    seg[20:27, 20:29] = 1                   # 63 px: too small
+    for k in range(30):                     # a thick diagonal: 90 px in a 32 x 30 box
+        seg[30 + k, 28 + k:31 + k] = 2
+    seg[45:55, 2:40] = 3                    # 380 px: kept
+    seg[2:12, 40:50] = 4                    # ignored: never
+    boxes = boxes_from_segmentation(seg, city, LabelRule(min_pixels=64, min_fill=0.3))
+    assert [(b.building, b.cls, b.x0, b.y0, b.x1, b.y1, b.pixels) for b in boxes] == [
+        (0, 0, 2, 2, 11, 11, 100), (3, 3, 2, 45, 39, 54, 380)]
+    loose = boxes_from_segmentation(seg, city, LabelRule(min_pixels=10, min_fill=0.0))
+    assert [b.building for b in loose] == [0, 1, 2, 3]
+    assert loose[0].yolo(60, 60) == pytest.approx((7 / 60, 7 / 60, 10 / 60, 10 / 60))
+
+
+def test_randomisation_changes_pixels_not_boxes(hand_scene):
+    pose = down_pose(10.0)
+    a = render_sample(hand_scene, pose, np.random.default_rng(1))
+    b = render_sample(hand_scene, pose, np.random.default_rng(2))
+    plain = render_sample(hand_scene, pose, None)
+    assert a.boxes == b.boxes == plain.boxes
+    assert np.array_equal(a.segmentation, b.segmentation)
+    on = a.segmentation >= 0
+    diff = np.abs(a.rgb.astype(float) - b.rgb.astype(float))
+    assert diff[on].mean() > 10 and diff[~on].mean() > 5
+
+
+def _read_labels(path: Path) -> list[tuple[int, float, float, float, float]]:
+    rows = []
+    for line in path.read_text().splitlines():
+        c, *v = line.split()
+        rows.append((int(c), *map(float, v)))
+    return rows
+
+
+def test_small_run_writes_a_yolo_dataset(tmp_path, cache):
+    out = tmp_path / "ds"
+    st = generate_dataset(out, ["synthetic:0", "random:0"], 12, seed=3, image_size=192, cache_dir=cache, progress=False)
+    assert st.images == 12 and st.images_per_source == {"synthetic:0": 6, "random:0": 6}
+    imgs = sorted((out / "images" / "train").glob("*.jpg"))
+    labels = sorted((out / "labels" / "train").glob("*.txt"))
+    assert [p.stem for p in imgs] == [p.stem for p in labels] == [f"{i:05d}" for i in range(12)]
+    import cv2
+    assert cv2.imread(str(imgs[0])).shape == (192, 192, 3)
+    seen = set()
+    total = 0
+    meta = json.loads((out / "train.json").read_text())
+    assert meta["classes"] == list(CLASSES) and len(meta["images"]) == 12
+    for rec, lab in zip(meta["images"], labels):
+        rows = _read_labels(lab)
+        assert len(rows) == len(rec["boxes"])
+        for row, bx in zip(rows, rec["boxes"]):
+            assert row[0] == bx["cls"] == CLASSES.index(bx["class"]) and 0 <= row[0] < 4
+            assert all(0.0 <= x <= 1.0 for x in row[1:]) and row[3] > 0 and row[4] > 0
+            assert row[1:] == pytest.approx(bx["yolo"], abs=2e-6)
+            seen.add(row[0])
+            total += 1
+        cam = rec["camera"]
+        assert 20.0 <= cam["altitude_m"] and -90.0 <= cam["pitch_deg"] <= -30.0
+        assert 70.0 <= cam["intrinsics"]["hfov_deg"] <= 92.0
+        r = np.array(cam["rotation"])
+        assert np.allclose(r.T @ r, np.eye(3), atol=1e-6)
+    assert total > 0 and total == sum(st.boxes.values()) and len(seen) >= 3
+    # the sidecar's pose and intrinsics reproduce the boxes: each lies inside its building's
+    # projected silhouette box (a synthetic building: footprint corners, base and roof)
+    from scmp_sim.perception_data import load_source
+    city = load_source("synthetic:0").city
+    checked = 0
+    for rec in meta["images"]:
+        if rec["source"] != "synthetic:0":
+            continue
+        cam = rec["camera"]
+        k = cam["intrinsics"]
+        R, c = np.array(cam["rotation"]), np.array(cam["position"])
+        for bx in rec["boxes"]:
+            bld = city.buildings[bx["building"]]
+            assert bld.source_id == bx["source_id"]
+            xy = np.vstack([np.asarray(g.exterior.coords) for g in bld.polygons()])
+            pts = np.vstack([np.c_[xy, np.full(len(xy), bld.base)], np.c_[xy, np.full(len(xy), bld.base + bld.height)]])
+            q = (pts - c) @ R
+            if np.any(q[:, 2] <= 0.5):
+                continue
+            u, v = k["fx"] * q[:, 0] / q[:, 2] + k["cx"], k["fy"] * q[:, 1] / q[:, 2] + k["cy"]
+            x0, y0, x1, y1 = bx["bbox_px"]
+            assert u.min() - 2 <= x0 and x1 <= u.max() + 2 and v.min() - 2 <= y0 and y1 <= v.max() + 2
+            checked += 1
+    assert checked > 5
+
+    # a second split merges into dataset.yaml
+    sv = generate_dataset(out, ["synthetic:100"], 3, seed=3, image_size=192, split_name="val", cache_dir=cache,
+                          progress=False)
+    assert sv.images == 3 and (out / "val.json").is_file()
+    y = read_dataset_yaml(out / "dataset.yaml")
+    assert y["train"] == "images/train" and y["val"] == "images/val" and y["nc"] == 4
+    assert y["names"] == list(CLASSES) and Path(y["path"]) == out.resolve()
+    try:
+        import yaml
+    except ImportError:
+        yaml = None
+    if yaml is not None:
+        assert yaml.safe_load((out / "dataset.yaml").read_text()) == y
+    assert len(list((out / "images" / "train").glob("*.jpg"))) == 12
+
+
+def test_deterministic_per_seed(tmp_path, cache):
+    def run(d, seed, app=None):
+        generate_dataset(tmp_path / d, ["synthetic:1", "random:1"], 4, seed=seed, image_size=128, cache_dir=cache,
+                         progress=False, appearance_seed=app)
+        root = tmp_path / d
+        return ([p.read_bytes() for p in sorted((root / "images" / "train").glob("*.jpg"))],
+                [p.read_text() for p in sorted((root / "labels" / "train").glob("*.txt"))])
+    a, b, c, d = run("a", 5), run("b", 5), run("c", 6), run("d", 5, app=99)
+    assert a == b
+    assert a[1] != c[1] and a[0] != c[0]
+    assert a[1] == d[1] and all(x != y for x, y in zip(a[0], d[0]))   # same poses, other colours
+
+
+def test_rerun_replaces_a_split(tmp_path, cache):
+    out = tmp_path / "r"
+    generate_dataset(out, ["random:2"], 5, image_size=96, cache_dir=cache, progress=False)
+    generate_dataset(out, ["random:2"], 2, image_size=96, cache_dir=cache, progress=False)
+    assert len(list((out / "images" / "train").glob("*.jpg"))) == 2
+    assert len(json.loads((out / "train.json").read_text())["images"]) == 2
+    assert "val" not in read_dataset_yaml(out / "dataset.yaml")
+
+
+def test_view_culling_never_misses_a_visible_building(cache):
+    """Re-colouring skips bodies outside the view frustum: every building the mask shows must be
+    in the culled set, so the image is the one a full re-colouring gives."""
+    from scmp_sim.perception_data import PoseRanges, load_source
+    with SourceScene(load_source("synthetic:0"), cache) as ss:
+        culled = 0
+        for i in range(12):
+            pose = ss.sample_pose(np.random.default_rng([7, i]), 128, PoseRanges())
+            s = render_sample(ss, pose, None)
+            seen, _ = ss.in_view(pose)
+            shown = set(np.unique(s.segmentation[s.segmentation >= 0]).tolist())
+            assert shown <= set(ss.indices[seen].tolist())
+            culled += int((~seen).sum())
+        assert culled > 0
