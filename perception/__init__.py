@@ -1,5 +1,10 @@
 """Perception: camera frames + camera pose in, detected private regions out (torch + opencv).
 
-Not built yet: the detector and monocular localisation arrive with a later issue. The grid-level
-experiments use the view-radius sensing model of :mod:`planner.episode` instead.
+- :mod:`perception.detector`: the plain-torch YOLO building detector (model, loss, NMS, data,
+  train, evaluate, weights modules beside it); weights ship in ``perception/weights/``.
+- :mod:`perception.localise` and :mod:`perception.fusion`: monocular localisation of boxes into
+  the planner's grid and fusion across frames.
+- :mod:`perception.api`: the ``Perception`` protocol and ``DetectorPerception``.
+Nothing here imports PyBullet or scmp_sim; the simulator's ground-truth oracle lives in
+``scmp_sim.perception_oracle``.
 """

@@ -1,0 +1,257 @@
+"""Detection metrics: COCO mAP@0.5 and mAP@0.5:0.95 (pycocotools), per-class AP, and precision /
+recall at an operating threshold.
+
+* :func:`evaluate` takes, per image, detections (n, 6) ``x1, y1, x2, y2, score, cls`` and ground
+  truth (m, 5) ``cls, x1, y1, x2, y2`` (any one pixel frame per image) and returns an
+  :class:`EvalResult`. The COCO numbers come from ``COCOeval`` on in-memory COCO dicts (its
+  prints are captured); up to ``max_det`` detections per image count (COCO's default is 100,
+  too few for a dense city block). The mean AP is over the classes that have ground truth;
+  a class without any is NaN in the per-class tables.
+* Precision / recall / F1 at ``conf`` (the operating threshold of a deployed detector): the
+  detections scoring at least ``conf`` are matched greedily by score to the unmatched ground
+  truth box of the same class with the highest IoU >= ``iou`` (COCO's rule).
+* :func:`evaluate_model` runs a model over a :class:`perception.data.YoloDataset` split
+  (letterboxed frames, no augmentation) and evaluates it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import math
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+import torch
+
+from perception.model import DetectorConfig
+
+
+@dataclass
+class EvalResult:
+    map50: float
+    map: float                      # mAP@0.5:0.95
+    ap50: dict                      # class name -> AP@0.5 (NaN: no ground truth of the class)
+    ap: dict                        # class name -> AP@0.5:0.95
+    precision: float                # at (conf, iou)
+    recall: float
+    f1: float
+    conf: float
+    iou: float
+    n_images: int
+    n_targets: int
+    n_detections: int
+    per_class: dict = field(default_factory=dict)   # name -> {"targets", "tp", "fp", "precision", "recall"}
+
+    def to_dict(self) -> dict:
+        def clean(v):
+            if isinstance(v, float) and math.isnan(v):
+                return None
+            if isinstance(v, dict):
+                return {k: clean(x) for k, x in v.items()}
+            return v
+        return {k: clean(v) for k, v in self.__dict__.items()}
+
+    def summary(self) -> str:
+        lines = [f"mAP@0.5 {self.map50:.4f}  mAP@0.5:0.95 {self.map:.4f}  "
+                 f"P {self.precision:.3f} R {self.recall:.3f} F1 {self.f1:.3f} at conf {self.conf:g} "
+                 f"({self.n_images} images, {self.n_targets} objects, {self.n_detections} detections)"]
+        for name in self.ap50:
+            pc = self.per_class.get(name, {})
+            lines.append(f"  {name:12s} AP50 {self.ap50[name]:.4f}  AP {self.ap[name]:.4f}  "
+                         f"targets {pc.get('targets', 0)}  P {pc.get('precision', float('nan')):.3f} "
+                         f"R {pc.get('recall', float('nan')):.3f}")
+        return "\n".join(lines)
+
+
+def _as_np(x, cols: int) -> np.ndarray:
+    if isinstance(x, torch.Tensor):
+        x = x.detach().cpu().numpy()
+    a = np.asarray(x, dtype=np.float64)
+    if a.size == 0:
+        return np.zeros((0, cols))
+    if a.ndim != 2 or a.shape[1] < cols:
+        raise ValueError(f"evaluate: expected (n, {cols}) rows, got shape {a.shape}")
+    return a[:, :cols]
+
+
+def _iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    lt = np.maximum(a[:, None, :2], b[None, :, :2])
+    rb = np.minimum(a[:, None, 2:4], b[None, :, 2:4])
+    inter = np.clip(rb - lt, 0, None).prod(-1)
+    area = lambda x: np.clip(x[:, 2] - x[:, 0], 0, None) * np.clip(x[:, 3] - x[:, 1], 0, None)
+    return inter / np.maximum(area(a)[:, None] + area(b)[None] - inter, 1e-12)
+
+
+def coco_map(detections: Sequence[np.ndarray], targets: Sequence[np.ndarray], num_classes: int,
+             max_det: int = 300) -> tuple[float, float, np.ndarray, np.ndarray]:
+    """(mAP@0.5, mAP@0.5:0.95, AP@0.5 per class, AP@0.5:0.95 per class) by pycocotools."""
+    from pycocotools.coco import COCO
+    from pycocotools.cocoeval import COCOeval
+
+    images, anns, dets = [], [], []
+    for img_id, (d, t) in enumerate(zip(detections, targets), 1):
+        images.append({"id": img_id})
+        for c, x1, y1, x2, y2 in t:
+            w, h = max(x2 - x1, 0.0), max(y2 - y1, 0.0)
+            anns.append({"id": len(anns) + 1, "image_id": img_id, "category_id": int(c) + 1,
+                         "bbox": [float(x1), float(y1), float(w), float(h)], "area": float(w * h), "iscrowd": 0})
+        for x1, y1, x2, y2, s, c in d:
+            dets.append({"image_id": img_id, "category_id": int(c) + 1,
+                         "bbox": [float(x1), float(y1), float(max(x2 - x1, 0.0)), float(max(y2 - y1, 0.0))],
+                         "score": float(s)})
+    nan = np.full(num_classes, np.nan)
+    has_gt = np.zeros(num_classes, bool)
+    for a in anns:
+        if a["category_id"] - 1 < num_classes:
+            has_gt[a["category_id"] - 1] = True
+    if not anns:
+        return float("nan"), float("nan"), nan.copy(), nan.copy()
+    if not dets:
+        z = np.where(has_gt, 0.0, np.nan)
+        return 0.0, 0.0, z, z.copy()
+    sink = io.StringIO()
+    with contextlib.redirect_stdout(sink):
+        gt = COCO()
+        gt.dataset = {"images": images, "annotations": anns,
+                      "categories": [{"id": k + 1, "name": str(k)} for k in range(num_classes)]}
+        gt.createIndex()
+        dt = gt.loadRes(dets)
+        ev = COCOeval(gt, dt, "bbox")
+        ev.params.imgIds = [im["id"] for im in images]
+        ev.params.catIds = list(range(1, num_classes + 1))
+        ev.params.maxDets = [1, 10, int(max_det)]
+        ev.evaluate()
+        ev.accumulate()
+    prec = ev.eval["precision"]              # (T iou thresholds, R recalls, K classes, A areas, M maxdets)
+    p = prec[:, :, :, 0, -1]                 # area "all", max_det
+    ap = np.full((p.shape[0], num_classes), np.nan)
+    for k in range(num_classes):
+        for t in range(p.shape[0]):
+            v = p[t, :, k]
+            if (v > -1).any():
+                ap[t, k] = v[v > -1].mean()
+    ok = has_gt & np.isfinite(ap).all(0)
+    ap50 = np.where(ok, ap[0], np.nan)
+    ap_all = np.array([ap[:, k].mean() if ok[k] else np.nan for k in range(num_classes)])
+    if not ok.any():
+        return float("nan"), float("nan"), ap50, ap_all
+    return float(ap50[ok].mean()), float(ap_all[ok].mean()), ap50, ap_all
+
+
+def precision_recall(detections: Sequence[np.ndarray], targets: Sequence[np.ndarray], num_classes: int,
+                     conf: float = 0.25, iou: float = 0.5) -> dict:
+    """Greedy matching at an operating point; per class and overall tp / fp / targets counts."""
+    tp = np.zeros(num_classes, int)
+    fp = np.zeros(num_classes, int)
+    nt = np.zeros(num_classes, int)
+    for d, t in zip(detections, targets):
+        for k in range(num_classes):
+            tk = t[t[:, 0] == k, 1:5]
+            dk = d[(d[:, 5] == k) & (d[:, 4] >= conf)]
+            nt[k] += len(tk)
+            if not len(dk):
+                continue
+            if not len(tk):
+                fp[k] += len(dk)
+                continue
+            dk = dk[np.argsort(-dk[:, 4], kind="stable")]
+            m = _iou(dk[:, :4], tk)
+            used = np.zeros(len(tk), bool)
+            for row in m:
+                cand = np.where(~used & (row >= iou))[0]
+                if len(cand):
+                    used[cand[np.argmax(row[cand])]] = True
+                    tp[k] += 1
+                else:
+                    fp[k] += 1
+    return {"tp": tp, "fp": fp, "targets": nt}
+
+
+def _operating_point(dets, tgts, names, conf, iou):
+    nc = len(names)
+    pr = precision_recall(dets, tgts, nc, conf, iou)
+    tp, fp, nt = pr["tp"].sum(), pr["fp"].sum(), pr["targets"].sum()
+    precision = tp / (tp + fp) if tp + fp else (1.0 if nt == 0 else 0.0)
+    recall = tp / nt if nt else float("nan")
+    f1 = 2 * precision * recall / (precision + recall) if nt and precision + recall > 0 else 0.0
+    per_class = {}
+    for k, n in enumerate(names):
+        ptp, pfp, pnt = int(pr["tp"][k]), int(pr["fp"][k]), int(pr["targets"][k])
+        per_class[n] = {"targets": pnt, "tp": ptp, "fp": pfp,
+                        "precision": ptp / (ptp + pfp) if ptp + pfp else float("nan"),
+                        "recall": ptp / pnt if pnt else float("nan")}
+    return float(precision), float(recall), float(f1), per_class, int(nt)
+
+
+def evaluate(detections: Sequence, targets: Sequence, names: Sequence[str] | int, conf: float = 0.25,
+             iou: float = 0.5, max_det: int = 300) -> EvalResult:
+    """Metrics over images; see the module docstring for the formats."""
+    names = [str(i) for i in range(names)] if isinstance(names, int) else [str(n) for n in names]
+    nc = len(names)
+    if len(detections) != len(targets):
+        raise ValueError(f"evaluate: {len(detections)} detection lists for {len(targets)} images")
+    dets = [_as_np(d, 6) for d in detections]
+    tgts = [_as_np(t, 5) for t in targets]
+    map50, map_, ap50, ap = coco_map(dets, tgts, nc, max_det)
+    precision, recall, f1, per_class, nt = _operating_point(dets, tgts, names, conf, iou)
+    return EvalResult(map50=map50, map=map_, ap50=dict(zip(names, map(float, ap50))), ap=dict(zip(names, map(float, ap))),
+                      precision=precision, recall=recall, f1=f1, conf=conf, iou=iou,
+                      n_images=len(dets), n_targets=nt, n_detections=int(sum(len(d) for d in dets)),
+                      per_class=per_class)
+
+
+@torch.no_grad()
+def predict_dataset(model: torch.nn.Module, config: DetectorConfig, dataset, batch: int = 8,
+                    conf_thres: float = 0.001, iou_thres: float = 0.6, max_det: int = 300,
+                    progress: bool = False, device: str | torch.device = "cpu",
+                    operating: tuple[float, float] | None = None):
+    """Run ``model`` over ``dataset`` (letterboxed, in input pixels); returns (detections,
+    targets) lists in :func:`evaluate`'s formats, and with ``operating = (conf, nms_iou)`` also
+    the detections decoded at that operating point (a third list)."""
+    from torch.utils.data import DataLoader
+    from tqdm import tqdm
+
+    from perception.data import collate_fn
+    from perception.nms import decode, xywh_to_xyxy
+
+    was_training = model.training
+    model.eval()
+    aug = getattr(dataset, "augment", False)
+    if aug:
+        dataset.augment = False
+    dets, tgts, ops = [], [], []
+    try:
+        loader = DataLoader(dataset, batch_size=batch, shuffle=False, collate_fn=collate_fn)
+        for imgs, targets, _ in tqdm(loader, desc="val", leave=False, disable=not progress):
+            x = imgs.to(device).float().div_(255)
+            raw = model(x)
+            out = decode(raw, config, conf_thres, iou_thres, max_det)
+            op = decode(raw, config, operating[0], operating[1], max_det) if operating else out
+            for i, d in enumerate(out):
+                t = targets[targets[:, 0] == i]
+                tgts.append(torch.cat((t[:, 1:2], xywh_to_xyxy(t[:, 2:6])), 1).numpy())
+                dets.append(d.cpu().numpy())
+                ops.append(op[i].cpu().numpy())
+    finally:
+        if aug:
+            dataset.augment = True
+        model.train(was_training)
+    return (dets, tgts, ops) if operating else (dets, tgts)
+
+
+def evaluate_model(model: torch.nn.Module, config: DetectorConfig, dataset, batch: int = 8,
+                   conf_thres: float = 0.001, iou_thres: float = 0.6, conf: float = 0.25, iou: float = 0.5,
+                   nms_iou: float = 0.5, max_det: int = 300, progress: bool = False,
+                   device: str | torch.device = "cpu") -> EvalResult:
+    """mAP over detections down to ``conf_thres`` (NMS at ``iou_thres``), and precision / recall
+    of the detections a deployed detector gives (score >= ``conf``, NMS at ``nms_iou``), matched
+    at IoU ``iou``."""
+    dets, tgts, ops = predict_dataset(model, config, dataset, batch, conf_thres, iou_thres, max_det, progress,
+                                      device, operating=(conf, nms_iou))
+    res = evaluate(dets, tgts, config.names, conf=conf, iou=iou, max_det=max_det)
+    ops = [_as_np(d, 6) for d in ops]
+    tgts = [_as_np(t, 5) for t in tgts]
+    res.precision, res.recall, res.f1, res.per_class, _ = _operating_point(ops, tgts, list(config.names), conf, iou)
+    return res

@@ -1,0 +1,156 @@
+"""``scmp-sim perception dataset|train|eval|detect``: the building detector's data, training and use.
+
+- dataset: render a YOLO data set from the simulator (scmp_sim.perception_data): train split
+  from synthetic (and a few voxel) worlds, val split from Portland (held out) when the data
+  directory is given, else held-out synthetic cities.
+- train: the plain-torch YOLO detector (perception/) on such a data set; resumable.
+- eval: mAP@0.5 and mAP@0.5:0.95 (pycocotools) and precision/recall at the operating threshold.
+- detect: boxes on an image, drawn into a copy.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+DEFAULT_WEIGHTS = Path(__file__).resolve().parents[1] / "perception" / "weights" / "buildings.pt"
+
+
+def _user_error(msg: str):
+    from .cli import UserError
+
+    return UserError(msg)
+
+
+def cmd_dataset(args) -> int:
+    from .perception_data import generate_dataset
+    from .world.city import WorldDataError
+
+    sources = [s.strip() for s in args.sources.split(",")] if args.sources else None
+    if args.images < 1:
+        raise _user_error(f"--images must be >= 1, got {args.images}")
+    try:
+        st = generate_dataset(args.out, sources, args.images, seed=args.seed, image_size=args.size,
+                              split_name=args.split, cache_dir=args.cache_dir, progress=not args.no_progress,
+                              jobs=args.jobs, data_dir=args.data_dir)
+    except WorldDataError as e:
+        raise _user_error(str(e)) from None
+    print(st.summary())
+    return 0
+
+
+def cmd_train(args) -> int:
+    from perception.data import DatasetError
+    from perception.train import TrainError, train
+
+    try:
+        res = train(args.data, args.out, epochs=args.epochs, batch=args.batch, img_size=args.size, lr=args.lr,
+                    seed=args.seed, resume=args.resume, progress=not args.no_progress, threads=args.threads)
+    except (DatasetError, TrainError) as e:
+        raise _user_error(str(e)) from None
+    print(f"trained {res.epochs} epochs in {res.seconds:.0f} s ({res.images_per_s:.1f} images/s); "
+          f"last {res.last}; best {res.best} (mAP@0.5 {res.best_map50})")
+    return 0
+
+
+def _load_model(path):
+    from perception.weights import WeightsError, load_model
+
+    try:
+        return load_model(path)
+    except WeightsError as e:
+        raise _user_error(str(e)) from None
+
+
+def cmd_eval(args) -> int:
+    from perception.data import DatasetError, YoloDataset
+    from perception.evaluate import evaluate_model
+
+    model, wf = _load_model(args.weights)
+    try:
+        ds = YoloDataset(args.data, args.split, wf.config.img_size, augment=False)
+    except DatasetError as e:
+        raise _user_error(str(e)) from None
+    r = evaluate_model(model, wf.config, ds, conf=args.conf, progress=not args.no_progress)
+    print(f"{args.weights} on {args.data} [{args.split}]: {r.n_images} images, {r.n_targets} boxes")
+    print(f"mAP@0.5 {r.map50:.3f}  mAP@0.5:0.95 {r.map:.3f}  precision {r.precision:.3f}  recall {r.recall:.3f} "
+          f"at conf {r.conf:g}")
+    for name, ap in r.ap50.items():
+        pc = r.per_class.get(name, {})
+        print(f"  {name:<11} AP@0.5 {ap if ap == ap else float('nan'):.3f}  targets {pc.get('targets', 0)}"
+              f"  recall {pc.get('recall', float('nan')):.3f}")
+    if args.json:
+        Path(args.json).write_text(json.dumps(r.to_dict(), indent=1))
+    return 0
+
+
+def cmd_detect(args) -> int:
+    import cv2
+
+    from perception.detector import Detector
+    from perception.weights import WeightsError
+
+    img = cv2.imread(str(args.image), cv2.IMREAD_COLOR)
+    if img is None:
+        raise _user_error(f"{args.image}: not an image file OpenCV can read")
+    try:
+        det = Detector(args.weights, conf=args.conf)
+    except WeightsError as e:
+        raise _user_error(str(e)) from None
+    found = det.detect(img, channels="bgr")
+    for d in found:
+        print(f"{d.name:<11} {d.score:.2f}  ({d.x1:.0f}, {d.y1:.0f}, {d.x2:.0f}, {d.y2:.0f})")
+    out = Path(args.output) if args.output else Path(args.image).with_name(Path(args.image).stem + "_boxes.png")
+    if not cv2.imwrite(str(out), det.draw(img, found)):
+        raise _user_error(f"cannot write {out}")
+    print(f"{len(found)} boxes; drawn into {out}", file=sys.stderr)
+    return 0
+
+
+def register(sub) -> None:
+    p = sub.add_parser("perception", help="detector data set, training, evaluation, detection")
+    ps = p.add_subparsers(dest="perception_command", metavar="ACTION", required=True)
+
+    q = ps.add_parser("dataset", help="render a YOLO data set from the simulator")
+    q.add_argument("--out", required=True, help="data set folder (images/, labels/, dataset.yaml)")
+    q.add_argument("--split", default="train", help="split name (default train; 'val' uses the held-out worlds)")
+    q.add_argument("--images", type=int, default=2000, help="images to render (default 2000)")
+    q.add_argument("--sources", default=None,
+                   help="comma-separated sources: synthetic:SEED, random:SEED or world names (default per split)")
+    q.add_argument("--size", type=int, default=416, help="image size in pixels (default 416)")
+    q.add_argument("--seed", type=int, default=0)
+    q.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
+    q.add_argument("--data-dir", default=None, help="data directory for real-city worlds (default $SCMP_DATA_DIR)")
+    q.add_argument("--cache-dir", default=None, help="mesh cache")
+    q.add_argument("--no-progress", action="store_true")
+    q.set_defaults(func=cmd_dataset)
+
+    q = ps.add_parser("train", help="train the detector (resumable)")
+    q.add_argument("data", help="data set folder or its dataset.yaml")
+    q.add_argument("--out", default="runs/detector", help="run folder: checkpoints, log CSV (default runs/detector)")
+    q.add_argument("--epochs", type=int, default=30)
+    q.add_argument("--batch", type=int, default=16)
+    q.add_argument("--size", type=int, default=None, help="input size (default the model's, 416)")
+    q.add_argument("--lr", type=float, default=2e-3)
+    q.add_argument("--seed", type=int, default=0)
+    q.add_argument("--threads", type=int, default=None, help="torch CPU threads (default all cores)")
+    q.add_argument("--resume", action="store_true", help="continue from <out>/last.pt")
+    q.add_argument("--no-progress", action="store_true")
+    q.set_defaults(func=cmd_train)
+
+    q = ps.add_parser("eval", help="mAP@0.5, mAP@0.5:0.95, precision and recall on a split")
+    q.add_argument("data", help="data set folder or its dataset.yaml")
+    q.add_argument("--weights", default=str(DEFAULT_WEIGHTS), help="weights file (default the shipped one)")
+    q.add_argument("--split", default="val")
+    q.add_argument("--conf", type=float, default=0.25, help="operating confidence threshold (default 0.25)")
+    q.add_argument("--json", default=None, help="also write the metrics as JSON")
+    q.add_argument("--no-progress", action="store_true")
+    q.set_defaults(func=cmd_eval)
+
+    q = ps.add_parser("detect", help="detect buildings in an image and draw the boxes")
+    q.add_argument("image")
+    q.add_argument("--weights", default=str(DEFAULT_WEIGHTS))
+    q.add_argument("--conf", type=float, default=0.25)
+    q.add_argument("-o", "--output", default=None, help="image to write (default IMAGE_boxes.png)")
+    q.set_defaults(func=cmd_detect)
