@@ -11,9 +11,7 @@ mask, localised with class-prior heights and compared with the footprint centroi
 from __future__ import annotations
 
 import math
-import os
 import time
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -408,15 +406,7 @@ def test_oracle_returns_exactly_the_regions_within_r():
 
 # --- rendered frames ------------------------------------------------------------------------
 
-def data_dir() -> Path:
-    return Path(os.environ.get("SCMP_DATA_DIR") or REPO.parent / "shared" / "data")
-
-
-def city_world() -> str:
-    if all((data_dir() / "portland" / f"1n2e34{s}.osm").is_file() for s in "abcd"):
-        return "portland-gateway-100"
-    warnings.warn(f"Portland OSM files not under {data_dir()}: using world 'synthetic-100' instead")
-    return "synthetic-100"
+from shared_worlds import city_world, data_dir  # noqa: E402
 
 
 def gt_boxes(seg: np.ndarray, min_area_px: float = 64.0, border: bool = False):

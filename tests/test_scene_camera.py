@@ -7,8 +7,6 @@ ray on the building they were built from."""
 from __future__ import annotations
 
 import math
-import os
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -37,15 +35,7 @@ from scmp_sim.world.scenario import load_scenario
 REPO = Path(__file__).resolve().parents[1]
 
 
-def data_dir() -> Path:
-    return Path(os.environ.get("SCMP_DATA_DIR") or REPO.parent / "shared" / "data")
-
-
-def city_world() -> str:
-    if all((data_dir() / "portland" / f"1n2e34{s}.osm").is_file() for s in "abcd"):
-        return "portland-gateway-100"
-    warnings.warn(f"Portland OSM files not under {data_dir()}: using world 'synthetic-100' instead")
-    return "synthetic-100"
+from shared_worlds import city_world, data_dir  # noqa: E402
 
 
 @pytest.fixture(scope="module")
