@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 from shapely.geometry import MultiPolygon, Polygon
@@ -20,6 +21,24 @@ from .geo import GeoFrame
 
 class WorldDataError(ValueError):
     """Bad world data or world file. The message is one line naming the file (and feature id)."""
+
+
+def check_data_file(path, what: str):
+    """The path of an existing, non-empty data file, else a one-line WorldDataError.
+
+    what: the kind of file expected, for the message ('an OSM file', 'a GeoJSON file')."""
+    p = Path(path)
+    if not p.exists():
+        raise WorldDataError(f"{path}: no such file")
+    if p.is_dir():
+        raise WorldDataError(f"{path}: is a directory, not {what}")
+    try:
+        empty = p.stat().st_size == 0
+    except OSError as e:
+        raise WorldDataError(f"{path}: cannot read ({e.strerror or e})") from None
+    if empty:
+        raise WorldDataError(f"{path}: empty file")
+    return p
 
 
 class BuildingClass(str, enum.Enum):

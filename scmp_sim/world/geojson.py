@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from .city import City, WorldDataError
+from .city import City, WorldDataError, check_data_file
 from .geo import GeoFrame
 from .mapping import (
     FieldMapping,
@@ -45,11 +45,7 @@ _WGS84_CRS = {"urn:ogc:def:crs:ogc:1.3:crs84", "urn:ogc:def:crs:ogc::crs84", "cr
 
 
 def _load_json(path: PathLike) -> Any:
-    p = Path(path)
-    if not p.exists():
-        raise WorldDataError(f"{path}: no such file")
-    if p.is_dir():
-        raise WorldDataError(f"{path}: is a directory, not a GeoJSON file")
+    p = check_data_file(path, "a GeoJSON file")
     try:
         raw = p.read_bytes()
     except OSError as e:

@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 import osmium
 
-from .city import City, WorldDataError
+from .city import City, WorldDataError, check_data_file
 from .geo import GeoFrame
 from .mapping import RawFeature, TagMapping, as_paths, build_city, unique_labels
 
@@ -83,14 +83,8 @@ def _format_of(p: Path) -> str | None:
 
 
 def _read(path: PathLike) -> _Store:
-    p = Path(path)
-    if not p.exists():
-        raise WorldDataError(f"{path}: no such file")
-    if p.is_dir():
-        raise WorldDataError(f"{path}: is a directory, not an OSM file")
+    p = check_data_file(path, "an OSM file")
     try:
-        if p.stat().st_size == 0:
-            raise WorldDataError(f"{path}: empty file")
         fmt = _format_of(p)
     except OSError as e:
         raise WorldDataError(f"{path}: cannot read ({e.strerror or e})") from None
