@@ -10,7 +10,7 @@ simulator (``scmp_sim.sim.vehicle.SimVehicle``) and the MAVLink link implement i
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Protocol, Sequence, runtime_checkable
+from typing import Callable, Protocol, Sequence, runtime_checkable
 
 import numpy as np
 
@@ -139,5 +139,10 @@ class Vehicle(Protocol):
     def land(self, timeout_s: float = 60.0) -> bool: ...
 
     def events(self) -> list[VehicleEvent]: ...
+
+    def add_listener(self, callback: Callable[[VehicleState], None], hz: float) -> None:
+        """Telemetry: ``callback(state)`` about every 1/hz seconds while commands run."""
+
+    def remove_listener(self, callback: Callable[[VehicleState], None]) -> None: ...
 
     def close(self) -> None: ...

@@ -117,6 +117,7 @@ class SimVehicle:
         self._airborne = False
         self._events: list[VehicleEvent] = []
         self._ground_z = 0.0
+        self._listeners: list[list] = []     # [callback, period_s, next_t]
         # settle on the gear
         for _ in range(int(0.5 / self.dt)):
             p.stepSimulation(physicsClientId=c)
@@ -181,8 +182,19 @@ class SimVehicle:
                 self._airborne = False
                 self._event("landed", f"landed at ({state.position[0]:.1f}, {state.position[1]:.1f}) m")
             self._check_contacts(state)
+            if self._listeners:
+                self._notify()
             if self.crashed:
                 return
+
+    def _notify(self) -> None:
+        due = [l for l in self._listeners if self.t + 1e-9 >= l[2]]
+        if not due:
+            return
+        st = self.state()
+        for l in due:
+            l[2] += l[1] * max(1, math.floor((self.t + 1e-9 - l[2]) / l[1]) + 1)
+            l[0](st)
 
     def _run_until(self, done: Callable[[], bool], timeout_s: float) -> bool:
         end = self.t + float(timeout_s)
@@ -303,6 +315,15 @@ class SimVehicle:
 
     def events(self) -> list[VehicleEvent]:
         return list(self._events)
+
+    def add_listener(self, callback: Callable[[VehicleState], None], hz: float) -> None:
+        """Call ``callback(state)`` every 1/hz simulated seconds while commands run (telemetry)."""
+        if not (hz > 0 and math.isfinite(hz)):
+            raise VehicleError(f"listener rate must be > 0 Hz, got {hz!r}")
+        self._listeners.append([callback, 1.0 / float(hz), self.t])
+
+    def remove_listener(self, callback: Callable[[VehicleState], None]) -> None:
+        self._listeners = [l for l in self._listeners if l[0] is not callback]
 
     def close(self) -> None:
         try:
