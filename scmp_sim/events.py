@@ -68,6 +68,7 @@ class RegionInfo:
     r_low_m: float
     r_high_m: float
     known_before_flight: bool
+    h: float = float("nan")       # harmful impact h_m of its class (eq 1), for per-region risk
 
 
 @dataclass(frozen=True)
@@ -94,6 +95,9 @@ class RunStarted:
     reference: np.ndarray
     buildings: tuple[BuildingInfo, ...] = ()
     regions: tuple[RegionInfo, ...] = ()
+    camera_ws: tuple[float, ...] = ()     # the planner's ||ws|| per camera mode (eq 1), same order
+    step_seconds: float = float("nan")    # cell size / cruise speed: one planning step's nominal time
+    settings: dict = field(default_factory=dict)   # the mission loop's settings (mission.MissionConfig)
     kind: str = "run_started"
 
 
@@ -144,6 +148,12 @@ class MapUpdate:
     updates: tuple = ()
     known_regions: tuple[int, ...] = ()
     obstacle_cells: tuple[tuple[int, int, int], ...] = ()
+    #: known_regions that match no true region (a detection of another class, or of a building
+    #: that is not private): (planner index, cell, class name) each. Indices >= the number of true
+    #: regions belong to the planner's belief only.
+    extra_regions: tuple = ()
+    #: private detections that fell on no building cell of the map and were dropped
+    dropped: int = 0
     kind: str = "map_update"
 
 
@@ -184,6 +194,8 @@ class StepArrived:
     camera_mode: str
     risk_step: float
     risk_total: float
+    mode_index: int = 0          # planner camera-mode index flown into this cell (0 = nominal)
+    inside: bool = False         # within some true region's r_high sphere (intrusion)
     kind: str = "step"
 
 
