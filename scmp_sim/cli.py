@@ -1,4 +1,4 @@
-"""The ``scmp-sim`` command line: ``plan``, ``experiment``, ``bench``, ``world``, ``perception``.
+"""The ``scmp-sim`` command line: ``run``, ``plan``, ``experiment``, ``bench``, ``world``, ``perception``.
 
 Each subcommand lives in its own module exposing ``register(subparsers)``, which adds its parser
 and sets ``func(args) -> int``. Bad input anywhere surfaces as one line on stderr and exit code 2,
@@ -20,10 +20,11 @@ class UserError(Exception):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from . import bench, experiments, perception_cmd, plan_cmd, world_cmd
+    from . import bench, experiments, perception_cmd, plan_cmd, run_cmd, world_cmd
 
     p = argparse.ArgumentParser(prog="scmp-sim", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    run_cmd.register(sub)
     plan_cmd.register(sub)
     experiments.register(sub)
     bench.register(sub)

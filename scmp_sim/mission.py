@@ -501,6 +501,8 @@ class _Run:
         self.v.add_listener(self.on_pose, self.cfg.pose_hz)
         status, detail = "goal", ""
         try:
+            # the gimbal starts wherever it was (SimVehicle: level): point it nominal first
+            self.v.set_camera_mode(self.mode_names[self.nominal])
             self.v.arm()
             c0 = self.centre(start)
             ok = self.v.takeoff(float(c0[2]), timeout_s=self.cfg.takeoff_timeout_s)
