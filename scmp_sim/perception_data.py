@@ -13,6 +13,8 @@ as clutter (like trees and flat ground patches), so the detector sees them as ba
 Sources (``sources`` of :func:`generate_dataset`; see :func:`load_source`):
 
 * ``"synthetic:<seed>"``: ``synthetic_city(seed, (600, 600))`` (:data:`SYNTHETIC_SIZE_M`);
+* ``"mixed:<seed>"``: that synthetic city with shares of its houses re-classed
+  (:func:`mix_classes`, :data:`MIXED_SHARES`): class balancing, every class at every size;
 * ``"random:<seed>"``: the paper's random 10x10x10 voxel world,
   ``grid_city(random_world(default_rng(seed), (10, 10, 10), 0.3, 0.1).world)`` (one 10 m box
   per occupied voxel; ``random:0`` is the ``random-10`` world);
@@ -22,7 +24,8 @@ Sources (``sources`` of :func:`generate_dataset`; see :func:`load_source`):
 * a :class:`~scmp_sim.world.city.City` object (tests, hand-made scenes).
 
 Default sources keep training and held-out evaluation worlds apart: train
-:data:`DEFAULT_TRAIN_SOURCES` (``synthetic:0..19`` and ``random:0..1``), val
+:data:`DEFAULT_TRAIN_SOURCES` (``mixed:0..19``, the class-mixed synthetic cities, and
+``random:0..1``), val
 :data:`DEFAULT_VAL_WORLD` (``portland-gateway-100``, real OSM buildings) when its data files
 are there, else :data:`FALLBACK_VAL_SOURCES` (``synthetic:100..104``), with a warning and a note
 in the stats saying so (:func:`default_sources`).
@@ -37,13 +40,15 @@ appearance draws may take their own ``appearance_seed``):
   above every roof within 15 m; gimbal pitch uniform in [-90, -30] deg; heading uniform; square
   image ``image_size`` px with a horizontal FOV uniform in [70, 92] deg (the Z3's wide end is
   92). Rotation ``gimbal_rotation(pitch, heading)`` (optical x right, y down, z forward -> ENU).
-* Appearance (:func:`randomise_appearance`): every building's visual re-coloured from a
-  class-dependent mixture of roof palettes (houses: dark / grey shingle, browns, terracotta,
-  moss, slate; apartments: flat light grey, white, grey, beige; commercial: white, light grey,
-  grey, tar black) with per-building variation; the mixtures overlap and a share
-  (``cross_class``, 15 %) of buildings draws from all palettes, so colour alone never gives the
-  class away (size, shape, height and context do: houses are small, apartments large and tall,
-  commercial buildings large and low along the arterials). Ground: grass greens, dry grass,
+* Appearance (:func:`randomise_appearance`): every building's visual re-coloured from its
+  class's roof palettes (:data:`CLASS_PALETTES`; disjoint hue families: houses warm clay, brick
+  and brown; medium density blue slate and navy; apartments teal; commercial the achromatic
+  whites, greys and tar black of flat roofs) with per-building lightness and chroma variation;
+  ``cross_class`` (default 0) draws a share from all palettes. The class is meant to be
+  inferable from what the camera sees on any world: size and height do not carry it on real
+  ones (on Portland the building=yes 'commercial' buildings and the small 'apartments' duplexes
+  are house-sized), so the roof does, as roof type and material do in aerial imagery. Sheds
+  (ignored buildings, never labelled) take any roof colour. Ground: grass greens, dry grass,
   soil, asphalt or concrete greys; trees, ground patches and sheds re-coloured too; light
   direction azimuth uniform, elevation 25-85 deg. No cast shadows: TinyRenderer's shadow map
   only adds a straight-edged dark band over the ground at these scales (``shadow_prob``, default
@@ -56,9 +61,14 @@ appearance draws may take their own ``appearance_seed``):
 * Labels (:func:`boxes_from_segmentation`, :class:`LabelRule`): for each building index in the
   segmentation mask, the tight pixel box of its visible pixels (walls included in oblique
   views; a box cut by the image border is kept, ``truncated`` in the sidecar). Dropped: fewer
-  than ``min_pixels`` (64) visible pixels, or visible pixels under ``min_fill`` (30 %) of the
-  box area (slivers, diagonal strips, buildings split by an occluder). A building that an
-  occluder hides leaves no pixels and no box.
+  than ``min_pixels`` (256, a 16 x 16 px patch) visible pixels, or visible pixels under
+  ``min_fill`` (30 %) of the box area (slivers, diagonal strips, buildings split by an
+  occluder). A building that an occluder hides leaves no pixels and no box. The 256 px floor
+  is the same for every split: under it a house is a few pixels of colour (in the oblique
+  views most of the frame's buildings, far away), which no detector of this size finds
+  reliably and which DetectorPerception would not use (a house 150 m away, its range cut, is
+  about 200 px from 45 m up); with the old 64 px floor half of Portland's boxes were under
+  300 px and the detector's recall there was under 35 %.
 
 Layout written under ``out_dir`` (YOLO / Ultralytics):
 
@@ -105,10 +115,18 @@ RANDOM_CELL_M = 10.0
 RANDOM_OBSTACLE_DENSITY = 0.3
 RANDOM_PRIVATE_DENSITY = 0.1
 
-#: Training worlds: synthetic cities 0..19 and two random voxel worlds. The voxel worlds are few
-#: on purpose: every class there is the same 10 m cube, so only colour hints at the class.
-DEFAULT_TRAIN_SOURCES: tuple[str, ...] = (tuple(f"synthetic:{i}" for i in range(20))
+#: Training worlds: class-mixed synthetic cities 0..19 (see :data:`MIXED_SHARES`) and two random
+#: voxel worlds (every class there is the same 10 m cube: only the roof tells the class).
+DEFAULT_TRAIN_SOURCES: tuple[str, ...] = (tuple(f"mixed:{i}" for i in range(20))
                                           + tuple(f"random:{i}" for i in range(2)))
+#: "mixed:<seed>": the synthetic city of that seed with these shares of its houses (sparse)
+#: re-classed, drawn per building from a seeded generator: medium 20 %, dense 10 %, commercial
+#: 15 %. Class balancing, and every class at every size: in the synthetic generator the class
+#: follows from size (houses ~120 m2, apartments and shops 400-900 m2), in real cities it does
+#: not (Portland's building=yes 'commercial' and small 'apartments' are house-sized), so a
+#: detector trained on the plain synthetic cities learns size, not the class's roof.
+MIXED_SHARES: dict[BuildingClass, float] = {BuildingClass.MEDIUM: 0.20, BuildingClass.DENSE: 0.10,
+                                            BuildingClass.OBSTACLE: 0.15}
 #: Held-out evaluation world: real OSM buildings of Portland (needs the data directory).
 DEFAULT_VAL_WORLD = "portland-gateway-100"
 #: Held-out worlds when the Portland data is absent: synthetic cities no training default uses.
@@ -122,9 +140,9 @@ REPO = Path(__file__).resolve().parents[1]
 @dataclass(frozen=True)
 class LabelRule:
     """Which visible buildings get a box: at least ``min_pixels`` visible pixels, and visible
-    pixels at least ``min_fill`` of the tight box's area."""
+    pixels at least ``min_fill`` of the tight box's area (see the module docstring for why 256)."""
 
-    min_pixels: int = 64
+    min_pixels: int = 256
     min_fill: float = 0.3
 
 
@@ -148,7 +166,7 @@ class Appearance:
     ``jpeg_quality[1]``)."""
 
     randomise: bool = True
-    cross_class: float = 0.15          # share of buildings coloured from all palettes at once
+    cross_class: float = 0.0           # share of buildings coloured from all palettes (class not inferable)
     shadow_prob: float = 0.0           # TinyRenderer shadow maps only add a straight-edged band artefact
     light_elevation_deg: tuple[float, float] = (25.0, 85.0)
     blur_prob: float = 0.5
@@ -219,9 +237,11 @@ def load_source(spec: str | City, data_dir: str | Path | None = None) -> Source:
         return Source(f"city:{spec.name}", spec)
     s = str(spec).strip()
     kind, sep, arg = s.partition(":")
-    if sep and kind == "synthetic":
+    if sep and kind in ("synthetic", "mixed"):
         from .world.synthetic import synthetic_city
         city = synthetic_city(_seed_of(s, arg), SYNTHETIC_SIZE_M)
+        if kind == "mixed":
+            city = mix_classes(city, _seed_of(s, arg))
     elif sep and kind == "random":
         from planner.generate import random_world
 
@@ -240,6 +260,25 @@ def load_source(spec: str | City, data_dir: str | Path | None = None) -> Source:
     if not city.modelled():
         raise WorldDataError(f"source {s!r}: no buildings to render")
     return Source(s, city)
+
+
+def mix_classes(city: City, seed: int, shares: dict[BuildingClass, float] | None = None) -> City:
+    """``city`` with shares of its SPARSE buildings re-classed (:data:`MIXED_SHARES`), one
+    uniform draw per building from ``default_rng([seed, 0x3173])``; the rest unchanged."""
+    shares = MIXED_SHARES if shares is None else shares
+    rng = np.random.default_rng([int(seed), 0x3173])
+    cum = np.cumsum([float(v) for v in shares.values()])
+    if cum.size and cum[-1] > 1.0:
+        raise ValueError(f"mix_classes: shares sum to {cum[-1]:g} > 1")
+    targets = list(shares)
+    out = []
+    for b, u in zip(city.buildings, rng.random(len(city.buildings))):
+        if b.cls is BuildingClass.SPARSE:
+            k = int(np.searchsorted(cum, u, side="right"))
+            if k < len(targets):
+                b = replace(b, cls=targets[k])
+        out.append(b)
+    return replace(city, name=f"{city.name}-mixed", buildings=tuple(out))
 
 
 # --- camera poses -----------------------------------------------------------------------------
@@ -453,27 +492,31 @@ class SourceScene:
 
 #: Roof / surface palettes: name -> (RGB 0..1, per-channel standard deviation).
 PALETTES: dict[str, tuple[tuple[float, float, float], float]] = {
-    "asphalt_dark": ((0.22, 0.22, 0.24), 0.04),
-    "asphalt_grey": ((0.42, 0.42, 0.43), 0.06),
-    "brown": ((0.40, 0.29, 0.22), 0.05),
-    "terracotta": ((0.62, 0.30, 0.22), 0.06),
-    "moss": ((0.30, 0.36, 0.28), 0.04),
-    "slate": ((0.32, 0.36, 0.44), 0.04),
-    "light_grey": ((0.66, 0.66, 0.65), 0.06),
+    # houses (sparse): warm clay / brick / brown shingle
+    "terracotta": ((0.66, 0.31, 0.21), 0.05),
+    "brick": ((0.55, 0.21, 0.17), 0.05),
+    "brown": ((0.47, 0.28, 0.19), 0.04),
+    # duplexes, terraces (medium): blue slate / painted blue metal
+    "slate_blue": ((0.30, 0.39, 0.60), 0.05),
+    "navy": ((0.20, 0.27, 0.50), 0.04),
+    # apartments (dense): teal / verdigris membrane
+    "teal": ((0.22, 0.52, 0.52), 0.05),
+    "aqua_grey": ((0.38, 0.60, 0.62), 0.05),
+    # commercial / industrial: achromatic flat roofs (white membrane, gravel greys, tar)
     "white": ((0.86, 0.86, 0.84), 0.05),
-    "beige": ((0.70, 0.64, 0.52), 0.05),
-    "tar_black": ((0.14, 0.14, 0.15), 0.03),
+    "light_grey": ((0.66, 0.66, 0.65), 0.06),
+    "asphalt_grey": ((0.42, 0.42, 0.43), 0.06),
+    "tar_black": ((0.15, 0.15, 0.16), 0.03),
 }
-#: Per class id: palette mixture weights (overlapping on purpose).
+#: Per class id: palette mixture weights. The families are disjoint in hue (warm / blue / teal /
+#: achromatic), with lightness and chroma varying within each, so that the class is inferable
+#: from the roof on any world, also where the class does not follow from size (on Portland a
+#: building=yes 'commercial' is house-sized, and a small 'apartments' duplex too).
 CLASS_PALETTES: dict[int, dict[str, float]] = {
-    0: {"asphalt_dark": 3, "asphalt_grey": 3, "brown": 2.5, "terracotta": 1.5, "moss": 1, "slate": 1,
-        "light_grey": 0.7, "beige": 0.5},
-    1: {"asphalt_dark": 2.5, "asphalt_grey": 3, "brown": 2, "terracotta": 1, "slate": 1, "light_grey": 1.5,
-        "beige": 1, "white": 0.3},
-    2: {"light_grey": 3, "white": 2, "asphalt_grey": 2, "beige": 1.2, "asphalt_dark": 1, "tar_black": 0.5,
-        "brown": 0.5},
-    3: {"white": 3, "light_grey": 3, "asphalt_grey": 2, "tar_black": 1.5, "asphalt_dark": 1, "beige": 0.8,
-        "slate": 0.5},
+    0: {"terracotta": 1.0, "brick": 1.0, "brown": 1.0},
+    1: {"slate_blue": 1.5, "navy": 1.0},
+    2: {"teal": 1.5, "aqua_grey": 1.0},
+    3: {"white": 1.0, "light_grey": 1.0, "asphalt_grey": 1.0, "tar_black": 0.7},
 }
 GROUND_PALETTES = {"grass": ((0.28, 0.42, 0.22), 0.05), "lush": ((0.20, 0.38, 0.16), 0.04),
                    "dry_grass": ((0.52, 0.50, 0.34), 0.05), "soil": ((0.45, 0.38, 0.28), 0.05),
@@ -537,7 +580,7 @@ def randomise_appearance(src: SourceScene, rng: np.random.Generator, app: Appear
     g = _draw(rng, GROUND_PALETTES, [None])[0]
     src.scene.set_ground_colour(np.clip(g * tint, 0, 1).tolist() + [1.0])
     if src.clutter:
-        shed_w = [CLASS_PALETTES[0] if x < 0.7 else None for x in rng.random(len(src.clutter))]
+        shed_w = [None] * len(src.clutter)             # sheds: any roof colour (never labelled)
         trees = _draw(rng, TREE_PALETTES, [_TREE_W] * len(src.clutter))
         patches = _draw(rng, GROUND_PALETTES, [None] * len(src.clutter))
         sheds = _draw(rng, PALETTES, shed_w)

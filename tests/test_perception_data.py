@@ -53,6 +53,9 @@ HAND = [
     _b(box(48.5, -2, 52, 2), 3.0, BuildingClass.SPARSE, "hidden"),              # 8: behind the tower: no pixels
 ]
 LABELLED = {0: 0, 1: 1, 2: 2, 3: 3, 7: 3}
+#: The hand scene is at ~1 px/m: the 64 px rule of the test (the default, 256 px, would drop
+#: the house); the default is checked on its own below.
+HAND_RULE = LabelRule(min_pixels=64, min_fill=0.3)
 
 
 @pytest.fixture(scope="module")
@@ -88,7 +91,7 @@ def projected_bbox(b: Building, pose) -> tuple[int, int, int, int]:
 @pytest.mark.parametrize("heading", [0.0, 30.0])
 def test_boxes_match_projected_corners(hand_scene, heading):
     pose = down_pose(heading)
-    s = render_sample(hand_scene, pose, None)
+    s = render_sample(hand_scene, pose, None, HAND_RULE)
     got = {b.building: b for b in s.boxes}
     assert set(got) == set(LABELLED), f"boxes for buildings {sorted(got)}"
     for i, cls in LABELLED.items():
@@ -132,9 +135,9 @@ def test_label_rule_on_a_hand_made_mask():
 
 def test_randomisation_changes_pixels_not_boxes(hand_scene):
     pose = down_pose(10.0)
-    a = render_sample(hand_scene, pose, np.random.default_rng(1))
-    b = render_sample(hand_scene, pose, np.random.default_rng(2))
-    plain = render_sample(hand_scene, pose, None)
+    a = render_sample(hand_scene, pose, np.random.default_rng(1), HAND_RULE)
+    b = render_sample(hand_scene, pose, np.random.default_rng(2), HAND_RULE)
+    plain = render_sample(hand_scene, pose, None, HAND_RULE)
     assert a.boxes == b.boxes == plain.boxes
     assert np.array_equal(a.segmentation, b.segmentation)
     on = a.segmentation >= 0
@@ -152,7 +155,8 @@ def _read_labels(path: Path) -> list[tuple[int, float, float, float, float]]:
 
 def test_small_run_writes_a_yolo_dataset(tmp_path, cache):
     out = tmp_path / "ds"
-    st = generate_dataset(out, ["synthetic:0", "random:0"], 12, seed=3, image_size=192, cache_dir=cache, progress=False)
+    st = generate_dataset(out, ["synthetic:0", "random:0"], 12, seed=3, image_size=192, cache_dir=cache, progress=False,
+                          rule=LabelRule(min_pixels=64))
     assert st.images == 12 and st.images_per_source == {"synthetic:0": 6, "random:0": 6}
     imgs = sorted((out / "images" / "train").glob("*.jpg"))
     labels = sorted((out / "labels" / "train").glob("*.txt"))
@@ -255,3 +259,48 @@ def test_view_culling_never_misses_a_visible_building(cache):
             assert shown <= set(ss.indices[seen].tolist())
             culled += int((~seen).sum())
         assert culled > 0
+
+
+def test_default_label_rule_and_class_mixing():
+    """The default label rule (256 visible px, 30 % fill), and the 'mixed:' training cities:
+    the synthetic city with shares of its houses re-classed, deterministically."""
+    from scmp_sim.perception_data import DEFAULT_TRAIN_SOURCES, MIXED_SHARES, load_source, mix_classes
+    assert LabelRule() == LabelRule(min_pixels=256, min_fill=0.3)
+    city = City("m", PORTLAND_GATEWAY, (_b(box(0, 0, 1, 1), 3.0, BuildingClass.SPARSE, "b0"),))
+    seg = np.full((40, 40), -2, dtype=np.int32)
+    seg[0:16, 0:16] = 0
+    assert [b.pixels for b in boxes_from_segmentation(seg, city)] == [256]
+    seg[0, 0] = -2
+    assert boxes_from_segmentation(seg, city) == []
+    assert all(s.startswith(("mixed:", "random:")) for s in DEFAULT_TRAIN_SOURCES)
+    plain, mixed = load_source("synthetic:3").city, load_source("mixed:3").city
+    assert len(plain.buildings) == len(mixed.buildings)
+    changed = {}
+    for a, b in zip(plain.buildings, mixed.buildings):
+        assert a.footprint.equals(b.footprint) and a.height == b.height
+        if a.cls is not b.cls:
+            assert a.cls is BuildingClass.SPARSE
+            changed[b.cls] = changed.get(b.cls, 0) + 1
+    n_sparse = sum(b.cls is BuildingClass.SPARSE for b in plain.buildings)
+    for cls, share in MIXED_SHARES.items():
+        assert abs(changed.get(cls, 0) / n_sparse - share) < 0.08, (cls, changed, n_sparse)
+    again = mix_classes(plain, 3)
+    assert [b.cls for b in again.buildings] == [b.cls for b in mixed.buildings]
+
+
+def test_class_palettes_are_disjoint_hue_families():
+    """The class must be inferable from the roof: each class's palettes form their own family
+    (warm / blue / teal / achromatic), no palette shared between classes."""
+    import colorsys
+
+    from scmp_sim.perception_data import CLASS_PALETTES, PALETTES
+    used = [set(CLASS_PALETTES[k]) for k in range(4)]
+    for i in range(4):
+        for j in range(i + 1, 4):
+            assert not used[i] & used[j]
+    hs = {k: [colorsys.rgb_to_hsv(*PALETTES[n][0]) for n in used[k]] for k in range(4)}
+    assert all(s < 0.08 for _, s, _ in hs[3])                          # commercial: greys
+    assert all(s > 0.3 for k in range(3) for _, s, _ in hs[k])         # residential: chromatic
+    assert all(h < 0.1 for h, _, _ in hs[0])                           # houses: warm
+    assert all(0.58 < h < 0.7 for h, _, _ in hs[1])                    # medium: blue
+    assert all(0.45 < h < 0.56 for h, _, _ in hs[2])                   # dense: teal
