@@ -10,6 +10,9 @@ recall at an operating threshold.
 * Precision / recall / F1 at ``conf`` (the operating threshold of a deployed detector): the
   detections scoring at least ``conf`` are matched greedily by score to the unmatched ground
   truth box of the same class with the highest IoU >= ``iou`` (COCO's rule).
+* Recall of private regions (:func:`private_recall`): the ground truth of the private classes
+  (sparse, medium, dense) found at the operating point by a private-class detection, and by
+  one of its own class.
 * :func:`evaluate_model` runs a model over a :class:`perception.data.YoloDataset` split
   (letterboxed frames, no augmentation) and evaluates it.
 """
@@ -43,6 +46,9 @@ class EvalResult:
     n_targets: int
     n_detections: int
     per_class: dict = field(default_factory=dict)   # name -> {"targets", "tp", "fp", "precision", "recall"}
+    private_recall: float = float("nan")        # private GT found by a private-class detection (see below)
+    private_recall_exact: float = float("nan")  # private GT found by a detection of its own class
+    private_targets: int = 0
 
     def to_dict(self) -> dict:
         def clean(v):
@@ -57,6 +63,9 @@ class EvalResult:
         lines = [f"mAP@0.5 {self.map50:.4f}  mAP@0.5:0.95 {self.map:.4f}  "
                  f"P {self.precision:.3f} R {self.recall:.3f} F1 {self.f1:.3f} at conf {self.conf:g} "
                  f"({self.n_images} images, {self.n_targets} objects, {self.n_detections} detections)"]
+        if self.private_targets:
+            lines.append(f"  private regions ({self.private_targets}): recall {self.private_recall:.3f} "
+                         f"(as any private class), {self.private_recall_exact:.3f} (own class)")
         for name in self.ap50:
             pc = self.per_class.get(name, {})
             lines.append(f"  {name:12s} AP50 {self.ap50[name]:.4f}  AP {self.ap[name]:.4f}  "
@@ -169,6 +178,44 @@ def precision_recall(detections: Sequence[np.ndarray], targets: Sequence[np.ndar
     return {"tp": tp, "fp": fp, "targets": nt}
 
 
+#: The privacy-sensitive classes (private regions); the fourth, 'commercial', is an obstacle.
+PRIVATE_CLASSES = ("sparse", "medium", "dense")
+
+
+def private_recall(detections: Sequence[np.ndarray], targets: Sequence[np.ndarray], names: Sequence[str],
+                   conf: float = 0.25, iou: float = 0.5, private: Sequence[str] = PRIVATE_CLASSES) -> tuple[float, float, int]:
+    """(recall as any private class, recall as the own class, private targets) at an operating
+    point: the ground-truth boxes of the ``private`` classes, matched greedily by score (one
+    detection per box) to detections scoring >= ``conf`` with IoU >= ``iou`` whose class is
+    any private class (first figure: a private region found as private, whichever density),
+    or the box's own class (second figure: the per-class recall, pooled)."""
+    pid = [k for k, n in enumerate(names) if n in private]
+    found_any = found_own = total = 0
+    for d, t in zip(detections, targets):
+        tp = t[np.isin(t[:, 0], pid)]
+        total += len(tp)
+        dp = d[np.isin(d[:, 5], pid) & (d[:, 4] >= conf)]
+        if not len(tp) or not len(dp):
+            continue
+        dp = dp[np.argsort(-dp[:, 4], kind="stable")]
+        m = _iou(dp[:, :4], tp[:, 1:5])
+        for own, counter in ((False, "any"), (True, "own")):
+            used = np.zeros(len(tp), bool)
+            for j, row in enumerate(m):
+                ok = ~used & (row >= iou)
+                if own:
+                    ok &= tp[:, 0] == dp[j, 5]
+                cand = np.where(ok)[0]
+                if len(cand):
+                    used[cand[np.argmax(row[cand])]] = True
+            if own:
+                found_own += int(used.sum())
+            else:
+                found_any += int(used.sum())
+    nan = float("nan")
+    return (found_any / total if total else nan, found_own / total if total else nan, total)
+
+
 def _operating_point(dets, tgts, names, conf, iou):
     nc = len(names)
     pr = precision_recall(dets, tgts, nc, conf, iou)
@@ -196,10 +243,11 @@ def evaluate(detections: Sequence, targets: Sequence, names: Sequence[str] | int
     tgts = [_as_np(t, 5) for t in targets]
     map50, map_, ap50, ap = coco_map(dets, tgts, nc, max_det)
     precision, recall, f1, per_class, nt = _operating_point(dets, tgts, names, conf, iou)
+    pr_any, pr_own, pn = private_recall(dets, tgts, names, conf, iou)
     return EvalResult(map50=map50, map=map_, ap50=dict(zip(names, map(float, ap50))), ap=dict(zip(names, map(float, ap))),
                       precision=precision, recall=recall, f1=f1, conf=conf, iou=iou,
                       n_images=len(dets), n_targets=nt, n_detections=int(sum(len(d) for d in dets)),
-                      per_class=per_class)
+                      per_class=per_class, private_recall=pr_any, private_recall_exact=pr_own, private_targets=pn)
 
 
 @torch.no_grad()
@@ -254,4 +302,5 @@ def evaluate_model(model: torch.nn.Module, config: DetectorConfig, dataset, batc
     ops = [_as_np(d, 6) for d in ops]
     tgts = [_as_np(t, 5) for t in tgts]
     res.precision, res.recall, res.f1, res.per_class, _ = _operating_point(ops, tgts, list(config.names), conf, iou)
+    res.private_recall, res.private_recall_exact, res.private_targets = private_recall(ops, tgts, list(config.names), conf, iou)
     return res

@@ -165,7 +165,7 @@ def train(data_dir: str | Path, out_dir: str | Path, epochs: int = 100, batch: i
           ema: bool = True, ema_decay: float = 0.9995, threads: int | None = None,
           augment: bool | Augment = True, loss_weights: LossWeights | None = None,
           val_every: int = 1, max_batches: int | None = None, grad_clip: float = 10.0, auto_anchors: bool = True,
-          callback: Callable[[dict], None] | None = None) -> TrainResult:
+          callback: Callable[[dict], None] | None = None, init: str | Path | None = None) -> TrainResult:
     """Train a detector on a YOLO-layout data set (see the module docstring).
 
     ``img_size`` overrides ``config.img_size`` (default 416); ``config`` defaults to
@@ -174,7 +174,8 @@ def train(data_dir: str | Path, out_dir: str | Path, epochs: int = 100, batch: i
     (shape ratio < 4); below 98 % the anchors of a default config are replaced by k-means
     anchors of the training boxes, a given config's only draw a warning. ``max_batches`` caps
     the batches per epoch (smoke runs). ``callback(row)`` is called after each epoch's
-    checkpoint is written."""
+    checkpoint is written. ``init``: a weights file to start a fresh run from (fine-tuning: its
+    config, anchors included, and weights; a fresh optimiser and schedule); ignored on resume."""
     t_start = time.perf_counter()
     out_dir = Path(out_dir)
     last_path, best_path, csv_path = out_dir / "last.pt", out_dir / "best.pt", out_dir / "results.csv"
@@ -187,6 +188,7 @@ def train(data_dir: str | Path, out_dir: str | Path, epochs: int = 100, batch: i
         raise TrainError(f"{data_dir}: no train split (have {sorted(spec.splits)})")
 
     ckpt = None
+    init_state = None
     if resume:
         if not last_path.exists():
             raise TrainError(f"{out_dir}: nothing to resume (no last.pt)")
@@ -202,6 +204,16 @@ def train(data_dir: str | Path, out_dir: str | Path, epochs: int = 100, batch: i
         config = ckpt.config if img_size is None else replace(ckpt.config, img_size=img_size)
     elif last_path.exists():
         raise TrainError(f"{out_dir}: holds a run (last.pt); resume=True continues it, or choose another out_dir")
+    elif init is not None:
+        try:
+            ckpt_init = load_weights(init)
+        except WeightsError as e:
+            raise TrainError(f"cannot initialise: {e}") from None
+        if config is not None and config_differences(config, ckpt_init.config):
+            raise TrainError(f"{init}: its config differs from the one given "
+                             f"({', '.join(config_differences(config, ckpt_init.config))})")
+        config = ckpt_init.config if img_size is None else replace(ckpt_init.config, img_size=img_size)
+        init_state = ckpt_init.state_dict
     else:
         given = config is not None
         if config is None:
@@ -222,7 +234,7 @@ def train(data_dir: str | Path, out_dir: str | Path, epochs: int = 100, batch: i
         return _train(spec, data_dir, out_dir, config, ckpt, epochs, batch, lr, seed, progress, device, workers,
                       optimizer, weight_decay, momentum, warmup_epochs, final_lr, ema, ema_decay, augment,
                       loss_weights, val_every, max_batches, grad_clip, callback, last_path, best_path, csv_path,
-                      t_start)
+                      t_start, init_state, None if init is None else str(init))
     finally:
         torch.set_num_threads(prev_threads)
 
@@ -230,7 +242,7 @@ def train(data_dir: str | Path, out_dir: str | Path, epochs: int = 100, batch: i
 def _train(spec, data_dir, out_dir, config, ckpt, epochs, batch, lr, seed, progress, device, workers,
            optimizer, weight_decay, momentum, warmup_epochs, final_lr, use_ema, ema_decay, augment,
            loss_weights, val_every, max_batches, grad_clip, callback, last_path, best_path, csv_path,
-           t_start) -> TrainResult:
+           t_start, init_state=None, init_name=None) -> TrainResult:
     device = torch.device(device)
     random.seed(seed)
     np.random.seed(seed % 2**32)
@@ -242,6 +254,11 @@ def _train(spec, data_dir, out_dir, config, ckpt, epochs, batch, lr, seed, progr
               if "val" in spec.splits else None)
 
     model: YoloDetector = build_model(config).to(device)
+    if init_state is not None:
+        try:
+            model.load_state_dict(init_state)
+        except RuntimeError as e:
+            raise TrainError(f"{init_name}: weights do not fit the model ({str(e).splitlines()[0][:120]})") from None
     if weight_decay is None:
         weight_decay = 0.05 if optimizer == "adamw" else 5e-4
     groups = _param_groups(model, weight_decay)
@@ -282,7 +299,7 @@ def _train(spec, data_dir, out_dir, config, ckpt, epochs, batch, lr, seed, progr
     def metadata(epoch, row, kind):
         return {"kind": kind, "epoch": epoch, "epochs": epochs, "data": str(data_dir), "train_images": n,
                 "img_size": config.img_size, "batch": batch, "lr": lr, "optimizer": optimizer, "seed": seed,
-                "ema": ema is not None, "loss": row.get("loss"), "val_map50": row.get("val_map50"),
+                "ema": ema is not None, "init": init_name, "loss": row.get("loss"), "val_map50": row.get("val_map50"),
                 "val_map": row.get("val_map"), "torch": torch.__version__,
                 "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")}
 

@@ -46,7 +46,8 @@ def cmd_train(args) -> int:
 
     try:
         res = train(args.data, args.out, epochs=args.epochs, batch=args.batch, img_size=args.size, lr=args.lr,
-                    seed=args.seed, resume=args.resume, progress=not args.no_progress, threads=args.threads)
+                    seed=args.seed, resume=args.resume, progress=not args.no_progress, threads=args.threads,
+                    init=args.init, val_every=args.val_every)
     except (DatasetError, TrainError) as e:
         raise _user_error(str(e)) from None
     print(f"trained {res.epochs} epochs in {res.seconds:.0f} s ({res.images_per_s:.1f} images/s); "
@@ -76,9 +77,13 @@ def cmd_eval(args) -> int:
     print(f"{args.weights} on {args.data} [{args.split}]: {r.n_images} images, {r.n_targets} boxes")
     print(f"mAP@0.5 {r.map50:.3f}  mAP@0.5:0.95 {r.map:.3f}  precision {r.precision:.3f}  recall {r.recall:.3f} "
           f"at conf {r.conf:g}")
+    if r.private_targets:
+        print(f"private regions (sparse, medium, dense; {r.private_targets} boxes): recall {r.private_recall:.3f} "
+              f"as any private class, {r.private_recall_exact:.3f} as their own class")
     for name, ap in r.ap50.items():
         pc = r.per_class.get(name, {})
-        print(f"  {name:<11} AP@0.5 {ap if ap == ap else float('nan'):.3f}  targets {pc.get('targets', 0)}"
+        print(f"  {name:<11} AP@0.5 {ap if ap == ap else float('nan'):.3f}  AP@0.5:0.95 {r.ap.get(name, float('nan')):.3f}"
+              f"  targets {pc.get('targets', 0)}"
               f"  recall {pc.get('recall', float('nan')):.3f}")
     if args.json:
         Path(args.json).write_text(json.dumps(r.to_dict(), indent=1))
@@ -136,6 +141,8 @@ def register(sub) -> None:
     q.add_argument("--seed", type=int, default=0)
     q.add_argument("--threads", type=int, default=None, help="torch CPU threads (default all cores)")
     q.add_argument("--resume", action="store_true", help="continue from <out>/last.pt")
+    q.add_argument("--init", default=None, help="start a fresh run from these weights (fine-tuning; e.g. the shipped file)")
+    q.add_argument("--val-every", type=int, default=1, help="evaluate the val split every N epochs (default 1)")
     q.add_argument("--no-progress", action="store_true")
     q.set_defaults(func=cmd_train)
 

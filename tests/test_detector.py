@@ -295,6 +295,25 @@ def test_evaluator_known_cases():
     assert "mAP@0.5" in perfect.summary() and perfect.to_dict()["ap50"]["medium"] is None
 
 
+def test_private_recall_known_cases():
+    from perception.evaluate import private_recall
+    gt = [np.array([[0, 0, 0, 10, 10.0], [1, 20, 20, 30, 30], [2, 40, 40, 50, 50], [3, 60, 60, 70, 70]])]
+    dets = [np.array([[0, 0, 10, 10, 0.9, 0],       # sparse as sparse
+                      [20, 20, 30, 30, 0.8, 0],     # medium found as sparse: private, wrong density
+                      [40, 40, 50, 50, 0.1, 2],     # dense below the operating threshold
+                      [60, 60, 70, 70, 0.9, 1]])]   # commercial (not private) called medium: no effect
+    any_, own, n = private_recall(dets, gt, NAMES, conf=0.25)
+    assert n == 3 and any_ == pytest.approx(2 / 3) and own == pytest.approx(1 / 3)
+    assert private_recall(dets, gt, NAMES, conf=0.05)[:2] == (pytest.approx(1.0), pytest.approx(2 / 3))
+    # one detection finds one box only; a commercial detection finds no private box
+    two = [np.array([[0, 0, 0, 10, 10.0], [0, 1, 1, 11, 11]])]
+    assert private_recall([np.array([[0, 0, 10, 10, 0.9, 0]])], two, NAMES)[0] == 0.5
+    assert private_recall([np.array([[0, 0, 10, 10, 0.9, 3]])], two, NAMES)[0] == 0.0
+    r = evaluate(dets, gt, NAMES)
+    assert r.private_targets == 3 and r.private_recall == pytest.approx(2 / 3)
+    assert "private regions" in r.summary()
+
+
 # ---------------------------------------------------------------------------------------------
 # data
 
@@ -473,6 +492,25 @@ def test_train_smoke_and_outputs(data, small_config, tmp_path):
         train(data, tmp_path / "run", epochs=1, config=small_config, progress=False)
     with pytest.raises(TrainError, match="nothing to resume"):
         train(data, tmp_path / "other", epochs=1, config=small_config, progress=False, resume=True)
+
+
+def test_init_starts_a_fresh_run_from_weights(data, small_config, tmp_path):
+    """``init``: fine-tuning starts from a weights file's config and weights (fresh optimiser)."""
+    src = train(data, tmp_path / "a", epochs=1, batch=4, config=small_config, progress=False, threads=1,
+                max_batches=1)
+    seen = {}
+    res = train(data, tmp_path / "b", epochs=1, batch=4, lr=0.0, progress=False, threads=1, max_batches=1,
+                init=src.last, ema=False, callback=lambda row: seen.update(row))
+    a, b = load_weights(src.last), load_weights(res.last)
+    assert b.config == a.config and b.metadata["init"] == str(src.last)
+    raw = load_weights(src.last, train_state=True).train_state["model"]
+    # lr 0: the weights stay those of the init file's deployable (EMA) state; BN stats move
+    for k, v in a.state_dict.items():
+        if "running" not in k and "num_batches" not in k:
+            assert torch.equal(b.state_dict[k], v), k
+    assert raw is not None and seen["epoch"] == 1
+    with pytest.raises(TrainError, match="cannot initialise"):
+        train(data, tmp_path / "c", epochs=1, progress=False, init=tmp_path / "missing.pt")
 
 
 def test_resume_continues_from_the_saved_epoch(data, small_config, tmp_path):
