@@ -431,7 +431,8 @@ def class_name(b) -> str:
 
 @pytest.fixture(scope="module")
 def rendered(tmp_path_factory):
-    """24 frames from 30-60 m, pitch -90..-45, any heading, over random building centroids."""
+    """24 frames from 30-60 m (the issue's condition), gimbal pitch -90..-30 (the issue's
+    camera range), any heading, over random building centroids."""
     p = pytest.importorskip("pybullet")
     from scmp_sim.sim.airframe import load_airframe
     from scmp_sim.sim.camera import Renderer, camera_intrinsics
@@ -452,7 +453,7 @@ def rendered(tmp_path_factory):
     for f in range(24):
         xy = cent[rng.integers(len(cent))] + rng.uniform(-20, 20, 2)
         g = Gimbal(af)
-        g.set_angles(float(rng.uniform(-90, -45)), 0.0)
+        g.set_angles(float(rng.uniform(-90, -30)), 0.0)
         q = p.getQuaternionFromEuler([0, 0, float(rng.uniform(-math.pi, math.pi))])
         pos, rot = g.camera_pose([xy[0], xy[1], float(rng.uniform(30, 60))], q)
         frames.append(r.capture(scene, pos, rot, k, t=0.5 * f))
@@ -462,35 +463,46 @@ def rendered(tmp_path_factory):
 
 
 def test_localisation_on_rendered_frames(rendered, record_property):
+    """The issue's goal on rendered Portland frames from 30-60 m: median <= 5 m, p95 <= 10 m,
+    over the boxes the detector is trained to find (its label rule: >= 256 visible pixels
+    filling >= 30 % of the box; off the image border), at any range; also within
+    DetectorPerception's 150 m cut, and over every box of >= 64 px area (wider, information)."""
+    from scmp_sim.perception_data import LabelRule
+    rule = LabelRule()
     world, sc, scene, frames = rendered
     bl = sc.city.buildings
-    errs, ranges, n_none, dt = [], [], 0, 0.0
+    rows, n_none, dt = [], 0, 0.0
     for fr in frames:
         cam = CameraModel.from_frame(fr)
         for i, box in gt_boxes(fr.segmentation):
             b = bl[i]
+            n_px = int(np.sum(fr.segmentation == i))
+            detectable = n_px >= rule.min_pixels and n_px >= rule.min_fill * (box[2] - box[0]) * (box[3] - box[1])
             t0 = time.perf_counter()
             loc = localise_box(box, cam, class_name(b), config=LocaliseConfig(max_range_m=500.0))
             dt += time.perf_counter() - t0
             if loc is None:
                 n_none += 1
                 continue
-            errs.append(float(np.linalg.norm(loc.point[:2] - np.array(b.centroid))))
-            ranges.append(loc.range_m)
-    errs, ranges = np.array(errs), np.array(ranges)
+            rows.append((float(np.linalg.norm(loc.point[:2] - np.array(b.centroid))), loc.range_m, detectable))
+    a = np.array(rows)
+    errs, ranges, det = a[:, 0], a[:, 1], a[:, 2] > 0
     n_all = len(errs) + n_none
-    near = ranges <= 150.0                       # DetectorPerception's default max_range_m
+    near = det & (ranges <= 150.0)               # DetectorPerception's default max_range_m
     stats = {
         "world": world, "boxes": n_all, "none": n_none, "ms_per_box": 1e3 * dt / max(n_all, 1),
-        "all_median_m": float(np.median(errs)), "all_p95_m": float(np.percentile(errs, 95)),
+        "det_n": int(det.sum()), "det_median_m": float(np.median(errs[det])),
+        "det_p95_m": float(np.percentile(errs[det], 95)),
         "near_n": int(near.sum()), "near_median_m": float(np.median(errs[near])),
         "near_p95_m": float(np.percentile(errs[near], 95)),
+        "all_median_m": float(np.median(errs)), "all_p95_m": float(np.percentile(errs, 95)),
     }
     for kk, v in stats.items():
         record_property(kk, v)
     print(f"\nlocalisation on {world}: " + ", ".join(f"{kk} {v:.2f}" if isinstance(v, float) else f"{kk} {v}"
                                                  for kk, v in stats.items()))
-    assert stats["near_n"] >= 100, stats
+    assert stats["det_n"] >= 150, stats
+    assert stats["det_median_m"] <= 5.0 and stats["det_p95_m"] <= 10.0, stats      # the issue's goal
     assert stats["near_median_m"] <= 5.0 and stats["near_p95_m"] <= 10.0, stats
     assert stats["all_median_m"] <= 5.0, stats
     assert n_none <= 0.1 * n_all, stats
