@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-import time
 from pathlib import Path
 
 from .cli import UserError
@@ -93,13 +92,6 @@ def make_vehicle(scenario, cache_dir: str | None, control_hz: int | None, render
         return sim_vehicle_for(scenario, cache_dir=cache_dir, control_hz=control_hz, renderer=renderer)
     except VehicleError as e:
         raise UserError(str(e)) from None
-
-
-def _viewer(what: str, make):
-    try:
-        return make()
-    except ImportError as e:
-        raise UserError(f"{what} is not available in this checkout yet ({e})") from None
 
 
 class Progress:
@@ -199,50 +191,61 @@ def cmd_run(args) -> int:
         if v and Path(v).parent != Path("") and not Path(v).parent.is_dir():
             raise UserError(f"{flag}: directory {Path(v).parent} does not exist")
     sc = load_world(args.world, args.data_dir, args.seed if not args.world else 0)
+    if sc.city is None:
+        raise UserError(f"world {sc.name} is a pure grid world with no city to fly in; use `scmp-sim plan` for it")
     name = f"{sc.name}-{pname.lower()}-{args.perception.lower()}-seed{args.seed}"
-    out = pick_out_dir(args.out, name, args.force)
     perception = make_perception(args.perception, sc, args.weights)
+    out = pick_out_dir(args.out, name, args.force)
 
-    bus = EventBus()
-    log = FlightLog(out / LOG_NAME)
-    bus.subscribe(log)
-    collector = ReportCollector()
-    bus.subscribe(collector)
-    files = [out / LOG_NAME]
     html_path = Path(args.html) if args.html else (None if args.no_html else out / HTML_NAME)
     video_path = Path(args.record) if args.record else (None if args.no_video else out / VIDEO_NAME)
     notes = []
+    # the viewer modules, imported before anything is started or written
+    html_cls = video_cls = meshcat_cls = chase_fn = None
     if html_path is not None:
         try:
-            from .viewer.html import HtmlRecorder
-            bus.subscribe(HtmlRecorder(html_path))
-            files.append(html_path)
+            from .viewer.html import HtmlRecorder as html_cls
         except ImportError as e:
             if args.html:
                 raise UserError(f"--html needs scmp_sim.viewer.html, not available in this checkout yet ({e})") from None
             notes.append("static HTML view skipped (scmp_sim.viewer.html not available)")
+            html_path = None
+    if video_path is not None:
+        try:
+            from .video import VideoRecorder as video_cls
+        except ImportError as e:
+            if args.record:
+                raise UserError(f"--record needs scmp_sim.video, not available in this checkout yet ({e})") from None
+            notes.append("video skipped (scmp_sim.video not available)")
+            video_path = None
+        try:
+            from .sim.chase import (
+                chase_camera as chase_fn,  # the chase view renderer, if present
+            )
+        except ImportError:
+            chase_fn = None
+    if args.meshcat:
+        try:
+            from .viewer.meshcat_view import MeshcatView as meshcat_cls
+        except ImportError as e:
+            raise UserError(f"--meshcat needs scmp_sim.viewer.meshcat_view, not available in this checkout yet "
+                            f"({e})") from None
+
     vehicle = make_vehicle(sc, args.cache_dir, args.control_hz, args.renderer)
+    bus = EventBus()
+    files = [out / LOG_NAME]
     try:
-        if video_path is not None:
-            try:
-                from .video import VideoRecorder
-                chase = None
-                try:
-                    from .sim.chase import chase_camera  # the video helper's chase renderer, if present
-                    chase = chase_camera(vehicle)
-                except ImportError:
-                    pass
-                bus.subscribe(VideoRecorder(video_path, chase=chase, fps=10))
-                files.append(video_path)
-            except ImportError as e:
-                if args.record:
-                    raise UserError(f"--record needs scmp_sim.video, not available in this checkout yet ({e})") from None
-                notes.append("video skipped (scmp_sim.video not available)")
-        if args.meshcat:
-            def mk():
-                from .viewer.meshcat_view import MeshcatView
-                return MeshcatView(host=args.host, port=args.port)
-            view = _viewer("--meshcat (scmp_sim.viewer.meshcat_view)", mk)
+        bus.subscribe(FlightLog(out / LOG_NAME))
+        collector = ReportCollector()
+        bus.subscribe(collector)
+        if html_cls is not None:
+            bus.subscribe(html_cls(html_path))
+            files.append(html_path)
+        if video_cls is not None:
+            bus.subscribe(video_cls(video_path, chase=chase_fn(vehicle) if chase_fn else None, fps=10))
+            files.append(video_path)
+        if meshcat_cls is not None:
+            view = meshcat_cls(host=args.host, port=args.port)
             bus.subscribe(view)
             print(f"meshcat view: {getattr(view, 'url', '?')}", file=sys.stderr, flush=True)
         for n in notes:

@@ -1,0 +1,111 @@
+"""`scmp-sim run`: outputs, bad input as one line, a SIGKILLed run leaves a parseable log."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from scmp_sim.cli import main
+from scmp_sim.flightlog import read_log
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _env(tmp_path):
+    env = dict(os.environ)
+    env.setdefault("SCMP_CACHE_DIR", str(tmp_path / "cache"))
+    env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
+    return env
+
+
+def test_run_writes_its_outputs(tmp_path, capsys):
+    out = tmp_path / "run"
+    rc = main(["run", "random-10", "--perception", "oracle", "--planner", "pp", "--out", str(out),
+               "--no-progress", "--no-html", "--no-video", "--cache-dir", str(tmp_path / "cache")])
+    cap = capsys.readouterr()
+    assert rc == 0, cap.err
+    for f in ("flight_log.jsonl", "summary.json", "privacy_report.json", "privacy_report.html"):
+        assert (out / f).is_file(), f
+    s = json.loads((out / "summary.json").read_text())
+    for k in ("planner", "world", "seed", "pr", "completion_time_s", "intrusion_rate", "exposure_rate",
+              "reconfigurations", "replans", "crashed", "wall_time_s", "realtime_factor"):
+        assert k in s, k
+    assert s["planner"] == "PP" and s["world"] == "random-10" and s["status"] == "goal"
+    log = read_log(out / "flight_log.jsonl")
+    assert log.bad_lines == 0 and log.records[-1]["summary"] == s
+    assert "GOAL" in cap.out and "PR" in cap.out and str(out) in cap.out
+    # a second run into the same directory is refused (nothing already written is lost) ...
+    rc = main(["run", "random-10", "--perception", "oracle", "--out", str(out), "--no-progress"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and err.startswith("scmp-sim: error:") and "--force" in err and len(err.splitlines()) == 1
+    assert json.loads((out / "summary.json").read_text()) == s
+
+
+BAD = [
+    (["run", "random-10", "--planner", "astar"], "unknown planner"),
+    (["run", "random-10", "--perception", "lidar"], "--perception"),
+    (["run", "no-such-world"], "no world"),
+    (["run", "grid_detour", "--perception", "oracle"], "no city"),
+    (["run", "random-10", "--exploration-rate", "2"], "--exploration-rate"),
+    (["run", "random-10", "--meshcat", "--headless"], "exclude"),
+    (["run", "random-10", "--control-hz", "7"], "--control-hz"),
+    (["run", "random-10", "--html", "/no/such/dir/v.html"], "--html"),
+    (["run", "random-10", "--weights", "/no/such/weights.pt"], "weights"),
+    (["run", "random-10", "--pose-hz", "0"], "--pose-hz"),
+]
+
+
+@pytest.mark.parametrize("argv,needle", BAD, ids=[b[1] for b in BAD])
+def test_bad_input_is_one_line(argv, needle, tmp_path, capsys):
+    rc = main(argv + ["--out", str(tmp_path / "o"), "--no-progress"])
+    err = capsys.readouterr().err.strip().splitlines()
+    err = [e for e in err if not e.startswith("pybullet build time")]
+    assert rc == 2
+    assert len(err) == 1 and err[0].startswith("scmp-sim: error:") and needle in err[0], err
+
+
+def test_out_that_is_a_file_is_refused(tmp_path, capsys):
+    f = tmp_path / "file"
+    f.write_text("keep me")
+    rc = main(["run", "random-10", "--perception", "oracle", "--out", str(f)])
+    assert rc == 2 and "not a directory" in capsys.readouterr().err
+    assert f.read_text() == "keep me"
+
+
+def test_sigkilled_run_leaves_a_parseable_log(tmp_path):
+    out = tmp_path / "killed"
+    log = out / "flight_log.jsonl"
+    p = subprocess.Popen([sys.executable, "-m", "scmp_sim.cli", "run", "random-10", "--perception", "yolo",
+                          "--out", str(out), "--no-progress", "--no-html", "--no-video"],
+                         env=_env(tmp_path), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        end = time.time() + 120
+        n = 0
+        while time.time() < end:       # wait for the flight to be under way: step records in the log
+            if log.exists():
+                n = sum(1 for line in log.read_bytes().splitlines() if b'"kind":"step"' in line)
+                if n >= 3:
+                    break
+            if p.poll() is not None:
+                break
+            time.sleep(0.05)
+        assert p.poll() is None, "the run ended before it could be killed"
+        os.kill(p.pid, signal.SIGKILL)
+        p.wait(timeout=30)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == -signal.SIGKILL
+    lines = log.read_bytes().splitlines()
+    assert len(lines) > 5
+    recs = [json.loads(line) for line in lines]       # every line parses
+    kinds = [r["kind"] for r in recs]
+    assert kinds[0] == "run_started" and "step" in kinds and "run_ended" not in kinds
+    assert not (out / "summary.json").exists()
