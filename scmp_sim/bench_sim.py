@@ -1,9 +1,10 @@
 """``scmp-sim bench sim``: simulator speed over a city scene.
 
 - Real-time factor (simulated seconds per wall second, no rendering) of the M100 flying a
-  straight 100 m leg at cruise speed over the scene: PyBullet alone (forces held, no Python
-  control), and the full loop (controller, rotor lag, forces, gimbal, contact check) with the
-  controller at the 240 Hz physics rate and at 60 Hz (PyBullet's 4 substeps under each).
+  straight 100 m leg at cruise speed over the scene, 45 m up: the compiled loop (the default),
+  the compiled loop with a contact query every 4 steps everywhere (worst case), the
+  PyBullet-integrating reference loop at 240 Hz and at 60 Hz control, and PyBullet stepping
+  alone (forces held, no controller) as the baseline of the same run.
 - Camera frame time at 416x416 and 640x480 for TinyRenderer and EGL (where the plugin loads),
   from 60 m up looking straight down over the grid centre, median of ``--frames``.
 """
@@ -28,39 +29,74 @@ def _log(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
 
-def realtime_factors(sc, seconds: float, cache_dir) -> dict:
+def _leg_rt(sc, seconds: float, cache_dir, repeats: int, **kw) -> dict:
+    """Median real-time factor of ``repeats`` straight 100 m x 100 m legs 45 m up."""
+    from .sim.clearance import ClearanceMap
+    from .sim.vehicle import sim_vehicle_for
+
+    worst = kw.pop("check_everywhere", False)
+    rts, near, crashed, dist = [], 0.0, False, 0.0
+    v = sim_vehicle_for(sc, cache_dir=cache_dir, **kw)
+    try:
+        if worst:   # every free-flight batch counts as near a building: contact checks every 4 steps
+            v._clearance = ClearanceMap(np.full((1, 1), np.inf), -1e8, -1e8, 1e9, 0.0)
+        v.arm()
+        v.takeoff(45.0)
+        for _ in range(repeats):
+            start = v.state().position.copy()
+            v.controller.set_position_target(start + np.array([100.0, 100.0, 0.0]), sc.cruise_speed)
+            n = int(round(seconds / v.dt))
+            k0, c0 = v.kernel_steps, v.kernel_checked_steps
+            t0 = time.perf_counter()
+            v.step(n)
+            rts.append(n * v.dt / (time.perf_counter() - t0))
+            near = (v.kernel_checked_steps - c0) / max(v.kernel_steps - k0, 1)
+            crashed |= v.crashed
+            dist = float(np.linalg.norm(v.state().position - start))
+            v.controller.set_position_target(start, sc.cruise_speed)   # fly back (not timed)
+            v.step(n)
+    finally:
+        v.close()
+    return {"rt": statistics.median(rts), "runs": rts, "crashed": crashed, "distance": dist, "near": near}
+
+
+def realtime_factors(sc, seconds: float, cache_dir, repeats: int = 3) -> dict:
     import pybullet as p
 
     from .sim.vehicle import sim_vehicle_for
 
-    out = {}
-    for label, hz in (("controller at 240 Hz", 240), ("controller at 60 Hz", 60)):
-        v = sim_vehicle_for(sc, cache_dir=cache_dir, control_hz=hz)
-        try:
-            v.arm()
-            v.takeoff(45.0)
-            start = v.state().position.copy()
-            v.controller.set_position_target(start + np.array([100.0, 100.0, 0.0]), sc.cruise_speed)
-            n = int(round(seconds / v.dt))
+    out = {
+        "compiled loop (default), controller at 240 Hz": _leg_rt(sc, seconds, cache_dir, repeats),
+        "compiled loop, PyBullet contact check every 4 steps everywhere (worst case)":
+            _leg_rt(sc, seconds, cache_dir, repeats, check_everywhere=True),
+        "PyBullet integrating, controller at 240 Hz": _leg_rt(sc, seconds / 4, cache_dir, 1, integrator="bullet"),
+        "PyBullet integrating, controller at 60 Hz (4 substeps)":
+            _leg_rt(sc, seconds / 4, cache_dir, 1, integrator="bullet", control_hz=60),
+    }
+    # PyBullet alone on the same scene and body: constant hover forces, no Python control
+    v = sim_vehicle_for(sc, cache_dir=cache_dir, integrator="bullet")
+    try:
+        v.arm()
+        v.takeoff(45.0)
+        w = v.rotors.w.copy()
+        thrust = float(v.airframe.rotor.thrust_coefficient * (w ** 2).sum())
+        rts = []
+        pose = p.getBasePositionAndOrientation(v.body, physicsClientId=v.client)
+        for _ in range(repeats):
+            # from the same hover pose each time (held forces drift; a body that wanders into the
+            # city would be timed on its contacts)
+            p.resetBasePositionAndOrientation(v.body, *pose, physicsClientId=v.client)
+            p.resetBaseVelocity(v.body, [0, 0, 0], [0, 0, 0], physicsClientId=v.client)
+            m = int(round(seconds / v.dt))
             t0 = time.perf_counter()
-            v.step(n)
-            wall = time.perf_counter() - t0
-            out[label] = {"rt": n * v.dt / wall, "crashed": v.crashed, "distance": float(
-                np.linalg.norm(v.state().position - start))}
-            if label.endswith("240 Hz"):
-                # PyBullet alone on the same scene and body: constant hover forces, no Python loop
-                w = v.rotors.w.copy()
-                kf = v.airframe.rotor.thrust_coefficient
-                thrust = float(kf * (w ** 2).sum())
-                m = int(round(seconds / v.dt))
-                t0 = time.perf_counter()
-                for _ in range(m):
-                    p.applyExternalForce(v.body, -1, [0, 0, thrust], [0, 0, 0], p.LINK_FRAME, physicsClientId=v.client)
-                    p.stepSimulation(physicsClientId=v.client)
-                out["PyBullet alone (240 Hz, forces held)"] = {"rt": m * v.dt / (time.perf_counter() - t0),
-                                                            "crashed": False, "distance": float("nan")}
-        finally:
-            v.close()
+            for _ in range(m):
+                p.applyExternalForce(v.body, -1, [0, 0, thrust], [0, 0, 0], p.LINK_FRAME, physicsClientId=v.client)
+                p.stepSimulation(physicsClientId=v.client)
+            rts.append(m * v.dt / (time.perf_counter() - t0))
+        out["PyBullet stepping alone (240 Hz, forces held, no controller)"] = {
+            "rt": statistics.median(rts), "runs": rts, "crashed": False, "distance": float("nan"), "near": None}
+    finally:
+        v.close()
     return out
 
 
@@ -132,15 +168,22 @@ def run_sim_bench(args) -> int:
              f"- scene: `{sc.name}`{note}, {len(sc.city.modelled())} buildings as merged static meshes; the M100 "
              f"flies a straight leg at {sc.cruise_speed:g} m/s, 45 m up, for {args.seconds:g} simulated seconds; "
              "no rendering during the run", "",
-             "| loop | real-time factor | goal |", "|---|---|---|"]
+             "| loop | real-time factor (median) | runs | goal |", "|---|---|---|---|"]
+    base = rts["PyBullet stepping alone (240 Hz, forces held, no controller)"]["rt"]
     for label, r in rts.items():
-        goal = "" if label.startswith("PyBullet") else (">= 500x: " + ("PASS" if r["rt"] >= 500 else "MISS"))
-        lines.append(f"| {label} | {r['rt']:,.0f}x | {goal} |")
-    lines += ["", "Why the goal is missed: PyBullet itself steps the flight body (one rigid body: the gimbal is "
-              "kinematic) over this scene well above 500x (middle row); the full loop is bound by Python, about "
-              "0.2-0.3 ms per control step (controller, rotor lag and forces, state and contact queries). "
-              "500x at 60 Hz control leaves ~30 us per control step for all of it: the control loop must be "
-              "compiled or batched (several vehicles per call) to get there.", "",
+        goal = "" if label.startswith("PyBullet stepping") else (
+            ">= 500x: " + ("PASS" if r["rt"] >= 500 else "MISS"))
+        runs = ", ".join(f"{x:,.0f}" for x in r["runs"])
+        lines.append(f"| {label} | {r['rt']:,.0f}x ({r['rt'] / base:.2f} of PyBullet alone) | {runs} | {goal} |")
+    near = rts["compiled loop (default), controller at 240 Hz"]["near"]
+    lines += ["", "The compiled loop (scmp_sim/sim/fastloop.py, numba) runs the controller, rotor lag, forces and "
+              "the rigid body in one call per batch; PyBullet keeps the scene, the contacts near buildings and "
+              "the ground, and everything after a crash. Clear of every building (the clearance map, "
+              "scmp_sim/sim/clearance.py) it skips PyBullet's contact query; within the map's margin it asks "
+              f"PyBullet after every 4 steps (share of this leg's steps near a building: {100 * (near or 0):.0f}%; "
+              "the worst-case row asks everywhere). The PyBullet-integrating rows are the reference loop "
+              "(`integrator='bullet'`), bound by Python per step; tests/test_fastloop.py checks both fly the same "
+              "leg within 5 cm.", "",
               f"Camera frame time (median of {args.frames}, 60 m up, straight down over the grid centre; "
               "whole `Renderer.render`: image, depth, segmentation mapped to buildings):", "",
               "| renderer | 416x416 | 640x480 |", "|---|---|---|"]

@@ -45,6 +45,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import fastloop as fl
 from .airframe import GRAVITY, Airframe
 
 MODES = ("idle", "takeoff", "position", "velocity", "land")
@@ -53,13 +54,6 @@ MODES = ("idle", "takeoff", "position", "velocity", "land")
 # --------------------------------------------------------------------------------------------
 # state and gains
 # --------------------------------------------------------------------------------------------
-
-
-def _cross(a, b) -> np.ndarray:
-    """3-vector cross product (np.cross costs ~20 us a call; this runs every physics step)."""
-    a0, a1, a2 = float(a[0]), float(a[1]), float(a[2])
-    b0, b1, b2 = float(b[0]), float(b[1]), float(b[2])
-    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
 
 
 @dataclass(frozen=True)
@@ -142,69 +136,17 @@ class Gains:
 
 
 # --------------------------------------------------------------------------------------------
-# quaternion helpers (x, y, z, w)
+# quaternion helpers (x, y, z, w): the compiled kernel's, so Python and kernel share one copy
 # --------------------------------------------------------------------------------------------
 
-
-def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    ax, ay, az, aw = a
-    bx, by, bz, bw = b
-    return np.array([aw * bx + ax * bw + ay * bz - az * by,
-                     aw * by - ax * bz + ay * bw + az * bx,
-                     aw * bz + ax * by - ay * bx + az * bw,
-                     aw * bw - ax * bx - ay * by - az * bz])
-
-
-def quat_conj(q: np.ndarray) -> np.ndarray:
-    return np.array([-q[0], -q[1], -q[2], q[3]])
-
-
-def quat_to_matrix(q: np.ndarray) -> np.ndarray:
-    x, y, z, w = q
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
-
-
-def matrix_to_quat(r: np.ndarray) -> np.ndarray:
-    t = r[0, 0] + r[1, 1] + r[2, 2]
-    if t > 0:
-        s = 2.0 * math.sqrt(t + 1.0)
-        q = [(r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s, 0.25 * s]
-    elif r[0, 0] > r[1, 1] and r[0, 0] > r[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + r[0, 0] - r[1, 1] - r[2, 2])
-        q = [0.25 * s, (r[0, 1] + r[1, 0]) / s, (r[0, 2] + r[2, 0]) / s, (r[2, 1] - r[1, 2]) / s]
-    elif r[1, 1] > r[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + r[1, 1] - r[0, 0] - r[2, 2])
-        q = [(r[0, 1] + r[1, 0]) / s, 0.25 * s, (r[1, 2] + r[2, 1]) / s, (r[0, 2] - r[2, 0]) / s]
-    else:
-        s = 2.0 * math.sqrt(1.0 + r[2, 2] - r[0, 0] - r[1, 1])
-        q = [(r[0, 2] + r[2, 0]) / s, (r[1, 2] + r[2, 1]) / s, 0.25 * s, (r[1, 0] - r[0, 1]) / s]
-    q = np.array(q)
-    return q / np.linalg.norm(q)
-
-
-def quat_between(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Shortest-arc rotation taking unit vector u onto unit vector v."""
-    c = _cross(u, v)
-    d = float(np.dot(u, v))
-    if d < -1.0 + 1e-9:  # antiparallel: any axis perpendicular to u
-        axis = _cross(u, [1.0, 0.0, 0.0])
-        if np.linalg.norm(axis) < 1e-6:
-            axis = _cross(u, [0.0, 1.0, 0.0])
-        axis /= np.linalg.norm(axis)
-        return np.array([axis[0], axis[1], axis[2], 0.0])
-    q = np.array([c[0], c[1], c[2], 1.0 + d])
-    return q / np.linalg.norm(q)
-
-
-def yaw_of(q: np.ndarray) -> float:
-    x, y, z, w = q
-    return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
+quat_mul = fl.quat_mul
+quat_conj = fl.quat_conj
+quat_to_matrix = fl.quat_to_matrix
+matrix_to_quat = fl.matrix_to_quat
+quat_between = fl.quat_between
+yaw_of = fl.yaw_of
+sqrt_profile = fl.sqrt_profile
+_wrap = fl.wrap_angle
 
 
 def _finite(v, n: int, what: str) -> np.ndarray:
@@ -227,15 +169,6 @@ def _finite_scalar(v, what: str) -> float:
     if not math.isfinite(x):
         raise ValueError(f"{what} must be finite, got {x}")
     return x
-
-
-def sqrt_profile(d: float, kp: float, a: float) -> float:
-    """Speed toward a target d >= 0 metres away: kp d near it, sqrt(2 a d)-shaped beyond, joined
-    where both give the same speed and slope (ArduPilot's "sqrt controller")."""
-    d_lin = a / (kp * kp)
-    if d <= d_lin:
-        return kp * d
-    return math.sqrt(2.0 * a * (d - 0.5 * d_lin))
 
 
 # --------------------------------------------------------------------------------------------
@@ -268,26 +201,13 @@ class Mixer:
 
     def forces(self, thrust: float, torque: np.ndarray) -> np.ndarray:
         """Per-rotor thrusts within [f_min, f_max]: the collective thrust is kept (clipped to what
-        four rotors can give), then the yaw torque is scaled down until it fits, then roll/pitch
-        (so yaw is given up first, roll/pitch next, thrust last)."""
-        base = np.full(4, min(max(thrust / 4.0, self.f_min), self.f_max))
-        rp = self.A_inv[:, 1:3] @ torque[:2]
-        yw = self.A_inv[:, 3] * torque[2]
-        alpha = self._fit(base, rp)
-        base = base + alpha * rp
-        beta = self._fit(base, yw)
-        self.last_scale = (alpha, beta)
-        return np.clip(base + beta * yw, self.f_min, self.f_max)
-
-    def _fit(self, base: np.ndarray, delta: np.ndarray) -> float:
-        """Largest s in [0, 1] with f_min <= base + s delta <= f_max."""
-        s = 1.0
-        for b, d in zip(base, delta):
-            if d > 1e-12:
-                s = min(s, (self.f_max - b) / d)
-            elif d < -1e-12:
-                s = min(s, (self.f_min - b) / d)
-        return max(0.0, s)
+        four rotors can give), then the roll/pitch torque is scaled down until it fits, then yaw
+        (so yaw is given up first, roll/pitch next, thrust last). ``fastloop.mix_forces``."""
+        f = np.empty(4)
+        t = np.asarray(torque, dtype=float)
+        self.last_scale = fl.mix_forces(float(thrust), float(t[0]), float(t[1]), float(t[2]), self.A_inv,
+                                        self.f_min, self.f_max, f)
+        return f
 
     def speeds(self, thrust: float, torque: np.ndarray) -> np.ndarray:
         f = self.forces(thrust, torque)
@@ -333,6 +253,10 @@ class FlightController:
     ``update(state, dt)`` -> commanded rotor speeds (4,) rad/s, to be fed to
     ``dynamics.RotorDynamics.apply`` every physics step. Commands: ``set_position_target``,
     ``set_velocity_target``, ``takeoff``, ``land``, ``idle``. See the module docstring.
+
+    The loop itself is ``fastloop.control_step`` (compiled); this class holds its state array
+    ``state_array`` (layout ``fastloop.S_*``) and parameters ``params`` (``fastloop.P_*``), so
+    the simulator's compiled free-flight loop runs the very same controller.
     """
 
     def __init__(self, airframe: Airframe, gains: Gains | None = None):
@@ -350,29 +274,79 @@ class FlightController:
         self.max_yaw_rate = math.radians(airframe.controller.max_yaw_rate_deg_s)
         self.thrust_max = self.gains.max_thrust_fraction * 4 * self.mixer.f_max
         self.thrust_min = self.gains.min_thrust_fraction * self.mass * GRAVITY
-        self.mode = "idle"
-        self.landed = False            # set when a land() ended in a touchdown
-        self.out = ControlOutput()
-        self._target = np.zeros(3)
-        self._leg_start = np.zeros(3)
-        self._leg_start_pending = False
-        self._speed = self.gains.default_speed_m_s
-        self._vel_cmd = np.zeros(3)
-        self._yaw_rate_cmd = 0.0
-        self._yaw_target: float | None = None
-        self._yaw_sp: float | None = None
-        self._yaw_rate_sp = 0.0
-        self._land_xy: np.ndarray | None = None
-        self._takeoff_z0: float | None = None
-        self._touchdown_t = 0.0
-        self._land_t = 0.0
-        self._reset_integrators()
+        self.params = self._pack_params()
+        self.a_inv = np.ascontiguousarray(self.mixer.A_inv, dtype=float)
+        self.state_array = np.zeros(fl.S_SIZE)
+        s = self.state_array
+        s[fl.S_SPEED] = self.gains.default_speed_m_s
+        s[[fl.S_YAW_TARGET, fl.S_YAW_SP, fl.S_LAND_XY, fl.S_LAND_XY + 1, fl.S_TAKEOFF_Z0]] = math.nan
+        self._out = np.zeros(fl.O_SIZE)
+        self._out[fl.O_Q_SP + 3] = 1.0
+
+    def _pack_params(self) -> np.ndarray:
+        g, m = self.gains, self.mixer
+        prm = np.zeros(fl.P_SIZE)
+        for i, v in ((fl.P_POS_P, g.pos_p), (fl.P_ACCEL_MAX, g.accel_max_m_s2), (fl.P_BRAKE_FRACTION, g.brake_fraction),
+                     (fl.P_VEL_P_XY, g.vel_p_xy), (fl.P_VEL_I_XY, g.vel_i_xy), (fl.P_VEL_P_Z, g.vel_p_z),
+                     (fl.P_VEL_I_Z, g.vel_i_z), (fl.P_VEL_I_MAX, g.vel_i_max_m_s2), (fl.P_ATT_P_RP, g.att_p_rp),
+                     (fl.P_ATT_P_YAW, g.att_p_yaw), (fl.P_YAW_ACCEL_MAX, g.yaw_accel_max_rad_s2),
+                     (fl.P_MAX_RATE_RP, g.max_rate_rp_rad_s), (fl.P_RATE_I_MAX, g.rate_i_max_rad_s2),
+                     (fl.P_LAND_SPEED, g.land_speed_m_s), (fl.P_ARRIVE_TOL, g.arrive_tolerance_m),
+                     (fl.P_TOUCHDOWN_TIME, g.touchdown_time_s), (fl.P_LIFT_CLEARANCE, g.lift_clearance_m),
+                     (fl.P_MASS, self.mass), (fl.P_MAX_SPEED, self.max_speed), (fl.P_MAX_ASCENT, self.max_ascent),
+                     (fl.P_MAX_DESCENT, self.max_descent), (fl.P_TAN_TILT, self.tan_tilt),
+                     (fl.P_MAX_YAW_RATE, self.max_yaw_rate), (fl.P_THRUST_MAX, self.thrust_max),
+                     (fl.P_THRUST_MIN, self.thrust_min), (fl.P_F_MIN, m.f_min), (fl.P_F_MAX, m.f_max),
+                     (fl.P_W_MIN, m.w_min), (fl.P_W_MAX, m.w_max), (fl.P_KF, m.kf), (fl.P_GRAVITY, GRAVITY)):
+            prm[i] = v
+        prm[fl.P_RATE_P:fl.P_RATE_P + 3] = g.rate_p
+        prm[fl.P_RATE_I:fl.P_RATE_I + 3] = g.rate_i
+        prm[fl.P_INERTIA:fl.P_INERTIA + 3] = self.inertia
+        prm[fl.P_DRAG:fl.P_DRAG + 3] = self.drag
+        prm[fl.P_A_INV:fl.P_A_INV + 16] = m.A_inv.reshape(-1)
+        return prm
+
+    # ---------------------------------------------------------------- state views
+
+    @property
+    def mode(self) -> str:
+        return MODES[int(self.state_array[fl.S_MODE])]
+
+    def _set_mode(self, name: str) -> None:
+        self.state_array[fl.S_MODE] = MODES.index(name)
+
+    @property
+    def landed(self) -> bool:
+        """Set when a land() ended in a touchdown."""
+        return bool(self.state_array[fl.S_LANDED])
+
+    @property
+    def target(self) -> np.ndarray:
+        return self.state_array[fl.S_TARGET:fl.S_TARGET + 3].copy()
+
+    @property
+    def out(self) -> ControlOutput:
+        """The last step's intermediate set-points."""
+        o = self._out
+        return ControlOutput(o[fl.O_VEL_SP:fl.O_VEL_SP + 3].copy(), o[fl.O_ACCEL_SP:fl.O_ACCEL_SP + 3].copy(),
+                             o[fl.O_THRUST_VEC:fl.O_THRUST_VEC + 3].copy(), o[fl.O_Q_SP:fl.O_Q_SP + 4].copy(),
+                             o[fl.O_RATE_SP:fl.O_RATE_SP + 3].copy(), float(o[fl.O_THRUST]),
+                             o[fl.O_TORQUE:fl.O_TORQUE + 3].copy(), o[fl.O_SPEEDS:fl.O_SPEEDS + 4].copy(),
+                             bool(o[fl.O_SAT_XY]), bool(o[fl.O_SAT_Z]))
+
+    @property
+    def output_array(self) -> np.ndarray:
+        """The kernel's raw output array (``fastloop.O_*``), for the compiled loop."""
+        return self._out
+
+    def _reset_integrators(self) -> None:
+        self.state_array[fl.S_VEL_INT:fl.S_VEL_SP + 3] = 0.0
 
     # ---------------------------------------------------------------- commands
 
     def idle(self) -> None:
         """Rotors to 0 (disarm-like). Safe in flight only if you mean to drop."""
-        self.mode = "idle"
+        self._set_mode("idle")
         self._reset_integrators()
 
     def set_position_target(self, position, speed: float | None = None, yaw: float | None = None) -> None:
@@ -387,22 +361,23 @@ class FlightController:
         or sink rate would exceed the ascent / descent limits is flown slower as a whole.
         """
         p = _finite(position, 3, "position target")
-        s = self.gains.default_speed_m_s if speed is None else _finite_scalar(speed, "cruise speed")
-        if s <= 0:
-            raise ValueError(f"cruise speed must be > 0 m/s, got {s}")
-        y = None if yaw is None else _wrap(_finite_scalar(yaw, "yaw"))
-        s = min(s, self.max_speed)
-        if (self.mode == "position" and np.array_equal(p, self._target) and s == self._speed
-                and y == self._yaw_target):
+        sp = self.gains.default_speed_m_s if speed is None else _finite_scalar(speed, "cruise speed")
+        if sp <= 0:
+            raise ValueError(f"cruise speed must be > 0 m/s, got {sp}")
+        y = math.nan if yaw is None else _wrap(_finite_scalar(yaw, "yaw"))
+        sp = min(sp, self.max_speed)
+        s = self.state_array
+        same_yaw = (math.isnan(y) and math.isnan(s[fl.S_YAW_TARGET])) or y == s[fl.S_YAW_TARGET]
+        if self.mode == "position" and np.array_equal(p, self.target) and sp == s[fl.S_SPEED] and same_yaw:
             return                         # the same command again: keep flying the same leg
-        self._target = p
-        self._speed = s
-        self._yaw_target = y
-        self._leg_start_pending = True     # latched from the state at the next update
+        s[fl.S_TARGET:fl.S_TARGET + 3] = p
+        s[fl.S_SPEED] = sp
+        s[fl.S_YAW_TARGET] = y
+        s[fl.S_LEG_PENDING] = 1.0          # latched from the state at the next update
         if self.mode == "idle":
             self._reset_integrators()
-        self.mode = "position"
-        self.landed = False
+        self._set_mode("position")
+        s[fl.S_LANDED] = 0.0
 
     def set_velocity_target(self, velocity, yaw_rate: float = 0.0) -> None:
         """Track an ENU velocity (m/s) and a yaw rate (rad/s, + = CCW seen from above).
@@ -417,13 +392,14 @@ class FlightController:
         if h > self.max_speed:
             v[:2] *= self.max_speed / h
         v[2] = min(max(v[2], -self.max_descent), self.max_ascent)
-        self._vel_cmd = v
-        self._yaw_target = None
-        self._yaw_rate_cmd = min(max(r, -self.max_yaw_rate), self.max_yaw_rate)
+        s = self.state_array
+        s[fl.S_VEL_CMD:fl.S_VEL_CMD + 3] = v
+        s[fl.S_YAW_TARGET] = math.nan
+        s[fl.S_YAW_RATE_CMD] = min(max(r, -self.max_yaw_rate), self.max_yaw_rate)
         if self.mode == "idle":
             self._reset_integrators()
-        self.mode = "velocity"
-        self.landed = False
+        self._set_mode("velocity")
+        s[fl.S_LANDED] = 0.0
 
     def takeoff(self, altitude_z: float, speed: float | None = None) -> None:
         """Climb vertically from where the vehicle is to ENU z = ``altitude_z`` (m, same frame as the
@@ -431,32 +407,30 @@ class FlightController:
         ``Gains.takeoff_speed_m_s``, saturating at max_ascent), then hold there.
         Raises ValueError for non-finite numbers or a non-positive speed."""
         z = _finite_scalar(altitude_z, "take-off altitude")
-        s = self.gains.takeoff_speed_m_s if speed is None else _finite_scalar(speed, "take-off speed")
-        if s <= 0:
-            raise ValueError(f"take-off speed must be > 0 m/s, got {s}")
-        self._target = np.array([math.nan, math.nan, z])   # x, y latched at the next update
-        self._speed = min(s, self.max_ascent)
-        self._leg_start_pending = True
-        self._takeoff_z0 = None
-        self._yaw_target = None
+        sp = self.gains.takeoff_speed_m_s if speed is None else _finite_scalar(speed, "take-off speed")
+        if sp <= 0:
+            raise ValueError(f"take-off speed must be > 0 m/s, got {sp}")
+        s = self.state_array
+        s[fl.S_TARGET:fl.S_TARGET + 3] = (math.nan, math.nan, z)   # x, y latched at the next update
+        s[fl.S_SPEED] = min(sp, self.max_ascent)
+        s[fl.S_LEG_PENDING] = 1.0
+        s[fl.S_TAKEOFF_Z0] = math.nan
+        s[fl.S_YAW_TARGET] = math.nan
         self._reset_integrators()
-        self.mode = "takeoff"
-        self.landed = False
+        self._set_mode("takeoff")
+        s[fl.S_LANDED] = 0.0
 
     def land(self) -> None:
         """Hold the horizontal position, descend at ``Gains.land_speed_m_s`` and cut the motors on
         touchdown (``mode`` -> idle, ``landed`` -> True)."""
         if self.mode == "idle":
             return
-        self._land_xy = None
-        self._touchdown_t = 0.0
-        self._land_t = 0.0
-        self._yaw_target = None
-        self.mode = "land"
-
-    @property
-    def target(self) -> np.ndarray:
-        return self._target.copy()
+        s = self.state_array
+        s[fl.S_LAND_XY:fl.S_LAND_XY + 2] = math.nan
+        s[fl.S_TOUCHDOWN_T] = 0.0
+        s[fl.S_LAND_T] = 0.0
+        s[fl.S_YAW_TARGET] = math.nan
+        self._set_mode("land")
 
     # ---------------------------------------------------------------- the loop
 
@@ -474,206 +448,10 @@ class FlightController:
                 or not np.all(np.isfinite(np.concatenate([p, v, q, w])))):
             raise ValueError("flight state must hold finite position (3), velocity (3), "
                              "attitude quaternion (4, non-zero) and angular velocity (3)")
-        q = q / nq
-        g = self.gains
-        yaw_now = yaw_of(q)
-        if self.mode == "idle":
-            self._yaw_sp = None
-            self.out = ControlOutput()
-            return np.zeros(4)
-        if self._yaw_sp is None:
-            self._yaw_sp = yaw_now
-            self._yaw_rate_sp = 0.0
-            self._vel_sp = np.zeros(3)
+        return self.update_arrays(p, v, q, w, bool(state.ground_contact), dt)
 
-        freeze = False
-        if self.mode == "takeoff":
-            if self._leg_start_pending:
-                self._target[:2] = p[:2]
-                self._takeoff_z0 = float(p[2])
-            freeze = p[2] < self._takeoff_z0 + g.lift_clearance_m
-            v_target = self._leg_velocity(p)
-            if np.linalg.norm(self._target - p) < g.arrive_tolerance_m:
-                self.mode = "position"
-        elif self.mode == "position":
-            v_target = self._leg_velocity(p)
-        elif self.mode == "velocity":
-            v_target = self._vel_cmd.copy()
-        else:  # land
-            if self._land_xy is None:
-                self._land_xy = p[:2].copy()
-            v_target = np.zeros(3)
-            v_target[:2] = g.pos_p * (self._land_xy - p[:2])
-            v_target[2] = -g.land_speed_m_s
-
-        # yaw setpoint: a rate- and acceleration-limited profile toward the target heading, or
-        # the commanded rate (slewed); its rate is fed forward to the rate loop
-        if self.mode == "velocity":
-            want = self._yaw_rate_cmd
-        elif self._yaw_target is not None:
-            err = _wrap(self._yaw_target - self._yaw_sp)
-            want = math.copysign(min(sqrt_profile(abs(err), g.att_p_yaw, g.yaw_accel_max_rad_s2),
-                                     self.max_yaw_rate), err)
-        else:
-            want = 0.0
-        lim = g.yaw_accel_max_rad_s2 * dt
-        self._yaw_rate_sp += min(max(want - self._yaw_rate_sp, -lim), lim)
-        self._yaw_sp = _wrap(self._yaw_sp + self._yaw_rate_sp * dt)
-        yaw_rate_ff = self._yaw_rate_sp
-
-        # velocity setpoint: slew-limited, its rate of change fed forward
-        dv = v_target - self._vel_sp
-        n = float(np.linalg.norm(dv))
-        lim = g.accel_max_m_s2 * dt
-        if n > lim:
-            dv *= lim / n
-        self._vel_sp = self._vel_sp + dv
-        a_ff = dv / dt
-
-        # velocity -> acceleration (PI), + drag feed-forward, -> thrust vector
-        e = self._vel_sp - v
-        kp = np.array([g.vel_p_xy, g.vel_p_xy, g.vel_p_z])
-        a = a_ff + kp * e + self._vel_int + self.drag * self._vel_sp / self.mass
-        f = self.mass * (a + np.array([0.0, 0.0, GRAVITY]))
-        f, sat_xy, sat_z = self._limit_thrust(f)
-        if not freeze:
-            ki = np.array([g.vel_i_xy, g.vel_i_xy, g.vel_i_z])
-            di = ki * e * dt
-            if sat_xy and float(np.dot(di[:2], a[:2])) > 0:
-                di[:2] = 0.0
-            if sat_z and di[2] * (a[2]) > 0:
-                di[2] = 0.0
-            self._vel_int = self._vel_int + di
-            nxy = math.hypot(self._vel_int[0], self._vel_int[1])
-            if nxy > g.vel_i_max_m_s2:
-                self._vel_int[:2] *= g.vel_i_max_m_s2 / nxy
-            self._vel_int[2] = min(max(self._vel_int[2], -g.vel_i_max_m_s2), g.vel_i_max_m_s2)
-
-        # thrust vector + yaw -> attitude setpoint
-        zb = f / np.linalg.norm(f)
-        yc = np.array([-math.sin(self._yaw_sp), math.cos(self._yaw_sp), 0.0])
-        xb = _cross(yc, zb)
-        xb /= np.linalg.norm(xb)
-        yb = _cross(zb, xb)
-        q_sp = matrix_to_quat(np.column_stack([xb, yb, zb]))
-        R = quat_to_matrix(q)
-        thrust = float(np.dot(f, R[:, 2]))
-        thrust = min(max(thrust, self.thrust_min), self.thrust_max)
-
-        # attitude -> body rates (tilt first, then yaw with a reduced weight)
-        rate_sp = self._attitude_rates(q, R, q_sp)
-        rate_sp += quat_to_matrix(quat_conj(q)) @ np.array([0.0, 0.0, yaw_rate_ff])
-        rate_sp[:2] = np.clip(rate_sp[:2], -g.max_rate_rp_rad_s, g.max_rate_rp_rad_s)
-        rate_sp[2] = min(max(rate_sp[2], -self.max_yaw_rate), self.max_yaw_rate)
-
-        # rates -> torques (PI, inertia-scaled, gyroscopic term cancelled)
-        er = rate_sp - w
-        alpha = np.asarray(g.rate_p) * er + self._rate_int
-        torque = self.inertia * alpha + _cross(w, self.inertia * w)
-
-        speeds = self.mixer.speeds(thrust, torque)
-        if not freeze:
-            di = np.asarray(g.rate_i) * er * dt
-            # anti-windup: an axis the mixer had to scale down does not integrate further out
-            if self.mixer.last_scale[0] < 1.0:
-                di[:2] = np.where(di[:2] * alpha[:2] > 0, 0.0, di[:2])
-            if self.mixer.last_scale[1] < 1.0 and di[2] * alpha[2] > 0:
-                di[2] = 0.0
-            self._rate_int = np.clip(self._rate_int + di, -g.rate_i_max_rad_s2, g.rate_i_max_rad_s2)
-
-        # landing: touchdown = contact, or a stalled descent at below-hover thrust
-        if self.mode == "land":
-            self._land_t += dt
-            stalled = (self._land_t > 1.0 and v[2] > -0.3 * g.land_speed_m_s
-                       and thrust < 0.9 * self.mass * GRAVITY)
-            self._touchdown_t = self._touchdown_t + dt if (state.ground_contact or stalled) else 0.0
-            if self._touchdown_t >= g.touchdown_time_s:
-                self.mode = "idle"
-                self.landed = True
-                self._reset_integrators()
-                speeds = np.zeros(4)
-
-        self._leg_start_pending = False
-        self.out = ControlOutput(self._vel_sp.copy(), a, f, q_sp, rate_sp, thrust, torque, speeds, sat_xy, sat_z)
-        return speeds
-
-    # ---------------------------------------------------------------- pieces
-
-    def _reset_integrators(self) -> None:
-        self._vel_int = np.zeros(3)
-        self._rate_int = np.zeros(3)
-        self._vel_sp = np.zeros(3)
-
-    def _leg_velocity(self, p: np.ndarray) -> np.ndarray:
-        """Path follower on the straight leg start -> target (see the module docstring)."""
-        g = self.gains
-        if self._leg_start_pending:
-            self._leg_start = p.copy()
-        tgt = self._target
-        d_vec = tgt - self._leg_start
-        length = float(np.linalg.norm(d_vec))
-        to_go = tgt - p
-        if length < 1e-6:
-            u = None
-        else:
-            u = d_vec / length
-        a_brake = g.brake_fraction * g.accel_max_m_s2
-        if u is None:
-            dist = float(np.linalg.norm(to_go))
-            spd = min(sqrt_profile(dist, g.pos_p, a_brake), self._speed)
-            v = to_go * (spd / dist) if dist > 1e-9 else np.zeros(3)
-        else:
-            along = float(np.dot(to_go, u))          # metres still to go along the leg
-            cross = to_go - along * u                # from the vehicle back onto the line
-            spd = math.copysign(min(sqrt_profile(abs(along), g.pos_p, a_brake), self._speed), along)
-            c = float(np.linalg.norm(cross))
-            vc = cross * (min(sqrt_profile(c, g.pos_p, a_brake), self.max_speed) / c) if c > 1e-9 else 0.0
-            v = spd * u + vc
-        # keep the climb / sink rate within the airframe's limits, scaling the whole vector
-        s = 1.0
-        if v[2] > self.max_ascent:
-            s = self.max_ascent / v[2]
-        elif v[2] < -self.max_descent:
-            s = -self.max_descent / v[2]
-        h = math.hypot(v[0], v[1])
-        if h * s > self.max_speed:
-            s = self.max_speed / h
-        return v * s
-
-    def _limit_thrust(self, f: np.ndarray) -> tuple[np.ndarray, bool, bool]:
-        """Vertical first: clip f_z to [thrust_min, thrust_max]; then the horizontal part to the
-        tilt limit and to what is left of thrust_max."""
-        f = f.copy()
-        sat_z = False
-        if f[2] < self.thrust_min:
-            f[2], sat_z = self.thrust_min, True
-        elif f[2] > self.thrust_max:
-            f[2], sat_z = self.thrust_max, True
-        h = math.hypot(f[0], f[1])
-        h_max = min(f[2] * self.tan_tilt, math.sqrt(max(self.thrust_max ** 2 - f[2] ** 2, 0.0)))
-        sat_xy = h > h_max
-        if sat_xy:
-            f[:2] *= h_max / h
-        return f, sat_xy, sat_z
-
-    def _attitude_rates(self, q: np.ndarray, R: np.ndarray, q_sp: np.ndarray) -> np.ndarray:
-        """Body rate setpoint from the attitude error (the PX4 scheme): first the shortest
-        rotation that aligns the thrust axis, then the yaw about it weighted by
-        att_p_yaw / att_p_rp, then rates = att_p_rp * 2 * vector part of q^-1 q_sp."""
-        g = self.gains
-        ez = R[:, 2]
-        ez_sp = quat_to_matrix(q_sp)[:, 2]
-        q_red = quat_mul(quat_between(ez, ez_sp), q)
-        if abs(q_red[0]) > 1 - 1e-5 or abs(q_red[1]) > 1 - 1e-5:
-            q_red = q_sp                       # thrust axis upside down: full attitude control
-        q_mix = quat_mul(quat_conj(q_red), q_sp)
-        if q_mix[3] < 0:
-            q_mix = -q_mix
-        yaw_w = min(max(g.att_p_yaw / g.att_p_rp, 0.0), 1.0)
-        wz = min(max(q_mix[3], -1.0), 1.0)
-        zz = min(max(q_mix[2], -1.0), 1.0)
-        q_sp2 = quat_mul(q_red, np.array([0.0, 0.0, math.sin(yaw_w * math.asin(zz)),
-                                          math.cos(yaw_w * math.acos(wz))]))
-        qe = quat_mul(quat_conj(q), q_sp2)
-        eq = 2.0 * (qe[:3] if qe[3] >= 0 else -qe[:3])
-        return g.att_p_rp * eq
+    def update_arrays(self, p: np.ndarray, v: np.ndarray, q: np.ndarray, w: np.ndarray, contact: bool,
+                      dt: float) -> np.ndarray:
+        """``update`` without the checks, on float64 arrays (the simulator's hot path)."""
+        fl.control_step(self.state_array, self.params, self.a_inv, p, v, q, w, contact, dt, self._out)
+        return self._out[fl.O_SPEEDS:fl.O_SPEEDS + 4].copy()

@@ -99,14 +99,17 @@ def configure_body(client: int, body: int) -> None:
         p.changeDynamics(body, link, linearDamping=0.0, angularDamping=0.0, physicsClientId=client)
 
 
-def base_link_pose(client: int, body: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def base_link_pose(client: int, body: int, inertial=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(position (3,), rotation (3, 3), quaternion xyzw) of the URDF base_link frame in the world.
 
     PyBullet's base pose is that of the inertial frame; the base_link frame is that pose times the
-    inverse of the local inertial frame (``getDynamicsInfo`` items 3 and 4)."""
+    inverse of the local inertial frame (``getDynamicsInfo`` items 3 and 4; pass them as
+    ``inertial`` = (position, orientation) to save the query)."""
     pos, orn = p.getBasePositionAndOrientation(body, physicsClientId=client)
-    info = p.getDynamicsInfo(body, -1, physicsClientId=client)
-    lp, lo = info[3], info[4]
+    if inertial is None:
+        info = p.getDynamicsInfo(body, -1, physicsClientId=client)
+        inertial = (info[3], info[4])
+    lp, lo = inertial
     if max(abs(x) for x in lp) < 1e-12 and abs(lo[3]) > 1 - 1e-12:
         q = np.asarray(orn, dtype=float)
         return np.asarray(pos, dtype=float), quat_to_matrix(q), q
@@ -116,10 +119,11 @@ def base_link_pose(client: int, body: int) -> tuple[np.ndarray, np.ndarray, np.n
     return np.asarray(lpos, dtype=float), quat_to_matrix(q), q
 
 
-def read_state(client: int, body: int, ground: int | None = None) -> FlightState:
+def read_state(client: int, body: int, ground: int | None = None, inertial=None) -> FlightState:
     """The controller's view of the body: base_link origin position and velocity (ENU), attitude
-    (xyzw) and body-frame angular velocity; ``ground_contact`` if ``ground`` (a body id) touches."""
-    pos, R, q = base_link_pose(client, body)
+    (xyzw) and body-frame angular velocity; ``ground_contact`` if ``ground`` (a body id) touches.
+    ``inertial``: see :func:`base_link_pose`."""
+    pos, R, q = base_link_pose(client, body, inertial)
     com, _ = p.getBasePositionAndOrientation(body, physicsClientId=client)
     v, w = p.getBaseVelocity(body, physicsClientId=client)
     v = np.asarray(v, dtype=float)

@@ -7,6 +7,17 @@ read the state, run the cascaded controller, lag the rotors and apply thrust, to
 building, or the ground outside take-off and landing (or hard), is a crash event; after a crash
 every command raises :class:`VehicleError`.
 
+Integrators (``integrator=``): ``'bullet'`` runs the loop above at every step, PyBullet
+integrating the body (about 20x real time: the Python per step dominates). ``'compiled'``
+(the default) does the same near the ground, where contacts matter, and in free flight (more than
+``KERNEL_CLEARANCE_M`` above the ground) hands the loop to ``fastloop.fly``: the same
+controller, rotor model and forces, and a rigid-body integration of the same mass and inertia
+(read from PyBullet), compiled, ``KERNEL_SYNC_STEPS`` physics steps at a time. After each batch
+the body's pose and velocity are written back to PyBullet and PyBullet's collision detection
+runs against the city, so a building is hit at most one batch (17 ms at 240 Hz) after contact;
+crashes and everything after them are PyBullet's again. tests/test_sim_vehicle.py checks that
+both integrators fly the same legs to within centimetres.
+
 Commands block, stepping the simulation, until done or ``timeout_s`` of simulated time.
 """
 
@@ -24,7 +35,9 @@ import pybullet as p
 from ..vehicle import CameraFrame, VehicleError, VehicleEvent, VehicleState
 from ..world.city import City
 from ..world.grid import GridMap
-from .airframe import ASSETS, Airframe, load_airframe
+from . import fastloop as fl
+from .airframe import ASSETS, GRAVITY, Airframe, load_airframe
+from .clearance import ClearanceMap, clearance_map
 from .camera import Renderer, camera_intrinsics, quiet_native_output
 from .controller import FlightController
 from .dynamics import RotorDynamics, Wind, configure_body, read_state
@@ -37,6 +50,10 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 URDF = ASSETS / "m100_flight.urdf"  # the airframe without gimbal links: the gimbal is kinematic
+KERNEL_CLEARANCE_M = 1.0   # free flight (compiled loop) above this height of the landing gear, m
+KERNEL_SYNC_STEPS = 4      # steps per compiled batch near a building = collision-check period (60 Hz)
+KERNEL_FREE_STEPS = 24     # steps per compiled batch clear of every building (0.1 s)
+CLEARANCE_MARGIN_M = 1.5   # horizontal margin of the clearance map (airframe radius 0.49 m + slack)
 
 
 @dataclass(frozen=True)
@@ -63,13 +80,15 @@ class SimVehicle:
     cruise_speed: m/s for :meth:`goto` when no speed is given; wind: a dynamics.Wind;
     renderer: 'auto' | 'tiny' | 'egl'; resolution: camera frame size (default params);
     control_hz: controller rate (default the physics rate, 240 Hz; a divisor such as 60 runs
-    PyBullet's substeps under one control step: faster, less accurate).
+    PyBullet's substeps under one control step: faster, less accurate; 'bullet' integrator only);
+    integrator: 'compiled' (default) or 'bullet', see the module docstring.
     """
 
     def __init__(self, city: City, mesh_set, grid: GridMap | None = None, start: Sequence[float] | None = None,
                  cruise_speed: float = 5.0, airframe: Airframe | None = None, wind: Wind | None = None,
                  renderer: str | None = None, resolution: tuple[int, int] | None = None,
-                 start_cell: Sequence[int] | None = None, control_hz: int | None = None) -> None:
+                 start_cell: Sequence[int] | None = None, control_hz: int | None = None,
+                 integrator: str = "compiled") -> None:
         self.airframe = airframe or load_airframe()
         self.grid = grid
         self.cruise_speed = float(cruise_speed)
@@ -77,6 +96,9 @@ class SimVehicle:
         control_hz = int(control_hz or physics_hz)
         if control_hz < 1 or physics_hz % control_hz:
             raise VehicleError(f"control_hz must divide the physics rate {physics_hz} Hz, got {control_hz}")
+        if integrator not in ("compiled", "bullet"):
+            raise VehicleError(f"integrator must be 'compiled' or 'bullet', got {integrator!r}")
+        self.integrator = integrator if control_hz == physics_hz else "bullet"
         # The controller, motor lag and forces run at control_hz; PyBullet integrates at
         # physics_hz, holding the forces over its substeps (numSubSteps).
         self.dt = 1.0 / control_hz
@@ -118,14 +140,118 @@ class SimVehicle:
         self._events: list[VehicleEvent] = []
         self._ground_z = 0.0
         self._listeners: list[list] = []     # [callback, period_s, next_t]
+        info = p.getDynamicsInfo(self.body, -1, physicsClientId=c)
+        self._inertial = (info[3], info[4])
+        self._rb = self._rigid_body()
+        self._kx = np.zeros(3)
+        self._kv = np.zeros(3)
+        self._kq = np.array([0.0, 0.0, 0.0, 1.0])
+        self._kw = np.zeros(3)
+        self.kernel_steps = 0          # physics steps flown by the compiled loop (for tests, bench)
+        self.kernel_checked_steps = 0  # ... of which near a building, with PyBullet contact checks
+        self._clearance = clearance_map(city, CLEARANCE_MARGIN_M) if integrator == "compiled" else ClearanceMap.empty()
+        self._below_m = self.airframe.body.landing_gear_height_m + 0.5   # lowest point under base_link + slack
         # settle on the gear
         for _ in range(int(0.5 / self.dt)):
             p.stepSimulation(physicsClientId=c)
         self.t = 0.0
 
     # --- the loop ---------------------------------------------------------------------------
+    def _rigid_body(self) -> np.ndarray:
+        """The ``fastloop`` rigid-body array: PyBullet's mass, inertia and centre of mass of the
+        loaded body (so both integrators move the same body), the rotor model's numbers."""
+        info = p.getDynamicsInfo(self.body, -1, physicsClientId=self.client)
+        if abs(info[4][3]) < 1 - 1e-9:
+            raise VehicleError("the compiled loop needs the URDF's inertial frame aligned with base_link")
+        r = self.rotors
+        rb = np.zeros(fl.R_SIZE)
+        rb[fl.R_MASS] = info[0]
+        rb[fl.R_INERTIA:fl.R_INERTIA + 3] = info[2]
+        rb[fl.R_COM:fl.R_COM + 3] = info[3]
+        rb[fl.R_DRAG:fl.R_DRAG + 3] = r.drag
+        rb[fl.R_GRAVITY] = GRAVITY
+        rb[fl.R_KF], rb[fl.R_KM] = r.kf, r.km
+        rb[fl.R_HUBS:fl.R_HUBS + 12] = np.asarray(r.positions, dtype=float).reshape(-1)
+        rb[fl.R_SPIN:fl.R_SPIN + 4] = r.spin
+        rb[fl.R_TAU_UP], rb[fl.R_TAU_DOWN] = r.tau_up, r.tau_down
+        rb[fl.R_W_MIN], rb[fl.R_W_MAX] = r.w_min, r.w_max
+        return rb
+
+    def _kernel_ok(self) -> bool:
+        if self.integrator != "compiled" or not self.armed or self.crashed or not self._airborne:
+            return False
+        if self.controller.mode == "idle":
+            return False
+        z, _ = p.getBasePositionAndOrientation(self.body, physicsClientId=self.client)
+        return z[2] - self._ground_z - self.airframe.body.landing_gear_height_m > KERNEL_CLEARANCE_M + 0.5
+
+    def _kernel_steps(self, n: int) -> int:
+        """Fly up to n steps with the compiled loop, in batches with a collision check after each;
+        returns the steps done (fewer when the vehicle left free flight)."""
+        c = self.client
+        pos, orn = p.getBasePositionAndOrientation(self.body, physicsClientId=c)
+        lin, ang = p.getBaseVelocity(self.body, physicsClientId=c)
+        x, v, q, wb = self._kx, self._kv, self._kq, self._kw
+        x[:] = pos
+        v[:] = lin
+        q[:] = orn
+        wb[:] = fl.quat_to_matrix(q).T @ np.asarray(ang)
+        if self.rotors.w.dtype != np.float64 or not self.rotors.w.flags.c_contiguous:
+            self.rotors.w = np.ascontiguousarray(self.rotors.w, dtype=np.float64)
+        ctl = self.controller
+        floor = self._ground_z + self.airframe.body.landing_gear_height_m + KERNEL_CLEARANCE_M
+        cs, prm, a_inv, out, rb, w_rot = ctl.state_array, ctl.params, ctl.a_inv, ctl.output_array, self._rb, self.rotors.w
+        cm = self._clearance
+        hmap, hx0, hy0, hres = cm.height, cm.x0, cm.y0, cm.resolution_m
+        below = self._below_m
+        ww = np.zeros(3)
+        calm = np.zeros(3)
+        status = np.zeros(1, dtype=np.int64)
+        dt, body = self.dt, self.body
+        done = 0
+        gimbal_dt = 0.0                  # the gimbal (a rate-limited slew) is stepped lazily
+        near = fl.near_obstacle(x - fl.mv3(fl.quat_to_matrix(q), rb[fl.R_COM:fl.R_COM + 3]), hmap, hx0, hy0, hres,
+                                below)
+        while done < n:
+            # clear of every building: long batches, no contact query; near one: short batches,
+            # each followed by PyBullet's collision detection
+            k = min(KERNEL_SYNC_STEPS if near else KERNEL_FREE_STEPS, n - done)
+            if self._listeners:          # stop where the next listener is due
+                due = min(l[2] for l in self._listeners)
+                k = max(1, min(k, int(math.ceil((due - self.t) / dt - 1e-6))))
+            wind = calm if self.wind is None else np.asarray(self.wind.step(k * dt), dtype=float)
+            m = fl.fly(k, dt, True, cs, prm, a_inv, out, rb, x, v, q, wb, w_rot, wind, floor, ww,
+                       hmap, hx0, hy0, hres, below, not near, status)
+            done += m
+            self.t += m * dt
+            gimbal_dt += m * dt
+            p.resetBasePositionAndOrientation(body, x.tolist(), q.tolist(), physicsClientId=c)
+            if near:
+                p.performCollisionDetection(physicsClientId=c)
+                if p.getContactPoints(bodyA=body, physicsClientId=c):
+                    p.resetBaseVelocity(body, v.tolist(), ww.tolist(), physicsClientId=c)
+                    self._check_contacts(None)
+                self.kernel_checked_steps += m
+                near = fl.near_obstacle(x - fl.mv3(fl.quat_to_matrix(q), rb[fl.R_COM:fl.R_COM + 3]), hmap, hx0,
+                                        hy0, hres, below)
+            elif status[0] == fl.FLY_NEAR:
+                near = True
+            if self._listeners:
+                if gimbal_dt:
+                    self.gimbal.step(gimbal_dt)
+                    gimbal_dt = 0.0
+                p.resetBaseVelocity(body, v.tolist(), ww.tolist(), physicsClientId=c)
+                self._notify()
+            if self.crashed or status[0] in (fl.FLY_FLOOR, fl.FLY_IDLE):
+                break
+        if gimbal_dt:
+            self.gimbal.step(gimbal_dt)
+        p.resetBaseVelocity(body, v.tolist(), ww.tolist(), physicsClientId=c)   # PyBullet takes over
+        self.kernel_steps += done
+        return done
+
     def _event(self, kind: str, detail: str) -> None:
-        st = read_state(self.client, self.body)
+        st = read_state(self.client, self.body, inertial=self._inertial)
         self._events.append(VehicleEvent(self.t, kind, detail, np.asarray(st.position, dtype=float)))
 
     def _check_contacts(self, state) -> None:
@@ -137,6 +263,8 @@ class SimVehicle:
                 self._crash(f"hit {hit.describe()} at ({cp[6][0]:.1f}, {cp[6][1]:.1f}, {cp[6][2]:.1f}) m")
                 return
             if hit.kind == "ground" and self._airborne:
+                if state is None:
+                    state = read_state(c, self.body, inertial=self._inertial)
                 mode = self.controller.mode
                 vz = float(state.velocity[2])
                 tilt = self._tilt_deg(state.attitude)
@@ -159,8 +287,17 @@ class SimVehicle:
     def step(self, n: int = 1) -> None:
         """Advance the simulation by ``n`` control steps (``self.dt`` s each)."""
         c = self.client
-        for _ in range(n):
-            state = read_state(c, self.body, self.scene.ground_body)
+        left = int(n)
+        while left > 0:
+            if self._kernel_ok():
+                k = self._kernel_steps(left)
+                left -= k
+                if self.crashed:
+                    return
+                if k:
+                    continue
+            left -= 1
+            state = read_state(c, self.body, self.scene.ground_body, self._inertial)
             if self.armed and not self.crashed:
                 cmd = self.controller.update(state, self.dt)
             else:
@@ -234,7 +371,7 @@ class SimVehicle:
         return self._run_until(lambda: self._near(z_only=z, tol=0.3), timeout_s)
 
     def _near(self, target=None, z_only: float | None = None, tol: float = 0.3) -> bool:
-        st = read_state(self.client, self.body)
+        st = read_state(self.client, self.body, inertial=self._inertial)
         v = float(np.linalg.norm(st.velocity))
         if z_only is not None:
             return abs(float(st.position[2]) - z_only) < tol and v < 0.5
@@ -288,24 +425,29 @@ class SimVehicle:
         self.set_gimbal(m.pitch_deg, m.yaw_deg, wait=False)
 
     def state(self) -> VehicleState:
-        st = read_state(self.client, self.body)
+        st = read_state(self.client, self.body, inertial=self._inertial)
         return VehicleState(self.t, np.asarray(st.position, dtype=float), np.asarray(st.velocity, dtype=float),
                             np.asarray(st.attitude, dtype=float), np.asarray(st.angular_velocity, dtype=float),
                             self.rotors.w.copy(), self.gimbal.pitch, self.gimbal.yaw, self.armed, self._airborne,
                             self.crashed)
 
     def camera_pose(self) -> tuple[np.ndarray, np.ndarray]:
-        st = read_state(self.client, self.body)
+        st = read_state(self.client, self.body, inertial=self._inertial)
         return self.gimbal.camera_pose(st.position, st.attitude)
 
     def capture(self) -> CameraFrame:
-        st = read_state(self.client, self.body)
+        st = read_state(self.client, self.body, inertial=self._inertial)
         pos, rot = self.gimbal.camera_pose(st.position, st.attitude)
         k = camera_intrinsics(self.airframe, self.resolution, hfov_deg=self._hfov)
         return self.renderer.capture(self.scene, pos, rot, k, self.t, uav_pose=(st.position, st.attitude))
 
-    def land(self, timeout_s: float = 60.0) -> bool:
+    def land(self, timeout_s: float | None = None) -> bool:
+        """Descend at the controller's landing speed and cut the motors on touchdown; the default
+        timeout is the time that descent takes from here plus 30 s."""
         self._require_flying("land")
+        if timeout_s is None:
+            h = float(self.state().position[2]) - self._ground_z
+            timeout_s = max(h, 0.0) / self.controller.gains.land_speed_m_s + 30.0
         self.controller.land()
         ok = self._run_until(lambda: self.controller.landed, timeout_s)
         if ok:
