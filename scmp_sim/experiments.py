@@ -323,6 +323,12 @@ FORMATTERS = {"table1": format_table1, "table2": format_table2, "fig3": format_f
 def cmd_experiment(args) -> int:
     from .cli import UserError
 
+    if args.sim:
+        return cmd_experiment_sim(args)
+    if args.worlds:
+        raise UserError("--worlds needs --sim (the grid experiment draws random worlds)")
+    if args.runs is None:
+        args.runs = 200
     if args.runs < 1:
         raise UserError(f"--runs must be >= 1, got {args.runs}")
     jobs = args.jobs if args.jobs and args.jobs > 0 else (os.cpu_count() or 1)
@@ -359,11 +365,205 @@ def register(sub) -> None:
     p = sub.add_parser("experiment", help="grid-level evaluation of Section V.B (Tables I, II, Fig. 3)",
                        description="Run PP, SC, SC-MP and EXACT on the same seeded random worlds.")
     p.add_argument("name", choices=sorted(EXPERIMENTS), help="which table or figure to reproduce")
-    p.add_argument("--runs", type=int, default=200, help="worlds per condition (default 200)")
+    p.add_argument("--runs", type=int, default=None,
+                   help=f"worlds per condition (default 200; with --sim: prior-map seeds per world and condition, "
+                        f"default {SIM_DEFAULT_RUNS})")
     p.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
     p.add_argument("--jobs", type=int, default=0, help="worker processes (default: all cores)")
     p.add_argument("--planners", default=",".join(DEFAULT_PLANNERS),
                    help=f"comma-separated planners (default {','.join(DEFAULT_PLANNERS)}; also EXACT-NOCAM)")
     p.add_argument("--out", default=None, help="output folder (default out/<name>)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--sim", action="store_true",
+                   help="fly the conditions in the full simulation (physics + camera + perception) on --worlds, "
+                        "each mission beside its grid episode")
+    p.add_argument("--worlds", default=None, help=f"--sim: comma-separated worlds (default {SIM_DEFAULT_WORLDS})")
+    p.add_argument("--perception", default="oracle", help="--sim: oracle and/or yolo, comma-separated (default oracle)")
+    p.add_argument("--coupling", default="on",
+                   help="--sim: camera coupling on (the gimbal really moves), off (perception through the nominal "
+                        "camera) or both (default on)")
+    p.add_argument("--conditions", default=None,
+                   help="--sim: R:ER pairs instead of the experiment's, e.g. 3:0.3,3:0.7")
+    p.add_argument("--data-dir", default=None, help="--sim: data directory for real-city worlds")
+    p.add_argument("--cache-dir", default=None, help="--sim: mesh cache")
     p.set_defaults(func=cmd_experiment)
+
+
+# ----------------------------------------------------------------------------------- --sim
+
+SIM_DEFAULT_WORLDS = "random-10"
+SIM_DEFAULT_RUNS = 2
+SIM_METRICS = ("risk", "steps", "intrusion_rate", "exposure_rate", "reconfiguration_rate", "replanning_rate",
+               "reached")
+
+
+def sim_conditions(name: str) -> list[tuple[float, float]]:
+    """The distinct (R, ER) pairs of an experiment: what --sim varies on each listed world (the
+    worlds' own grid, obstacles, regions and time budget replace the random draws)."""
+    seen: list[tuple[float, float]] = []
+    for c in EXPERIMENTS[name]():
+        k = (float(c.view_radius), float(c.exploration_rate))
+        if k not in seen:
+            seen.append(k)
+    return seen
+
+
+def sim_task(world: str, data_dir: str | None, cache_dir: str | None, run_seed: int, view_radius: float,
+             er: float, planner: str, perception: str, coupled: bool, control_hz: int) -> list[dict]:
+    """One SIL mission and, on the same world and prior map, its grid episode (two rows)."""
+    from .events import EventBus
+    from .mission import MissionConfig, run_mission
+    from .perception_oracle import OraclePerception
+    from .run_cmd import load_world, make_perception, make_vehicle
+
+    sc = load_world(world, data_dir)
+    n = sc.mission.world.n_regions
+    prior = prior_mask(np.random.default_rng(run_seed), n, er)
+    base = {"world": sc.name, "run_seed": run_seed, "view_radius": view_radius, "exploration_rate": er,
+            "planner": make_planner(planner).name, "perception": perception, "camera_coupled": coupled}
+    g = run_episode(sc.mission, make_planner(planner), prior, view_radius)
+    rows = [{**base, "mode": "grid", "status": g.status, "risk": g.risk, "steps": g.steps,
+             "intrusion_rate": g.intrusion_rate, "exposure_rate": g.exposure_rate,
+             "reconfiguration_rate": g.reconfiguration_rate, "replanning_rate": g.replanning_rate,
+             "reached": float(g.reached), "realtime_factor": math.nan, "regions_detected_in_flight": math.nan}]
+    per = OraclePerception(sc, view_radius) if perception == "oracle" else make_perception("yolo", sc)
+    v = make_vehicle(sc, cache_dir, control_hz)
+    try:
+        res = run_mission(sc, v, per, planner, EventBus(), seed=run_seed, exploration_rate=er,
+                          config=MissionConfig(couple_camera=coupled), perception_name=perception)
+    finally:
+        v.close()
+    s = res.summary
+    rows.append({**base, "mode": "sim", "status": "reached" if res.reached else s["status"], "risk": s["pr"],
+                 "steps": s["steps"], "intrusion_rate": s["intrusion_rate"], "exposure_rate": s["exposure_rate"],
+                 "reconfiguration_rate": s["reconfiguration_rate"], "replanning_rate": s["replanning_rate"],
+                 "reached": float(res.reached), "realtime_factor": s["realtime_factor"],
+                 "regions_detected_in_flight": s["regions_detected_in_flight"]})
+    return rows
+
+
+def summarise_sim(rows: list[dict]) -> list[dict]:
+    keys = ("world", "view_radius", "exploration_rate", "planner", "perception", "camera_coupled", "mode")
+    groups: dict[tuple, list[dict]] = {}
+    for r in rows:
+        groups.setdefault(tuple(r[k] for k in keys), []).append(r)
+    out = []
+    for k, rs in groups.items():
+        d = dict(zip(keys, k))
+        d["n"] = len(rs)
+        for m in SIM_METRICS:
+            vals = np.array([r[m] for r in rs if r["reached"] or m == "reached"], dtype=float)
+            mean, half, _ = _ci(vals) if len(vals) else (math.nan, math.nan, 0)
+            d[m] = mean
+            d[m + "_ci"] = half
+        rt = [r["realtime_factor"] for r in rs if r["mode"] == "sim"]
+        d["realtime_factor"] = float(np.mean(rt)) if rt else math.nan
+        out.append(d)
+    return out
+
+
+def format_sim(summary: list[dict]) -> str:
+    by = {}
+    for s in summary:
+        by.setdefault(tuple(s[k] for k in ("world", "view_radius", "exploration_rate", "planner", "perception",
+                                           "camera_coupled")), {})[s["mode"]] = s
+    head = ["world", "R", "ER", "planner", "perception", "camera", "n", "reached grid/sim", "PR grid", "PR sim",
+            "intrusion grid", "intrusion sim", "exposure grid", "exposure sim", "steps grid/sim", "RTF"]
+    lines = []
+    for k, d in by.items():
+        g, s = d.get("grid", {}), d.get("sim", {})
+        lines.append([k[0], f"{k[1]:g}", f"{k[2]:g}", k[3], k[4], "coupled" if k[5] else "nominal", str(s.get("n", 0)),
+                      f"{g.get('reached', math.nan):.2f}/{s.get('reached', math.nan):.2f}",
+                      f"{g.get('risk', math.nan):.2f}", f"{s.get('risk', math.nan):.2f}",
+                      f"{100 * g.get('intrusion_rate', math.nan):.1f}%", f"{100 * s.get('intrusion_rate', math.nan):.1f}%",
+                      f"{100 * g.get('exposure_rate', math.nan):.1f}%", f"{100 * s.get('exposure_rate', math.nan):.1f}%",
+                      f"{g.get('steps', math.nan):.1f}/{s.get('steps', math.nan):.1f}",
+                      f"{s.get('realtime_factor', math.nan):.1f}x"])
+    widths = [max(len(h), *(len(r[i]) for r in lines)) if lines else len(h) for i, h in enumerate(head)]
+    fmt = "  ".join("{:<%d}" % w for w in widths)
+    return "\n".join([fmt.format(*head), fmt.format(*("-" * w for w in widths))] + [fmt.format(*r) for r in lines])
+
+
+def cmd_experiment_sim(args) -> int:
+    """``scmp-sim experiment NAME --sim``: the experiment's (R, ER) conditions flown in the full
+    simulation on each world of --worlds, each mission paired with its grid episode (same world,
+    same prior map), so the grid model's figures can be checked against physics + perception."""
+    from .cli import UserError
+    from .run_cmd import PERCEPTIONS, load_world
+
+    runs = args.runs if args.runs is not None else SIM_DEFAULT_RUNS
+    if runs < 1:
+        raise UserError(f"--runs must be >= 1, got {runs}")
+    worlds = [w.strip() for w in (args.worlds or SIM_DEFAULT_WORLDS).split(",") if w.strip()]
+    if not worlds:
+        raise UserError("--worlds: no world given")
+    perceptions = [p.strip().lower() for p in args.perception.split(",") if p.strip()]
+    for p in perceptions:
+        if p not in PERCEPTIONS:
+            raise UserError(f"--perception: {p!r} is not one of {', '.join(PERCEPTIONS)}")
+    coupling = {"on": [True], "off": [False], "both": [True, False]}.get(args.coupling)
+    if coupling is None:
+        raise UserError(f"--coupling must be on, off or both, got {args.coupling!r}")
+    planners = tuple(p.strip().upper() for p in args.planners.split(",") if p.strip())
+    for p in planners:
+        make_planner(p)
+    for w in worlds:
+        sc = load_world(w, args.data_dir)        # fails fast, one line, before anything flies
+        if sc.city is None:
+            raise UserError(f"--worlds: {w} is a pure grid world with no city to fly in")
+    out = Path(args.out) if args.out else Path("out") / f"{args.name}-sim"
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise UserError(f"cannot create output folder {out}: {e.strerror}") from None
+    conds = sim_conditions(args.name)
+    if args.conditions:
+        try:
+            conds = [(float(a), float(b)) for a, b in (c.split(":") for c in args.conditions.split(",") if c.strip())]
+        except ValueError:
+            raise UserError(f"--conditions must be R:ER pairs such as 3:0.3,3:0.7, got {args.conditions!r}") from None
+        for r, e in conds:
+            if r < 0 or not 0 <= e <= 1:
+                raise UserError(f"--conditions: R must be >= 0 and ER in [0, 1], got {r:g}:{e:g}")
+    tasks = [(w, args.data_dir, args.cache_dir, args.seed * 1000 + i, r, er, p, per, cp, 60)
+             for w in worlds for (r, er) in conds for i in range(runs) for per in perceptions
+             for cp in coupling for p in planners
+             if not (per == "oracle" and cp is False and True in coupling)]  # the oracle ignores the camera
+    jobs = args.jobs if args.jobs and args.jobs > 0 else 1
+    bar = None
+    if not args.no_progress:
+        from tqdm import tqdm
+        bar = tqdm(total=len(tasks), unit="mission", file=sys.stderr, dynamic_ncols=True)
+    t0 = time.perf_counter()
+    rows: list[dict] = []
+    try:
+        if jobs == 1:
+            for t in tasks:
+                rows += sim_task(*t)
+                if bar:
+                    bar.update(1)
+        else:
+            with ProcessPoolExecutor(max_workers=jobs) as ex:
+                futs = [ex.submit(sim_task, *t) for t in tasks]
+                for f in as_completed(futs):
+                    rows += f.result()
+                    if bar:
+                        bar.update(1)
+    finally:
+        if bar:
+            bar.close()
+    wall = time.perf_counter() - t0
+    rows.sort(key=lambda r: (r["world"], r["view_radius"], r["exploration_rate"], r["planner"], r["perception"],
+                             not r["camera_coupled"], r["run_seed"], r["mode"]))
+    summary = summarise_sim(rows)
+    _write_csv(out / "episodes.csv", rows)
+    _write_csv(out / "summary.csv", summary)
+    meta = {"experiment": args.name, "mode": "sim", "worlds": worlds, "runs": runs, "seed": args.seed,
+            "planners": list(planners), "perception": perceptions, "coupling": args.coupling,
+            "missions": len(tasks), "wall_s": wall, "conditions": [{"view_radius": r, "exploration_rate": e}
+                                                                   for r, e in conds]}
+    (out / "summary.json").write_text(json.dumps({"meta": meta, "summary": summary}, indent=1, default=float))
+    print(format_sim(summary))
+    print(f"\n{len(tasks)} SIL missions (each with its grid episode) in {wall:.1f} s on {jobs} job(s); "
+          f"results in {out}/ (PR, intrusion, exposure and steps are means over reached runs)")
+    return 0

@@ -47,7 +47,7 @@ def load_world(world: str | None, data_dir: str | None, seed: int = 0):
     from .world.scenario import load_scenario, scenario_from_dict
 
     try:
-        if world:
+        if world and world != "default":
             return load_scenario(world, data_dir)
         return scenario_from_dict(default_world_data(seed), "default",
                                   f"<embedded synthetic city, seed {seed}, layer {DEFAULT_LAYER}>", None)
@@ -276,7 +276,7 @@ def register(sub) -> None:
                        description=__doc__.split("\n\n")[0],
                        epilog=__doc__.split("\n\n", 1)[1], formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("world", nargs="?", metavar="WORLD",
-                   help="a world name under worlds/ or a world file; default: an embedded synthetic city")
+                   help="a world name under worlds/ or a world file; default (or 'default'): an embedded synthetic city")
     p.add_argument("--planner", default="scmp", help="scmp | pp | sc | exact | exact-nocam (default scmp)")
     p.add_argument("--perception", default="yolo", help="yolo | oracle (default yolo)")
     p.add_argument("--seed", type=int, default=0, help="seed of the prior-map draw (and of the default world)")
