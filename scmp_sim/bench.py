@@ -631,9 +631,11 @@ def register(subparsers) -> None:
                    help="tiny settings for tests (sizes 6x6x4,8x8x4, 2 repeats, cap 5 s, 8 episodes)")
     q.set_defaults(func=run_planner)
     from .bench_perception import add_perception_bench
+    from .bench_sil import add_sil_bench
     from .bench_sim import add_sim_bench
     from .bench_world import add_world_bench
 
     add_world_bench(sub)
     add_sim_bench(sub)
     add_perception_bench(sub)
+    add_sil_bench(sub)

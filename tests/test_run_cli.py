@@ -109,3 +109,37 @@ def test_sigkilled_run_leaves_a_parseable_log(tmp_path):
     kinds = [r["kind"] for r in recs]
     assert kinds[0] == "run_started" and "step" in kinds and "run_ended" not in kinds
     assert not (out / "summary.json").exists()
+
+
+def test_bench_sil_writes_its_section(tmp_path, capsys):
+    md = tmp_path / "B.md"
+    md.write_text("# Benchmarks\n\n<!-- BEGIN sim -->\nkept\n<!-- END sim -->\n")
+    rc = main(["bench", "sil", "--world", "random-10", "--perception", "oracle", "--out", str(md),
+               "--cache-dir", str(tmp_path / "cache")])
+    assert rc == 0
+    text = md.read_text()
+    assert "kept" in text and "<!-- BEGIN sil -->" in text and "Real-time factor" in text
+    assert "status **goal**" in text
+    rc = main(["bench", "sil", "--planner", "astar", "--out", "-"])
+    assert rc == 2 and "unknown planner" in capsys.readouterr().err
+
+
+def test_experiment_sim_pairs_missions_with_grid_episodes(tmp_path, capsys):
+    out = tmp_path / "ex"
+    rc = main(["experiment", "table2", "--sim", "--runs", "1", "--planners", "SC-MP", "--out", str(out),
+               "--no-progress", "--cache-dir", str(tmp_path / "cache")])
+    assert rc == 0
+    rows = (out / "episodes.csv").read_text().splitlines()
+    assert len(rows) == 3 and "grid" in rows[1] + rows[2] and "sim" in rows[1] + rows[2]
+    s = json.loads((out / "summary.json").read_text())["summary"]
+    grid = next(r for r in s if r["mode"] == "grid")
+    sim = next(r for r in s if r["mode"] == "sim")
+    assert sim["risk"] == pytest.approx(grid["risk"])        # the oracle flies the grid episode exactly
+    assert "PR grid" in capsys.readouterr().out
+    for argv, needle in ((["--worlds", "grid_detour"], "no city"), (["--perception", "lidar"], "--perception"),
+                         (["--coupling", "maybe"], "--coupling"), (["--conditions", "3"], "--conditions")):
+        rc = main(["experiment", "table2", "--sim", "--out", str(out), "--no-progress", *argv])
+        err = capsys.readouterr().err.strip()
+        assert rc == 2 and needle in err and len(err.splitlines()) == 1, err
+    rc = main(["experiment", "table2", "--worlds", "random-10", "--out", str(out)])
+    assert rc == 2 and "--sim" in capsys.readouterr().err
