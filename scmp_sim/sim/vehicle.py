@@ -363,11 +363,7 @@ class SimVehicle:
 
     def takeoff(self, altitude_m: float, timeout_s: float = 30.0) -> bool:
         """Climb to ``altitude_m`` above the ground (of the base link) and hover there."""
-        self._require_flying("take off")
-        if not (math.isfinite(altitude_m) and altitude_m > 0):
-            raise VehicleError(f"take-off altitude must be > 0 m, got {altitude_m}")
-        z = self._ground_z + float(altitude_m)
-        self.controller.takeoff(z)
+        z = self.start_takeoff(altitude_m)
         return self._run_until(lambda: self._near(z_only=z, tol=0.3), timeout_s)
 
     def _near(self, target=None, z_only: float | None = None, tol: float = 0.3) -> bool:
@@ -380,12 +376,50 @@ class SimVehicle:
     def goto(self, position: Sequence[float], speed_m_s: float | None = None, yaw: float | None = None,
              tolerance_m: float = 0.3, timeout_s: float = 120.0) -> bool:
         """Fly a straight line to the ENU ``position`` at ``speed_m_s`` (default cruise)."""
+        target = self.start_goto(position, speed_m_s, yaw)
+        return self._run_until(lambda: self._near(target, tol=tolerance_m), timeout_s)
+
+    # Non-blocking commands (the MAVLink SITL endpoint drives the simulation with these and
+    # :meth:`step`; the blocking Vehicle methods above are these plus a wait).
+    def start_takeoff(self, altitude_m: float) -> float:
+        """Begin a climb to ``altitude_m`` above the ground; returns the target ENU z (m)."""
+        self._require_flying("take off")
+        if not (math.isfinite(altitude_m) and altitude_m > 0):
+            raise VehicleError(f"take-off altitude must be > 0 m, got {altitude_m}")
+        z = self._ground_z + float(altitude_m)
+        self.controller.takeoff(z)
+        return z
+
+    def start_goto(self, position: Sequence[float], speed_m_s: float | None = None,
+                   yaw: float | None = None) -> np.ndarray:
+        """Begin a straight leg to the ENU ``position``; returns the target (3,)."""
         self._require_flying("fly")
         target = np.asarray(position, dtype=float).reshape(3)
         if not np.all(np.isfinite(target)):
             raise VehicleError(f"goto target must be finite, got {list(target)}")
         self.controller.set_position_target(target, speed_m_s or self.cruise_speed, yaw)
-        return self._run_until(lambda: self._near(target, tol=tolerance_m), timeout_s)
+        return target
+
+    def start_land(self) -> None:
+        """Begin a landing where the vehicle is (motors cut on touchdown)."""
+        self._require_flying("land")
+        self.controller.land()
+
+    def hold(self) -> None:
+        """Hold the current position (a position target where the vehicle is now)."""
+        self._require_flying("hold")
+        st = self.state()
+        self.controller.set_position_target(st.position, self.cruise_speed, None)
+
+    def disarm(self) -> None:
+        """Motors off now (only sensible on the ground)."""
+        self.armed = False
+        self.controller.idle()
+
+    @property
+    def mode(self) -> str:
+        """The flight controller's mode: idle, takeoff, position, velocity, land."""
+        return self.controller.mode
 
     def goto_cell(self, cell: Sequence[int], speed_m_s: float | None = None, timeout_s: float = 120.0,
                   tolerance_m: float = 0.3) -> bool:
@@ -444,11 +478,10 @@ class SimVehicle:
     def land(self, timeout_s: float | None = None) -> bool:
         """Descend at the controller's landing speed and cut the motors on touchdown; the default
         timeout is the time that descent takes from here plus 30 s."""
-        self._require_flying("land")
         if timeout_s is None:
             h = float(self.state().position[2]) - self._ground_z
             timeout_s = max(h, 0.0) / self.controller.gains.land_speed_m_s + 30.0
-        self.controller.land()
+        self.start_land()
         ok = self._run_until(lambda: self.controller.landed, timeout_s)
         if ok:
             self.armed = False
