@@ -1,0 +1,94 @@
+"""Sweeps (scmp_sim.sweep): the same episodes on a process pool and on a real 2-worker Dask
+LocalCluster, failures recorded, and the results file's resume rules."""
+
+from __future__ import annotations
+
+import json
+import socket
+
+import pytest
+
+from scmp_sim.experiments import Condition, table1_conditions
+from scmp_sim.sweep import LocalExecutor, ResultsFile, Task, make_executor, run_sweep, ExecutorError
+from scmp_sim.sweep_tasks import grid_tasks
+
+PLANNERS = ("SC", "PP", "SC-MP")
+
+
+def _metrics(recs):
+    return {r["episode"]: {k: v for k, v in r.items() if not k.startswith("plan_time")} for r in recs}   # timings differ
+
+
+def test_local_and_dask_give_identical_episodes(tmp_path):
+    pytest.importorskip("distributed")
+    tasks = grid_tasks(table1_conditions()[:2], 3, 7, PLANNERS)
+    with ResultsFile(tmp_path / "local.jsonl") as rf:
+        rep = run_sweep(tasks, rf, LocalExecutor(2), progress=False)
+        local = _metrics(rf.records())
+    assert rep.ran_tasks == len(tasks) and rep.failed_episodes == 0
+    ex = make_executor("dask", jobs=2)
+    try:
+        assert "2 worker(s)" in ex.describe()
+        with ResultsFile(tmp_path / "dask.jsonl") as rf:
+            run_sweep(tasks, rf, ex, progress=False)
+            dask = _metrics(rf.records())
+        # the LocalCluster listens on loopback only
+        addr = ex.client.scheduler.address
+        assert addr.startswith("tcp://127.0.0.1:"), addr
+    finally:
+        ex.close()
+    assert set(local) == set(dask) and len(local) == sum(len(t.episodes) for t in tasks)
+    for ep in local:
+        assert local[ep] == dask[ep], ep
+
+
+def test_a_failing_task_is_recorded_and_the_rest_completes(tmp_path):
+    good = grid_tasks(table1_conditions()[:1], 2, 1, PLANNERS)
+    bad_cond = Condition(1.7, 0.1, 32, 0.125, 1, 0.3)      # 170% obstacles: an impossible world
+    bad = grid_tasks([bad_cond], 1, 1, PLANNERS)
+    with ResultsFile(tmp_path / "r.jsonl") as rf:
+        rep = run_sweep(good + bad, rf, LocalExecutor(1), progress=False)
+        recs = rf.records()
+    assert rep.ran_tasks == 3 and rep.failed_episodes == len(bad[0].episodes)
+    errs = [r for r in recs if r["status_record"] == "error"]
+    assert {r["episode"] for r in errs} == set(bad[0].episodes)
+    assert all("lambda" in r["error"] or "density" in r["error"] or "obstacle" in r["error"] for r in errs), errs[0]
+    assert sum(r["status_record"] == "ok" for r in recs) == sum(len(t.episodes) for t in good)
+    assert any("failed" in line for line in rep.lines())
+
+
+def test_resume_skips_done_tasks_and_drops_a_torn_line(tmp_path):
+    tasks = grid_tasks(table1_conditions()[:1], 3, 2, PLANNERS)
+    path = tmp_path / "r.jsonl"
+    with ResultsFile(path) as rf:
+        run_sweep(tasks[:2], rf, LocalExecutor(1), progress=False)
+    full = path.read_bytes()
+    path.write_bytes(full + b'{"episode": "grid/torn", "risk": 1.')     # a kill mid-write
+    with ResultsFile(path) as rf:
+        rep = run_sweep(tasks, rf, LocalExecutor(1), progress=False)
+    assert rep.skipped_tasks == 2 and rep.ran_tasks == 1
+    lines = path.read_text().splitlines()
+    eps = [json.loads(l)["episode"] for l in lines]
+    assert len(eps) == len(set(eps)) == sum(len(t.episodes) for t in tasks)
+    assert "grid/torn" not in eps
+
+
+def test_unknown_executor_and_unreachable_scheduler_are_one_line():
+    with pytest.raises(ExecutorError, match="unknown executor"):
+        make_executor("ray")
+    with pytest.raises(ExecutorError, match="--scheduler needs"):
+        make_executor("local", scheduler="tcp://127.0.0.1:1")
+    pytest.importorskip("distributed")
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    with pytest.raises(ExecutorError, match="cannot reach the Dask scheduler"):
+        make_executor("dask", scheduler=f"tcp://127.0.0.1:{port}")
+
+
+def test_unknown_task_kind_is_an_error_record(tmp_path):
+    t = Task("no-such-kind", {}, ("x/1",))
+    with ResultsFile(tmp_path / "r.jsonl") as rf:
+        rep = run_sweep([t], rf, LocalExecutor(1), progress=False)
+    assert rep.failed_episodes == 1 and "no runner" in rf.records()[0]["error"]
