@@ -30,6 +30,8 @@ def build_parser() -> argparse.ArgumentParser:
     bench.register(sub)
     world_cmd.register(sub)
     perception_cmd.register(sub)
+    from . import sitl_cmd  # MAVLink SITL endpoint (scmp_sim/mavlink)
+    sitl_cmd.register(sub)
     return p
 
 
