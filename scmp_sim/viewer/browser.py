@@ -147,3 +147,105 @@ def colour_fraction(image: np.ndarray, rgb, tol: int = 40) -> float:
     """Share of pixels within ``tol`` (per channel) of ``rgb``."""
     d = np.abs(image.astype(np.int16) - np.asarray(rgb, dtype=np.int16)[None, None, :]).max(axis=2)
     return float(np.mean(d <= tol))
+
+
+def screenshot_live(url: str, wait_s: float = 6.0, size: tuple[int, int] = (1280, 800), wall_timeout_s: float = 120.0,
+                    chromium: str | None = None) -> Shot:
+    """Screenshot a live page ``wait_s`` wall-clock seconds after navigating to it.
+
+    Why not :func:`screenshot`: ``--screenshot`` fires at the page's load event (``--timeout``
+    only caps the wait and ``--virtual-time-budget`` does not wait for websocket traffic), but a
+    live meshcat page receives its scene over a websocket after loading. So this drives
+    Chromium over the DevTools protocol on a pipe (``--remote-debugging-pipe``: fds 3 / 4,
+    NUL-terminated JSON): attach to the page, navigate, wait, ``Page.captureScreenshot``."""
+    import base64
+    import json
+    import time
+
+    import cv2
+
+    exe = chromium or find_chromium()
+    if exe is None:
+        raise FileNotFoundError("no chromium found (install Debian's chromium or set SCMP_CHROMIUM)")
+    tmp = Path(tempfile.mkdtemp(prefix="scmp-chromium-"))
+    to_r, to_w = os.pipe()         # we write commands, chromium reads fd 3
+    from_r, from_w = os.pipe()     # chromium writes fd 4, we read
+
+    def child_fds():
+        a, b = os.dup(to_r), os.dup(from_w)
+        os.dup2(a, 3)
+        os.dup2(b, 4)
+
+    args = [exe, "--headless", "--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader",
+            "--disable-background-networking", "--disable-component-update", "--disable-sync",
+            "--disable-default-apps", "--no-first-run", "--no-default-browser-check", "--hide-scrollbars",
+            "--mute-audio", "--remote-debugging-pipe", f"--user-data-dir={tmp / 'profile'}",
+            f"--window-size={int(size[0])},{int(size[1])}", "about:blank"]
+    proc = subprocess.Popen(args, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            close_fds=False, preexec_fn=child_fds)
+    os.close(to_r)
+    os.close(from_w)
+    buf = b""
+    deadline = time.monotonic() + wall_timeout_s
+    ids = iter(range(1, 1 << 30))
+
+    def send(method: str, params: dict | None = None, session: str | None = None) -> int:
+        i = next(ids)
+        msg = {"id": i, "method": method, "params": params or {}}
+        if session:
+            msg["sessionId"] = session
+        os.write(to_w, json.dumps(msg).encode() + b"\0")
+        return i
+
+    def reply(i: int) -> dict:
+        nonlocal buf
+        import select
+
+        while True:
+            while b"\0" in buf:
+                raw, buf = buf.split(b"\0", 1)
+                m = json.loads(raw)
+                if m.get("id") == i:
+                    if "error" in m:
+                        raise RuntimeError(f"chromium: {m['error']}")
+                    return m.get("result", {})
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise TimeoutError("chromium did not answer in time")
+            ready, _, _ = select.select([from_r], [], [], min(left, 1.0))
+            if ready:
+                chunk = os.read(from_r, 1 << 20)
+                if not chunk:
+                    raise RuntimeError("chromium closed its DevTools pipe")
+                buf += chunk
+
+    img = None
+    err = ""
+    try:
+        targets = reply(send("Target.getTargets"))["targetInfos"]
+        page = next(t["targetId"] for t in targets if t.get("type") == "page")
+        sid = reply(send("Target.attachToTarget", {"targetId": page, "flatten": True}))["sessionId"]
+        reply(send("Page.enable", session=sid))
+        reply(send("Page.navigate", {"url": url}, session=sid))
+        time.sleep(float(wait_s))
+        data = reply(send("Page.captureScreenshot", {"format": "png"}, session=sid))["data"]
+        arr = np.frombuffer(base64.b64decode(data), dtype=np.uint8)
+        bgr = cv2.imdecode(arr, cv2.IMREAD_COLOR)
+        img = None if bgr is None else np.ascontiguousarray(bgr[..., ::-1])
+        try:
+            send("Browser.close")
+        except OSError:
+            pass
+    finally:
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+        err = proc.stderr.read().decode("utf-8", "replace")[-2000:] if proc.stderr else ""
+        if proc.stderr:
+            proc.stderr.close()
+        os.close(to_w)
+        os.close(from_r)
+        shutil.rmtree(tmp, ignore_errors=True)
+    return Shot(img, [], proc.returncode or 0, err)

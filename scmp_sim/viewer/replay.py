@@ -168,3 +168,27 @@ def grid_events(scenario, planner: str = "SC-MP", pose_hz: float = 5.0, seed: in
         traj = Trajectory(new.cells[1:], new.modes[1:])
     yield RunEnded(t, status, detail, {"planner": pl.name, "world": sc.name, "steps": step, "risk": risk,
                                        "status": status})
+
+
+def with_camera_segment(events: list, after_step: int, cells: int = 4, mode: int = 1) -> list:
+    """The events with one phase-2 PlanChanged added after StepArrived ``after_step``: the
+    plan then in force, with the camera mode set to ``mode`` on its next ``cells`` cells (what
+    SC-MP's eq (8) publishes when it reconfigures the camera over a segment). For viewers'
+    tests and demos on worlds whose grid flight needs no reconfiguration."""
+    out, plan = [], None
+    for ev in events:
+        out.append(ev)
+        if ev.kind == "plan":
+            plan = ev
+        if ev.kind == "step" and ev.step == after_step and plan is not None:
+            cells_now = [tuple(int(v) for v in c) for c in plan.cells]
+            here = tuple(int(v) for v in ev.cell)
+            if here not in cells_now:
+                continue
+            k = cells_now.index(here)
+            rest = np.asarray(plan.cells[k:], dtype=np.int64)
+            modes = np.asarray(plan.modes[k:], dtype=np.int8).copy()
+            modes[1:1 + cells] = mode
+            plan = PlanChanged(ev.t, ev.step, "phase2", rest, modes, "camera reconfigured on a segment (8)")
+            out.append(plan)
+    return out

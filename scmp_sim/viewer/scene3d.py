@@ -431,9 +431,10 @@ def camera_view(frame: GridFrame) -> tuple[np.ndarray, np.ndarray]:
     above at a distance that fits the whole grid (ENU m)."""
     lo, hi = frame.extent()
     target = (lo + hi) / 2
-    target[2] = 0.0
+    target[2] = 0.25 * float(hi[2] - lo[2])
     span = float(max(hi[0] - lo[0], hi[1] - lo[1], 10.0))
-    offset = np.array([-0.3, -0.8, 0.75]) * span * 0.9
+    d = np.array([-0.3, -0.8, 0.75])
+    offset = d / np.linalg.norm(d) * (0.95 * span + 1.2 * float(hi[2] - lo[2]))
     return target, offset
 
 

@@ -204,7 +204,11 @@ class MeshcatServer:
 
     def visualizer(self):
         """A ``meshcat.Visualizer`` drawing into this server (rooted at /meshcat)."""
-        import meshcat
+        import warnings
+
+        with warnings.catch_warnings():   # meshcat imports pyzmq's deprecated zmq.eventloop.ioloop
+            warnings.simplefilter("ignore", DeprecationWarning)
+            import meshcat
 
         return meshcat.Visualizer(window=self.window())
 
