@@ -163,7 +163,7 @@ def add_sil_bench(sub) -> None:
                    help="world (default portland-gateway-100; synthetic-100 when no data directory)")
     q.add_argument("--planner", default="scmp", help="planner (default scmp)")
     q.add_argument("--perception", default="yolo", help="yolo | oracle (default yolo)")
-    q.add_argument("--control-hz", type=int, default=60, help="controller rate (default 60, as `scmp-sim run`)")
+    q.add_argument("--control-hz", type=int, default=240, help="controller rate (default 240, as `scmp-sim run`)")
     q.add_argument("--data-dir", default=None, help="data directory (default $SCMP_DATA_DIR)")
     q.add_argument("--cache-dir", default=None, help="mesh cache (default $SCMP_CACHE_DIR or ~/.cache/scmp-sim)")
     q.add_argument("--out", default="BENCHMARKS.md", help="markdown file to update; '-' for none")

@@ -19,7 +19,6 @@ import math
 import os
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
 from importlib import resources
 from pathlib import Path
@@ -107,43 +106,6 @@ def run_world(seed: int, group: tuple, index: int, conditions: list[Condition],
                 row[s] = float(r.status == s)
             rows.append(row)
     return rows
-
-
-def _tasks(conditions: list[Condition], runs: int):
-    groups: dict[tuple, list[Condition]] = {}
-    for c in conditions:
-        groups.setdefault(c.group, []).append(c)
-    for g, cs in groups.items():
-        for i in range(runs):
-            yield g, i, cs
-
-
-def run_experiment(conditions: list[Condition], runs: int, seed: int, jobs: int,
-                   planners: tuple[str, ...], progress: bool = True) -> list[dict]:
-    """Run all tasks, in parallel over ``jobs`` processes; rows come back in a stable order."""
-    tasks = list(_tasks(conditions, runs))
-    bar = None
-    if progress:
-        from tqdm import tqdm
-        bar = tqdm(total=len(tasks), unit="world", file=sys.stderr, dynamic_ncols=True)
-    results: dict[tuple, list[dict]] = {}
-    try:
-        if jobs <= 1:
-            for g, i, cs in tasks:
-                results[(g, i)] = run_world(seed, g, i, cs, planners)
-                if bar:
-                    bar.update()
-        else:
-            with ProcessPoolExecutor(max_workers=jobs) as ex:
-                futs = {ex.submit(run_world, seed, g, i, cs, planners): (g, i) for g, i, cs in tasks}
-                for f in as_completed(futs):
-                    results[futs[f]] = f.result()
-                    if bar:
-                        bar.update()
-    finally:
-        if bar:
-            bar.close()
-    return [row for g, i, _ in tasks for row in results[(g, i)]]
 
 
 def _ci(values: np.ndarray) -> tuple[float, float, int]:
@@ -312,7 +274,8 @@ def _write_csv(path: Path, rows: list[dict]) -> None:
     if not rows:
         return
     with open(path, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0].keys()))
+        names = list(dict.fromkeys(k for r in rows for k in r))
+        w = csv.DictWriter(f, fieldnames=names)
         w.writeheader()
         w.writerows(rows)
 
@@ -335,30 +298,84 @@ def cmd_experiment(args) -> int:
     planners = tuple(p.strip().upper() for p in args.planners.split(",") if p.strip())
     for p in planners:
         make_planner(p)  # validates the name
+    _check_executor_args(args)
     out = Path(args.out) if args.out else Path("out") / args.name
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise UserError(f"cannot create output folder {out}: {e.strerror}") from None
     conditions = EXPERIMENTS[args.name]()
+    from .sweep_tasks import grid_tasks
+
+    tasks = grid_tasks(conditions, args.runs, args.seed, planners)
     t0 = time.perf_counter()
-    rows = run_experiment(conditions, args.runs, args.seed, jobs, planners, progress=not args.no_progress)
+    rows, rep, where = _sweep(args, tasks, out, jobs)
     wall = time.perf_counter() - t0
     summary = summarise(rows)
     _write_csv(out / "episodes.csv", rows)
     _write_csv(out / "summary.csv", summary)
-    meta = {"experiment": args.name, "runs": args.runs, "seed": args.seed, "jobs": jobs,
-            "planners": list(planners), "episodes": len(rows), "wall_s": wall,
-            "conditions": [asdict(c) for c in conditions]}
+    meta = {"experiment": args.name, "runs": args.runs, "seed": args.seed, "jobs": jobs, "executor": where,
+            "planners": list(planners), "episodes": len(rows), "failed": rep.failed_episodes, "wall_s": wall,
+            "results": str(out / RESULTS_FILE), "conditions": [asdict(c) for c in conditions]}
     (out / "summary.json").write_text(json.dumps({"meta": meta, "summary": summary}, indent=1, default=float))
     print(FORMATTERS[args.name](summary, planners))
     if args.name == "fig3":
         plot_fig3(summary, planners, out / "fig3.png")
         print(f"\nfigure: {out / 'fig3.png'}")
-    rejected = sum(r["rejected_draws"] for r in rows if r["planner"] == planners[0]) / max(1, len(conditions))
-    print(f"\n{len(rows)} episodes in {wall:.1f} s ({60 * len(rows) / wall:.0f}/min, {jobs} jobs); "
-          f"worlds redrawn for an unreachable goal: {rejected:.0f}; results in {out}/")
+    ok = [r for r in rows if r["planner"] == planners[0]]
+    rejected = sum(r["rejected_draws"] for r in ok) / max(1, len(conditions))
+    ran = sum(len(t.episodes) for t in tasks) * rep.ran_tasks / max(1, len(tasks))
+    print(f"\n{len(rows)} episodes ({ran:.0f} run now in {wall:.1f} s on {where}; {rep.skipped_tasks} of "
+          f"{rep.total_tasks} worlds already in {out / RESULTS_FILE}); worlds redrawn for an unreachable goal: "
+          f"{rejected:.0f}; results in {out}/")
+    _print_failures(rep)
     return 0
+
+
+RESULTS_FILE = "results.jsonl"
+
+
+def _sweep(args, tasks, out: Path, jobs: int):
+    """Run ``tasks`` on the chosen executor into ``out/results.jsonl`` (resuming it); returns the
+    successful records of these tasks (in task order, without the bookkeeping keys), the sweep
+    report and a description of the executor."""
+    from .cli import UserError
+    from .sweep import ExecutorError, ResultsFile, make_executor, run_sweep
+
+    path = out / RESULTS_FILE
+    if getattr(args, "fresh", False) and path.exists():
+        path.unlink()
+    try:
+        ex = make_executor(args.executor, jobs, args.scheduler, args.dashboard)
+    except ExecutorError as e:
+        raise UserError(str(e)) from None
+    try:
+        where = ex.describe()
+        with ResultsFile(path) as rf:
+            rep = run_sweep(tasks, rf, ex, progress=not args.no_progress, retry_failed=args.retry_failed)
+            ids = [e for t in tasks for e in t.episodes]
+            recs = rf.records(ids)
+    finally:
+        ex.close()
+    rows = [{k: v for k, v in r.items() if k not in ("episode", "status_record", "worker_loads")} for r in recs
+            if r.get("status_record") == "ok"]
+    return rows, rep, where
+
+
+def _print_failures(rep) -> None:
+    if rep.failed_episodes:
+        print("failures: " + "; ".join(rep.lines()[1:]).strip(), file=sys.stderr)
+        print(f"{rep.failed_episodes} episode(s) failed and are left out of the tables (rerun with "
+              "--retry-failed to try them again)", file=sys.stderr)
+
+
+def _check_executor_args(args) -> None:
+    from .cli import UserError
+
+    if args.executor not in ("local", "dask"):
+        raise UserError(f"--executor must be local or dask, got {args.executor!r}")
+    if args.scheduler and args.executor != "dask":
+        raise UserError("--scheduler needs --executor dask")
 
 
 def register(sub) -> None:
@@ -386,6 +403,17 @@ def register(sub) -> None:
                    help="--sim: R:ER pairs instead of the experiment's, e.g. 3:0.3,3:0.7")
     p.add_argument("--data-dir", default=None, help="--sim: data directory for real-city worlds")
     p.add_argument("--cache-dir", default=None, help="--sim: mesh cache")
+    p.add_argument("--executor", default="local",
+                   help="local (a process pool of --jobs workers, the default) or dask (dask.distributed)")
+    p.add_argument("--scheduler", default=None,
+                   help="--executor dask: an existing scheduler, e.g. tcp://host:8786 (default: a LocalCluster "
+                        "of --jobs workers on 127.0.0.1)")
+    p.add_argument("--dashboard", default=None,
+                   help="--executor dask without --scheduler: serve the Dask dashboard at this address, e.g. "
+                        "127.0.0.1:8787 (default: no dashboard)")
+    p.add_argument("--retry-failed", action="store_true", help="run again the episodes recorded as failed")
+    p.add_argument("--fresh", action="store_true",
+                   help=f"start over: delete OUT/{RESULTS_FILE} first (default: resume it, skipping done episodes)")
     p.set_defaults(func=cmd_experiment)
 
 
@@ -413,10 +441,10 @@ def sim_task(world: str, data_dir: str | None, cache_dir: str | None, run_seed: 
     """One SIL mission and, on the same world and prior map, its grid episode (two rows)."""
     from .events import EventBus
     from .mission import MissionConfig, run_mission
-    from .perception_oracle import OraclePerception
-    from .run_cmd import load_world, make_perception, make_vehicle
 
-    sc = load_world(world, data_dir)
+    from .sweep_tasks import cached_perception, cached_vehicle, cached_world
+
+    sc = cached_world(world, data_dir)
     n = sc.mission.world.n_regions
     prior = prior_mask(np.random.default_rng(run_seed), n, er)
     base = {"world": sc.name, "run_seed": run_seed, "view_radius": view_radius, "exploration_rate": er,
@@ -426,8 +454,8 @@ def sim_task(world: str, data_dir: str | None, cache_dir: str | None, run_seed: 
              "intrusion_rate": g.intrusion_rate, "exposure_rate": g.exposure_rate,
              "reconfiguration_rate": g.reconfiguration_rate, "replanning_rate": g.replanning_rate,
              "reached": float(g.reached), "realtime_factor": math.nan, "regions_detected_in_flight": math.nan}]
-    per = OraclePerception(sc, view_radius) if perception == "oracle" else make_perception("yolo", sc)
-    v = make_vehicle(sc, cache_dir, control_hz)
+    per = cached_perception(perception, sc, world, data_dir, view_radius)
+    v = cached_vehicle(sc, world, data_dir, cache_dir, control_hz)
     try:
         res = run_mission(sc, v, per, planner, EventBus(), seed=run_seed, exploration_rate=er,
                           config=MissionConfig(couple_camera=coupled), perception_name=perception)
@@ -525,33 +553,16 @@ def cmd_experiment_sim(args) -> int:
         for r, e in conds:
             if r < 0 or not 0 <= e <= 1:
                 raise UserError(f"--conditions: R must be >= 0 and ER in [0, 1], got {r:g}:{e:g}")
-    tasks = [(w, args.data_dir, args.cache_dir, args.seed * 1000 + i, r, er, p, per, cp, 60)
-             for w in worlds for (r, er) in conds for i in range(runs) for per in perceptions
-             for cp in coupling for p in planners
-             if not (per == "oracle" and cp is False and True in coupling)]  # the oracle ignores the camera
+    from .sweep_tasks import sim_tasks
+
+    _check_executor_args(args)
+    tasks = sim_tasks([(w, args.data_dir, args.cache_dir, args.seed * 1000 + i, r, er, p, per, cp, 240)
+                       for w in worlds for (r, er) in conds for i in range(runs) for per in perceptions
+                       for cp in coupling for p in planners
+                       if not (per == "oracle" and cp is False and True in coupling)])  # the oracle ignores the camera
     jobs = args.jobs if args.jobs and args.jobs > 0 else 1
-    bar = None
-    if not args.no_progress:
-        from tqdm import tqdm
-        bar = tqdm(total=len(tasks), unit="mission", file=sys.stderr, dynamic_ncols=True)
     t0 = time.perf_counter()
-    rows: list[dict] = []
-    try:
-        if jobs == 1:
-            for t in tasks:
-                rows += sim_task(*t)
-                if bar:
-                    bar.update(1)
-        else:
-            with ProcessPoolExecutor(max_workers=jobs) as ex:
-                futs = [ex.submit(sim_task, *t) for t in tasks]
-                for f in as_completed(futs):
-                    rows += f.result()
-                    if bar:
-                        bar.update(1)
-    finally:
-        if bar:
-            bar.close()
+    rows, rep, where = _sweep(args, tasks, out, jobs)
     wall = time.perf_counter() - t0
     rows.sort(key=lambda r: (r["world"], r["view_radius"], r["exploration_rate"], r["planner"], r["perception"],
                              not r["camera_coupled"], r["run_seed"], r["mode"]))
@@ -560,10 +571,12 @@ def cmd_experiment_sim(args) -> int:
     _write_csv(out / "summary.csv", summary)
     meta = {"experiment": args.name, "mode": "sim", "worlds": worlds, "runs": runs, "seed": args.seed,
             "planners": list(planners), "perception": perceptions, "coupling": args.coupling,
-            "missions": len(tasks), "wall_s": wall, "conditions": [{"view_radius": r, "exploration_rate": e}
+            "missions": len(tasks), "failed": rep.failed_episodes, "executor": where, "wall_s": wall, "conditions": [{"view_radius": r, "exploration_rate": e}
                                                                    for r, e in conds]}
     (out / "summary.json").write_text(json.dumps({"meta": meta, "summary": summary}, indent=1, default=float))
     print(format_sim(summary))
-    print(f"\n{len(tasks)} SIL missions (each with its grid episode) in {wall:.1f} s on {jobs} job(s); "
-          f"results in {out}/ (PR, intrusion, exposure and steps are means over reached runs)")
+    print(f"\n{len(tasks)} SIL missions, each with its grid episode ({rep.ran_tasks} run now in {wall:.1f} s on "
+          f"{where}, {rep.skipped_tasks} already in {out / RESULTS_FILE}); results in {out}/ (PR, intrusion, "
+          "exposure and steps are means over reached runs)")
+    _print_failures(rep)
     return 0

@@ -295,8 +295,9 @@ def register(sub) -> None:
     p.add_argument("--decouple-camera", action="store_true",
                    help="keep the gimbal nominal (perception always sees through the nominal camera)")
     p.add_argument("--pose-hz", type=float, default=5.0, help="pose samples per second in the log (default 5)")
-    p.add_argument("--control-hz", type=int, default=60,
-                   help="flight controller rate, a divisor of the 240 Hz physics (default 60)")
+    p.add_argument("--control-hz", type=int, default=240,
+                   help="flight controller rate, a divisor of the 240 Hz physics (default 240: the compiled "
+                        "flight loop; a lower rate runs the PyBullet-integrated reference loop)")
     p.add_argument("--renderer", default=None, help="camera renderer: auto | tiny | egl (default auto)")
     p.add_argument("--weights", default=None, help="detector weights (default the shipped perception/weights/buildings.pt)")
     p.add_argument("--data-dir", default=None, help="data directory for real-city worlds (default $SCMP_DATA_DIR)")

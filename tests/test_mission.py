@@ -25,7 +25,7 @@ def fly(sc, perception, planner, tmp_path, cache, **kw):
     bus = EventBus()
     log = FlightLog(tmp_path / "flight_log.jsonl")
     bus.subscribe(log)
-    v = sim_vehicle_for(sc, cache_dir=cache, control_hz=60)
+    v = sim_vehicle_for(sc, cache_dir=cache)
     try:
         res = run_mission(sc, v, perception, planner, bus, perception_name=kw.pop("name", ""), **kw)
     finally:

@@ -92,3 +92,70 @@ def test_unknown_task_kind_is_an_error_record(tmp_path):
     with ResultsFile(tmp_path / "r.jsonl") as rf:
         rep = run_sweep([t], rf, LocalExecutor(1), progress=False)
     assert rep.failed_episodes == 1 and "no runner" in rf.records()[0]["error"]
+
+
+def _cli(args, **kw):
+    import subprocess
+    import sys
+
+    return subprocess.run([sys.executable, "-m", "scmp_sim", *args], capture_output=True, text=True, **kw)
+
+
+def _episodes(path):
+    recs = [json.loads(l) for l in open(path)]
+    return recs, {r["episode"]: {k: v for k, v in r.items() if not k.startswith("plan_time")} for r in recs}
+
+
+def test_sigkilled_driver_resumes_to_the_uninterrupted_result(tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    args = ["experiment", "table1", "--runs", "120", "--jobs", "1", "--seed", "5", "--planners", "SC,PP,SC-MP",
+            "--no-progress"]
+    whole = _cli(args + ["--out", str(tmp_path / "whole")], timeout=600)
+    assert whole.returncode == 0, whole.stderr
+    out = tmp_path / "killed"
+    proc = subprocess.Popen([sys.executable, "-m", "scmp_sim", *args, "--out", str(out)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    res = out / "results.jsonl"
+    t0 = time.time()
+    while time.time() - t0 < 120 and (not res.exists() or res.stat().st_size < 20000):
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    n_killed = len(res.read_text().splitlines())
+    full = 120 * 6 * 3
+    assert 0 < n_killed < full, "the driver was not killed mid-sweep"
+    again = _cli(args + ["--out", str(out)], timeout=600)
+    assert again.returncode == 0, again.stderr
+    recs, eps = _episodes(res)
+    _, ref = _episodes(tmp_path / "whole" / "results.jsonl")
+    assert len(recs) == len(eps) == full              # every episode exactly once
+    assert eps == ref                                 # and the same as the uninterrupted run
+    assert "already in" in again.stdout
+    # the tables come from the results file: a third run runs nothing and prints the same table
+    third = _cli(args + ["--out", str(out)], timeout=600)
+    assert third.stdout.split("\n\n")[0] == again.stdout.split("\n\n")[0]
+    assert f"0 run now" in third.stdout
+
+
+@pytest.mark.slow
+def test_sim_episodes_local_and_dask_agree_and_load_once_per_worker(tmp_path):
+    pytest.importorskip("distributed")
+    args = ["experiment", "table1", "--sim", "--worlds", "random-10", "--runs", "2", "--conditions", "3:0.5",
+            "--planners", "SC-MP", "--perception", "oracle", "--no-progress"]
+    a = _cli(args + ["--out", str(tmp_path / "local"), "--jobs", "1"], timeout=900)
+    assert a.returncode == 0, a.stderr
+    b = _cli(args + ["--out", str(tmp_path / "dask"), "--executor", "dask", "--jobs", "2"], timeout=900)
+    assert b.returncode == 0, b.stderr
+    skip = ("realtime_factor", "worker_loads")
+    ra, ea = _episodes(tmp_path / "local" / "results.jsonl")
+    rb, eb = _episodes(tmp_path / "dask" / "results.jsonl")
+    assert set(ea) == set(eb) and len(ea) == 4
+    for k in ea:
+        assert {x: y for x, y in ea[k].items() if x not in skip} == {x: y for x, y in eb[k].items() if x not in skip}, k
+    # in one worker process the second mission reused the world, meshes (and detector) of the first
+    loads = [r["worker_loads"] for r in ra if "worker_loads" in r]
+    assert loads[-1]["worlds"] == 1 and loads[-1]["meshes"] == 1
