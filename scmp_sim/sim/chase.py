@@ -124,3 +124,12 @@ class ChaseCamera:
         r = max(6, int(round(k.fx * 0.9 / c[2])))     # about 0.9 m around the frame centre
         if -r <= u < k.width + r and -r <= v < k.height + r:
             cv2.circle(img, (int(round(u)), int(round(v))), r, (255, 215, 0), 1, cv2.LINE_AA)
+
+
+def chase_camera(vehicle, size: tuple[int, int] = (320, 360)) -> ChaseCamera | None:
+    """The chase view of a simulated vehicle (its scene and renderer), or None for a vehicle
+    without a scene (a real aircraft over MAVLink): what ``scmp-sim run --record`` asks for."""
+    scene = getattr(vehicle, "scene", None)
+    if scene is None:
+        return None
+    return ChaseCamera(scene, getattr(vehicle, "renderer", None), size=size)
