@@ -633,9 +633,11 @@ def register(subparsers) -> None:
     from .bench_perception import add_perception_bench
     from .bench_sil import add_sil_bench
     from .bench_sim import add_sim_bench
+    from .bench_sweep import add_sweep_bench
     from .bench_world import add_world_bench
 
     add_world_bench(sub)
     add_sim_bench(sub)
     add_perception_bench(sub)
     add_sil_bench(sub)
+    add_sweep_bench(sub)
