@@ -159,3 +159,13 @@ def test_sim_episodes_local_and_dask_agree_and_load_once_per_worker(tmp_path):
     # in one worker process the second mission reused the world, meshes (and detector) of the first
     loads = [r["worker_loads"] for r in ra if "worker_loads" in r]
     assert loads[-1]["worlds"] == 1 and loads[-1]["meshes"] == 1
+
+
+def test_bench_sweep_writes_its_section(tmp_path):
+    out = tmp_path / "B.md"
+    out.write_text("# Benchmarks\n\nkept\n")
+    r = _cli(["bench", "sweep", "--grid-worlds", "2", "--missions", "0", "--out", str(out)], timeout=600)
+    assert r.returncode == 0, r.stderr
+    text = out.read_text()
+    assert "kept" in text and "<!-- BEGIN sweep -->" in text and "episodes/min" in text
+    assert text.count("| grid |") == (3 if "dask (" in text else 2)
