@@ -49,8 +49,9 @@ class RunDrawing:
         vis = self.vis
         self.frame = f = s3.GridFrame.of(ev)
         cs = f.cell_size
-        s3.setup_viewer(vis, f)
         b = s3.buildings_mesh(ev.buildings)
+        bounds = None if b is None else (*b[0][:, :2].min(axis=0), *b[0][:, :2].max(axis=0))
+        s3.setup_viewer(vis, f, bounds)
         if b is not None:
             vis["world/buildings"].set_object(s3.mc_mesh(b[0], b[1], vertex_colours=b[2]))
         for name, cell in (("start", ev.start_cell), ("goal", ev.goal_cell)):

@@ -438,8 +438,9 @@ def camera_view(frame: GridFrame) -> tuple[np.ndarray, np.ndarray]:
     return target, offset
 
 
-def setup_viewer(vis, frame: GridFrame) -> None:
-    """Background, ground, camera and clip planes for a city of the run's size."""
+def setup_viewer(vis, frame: GridFrame, bounds: tuple[float, float, float, float] | None = None) -> None:
+    """Background, ground, camera and clip planes for a city of the run's size. bounds: (x0, y0,
+    x1, y1) ENU m the ground must cover besides the grid (the buildings' extent)."""
     import meshcat.geometry as g
 
     vis["/Background"].set_property("visible", False)
@@ -455,7 +456,11 @@ def setup_viewer(vis, frame: GridFrame) -> None:
     vis["/Cameras/default/rotated/<object>"].set_property("far", span * 20)
     vis["/Cameras/default/rotated/<object>"].set_property("near", max(0.1, span / 2000))
     lo, hi = frame.extent()
-    size = (hi - lo)[:2] * 1.6 + 50
+    lo, hi = lo[:2] - 0.3 * (hi - lo)[:2] - 25, hi[:2] + 0.3 * (hi - lo)[:2] + 25
+    if bounds is not None:
+        lo = np.minimum(lo, np.asarray(bounds[:2], dtype=float) - 10)
+        hi = np.maximum(hi, np.asarray(bounds[2:], dtype=float) + 10)
+    size = hi - lo
     centre = (lo + hi) / 2
     vis["world/ground"].set_object(g.Box([float(size[0]), float(size[1]), 0.2]),
                                    g.MeshLambertMaterial(color=GROUND_COLOUR))
