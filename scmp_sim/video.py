@@ -261,3 +261,24 @@ class VideoRecorder:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def timelapse(src, dst, factor: float = 4.0, crf: int = 27) -> Path:
+    """Re-encode the MP4 ``src`` into ``dst`` played ``factor`` times faster at the same frame
+    rate (ffmpeg drops the frames in between), H.264 again: how the demo clips in videos/ are
+    made short from full ``--record`` flights."""
+    import subprocess
+
+    import imageio_ffmpeg
+
+    if not factor >= 1.0:
+        raise ValueError(f"factor must be >= 1, got {factor!r}")
+    dst = Path(dst)
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    cmd = [imageio_ffmpeg.get_ffmpeg_exe(), "-y", "-loglevel", "error", "-i", str(src), "-an",
+           "-vf", f"setpts=PTS/{float(factor):g}", "-c:v", "libx264", "-pix_fmt", "yuv420p", "-crf", str(int(crf)),
+           "-preset", "veryfast", "-movflags", "+faststart", str(dst)]
+    r = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    if r.returncode != 0:
+        raise RuntimeError(f"ffmpeg failed on {src}: {r.stderr.strip()[-300:]}")
+    return dst

@@ -21,7 +21,7 @@ from scmp_sim.sim.camera import Renderer, camera_frame, camera_intrinsics
 from scmp_sim.sim.chase import ChaseCamera, look_at
 from scmp_sim.sim.gimbal import gimbal_rotation, quat_to_matrix
 from scmp_sim.sim.scene import CityScene
-from scmp_sim.video import VideoRecorder
+from scmp_sim.video import VideoRecorder, timelapse
 from scmp_sim.viewer.replay import grid_events
 from scmp_sim.world.mesh import build_meshes
 from scmp_sim.world.scenario import load_scenario
@@ -116,6 +116,9 @@ def test_video_map_view_without_chase(world, tmp_path):
     # the map: light background, buildings, the black reference path
     assert (left.max(axis=2) < 60).mean() > 1e-3
     assert (left.min(axis=2) > 200).mean() > 0.1
+    fast = timelapse(path, tmp_path / "fast.mp4", factor=4)
+    n = len(_decode(fast))
+    assert abs(n - expected / 4) <= 2, (n, expected)
 
 
 def test_video_size_is_checked(tmp_path):

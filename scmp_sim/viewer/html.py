@@ -35,12 +35,6 @@ from . import scene3d as s3
 
 
 @dataclass
-class _Version:
-    t: float
-    edges: list
-
-
-@dataclass
 class _Recording:
     started: object = None
     ended: object = None
@@ -210,7 +204,6 @@ class HtmlRecorder:
             t, pos, att, pitch, yaw = r.poses[0]
             d.pose_uav(pos, att, pitch, yaw)
         vis.set_animation(anim, play=True, repetitions=1)
-        self._speed = speed
         return speed
 
     def _decorate(self, page: str, speed: float) -> str:
