@@ -28,7 +28,7 @@ from .cli import UserError
 SECTION = "perception"
 
 
-def mask_boxes(seg: np.ndarray, min_pixels: int = 256, min_fill: float = 0.3, border: bool = False):
+def mask_boxes(seg: np.ndarray, min_pixels: int = 400, min_fill: float = 0.3, border: bool = False):
     """(building index, (x1, y1, x2, y2) continuous px, visible pixels) per building in a
     segmentation mask, by the detector's label rule (``scmp_sim.perception_data.LabelRule``:
     at least ``min_pixels`` visible pixels filling ``min_fill`` of the box); boxes touching the
@@ -50,7 +50,7 @@ def mask_boxes(seg: np.ndarray, min_pixels: int = 256, min_fill: float = 0.3, bo
 def rendered_localisation(world: str | None = None, frames: int = 24, seed: int = 7,
                           altitude_m: tuple[float, float] = (30.0, 60.0),
                           pitch_deg: tuple[float, float] = (-90.0, -45.0), data_dir=None, cache_dir=None,
-                          min_pixels: int = 256, max_range_m: float = 150.0) -> dict:
+                          min_pixels: int | None = None, max_range_m: float = 150.0) -> dict:
     """Monocular localisation error on rendered frames (TinyRenderer, the M100's Z3 camera
     model, 416 px) over a city world (default Portland, ``portland-gateway-100``): ``frames``
     camera poses at an altitude uniform in ``altitude_m``, gimbal pitch uniform in
@@ -58,7 +58,8 @@ def rendered_localisation(world: str | None = None, frames: int = 24, seed: int 
     box of every building in the segmentation mask (off the image border), localised with the
     default prism fit and its class's height prior; error = horizontal distance to the
     footprint centroid. Three sets: ``detectable`` (boxes by the detector's label rule, at
-    least ``min_pixels`` visible pixels: what the shipped detector is trained to find; the
+    least ``min_pixels`` (default ``LabelRule().min_pixels``, 400) visible pixels filling 30 % of
+    the box: what the shipped detector is trained to find; the
     issue's condition), ``near`` (those localised within ``max_range_m``, DetectorPerception's
     cut) and ``wide`` (every box of at least 64 px of area, any range). Returns a dict:
     per set n, median_m, p95_m; ms_per_box; failed (None results)."""
@@ -68,7 +69,7 @@ def rendered_localisation(world: str | None = None, frames: int = 24, seed: int 
 
     from perception.localise import CameraModel, LocaliseConfig, localise_box
 
-    from .perception_data import data_dir_default
+    from .perception_data import LabelRule, data_dir_default
     from .sim.airframe import load_airframe
     from .sim.camera import Renderer, camera_intrinsics
     from .sim.gimbal import Gimbal
@@ -77,6 +78,8 @@ def rendered_localisation(world: str | None = None, frames: int = 24, seed: int 
     from .world.scenario import load_scenario
 
     world = world or "portland-gateway-100"
+    rule = LabelRule()
+    min_pixels = rule.min_pixels if min_pixels is None else int(min_pixels)
     sc = load_scenario(world, data_dir_default(data_dir))
     client = p.connect(p.DIRECT)
     try:
@@ -106,7 +109,7 @@ def rendered_localisation(world: str | None = None, frames: int = 24, seed: int 
                 loc = localise_box(box, cam, name, config=LocaliseConfig(max_range_m=500.0))
                 dt += time.perf_counter() - t0
                 n_loc += 1
-                detectable = n >= min_pixels and n >= 0.3 * (box[2] - box[0]) * (box[3] - box[1])
+                detectable = n >= min_pixels and n >= rule.min_fill * (box[2] - box[0]) * (box[3] - box[1])
                 if loc is None:
                     failed += 1
                     continue

@@ -48,7 +48,9 @@ appearance draws may take their own ``appearance_seed``):
   inferable from what the camera sees on any world: size and height do not carry it on real
   ones (on Portland the building=yes 'commercial' buildings and the small 'apartments' duplexes
   are house-sized), so the roof does, as roof type and material do in aerial imagery. Sheds
-  (ignored buildings, never labelled) take any roof colour. Ground: grass greens, dry grass,
+  and garages (ignored buildings, never labelled) take house roofs, as they do next to houses
+  (any roof colour would give small blue / teal / grey boxes, i.e. false medium, dense and
+  commercial detections). Ground: grass greens, dry grass,
   soil, asphalt or concrete greys; trees, ground patches and sheds re-coloured too; light
   direction azimuth uniform, elevation 25-85 deg. No cast shadows: TinyRenderer's shadow map
   only adds a straight-edged dark band over the ground at these scales (``shadow_prob``, default
@@ -61,14 +63,15 @@ appearance draws may take their own ``appearance_seed``):
 * Labels (:func:`boxes_from_segmentation`, :class:`LabelRule`): for each building index in the
   segmentation mask, the tight pixel box of its visible pixels (walls included in oblique
   views; a box cut by the image border is kept, ``truncated`` in the sidecar). Dropped: fewer
-  than ``min_pixels`` (256, a 16 x 16 px patch) visible pixels, or visible pixels under
+  than ``min_pixels`` (400, a 20 x 20 px patch) visible pixels, or visible pixels under
   ``min_fill`` (30 %) of the box area (slivers, diagonal strips, buildings split by an
-  occluder). A building that an occluder hides leaves no pixels and no box. The 256 px floor
-  is the same for every split: under it a house is a few pixels of colour (in the oblique
-  views most of the frame's buildings, far away), which no detector of this size finds
-  reliably and which DetectorPerception would not use (a house 150 m away, its range cut, is
-  about 200 px from 45 m up); with the old 64 px floor half of Portland's boxes were under
-  300 px and the detector's recall there was under 35 %.
+  occluder). A building that an occluder hides leaves no pixels and no box. The 400 px floor
+  is the same for every split. Under it a house is a few pixels of colour (in the oblique views
+  most of a frame's buildings, far away), which a detector of this size does not find reliably:
+  with a 256 px floor a detector part-trained on these frames missed (IoU < 0.5) 43 % of the
+  Portland boxes of 256-400 px, 10 % of those of 400-800 px and under 2 % of larger ones. 400 px
+  is a 13 m house about 100 m away seen from 45 m up, beyond the planner's view radius (3 cells,
+  30 m); DetectorPerception cuts at 150 m.
 
 Layout written under ``out_dir`` (YOLO / Ultralytics):
 
@@ -140,9 +143,9 @@ REPO = Path(__file__).resolve().parents[1]
 @dataclass(frozen=True)
 class LabelRule:
     """Which visible buildings get a box: at least ``min_pixels`` visible pixels, and visible
-    pixels at least ``min_fill`` of the tight box's area (see the module docstring for why 256)."""
+    pixels at least ``min_fill`` of the tight box's area (see the module docstring for why 400)."""
 
-    min_pixels: int = 256
+    min_pixels: int = 400
     min_fill: float = 0.3
 
 
@@ -580,7 +583,7 @@ def randomise_appearance(src: SourceScene, rng: np.random.Generator, app: Appear
     g = _draw(rng, GROUND_PALETTES, [None])[0]
     src.scene.set_ground_colour(np.clip(g * tint, 0, 1).tolist() + [1.0])
     if src.clutter:
-        shed_w = [None] * len(src.clutter)             # sheds: any roof colour (never labelled)
+        shed_w = [CLASS_PALETTES[0]] * len(src.clutter)   # sheds and garages: house roofs (never labelled)
         trees = _draw(rng, TREE_PALETTES, [_TREE_W] * len(src.clutter))
         patches = _draw(rng, GROUND_PALETTES, [None] * len(src.clutter))
         sheds = _draw(rng, PALETTES, shed_w)

@@ -464,8 +464,8 @@ def rendered(tmp_path_factory):
 
 def test_localisation_on_rendered_frames(rendered, record_property):
     """The issue's goal on rendered Portland frames from 30-60 m: median <= 5 m, p95 <= 10 m,
-    over the boxes the detector is trained to find (its label rule: >= 256 visible pixels
-    filling >= 30 % of the box; off the image border), at any range; also within
+    over the boxes the detector is trained to find (its label rule, LabelRule(): >= 400 visible
+    pixels filling >= 30 % of the box; off the image border), at any range; also within
     DetectorPerception's 150 m cut, and over every box of >= 64 px area (wider, information)."""
     from scmp_sim.perception_data import LabelRule
     rule = LabelRule()

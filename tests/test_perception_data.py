@@ -53,7 +53,7 @@ HAND = [
     _b(box(48.5, -2, 52, 2), 3.0, BuildingClass.SPARSE, "hidden"),              # 8: behind the tower: no pixels
 ]
 LABELLED = {0: 0, 1: 1, 2: 2, 3: 3, 7: 3}
-#: The hand scene is at ~1 px/m: the 64 px rule of the test (the default, 256 px, would drop
+#: The hand scene is at ~1 px/m: the 64 px rule of the test (the default, 400 px, would drop
 #: the house); the default is checked on its own below.
 HAND_RULE = LabelRule(min_pixels=64, min_fill=0.3)
 
@@ -262,14 +262,14 @@ def test_view_culling_never_misses_a_visible_building(cache):
 
 
 def test_default_label_rule_and_class_mixing():
-    """The default label rule (256 visible px, 30 % fill), and the 'mixed:' training cities:
+    """The default label rule (400 visible px, 30 % fill), and the 'mixed:' training cities:
     the synthetic city with shares of its houses re-classed, deterministically."""
     from scmp_sim.perception_data import DEFAULT_TRAIN_SOURCES, MIXED_SHARES, load_source, mix_classes
-    assert LabelRule() == LabelRule(min_pixels=256, min_fill=0.3)
+    assert LabelRule() == LabelRule(min_pixels=400, min_fill=0.3)
     city = City("m", PORTLAND_GATEWAY, (_b(box(0, 0, 1, 1), 3.0, BuildingClass.SPARSE, "b0"),))
     seg = np.full((40, 40), -2, dtype=np.int32)
-    seg[0:16, 0:16] = 0
-    assert [b.pixels for b in boxes_from_segmentation(seg, city)] == [256]
+    seg[0:20, 0:20] = 0
+    assert [b.pixels for b in boxes_from_segmentation(seg, city)] == [400]
     seg[0, 0] = -2
     assert boxes_from_segmentation(seg, city) == []
     assert all(s.startswith(("mixed:", "random:")) for s in DEFAULT_TRAIN_SOURCES)
