@@ -120,8 +120,8 @@ class RunDrawing:
         name = name or f"{self.known_groups:04d}"
         self.known_groups += 1
         path = f"world/regions/known/{name}"
-        lo = s3.spheres_mesh([r.centre for r in rs], [r.r_low_m for r in rs])
-        hi = s3.spheres_mesh([r.centre for r in rs], [r.r_high_m for r in rs])
+        lo = s3.spheres_mesh([r.centre for r in rs], [r.r_low_m for r in rs], subdivisions=1)
+        hi = s3.spheres_mesh([r.centre for r in rs], [r.r_high_m for r in rs], subdivisions=1)
         if lo is not None:
             self.vis[f"{path}/low"].set_object(s3.mc_mesh(*lo, colour=s3.SPHERE_LOW, opacity=0.35))
         if hi is not None:
