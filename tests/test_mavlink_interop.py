@@ -115,16 +115,20 @@ def test_fuzz_does_not_stop_the_flight(world, cache):
         d0 = ep.stats.datagrams
         t0 = time.monotonic()
         sent = 0
-        while sent < n:                      # paced to what the endpoint reads: the kernel drops nothing
-            if sent - (ep.stats.datagrams - d0) < 200:
-                for g in grams[sent:sent + 100]:
-                    fuzz.sendto(g, ep.address)
-                sent += 500
+        last = 0.0
+        # paced to what the endpoint reads (a loopback socket buffer holds ~200 small datagrams; what
+        # the kernel drops is not read, so keep sending until the endpoint has read n)
+        while ep.stats.datagrams - d0 < n:
+            now = time.monotonic()
+            if sent - (ep.stats.datagrams - d0) < 100 or now - last > 0.02:
+                for k in range(50):
+                    fuzz.sendto(grams[(sent + k) % n], ep.address)
+                sent += 50
+                last = now
             else:
-                time.sleep(0.002)
+                time.sleep(0.001)
             assert ep._thread.is_alive(), "the endpoint loop died"
-            assert time.monotonic() - t0 < 900, f"the endpoint stopped reading ({ep.stats.datagrams - d0} of {n})"
-        assert _wait(lambda: ep.stats.datagrams - d0 >= n, 60.0), f"{ep.stats.datagrams - d0} of {n} read"
+            assert now - t0 < 900, f"the endpoint stopped reading ({ep.stats.datagrams - d0} of {n})"
         wall = time.monotonic() - t0
         tr = ep.truth()
         assert ep._thread.is_alive() and not tr.crashed and tr.armed and tr.airborne
