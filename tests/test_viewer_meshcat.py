@@ -80,3 +80,21 @@ def test_other_interfaces_only_when_asked():
         zmq = [a for a, p in socks if p != view.server.info.port]
         assert web == ["0.0.0.0"]
         assert zmq and all(a == "127.0.0.1" for a in zmq)    # the command socket stays on loopback
+
+
+def test_pace_slows_the_stream_to_watching_speed(events):
+    """pace = 20 simulated s per wall s: the first 4 s of poses take at least 0.2 s to publish."""
+    import time
+
+    head = [e for e in events if e.kind != "pose" or e.t <= 4.0][:60]
+    head = [e for e in head if e.kind in ("run_started", "pose")]
+    with MeshcatView(pace=20.0) as view:
+        t0 = time.monotonic()
+        for ev in head:
+            view.on_event(ev)
+        took = time.monotonic() - t0
+        view.hold(timeout_s=0.05)
+    span = max(e.t for e in head if e.kind == "pose") - min(e.t for e in head if e.kind == "pose")
+    assert took >= span / 20.0 - 0.02
+    with pytest.raises(ValueError):
+        MeshcatView(pace=0)

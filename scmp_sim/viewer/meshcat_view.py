@@ -13,6 +13,10 @@ Binding: the web server listens on ``host`` only (default 127.0.0.1; meshcat's o
 would listen on every interface, see :mod:`scmp_sim.viewer.server`); give host="0.0.0.0" to
 let other machines watch. The ZeroMQ command socket is always on 127.0.0.1.
 
+Watching a fast flight: the simulator flies many times faster than real time; ``pace`` (simulated
+seconds per wall-clock second, e.g. 1.0 or 5.0) makes the view sleep on pose events so the
+flight plays at that speed, and :meth:`hold` keeps serving after the run until Ctrl-C.
+
 Cost: every drawing command is one round trip to the server (~0.2-1 ms); poses are sent at most
 ``max_pose_hz`` times per wall-clock second (default 30: a browser shows no more), so a fast
 simulated flight is not slowed by its viewer. ``close()`` stops the server (the browser keeps
@@ -31,8 +35,13 @@ class MeshcatView:
     """Live 3D view of the event stream on a meshcat server at ``host``:``port`` (port None:
     the first free one from 7000). ``url``: what to open in a browser."""
 
-    def __init__(self, host: str = LOOPBACK, port: int | None = None, *, max_pose_hz: float = 30.0) -> None:
+    def __init__(self, host: str = LOOPBACK, port: int | None = None, *, max_pose_hz: float = 30.0,
+                 pace: float | None = None) -> None:
+        if pace is not None and not pace > 0:
+            raise ValueError(f"pace must be > 0 (simulated seconds per wall second), got {pace!r}")
         self.server = MeshcatServer(host=host, port=port)
+        self.pace = pace
+        self._pace_origin: tuple[float, float] | None = None     # (simulated t, wall time)
         self.vis = self.server.visualizer()
         self.drawing = RunDrawing(self.vis)
         self.max_pose_hz = float(max_pose_hz)
@@ -60,6 +69,7 @@ class MeshcatView:
         elif not self.started:
             return
         elif kind == "pose":
+            self._wait_for_pace(float(ev.t))
             self._pending_pose = ev
             now = time.monotonic()
             if now - self._last_pose_wall >= 1.0 / self.max_pose_hz:
@@ -83,6 +93,29 @@ class MeshcatView:
                 d._draw_uav()
         elif kind == "run_ended":
             self._flush_pose()
+
+    def _wait_for_pace(self, t: float) -> None:
+        """With ``pace``: sleep until wall time has caught up with simulated time / pace (the
+        bus is synchronous, so this slows the whole flight down to a watchable speed)."""
+        if self.pace is None:
+            return
+        now = time.monotonic()
+        if self._pace_origin is None or t < self._pace_origin[0]:
+            self._pace_origin = (t, now)
+            return
+        due = self._pace_origin[1] + (t - self._pace_origin[0]) / self.pace
+        if due > now:
+            time.sleep(min(due - now, 5.0))
+
+    def hold(self, timeout_s: float | None = None) -> None:
+        """Keep serving the view (the server runs in its own process) until Ctrl-C or
+        ``timeout_s`` seconds: for a command that flew faster than anyone could watch."""
+        t_end = None if timeout_s is None else time.monotonic() + float(timeout_s)
+        try:
+            while self.server.alive() and (t_end is None or time.monotonic() < t_end):
+                time.sleep(0.2)
+        except KeyboardInterrupt:
+            pass
 
     def _flush_pose(self) -> None:
         p = self._pending_pose
