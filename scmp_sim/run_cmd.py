@@ -15,6 +15,7 @@ risk spheres reach and the nadir camera sees them), ER 0.3, with YOLO in the loo
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 from pathlib import Path
@@ -181,6 +182,8 @@ def cmd_run(args) -> int:
         raise UserError(f"--perception must be one of {', '.join(PERCEPTIONS)}, got {args.perception!r}")
     if args.meshcat and args.headless:
         raise UserError("--meshcat and --headless exclude each other")
+    if not (args.pace >= 0 and math.isfinite(args.pace)):
+        raise UserError(f"--pace must be >= 0 simulated seconds per wall second, got {args.pace}")
     if args.exploration_rate is not None and not (0.0 <= args.exploration_rate <= 1.0):
         raise UserError(f"--exploration-rate must be in [0, 1], got {args.exploration_rate}")
     if args.control_hz is not None and (args.control_hz < 1 or 240 % args.control_hz):
@@ -244,8 +247,9 @@ def cmd_run(args) -> int:
         if video_cls is not None:
             bus.subscribe(video_cls(video_path, chase=chase_fn(vehicle) if chase_fn else None, fps=10))
             files.append(video_path)
+        view = None
         if meshcat_cls is not None:
-            view = meshcat_cls(host=args.host, port=args.port)
+            view = meshcat_cls(host=args.host, port=args.port, pace=args.pace or None)
             bus.subscribe(view)
             print(f"meshcat view: {getattr(view, 'url', '?')}", file=sys.stderr, flush=True)
         for n in notes:
@@ -260,6 +264,9 @@ def cmd_run(args) -> int:
                               perception_name=args.perception.lower(), world_name=sc.name)
         except MissionError as e:
             raise UserError(str(e)) from None
+        if view is not None and args.hold:
+            print(f"the run is over; meshcat view still at {view.url} (Ctrl-C to end)", file=sys.stderr, flush=True)
+            view.hold()
     finally:
         bus.close()          # flushes the log, writes the HTML view, finishes the video
         vehicle.close()
@@ -288,6 +295,11 @@ def register(sub) -> None:
     p.add_argument("--meshcat", action="store_true", help="live meshcat view in the browser")
     p.add_argument("--host", default="127.0.0.1", help="meshcat server interface (default 127.0.0.1 only)")
     p.add_argument("--port", type=int, default=None, help="meshcat server port (default: meshcat's choice)")
+    p.add_argument("--pace", type=float, default=1.0,
+                   help="--meshcat: simulated seconds per wall second while the view is open, so it can be "
+                        "watched (default 1 = real time; 0 = as fast as the simulator runs)")
+    p.add_argument("--no-hold", dest="hold", action="store_false",
+                   help="--meshcat: close the view when the flight ends (default: keep serving until Ctrl-C)")
     p.add_argument("--html", default=None, metavar="FILE", help=f"static HTML view (default OUT/{HTML_NAME})")
     p.add_argument("--no-html", action="store_true", help="no static HTML view")
     p.add_argument("--record", default=None, metavar="FILE", help=f"H.264 MP4 video (default OUT/{VIDEO_NAME})")
