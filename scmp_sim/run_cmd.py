@@ -82,15 +82,23 @@ def make_perception(kind: str, scenario, weights: str | None = None, conf: float
     return DetectorPerception(det, scenario.grid)
 
 
-def make_vehicle(scenario, cache_dir: str | None, control_hz: int | None, renderer: str | None = None):
-    from .sim.vehicle import sim_vehicle_for
+def make_vehicle(scenario, cache_dir: str | None, control_hz: int | None, renderer: str | None = None, *,
+                 link: str = "sim", connect: str | None = None, video: str | None = None,
+                 signing_key: str | None = None):
+    """The vehicle to fly: the simulator (``link='sim'``) or a MAVLink aircraft (``'mavlink'``,
+    a real one or `scmp-sim sitl`) on ``connect``, camera frames from ``video``."""
+    from .mavlink import open_vehicle
     from .vehicle import VehicleError
 
-    if scenario.city is None:
+    if scenario.city is None and link == "sim":
         raise UserError(f"world {scenario.name} is a pure grid world with no city to fly in; "
                         "use `scmp-sim plan` for it")
+    kw = {"signing_key": signing_key} if signing_key else {}
+    if signing_key and link != "mavlink":
+        raise UserError("--signing-key is for --link mavlink")
     try:
-        return sim_vehicle_for(scenario, cache_dir=cache_dir, control_hz=control_hz, renderer=renderer)
+        return open_vehicle(link, scenario, connect=connect, video=video, cache_dir=cache_dir,
+                            control_hz=control_hz, renderer=renderer, **kw)
     except VehicleError as e:
         raise UserError(str(e)) from None
 
@@ -204,37 +212,19 @@ def cmd_run(args) -> int:
     video_path = Path(args.record) if args.record else (None if args.no_video else out / VIDEO_NAME)
     notes = []
     # the viewer modules, imported before anything is started or written
-    html_cls = video_cls = meshcat_cls = chase_fn = None
-    if html_path is not None:
-        try:
-            from .viewer.html import HtmlRecorder as html_cls
-        except ImportError as e:
-            if args.html:
-                raise UserError(f"--html needs scmp_sim.viewer.html, not available in this checkout yet ({e})") from None
-            notes.append("static HTML view skipped (scmp_sim.viewer.html not available)")
-            html_path = None
-    if video_path is not None:
-        try:
-            from .video import VideoRecorder as video_cls
-        except ImportError as e:
-            if args.record:
-                raise UserError(f"--record needs scmp_sim.video, not available in this checkout yet ({e})") from None
-            notes.append("video skipped (scmp_sim.video not available)")
-            video_path = None
-        try:
-            from .sim.chase import (
-                chase_camera as chase_fn,  # the chase view renderer, if present
-            )
-        except ImportError:
-            chase_fn = None
+    from .sim.chase import chase_camera as chase_fn
+    from .video import VideoRecorder as video_cls
+    from .viewer.html import HtmlRecorder as html_cls
+    meshcat_cls = None
     if args.meshcat:
-        try:
-            from .viewer.meshcat_view import MeshcatView as meshcat_cls
-        except ImportError as e:
-            raise UserError(f"--meshcat needs scmp_sim.viewer.meshcat_view, not available in this checkout yet "
-                            f"({e})") from None
+        from .viewer.meshcat_view import MeshcatView as meshcat_cls
+    if html_path is None:
+        html_cls = None
+    if video_path is None:
+        video_cls = None
 
-    vehicle = make_vehicle(sc, args.cache_dir, args.control_hz, args.renderer)
+    vehicle = make_vehicle(sc, args.cache_dir, args.control_hz, args.renderer, link=args.link,
+                           connect=args.connect, video=args.video, signing_key=args.signing_key)
     bus = EventBus()
     files = [out / LOG_NAME]
     try:
@@ -291,6 +281,16 @@ def register(sub) -> None:
                    help="share ER of private regions known before flight (default the world's)")
     p.add_argument("--out", default=None, help="output directory (default a new out/run/<world>-<planner>-...)")
     p.add_argument("--force", action="store_true", help="overwrite a run already in --out")
+    p.add_argument("--link", default="sim", choices=("sim", "mavlink"),
+                   help="sim: the PyBullet M100 (default); mavlink: a MAVLink aircraft on --connect (a real one, "
+                        "or `scmp-sim sitl`), the same mission code")
+    p.add_argument("--connect", default=None,
+                   help="--link mavlink: connection string, e.g. udpin:127.0.0.1:14550, tcp:host:5760, "
+                        "/dev/ttyUSB0,57600")
+    p.add_argument("--video", default=None,
+                   help="--link mavlink: camera stream URL or device for perception (e.g. the SITL's "
+                        "http://127.0.0.1:5800/video.mjpg)")
+    p.add_argument("--signing-key", default=None, help="--link mavlink: MAVLink 2 signing key file")
     p.add_argument("--headless", action="store_true", help="no live view (the default without --meshcat)")
     p.add_argument("--meshcat", action="store_true", help="live meshcat view in the browser")
     p.add_argument("--host", default="127.0.0.1", help="meshcat server interface (default 127.0.0.1 only)")

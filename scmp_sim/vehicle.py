@@ -105,7 +105,10 @@ class CameraFrame:
 
 @dataclass(frozen=True)
 class VehicleEvent:
-    """Something that happened: kind in {'crash', 'takeoff', 'landed', 'limit'}; detail one line."""
+    """Something that happened, detail one line. kind: 'crash', 'takeoff', 'landed', 'limit' (a
+    command saturated or refused, e.g. a geofence), and over MAVLink also 'link' (the vehicle's
+    heartbeat was lost or came back), 'failsafe' (the vehicle entered its failsafe) and 'mode'
+    (the vehicle changed flight mode)."""
 
     t: float
     kind: str
