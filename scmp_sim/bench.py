@@ -630,6 +630,7 @@ def register(subparsers) -> None:
     q.add_argument("--quick", action="store_true",
                    help="tiny settings for tests (sizes 6x6x4,8x8x4, 2 repeats, cap 5 s, 8 episodes)")
     q.set_defaults(func=run_planner)
+    from .bench_mavlink import add_mavlink_bench
     from .bench_perception import add_perception_bench
     from .bench_sil import add_sil_bench
     from .bench_sim import add_sim_bench
@@ -641,3 +642,4 @@ def register(subparsers) -> None:
     add_perception_bench(sub)
     add_sil_bench(sub)
     add_sweep_bench(sub)
+    add_mavlink_bench(sub)

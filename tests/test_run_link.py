@@ -59,3 +59,13 @@ def test_run_link_bad_input_is_one_line(tmp_path):
         assert r.returncode == 2, (args, r.stderr)
         assert want in r.stderr and "Traceback" not in r.stderr, (args, r.stderr)
         assert len(r.stderr.strip().splitlines()) == 1 or "pybullet build time" in r.stderr, r.stderr
+
+
+def test_bench_mavlink_writes_its_section(tmp_path):
+    out = tmp_path / "B.md"
+    r = subprocess.run([sys.executable, "-m", "scmp_sim", "bench", "mavlink", "--commands", "10", "--seconds", "1",
+                        "--out", str(out)], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    text = out.read_text()
+    assert "<!-- BEGIN mavlink -->" in text and "COMMAND_ACK" in text
+    assert "| ATTITUDE |" in text and "| HEARTBEAT |" in text
