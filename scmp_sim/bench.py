@@ -536,6 +536,42 @@ _HEADER = ("# Benchmarks\n\n"
            "the rest of the file is left as it is.\n\n")
 
 
+def section_head(section: str, title: str, command: str, module: str) -> list[str]:
+    """The first lines of a BENCHMARKS.md section: markers, title, who writes it, the machine."""
+    m = machine_info()
+    return [f"<!-- BEGIN {section} -->", f"## {title}", "",
+            f"Written by `{command}` ({module}); rerun it to refresh this section.", "",
+            f"- machine: {m['cpu']}, {m['cores']} cores, {m['ram']} RAM, {m['os']}, Python {m['python']}, "
+            f"commit {m['commit']}, {_dt.datetime.now(_dt.timezone.utc):%Y-%m-%d %H:%M} UTC"]
+
+
+def emit_section(out: str, section: str, title: str, lines: list[str]) -> None:
+    """Print a section (``lines`` from :func:`section_head` on) and write it into ``out``
+    unless that is '-'."""
+    text = "\n".join(lines + [f"<!-- END {section} -->"])
+    print(text)
+    if out != "-":
+        write_section(Path(out), section, text)
+        print(f"\nwrote the '## {title}' section of {out}")
+
+
+def bench_world(world: str, data_dir: str | None):
+    """The world a benchmark runs on, and a note: portland-gateway-100 falls back to
+    synthetic-100 when no data directory is given (so the command works on a bare checkout)."""
+    from .world.city import WorldDataError
+    from .world.scenario import load_scenario
+
+    try:
+        try:
+            return load_scenario(world, data_dir), ""
+        except WorldDataError as e:
+            if world != "portland-gateway-100" or "data directory" not in str(e):
+                raise
+            return load_scenario("synthetic-100"), " (the Portland data directory was not given: synthetic-100 instead)"
+    except WorldDataError as e:
+        raise UserError(str(e)) from None
+
+
 def write_section(path: Path, section: str, text: str) -> None:
     """Replace the ``section`` block of the markdown file (markers included) or append it."""
     path = Path(path)

@@ -19,8 +19,6 @@ import sys
 import tempfile
 import time
 from collections import Counter
-from datetime import datetime, timezone
-from pathlib import Path
 
 from .cli import UserError
 
@@ -41,7 +39,7 @@ def run_mavlink_bench(args) -> int:
     from pymavlink import mavutil
     from pymavlink.dialects.v20 import common as mav2
 
-    from .bench import machine_info, write_section
+    from .bench import emit_section, section_head
     from .mavlink.sitl import SitlConfig, SitlEndpoint
     from .mavlink.vehicle import MavlinkVehicle
     from .world.scenario import load_scenario
@@ -112,11 +110,7 @@ def run_mavlink_bench(args) -> int:
                 v.close()
         finally:
             ep.close()
-    m = machine_info()
-    lines = [f"<!-- BEGIN {SECTION} -->", "## MAVLink link", "",
-             "Written by `scmp-sim bench mavlink` (scmp_sim/bench_mavlink.py); rerun it to refresh this section.", "",
-             f"- machine: {m['cpu']}, {m['cores']} cores, {m['ram']} RAM, {m['os']}, Python {m['python']}, "
-             f"commit {m['commit']}, {datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC",
+    lines = section_head(SECTION, "MAVLink link", "scmp-sim bench mavlink", "scmp_sim/bench_mavlink.py") + [
              "- the SITL endpoint (PyBullet M100 on random-10, real time, in a thread) and a pymavlink ground "
              "station in one process, over loopback UDP, MAVLink 2", "",
              "| command round trip | n | median | p95 | max | lost |", "|---|---|---|---|---|---|"]
@@ -130,12 +124,8 @@ def run_mavlink_bench(args) -> int:
     for name, n in sorted(counts.items(), key=lambda kv: -kv[1]):
         lines.append(f"| {name} | {n / args.seconds:.1f} Hz |")
     lines += ["", "Both ends share this 2-core machine with the simulation the endpoint steps in real time; over a "
-              "radio link the air time dominates these figures.", f"<!-- END {SECTION} -->"]
-    text = "\n".join(lines)
-    print(text)
-    if args.out != "-":
-        write_section(Path(args.out), SECTION, text)
-        print(f"\nwrote the '## MAVLink link' section of {args.out}")
+              "radio link the air time dominates these figures."]
+    emit_section(args.out, SECTION, "MAVLink link", lines)
     return 0
 
 

@@ -15,11 +15,9 @@ from __future__ import annotations
 import sys
 import tempfile
 import time
-from datetime import datetime, timezone
 from pathlib import Path
 
 from .cli import UserError
-from .world.city import WorldDataError
 
 SECTION = "sil"
 GOAL_RTF = 10.0
@@ -93,20 +91,9 @@ def bench_sil(sc, perception_kind: str, planner: str, control_hz: int, cache_dir
 
 
 def run_sil_bench(args) -> int:
-    from .bench import machine_info, write_section
-    from .world.scenario import load_scenario
+    from .bench import bench_world, emit_section, section_head
 
-    try:
-        try:
-            sc = load_scenario(args.world, args.data_dir)
-            note = ""
-        except WorldDataError as e:
-            if args.world != "portland-gateway-100" or "data directory" not in str(e):
-                raise
-            sc = load_scenario("synthetic-100")
-            note = " (the Portland data directory was not given: synthetic-100 instead)"
-    except WorldDataError as e:
-        raise UserError(str(e)) from None
+    sc, note = bench_world(args.world, args.data_dir)
     from .mission import MissionError, planner_name
 
     try:
@@ -120,16 +107,11 @@ def run_sil_bench(args) -> int:
     s = r["summary"]
     wall = s["wall_time_s"]
     rtf = s["realtime_factor"] or 0.0
-    m = machine_info()
-
     def row(label: str, sec: float, what: str) -> str:
         return f"| {label} | {sec:.1f} s | {100 * sec / wall:.0f}% | {what} |"
 
     n = max(1, r["captures"])
-    lines = [f"<!-- BEGIN {SECTION} -->", "## Software in the loop", "",
-             "Written by `scmp-sim bench sil` (scmp_sim/bench_sil.py); rerun it to refresh this section.", "",
-             f"- machine: {m['cpu']}, {m['cores']} cores, {m['ram']} RAM, {m['os']}, Python {m['python']}, "
-             f"commit {m['commit']}, {datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC",
+    lines = section_head(SECTION, "Software in the loop", "scmp-sim bench sil", "scmp_sim/bench_sil.py") + [
              f"- mission: `{sc.name}`{note}, {s['planner']}, {args.perception} perception (shipped detector, 1 torch "
              f"thread), controller at {args.control_hz} Hz, renderer {r['renderer']} at 416x416, one frame per "
              f"planning step, flight log written; status **{s['status']}**, {s['steps']} steps, "
@@ -147,12 +129,8 @@ def run_sil_bench(args) -> int:
              "", f"Mission: PR {s['pr']:.3f}, intrusion {100 * s['intrusion_rate']:.1f}%, exposure "
              f"{100 * s['exposure_rate']:.1f}%, {s['reconfigurations']} camera mode changes, {s['replans']} replans, "
              f"{s['regions_detected_in_flight']} regions detected in flight, {s['detections']} detections in "
-             f"{s['frames']} frames.", f"<!-- END {SECTION} -->"]
-    text = "\n".join(lines)
-    print(text)
-    if args.out != "-":
-        write_section(Path(args.out), SECTION, text)
-        print(f"\nwrote the '## Software in the loop' section of {args.out}")
+             f"{s['frames']} frames."]
+    emit_section(args.out, SECTION, "Software in the loop", lines)
     return 0
 
 

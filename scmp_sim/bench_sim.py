@@ -14,13 +14,10 @@ from __future__ import annotations
 import statistics
 import sys
 import time
-from datetime import datetime, timezone
-from pathlib import Path
 
 import numpy as np
 
 from .cli import UserError
-from .world.city import WorldDataError
 
 SECTION = "sim"
 
@@ -140,31 +137,16 @@ def frame_times(sc, frames: int, cache_dir) -> dict:
 
 
 def run_sim_bench(args) -> int:
-    from .bench import machine_info, write_section
-    from .world.scenario import load_scenario
+    from .bench import bench_world, emit_section, section_head
 
     if args.frames < 1 or args.seconds <= 0:
         raise UserError("--frames must be >= 1 and --seconds > 0")
-    try:
-        try:
-            sc = load_scenario(args.world, args.data_dir)
-            note = ""
-        except WorldDataError as e:
-            if args.world != "portland-gateway-100" or "data directory" not in str(e):
-                raise
-            sc = load_scenario("synthetic-100")
-            note = " (the Portland data directory was not given: synthetic-100 instead)"
-    except WorldDataError as e:
-        raise UserError(str(e)) from None
+    sc, note = bench_world(args.world, args.data_dir)
     _log(f"bench sim on {sc.name}{note}: real-time factors over {args.seconds:g} s of flight ...")
     rts = realtime_factors(sc, args.seconds, args.cache_dir)
     _log("frame times ...")
     fts = frame_times(sc, args.frames, args.cache_dir)
-    m = machine_info()
-    lines = [f"<!-- BEGIN {SECTION} -->", "## Simulator", "",
-             "Written by `scmp-sim bench sim` (scmp_sim/bench_sim.py); rerun it to refresh this section.", "",
-             f"- machine: {m['cpu']}, {m['cores']} cores, {m['ram']} RAM, {m['os']}, Python {m['python']}, "
-             f"commit {m['commit']}, {datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC",
+    lines = section_head(SECTION, "Simulator", "scmp-sim bench sim", "scmp_sim/bench_sim.py") + [
              f"- scene: `{sc.name}`{note}, {len(sc.city.modelled())} buildings as merged static meshes; the M100 "
              f"flies a straight leg at {sc.cruise_speed:g} m/s, 45 m up, for {args.seconds:g} simulated seconds; "
              "no rendering during the run", "",
@@ -193,12 +175,8 @@ def run_sim_bench(args) -> int:
         else:
             lines.append(f"| {kind} | {1000 * r['416x416']:.0f} ms | {1000 * r['640x480']:.0f} ms |")
     lines += ["", "On this machine EGL runs on Mesa llvmpipe (software), so it is not faster than TinyRenderer; "
-              "`Renderer('auto')` picks EGL only on a hardware GPU.", f"<!-- END {SECTION} -->"]
-    text = "\n".join(lines)
-    print(text)
-    if args.out != "-":
-        write_section(Path(args.out), SECTION, text)
-        print(f"\nwrote the '## Simulator' section of {args.out}")
+              "`Renderer('auto')` picks EGL only on a hardware GPU."]
+    emit_section(args.out, SECTION, "Simulator", lines)
     return 0
 
 

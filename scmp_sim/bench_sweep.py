@@ -13,11 +13,9 @@ worker that is measured separately here).
 
 from __future__ import annotations
 
-import statistics
 import sys
 import tempfile
 import time
-from datetime import datetime, timezone
 from pathlib import Path
 
 from .cli import UserError
@@ -50,14 +48,14 @@ def _run(tasks, executor_name: str, workers: int) -> dict:
 
 
 def run_sweep_bench(args) -> int:
-    from .bench import machine_info, write_section
+    from .bench import emit_section, section_head
     from .experiments import table1_conditions
     from .sweep_tasks import grid_tasks, sim_tasks
 
     if args.grid_worlds < 1 or args.missions < 0:
         raise UserError("--grid-worlds must be >= 1 and --missions >= 0")
     try:
-        import distributed  # noqa: F401
+        import distributed  # noqa: F401  (is the cluster extra installed?)
         have_dask = True
     except ImportError:
         have_dask = False
@@ -77,11 +75,7 @@ def run_sweep_bench(args) -> int:
                 continue
             _log(f"full simulation: {name} x{workers} ...")
             rows.append(("full simulation", _run(sims, name, workers)))
-    m = machine_info()
-    lines = [f"<!-- BEGIN {SECTION} -->", "## Experiment sweeps", "",
-             "Written by `scmp-sim bench sweep` (scmp_sim/bench_sweep.py); rerun it to refresh this section.", "",
-             f"- machine: {m['cpu']}, {m['cores']} cores, {m['ram']} RAM, {m['os']}, Python {m['python']}, "
-             f"commit {m['commit']}, {datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC",
+    lines = section_head(SECTION, "Experiment sweeps", "scmp-sim bench sweep", "scmp_sim/bench_sweep.py") + [
              f"- grid: Table I conditions (6) x {args.grid_worlds} seeded worlds x {len(planners)} planners = "
              f"{sum(len(t.episodes) for t in grid)} episodes; full simulation: {args.missions} SC-MP missions on "
              "random-10 (oracle perception, compiled 240 Hz flight loop; the grid episode each writes beside it is "
@@ -98,12 +92,8 @@ def run_sweep_bench(args) -> int:
               "(LocalCluster, worker imports) inside its wall time here, which small sweeps feel and large ones "
               "do not; full-simulation workers load the world, meshes and detector once each "
               "(scmp_sim/sweep_tasks.py), not per episode. This machine is shared: medians of repeated runs and "
-              "the ratios in the same run are the figures to trust.", f"<!-- END {SECTION} -->"]
-    text = "\n".join(lines)
-    print(text)
-    if args.out != "-":
-        write_section(Path(args.out), SECTION, text)
-        print(f"\nwrote the '## Experiment sweeps' section of {args.out}")
+              "the ratios in the same run are the figures to trust."]
+    emit_section(args.out, SECTION, "Experiment sweeps", lines)
     return 0
 
 

@@ -212,16 +212,11 @@ def cmd_run(args) -> int:
     video_path = Path(args.record) if args.record else (None if args.no_video else out / VIDEO_NAME)
     notes = []
     # the viewer modules, imported before anything is started or written
-    from .sim.chase import chase_camera as chase_fn
-    from .video import VideoRecorder as video_cls
-    from .viewer.html import HtmlRecorder as html_cls
-    meshcat_cls = None
+    from .sim.chase import chase_camera
+    from .video import VideoRecorder
+    from .viewer.html import HtmlRecorder
     if args.meshcat:
-        from .viewer.meshcat_view import MeshcatView as meshcat_cls
-    if html_path is None:
-        html_cls = None
-    if video_path is None:
-        video_cls = None
+        from .viewer.meshcat_view import MeshcatView
 
     vehicle = make_vehicle(sc, args.cache_dir, args.control_hz, args.renderer, link=args.link,
                            connect=args.connect, video=args.video, signing_key=args.signing_key)
@@ -231,15 +226,15 @@ def cmd_run(args) -> int:
         bus.subscribe(FlightLog(out / LOG_NAME))
         collector = ReportCollector()
         bus.subscribe(collector)
-        if html_cls is not None:
-            bus.subscribe(html_cls(html_path))
+        if html_path is not None:
+            bus.subscribe(HtmlRecorder(html_path))
             files.append(html_path)
-        if video_cls is not None:
-            bus.subscribe(video_cls(video_path, chase=chase_fn(vehicle) if chase_fn else None, fps=10))
+        if video_path is not None:
+            bus.subscribe(VideoRecorder(video_path, chase=chase_camera(vehicle), fps=10))
             files.append(video_path)
         view = None
-        if meshcat_cls is not None:
-            view = meshcat_cls(host=args.host, port=args.port, pace=args.pace or None)
+        if args.meshcat:
+            view = MeshcatView(host=args.host, port=args.port, pace=args.pace or None)
             bus.subscribe(view)
             print(f"meshcat view: {getattr(view, 'url', '?')}", file=sys.stderr, flush=True)
         for n in notes:
