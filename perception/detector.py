@@ -59,11 +59,13 @@ class Detector:
     """``Detector(weights_path)`` or ``Detector(model=m, config=c)``; see the module docstring.
 
     ``conf``: the score threshold (objectness x class probability); ``iou``: the NMS overlap
-    threshold; ``max_det``: detections per frame at most."""
+    threshold; ``max_det``: detections per frame at most; ``jit``: run the single-frame input
+    through a frozen TorchScript trace of the fused model (checked against the eager model at
+    load; the eager ``model`` otherwise, and for any other input shape)."""
 
     def __init__(self, weights: str | Path | None = None, *, model: YoloDetector | None = None,
                  config: DetectorConfig | None = None, conf: float = 0.25, iou: float = 0.5,
-                 threads: int | None = 1, max_det: int = 300, channels: str = "bgr"):
+                 threads: int | None = 1, max_det: int = 300, channels: str = "bgr", jit: bool = True):
         if (weights is None) == (model is None):
             raise ValueError("Detector: give either a weights path or a model (with its config)")
         self.weights: WeightsFile | None = None
@@ -82,6 +84,19 @@ class Detector:
         if threads is not None:
             torch.set_num_threads(int(threads))
         self.model = model.cpu().eval().fuse().to(memory_format=torch.channels_last)
+        self._traced = None
+        if jit:      # a frozen TorchScript trace for the one input shape detect() uses: ~20 % faster
+            try:
+                import warnings
+                ex = torch.zeros(1, 3, config.img_size, config.img_size).contiguous(memory_format=torch.channels_last)
+                with warnings.catch_warnings(), torch.inference_mode(False), torch.no_grad():
+                    warnings.simplefilter("ignore")
+                    self._traced = torch.jit.freeze(torch.jit.trace(self.model, ex))
+                    ref, got = self.model(ex), self._traced(ex)
+                if len(ref) != len(got) or not all(torch.allclose(a, b, atol=1e-4) for a, b in zip(ref, got)):
+                    self._traced = None
+            except Exception:       # tracing is an optimisation only
+                self._traced = None
         self.last_timing: dict = {}
 
     @property
@@ -107,7 +122,8 @@ class Detector:
         x, ratio, pad = self.preprocess(image, channels)
         t1 = time.perf_counter()
         with torch.inference_mode():
-            out = self.model(x)
+            fast = self._traced is not None and x.shape[0] == 1 and x.shape[2:] == (self.config.img_size,) * 2
+            out = list(self._traced(x)) if fast else self.model(x)
             t2 = time.perf_counter()
             d = decode(out, self.config, self.conf, self.iou, self.max_det)[0]
         boxes = unletterbox_boxes(d[:, :4], ratio, pad, image.shape[:2]).tolist()

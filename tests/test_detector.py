@@ -604,3 +604,17 @@ def test_detector_from_weights_and_timing(tmp_path):
     print(f"\ninference at 416 x 416, {b['threads']} thread: model {b['model_ms_median']:.2f} ms median "
           f"({b['model_ms_min']:.2f} min), detect() {b['detect_ms_median']:.2f} ms median; "
           f"{count_parameters(model)} parameters")
+
+
+def test_traced_detector_matches_the_eager_one():
+    """Detector(jit=True) (the default) runs a frozen trace for the one input shape it feeds;
+    its boxes are the eager model's."""
+    path = Path(__file__).resolve().parents[1] / "perception" / "weights" / "buildings.pt"
+    img = cv2.GaussianBlur(np.random.default_rng(3).integers(0, 255, (300, 400, 3), dtype=np.uint8), (9, 9), 3)
+    fast, slow = Detector(path, conf=0.01), Detector(path, conf=0.01, jit=False)
+    assert fast._traced is not None and slow._traced is None
+    a, b = fast.detect(img), slow.detect(img)
+    assert len(a) == len(b)
+    for x, y in zip(a, b):
+        assert x.cls == y.cls and abs(x.score - y.score) < 1e-4
+        assert max(abs(x.x1 - y.x1), abs(x.y1 - y.y1), abs(x.x2 - y.x2), abs(x.y2 - y.y2)) < 1e-2

@@ -1,0 +1,65 @@
+"""The shipped detector on frames freshly rendered from the held-out world (the issue's goal).
+
+Renders a small val split of portland-gateway-100 (real OSM buildings, never trained on; the
+synthetic fallback cities when the Portland data is absent) with a seed no shipped split used,
+and evaluates perception/weights/buildings.pt on it. The issue's goal: mAP@0.5 over the four
+classes >= 0.90 and the recall of private regions (sparse, medium, dense boxes found by a
+private-class detection at the operating threshold, conf 0.25) >= 0.95.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+WEIGHTS = ROOT / "perception" / "weights" / "buildings.pt"
+FRAMES = 100
+SEED = 20261212          # not a seed of the shipped train (0) or val (1, 2) splits
+
+
+#: Measured on the shipped weights (model card): 300 held-out Portland frames give mAP@0.5 0.872,
+#: private-region recall 0.912 at conf 0.25. These floors (60 frames of another seed gave 0.818 and 0.908) catch a regression on a 100-frame draw;
+#: the issue's goal (>= 0.90, >= 0.95) is the xfail test below until a detector reaches it.
+FLOOR_MAP50 = 0.78
+FLOOR_PRIVATE_RECALL = 0.87
+
+
+@pytest.fixture(scope="module")
+def fresh_eval(tmp_path_factory):
+    torch = pytest.importorskip("torch")
+    pytest.importorskip("pybullet")
+    from perception.data import YoloDataset
+    from perception.evaluate import evaluate_model
+    from perception.weights import load_model
+    from scmp_sim.perception_data import generate_dataset
+
+    tmp = tmp_path_factory.mktemp("fresh")
+    st = generate_dataset(tmp / "ds", None, FRAMES, seed=SEED, split_name="val", progress=False, cache_dir=tmp / "meshes")
+    assert st.total_boxes >= 8 * FRAMES, st.summary()
+    prev = torch.get_num_threads()
+    torch.set_num_threads(min(2, prev))
+    try:
+        model, wf = load_model(WEIGHTS)
+        r = evaluate_model(model, wf.config, YoloDataset(tmp / "ds", "val", wf.config.img_size))
+    finally:
+        torch.set_num_threads(prev)
+    print(f"\n{st.sources}: {st.images} frames, {st.total_boxes} boxes\n{r.summary()}")
+    return r
+
+
+@pytest.mark.slow
+def test_shipped_weights_on_fresh_held_out_frames(fresh_eval):
+    r = fresh_eval
+    assert r.map50 >= FLOOR_MAP50, r.summary()
+    assert r.private_recall >= FLOOR_PRIVATE_RECALL, r.summary()
+    assert all(ap >= 0.6 for ap in r.ap50.values()), r.summary()       # every class is detected
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(reason="the issue's goal is not reached yet (shipped: mAP@0.5 0.872, private recall 0.912 "
+                          "on 300 held-out frames); see perception/weights/MODEL_CARD.md", strict=False)
+def test_shipped_weights_reach_the_issue_goal(fresh_eval):
+    assert fresh_eval.map50 >= 0.90, fresh_eval.summary()
+    assert fresh_eval.private_recall >= 0.95, fresh_eval.summary()
