@@ -187,7 +187,8 @@ class DaskExecutor:
 
     name = "dask"
 
-    def __init__(self, scheduler: str | None = None, workers: int = 2, dashboard: str | None = None):
+    def __init__(self, scheduler: str | None = None, workers: int = 2, dashboard: str | None = None,
+                 connect_timeout_s: float = 15.0):
         try:
             from distributed import Client, LocalCluster
         except ImportError:
@@ -195,7 +196,7 @@ class DaskExecutor:
         self._cluster = None
         try:
             if scheduler:
-                self.client = Client(scheduler, timeout="15s")
+                self.client = Client(scheduler, timeout=f"{connect_timeout_s:g}s")
             else:
                 self._cluster = LocalCluster(n_workers=max(1, int(workers)), threads_per_worker=1,
                                              processes=True, host="127.0.0.1",
@@ -234,13 +235,14 @@ class ExecutorError(RuntimeError):
     """The executor cannot start (one line)."""
 
 
-def make_executor(name: str, jobs: int = 1, scheduler: str | None = None, dashboard: str | None = None):
+def make_executor(name: str, jobs: int = 1, scheduler: str | None = None, dashboard: str | None = None,
+                  connect_timeout_s: float = 15.0):
     if name == "local":
         if scheduler:
             raise ExecutorError("--scheduler needs --executor dask")
         return LocalExecutor(jobs)
     if name == "dask":
-        return DaskExecutor(scheduler, workers=jobs, dashboard=dashboard)
+        return DaskExecutor(scheduler, workers=jobs, dashboard=dashboard, connect_timeout_s=connect_timeout_s)
     raise ExecutorError(f"unknown executor {name!r}: use local or dask")
 
 

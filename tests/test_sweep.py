@@ -84,7 +84,7 @@ def test_unknown_executor_and_unreachable_scheduler_are_one_line():
     port = s.getsockname()[1]
     s.close()
     with pytest.raises(ExecutorError, match="cannot reach the Dask scheduler"):
-        make_executor("dask", scheduler=f"tcp://127.0.0.1:{port}")
+        make_executor("dask", scheduler=f"tcp://127.0.0.1:{port}", connect_timeout_s=3.0)
 
 
 def test_unknown_task_kind_is_an_error_record(tmp_path):
