@@ -24,13 +24,18 @@ from perception.localise import GridFrame
 class OraclePerception:
     """Regions within ``view_radius_cells`` (default the scenario's view radius) of the camera."""
 
-    def __init__(self, scenario: Any, view_radius_cells: float | None = None, report: str = "new") -> None:
+    def __init__(self, scenario: Any, view_radius_cells: float | None = None, report: str = "new",
+                 snap_to_cell: bool = True) -> None:
         if report not in ("new", "visible"):
             raise ValueError(f"report must be 'new' or 'visible', got {report!r}")
         world = scenario.mission.world
         self.world = world
         self.view_radius = float(scenario.view_radius if view_radius_cells is None else view_radius_cells)
         self.report = report
+        # sense from the nearest cell centre, as the grid model does (planner.episode.Sensor):
+        # a camera a few decimetres off the centre (telemetry, braking) must not see a region
+        # at the edge of the view radius a step earlier or later
+        self.snap_to_cell = bool(snap_to_cell)
         grid = getattr(scenario, "grid", None)
         if grid is not None:
             self.grid = GridFrame.from_spec(grid.spec)
@@ -42,8 +47,10 @@ class OraclePerception:
         self.frame_index = 0
 
     def visible(self, position_enu) -> np.ndarray:
-        """Indices of the regions within the view radius of an ENU position."""
-        return self.visible_from_cell(self.grid.continuous_cell(np.asarray(position_enu, dtype=np.float64)))
+        """Indices of the regions within the view radius of an ENU position (of its nearest cell
+        centre with ``snap_to_cell``, the default)."""
+        c = self.grid.continuous_cell(np.asarray(position_enu, dtype=np.float64))
+        return self.visible_from_cell(np.round(c) if self.snap_to_cell else c)
 
     def visible_from_cell(self, cell) -> np.ndarray:
         """Indices of the regions within the view radius of a (continuous) cell position."""

@@ -374,16 +374,19 @@ def test_oracle_returns_exactly_the_regions_within_r():
     rng = np.random.default_rng(5)
     for R in (1.0, 3.0, 4.5):
         orc = OraclePerception(sc, R, report="visible")
+        exact = OraclePerception(sc, R, report="visible", snap_to_cell=False)
         sensor = Sensor(world, R)
         for _ in range(40):
             cell = rng.integers(0, world.shape)
             pos = gm.cell_centre_local(cell)                   # camera at a cell centre
             got = orc.observe_position(pos, 1.0)
             assert sorted(u.track_id for u in got) == sorted(sensor.sense(cell).tolist())
-            off = pos + rng.uniform(-5, 5, 3)                  # anywhere: Euclidean in cells
+            near = pos + rng.uniform(-4.9, 4.9, 3)              # within half a cell: senses as its cell
+            assert sorted(orc.visible(near).tolist()) == sorted(sensor.sense(cell).tolist())
+            off = pos + rng.uniform(-5, 5, 3)                  # unsnapped: Euclidean in continuous cells
             cont = (off - [*gm.spec.origin, 0.0]) / gm.spec.cell_size - 0.5
             d = np.linalg.norm(world.region_centres - cont, axis=1)
-            assert sorted(orc.visible(off).tolist()) == np.flatnonzero(d <= R).tolist()
+            assert sorted(exact.visible(off).tolist()) == np.flatnonzero(d <= R).tolist()
     # report='new': each region once, with the frame and time it was first within range
     orc = OraclePerception(sc)
     assert orc.view_radius == sc.view_radius

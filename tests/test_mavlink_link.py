@@ -89,7 +89,11 @@ def test_link_drop_mid_flight_failsafe_and_link_lost(world, cache):
             time.sleep(0.05)
         assert ep.failsafes, "the vehicle never entered its failsafe"
         wall, _, action, silence = ep.failsafes[0]
-        assert action == "RTL" and ep.truth().mode == "RTL"
+        assert action == "RTL"
+        t_fs = time.monotonic()      # truth() is the snapshot of the loop's last tick: one tick behind
+        while ep.truth().mode != "RTL" and time.monotonic() - t_fs < 1.0:
+            time.sleep(0.02)
+        assert ep.truth().mode == "RTL"
         assert 2.0 <= silence < 2.0 + 2.0                     # within 2 s of the configured timeout
         assert wall - t_cut < 4.0
         assert any("GCS Failsafe" in t for _, t in ep.status_texts())

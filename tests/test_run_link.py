@@ -24,12 +24,22 @@ def _free_port(kind=socket.SOCK_DGRAM) -> int:
 def test_run_over_mavlink_against_the_sitl_process(tmp_path):
     port, vport = _free_port(), _free_port(socket.SOCK_STREAM)
     sitl = subprocess.Popen([sys.executable, "-m", "scmp_sim", "sitl", "random-10", "--connect",
-                             f"udpout:127.0.0.1:{port}", "--speed", "3", "--video-port", str(vport), "--quiet",
+                             f"udpout:127.0.0.1:{port}", "--speed", "2", "--video-port", str(vport), "--quiet",
                              "--cache-dir", str(tmp_path / "cache")],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
-        time.sleep(3.0)
-        assert sitl.poll() is None, sitl.stdout.read()
+        # wait until the SITL is up: its first datagram (a heartbeat) on the ground station's port
+        probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        probe.bind(("127.0.0.1", port))
+        probe.settimeout(1.0)
+        t0, up = time.time(), False
+        while not up and time.time() - t0 < 120 and sitl.poll() is None:
+            try:
+                up = bool(probe.recvfrom(4096)[0])
+            except socket.timeout:
+                pass
+        probe.close()
+        assert up and sitl.poll() is None, sitl.stdout.read() if sitl.poll() is not None else "no heartbeat"
         out = tmp_path / "run"
         r = subprocess.run([sys.executable, "-m", "scmp_sim", "run", "random-10", "--link", "mavlink",
                             "--connect", f"udpin:127.0.0.1:{port}", "--video", f"http://127.0.0.1:{vport}/video.mjpg",

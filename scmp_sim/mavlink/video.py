@@ -263,5 +263,11 @@ class VideoSource:
                     raise VideoError(f"video source {self.source}: {what} within {timeout_s:g} s")
                 self._cond.wait(min(0.1, limit - now))
 
-    def close(self) -> None:
+    def close(self, join_timeout_s: float = 5.0) -> None:
+        """Stop reading and wait for the reader thread to release the capture: a thread still
+        inside OpenCV's FFmpeg read when the interpreter exits aborts the process ("FATAL:
+        exception not rethrown")."""
         self._closed = True
+        th = self._thread
+        if th.is_alive() and th is not threading.current_thread():
+            th.join(join_timeout_s)
