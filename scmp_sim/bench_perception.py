@@ -138,7 +138,7 @@ def run_perception_bench(args) -> int:
     from perception.localise import CameraModel, localise_box
     from perception.weights import WeightsError
 
-    from .bench import machine_info, write_section
+    from .bench import emit_section, machine_info
 
     if args.runs < 1:
         raise UserError(f"--runs must be >= 1, got {args.runs}")
@@ -234,12 +234,7 @@ def run_perception_bench(args) -> int:
                   f"{nr['median_m']:.2f} m | {nr['p95_m']:.2f} m | |",
                   f"| every box >= 64 px of area, any range (wider, information) | {wd['n']} | {wd['median_m']:.2f} m | "
                   f"{wd['p95_m']:.2f} m | |"]
-    lines += [f"<!-- END {SECTION} -->"]
-    text = "\n".join(lines)
-    print(text)
-    if args.out != "-":
-        write_section(Path(args.out), SECTION, text)
-        print(f"\nwrote the '## Perception' section of {args.out}")
+    emit_section(args.out, SECTION, "Perception", lines)
     return 0
 
 

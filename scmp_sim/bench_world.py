@@ -12,7 +12,6 @@ import statistics
 import sys
 import tempfile
 import time
-from datetime import datetime, timezone
 from pathlib import Path
 
 from .cli import UserError
@@ -39,7 +38,7 @@ def _stage_times(world: str, ddir, cache: Path) -> dict:
 
 
 def run_world_bench(args) -> int:
-    from .bench import machine_info, write_section
+    from .bench import emit_section, section_head
 
     if args.repeats < 1:
         raise UserError(f"--repeats must be >= 1, got {args.repeats}")
@@ -64,11 +63,8 @@ def run_world_bench(args) -> int:
     for label, rs in (("cold (empty mesh cache)", cold), ("cached", warm)):
         total = [x["load"] + x["mesh"] for x in rs]
         rows.append((label, med(rs, "load"), med(rs, "discretise"), med(rs, "mesh"), statistics.median(total)))
-    m = machine_info()
-    lines = [f"<!-- BEGIN {SECTION} -->", "## World import, grid and meshes", "",
-             "Written by `scmp-sim bench world` (scmp_sim/bench_world.py); rerun it to refresh this section.", "",
-             f"- machine: {m['cpu']}, {m['cores']} cores, {m['ram']} RAM, {m['os']}, Python {m['python']}, "
-             f"commit {m['commit']}, {datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC",
+    lines = section_head(SECTION, "World import, grid and meshes", "scmp-sim bench world",
+                         "scmp_sim/bench_world.py") + [
              f"- world: `{info['name']}`, grid {info['shape']}, {info['buildings']} modelled buildings, "
              f"{info['cells']} building cells; median of {args.repeats} runs",
              "- import + discretise = `load_scenario` (parse the files, classify, project, rasterise, build the "
@@ -77,13 +73,8 @@ def run_world_bench(args) -> int:
              "| run | import + discretise | discretise alone | meshes | total |", "|---|---|---|---|---|"]
     for label, load, disc, mesh, total in rows:
         lines.append(f"| {label} | {load:.2f} s | {disc:.3f} s | {mesh:.2f} s | {total:.2f} s |")
-    lines += ["", f"Cached over cold, meshes: {rows[0][3] / max(rows[1][3], 1e-9):.0f}x faster.",
-              f"<!-- END {SECTION} -->"]
-    text = "\n".join(lines)
-    print(text)
-    if args.out != "-":
-        write_section(Path(args.out), SECTION, text)
-        print(f"\nwrote the '## World import, grid and meshes' section of {args.out}")
+    lines += ["", f"Cached over cold, meshes: {rows[0][3] / max(rows[1][3], 1e-9):.0f}x faster."]
+    emit_section(args.out, SECTION, "World import, grid and meshes", lines)
     return 0
 
 
