@@ -167,7 +167,8 @@ class DetectorPerception:
     too where detect() takes it, as ``perception.detector.Detector.detect`` does) returning
     boxes in a form :func:`as_detections` accepts; grid: a :class:`~perception.localise.GridFrame` (or anything
     :meth:`GridFrame.from_spec` takes: a GridSpec / GridMap); class_names: index -> name for
-    detectors that return class indices only. Boxes scoring under ``min_score``, smaller than
+    detectors that return class indices only. Boxes scoring under ``min_score`` (default the
+    detector's ``conf``, its operating threshold, else 0.25), smaller than
     ``min_box_px`` (pixels of area), or localised beyond ``max_range_m`` (where monocular
     ranging degrades, see perception/README.md) are dropped before fusion.
 
@@ -177,7 +178,7 @@ class DetectorPerception:
 
     def __init__(self, detector: Any, grid: Any, *, class_names: Sequence[str] | None = None,
                  priors: HeightPriors | None = None, localise_config: LocaliseConfig | None = None,
-                 tracker_config: TrackerConfig | None = None, min_score: float = 0.25,
+                 tracker_config: TrackerConfig | None = None, min_score: float | None = None,
                  min_box_px: float = 64.0, max_range_m: float = 150.0,
                  private_classes=PRIVATE_CLASSES) -> None:
         from .fusion import RegionTracker
@@ -196,7 +197,8 @@ class DetectorPerception:
         self._detect_kwargs = {"channels": "rgb"} if "channels" in params else {}
         self.priors = priors or HeightPriors()
         self.localise_config = localise_config or LocaliseConfig()
-        self.min_score = float(min_score)
+        # None: the detector's own operating threshold (perception.detector.Detector.conf), else 0.25
+        self.min_score = float(min_score if min_score is not None else getattr(detector, "conf", 0.25))
         self.min_box_px = float(min_box_px)
         self.max_range_m = float(max_range_m)
         self.tracker: RegionTracker = RegionTracker(self.grid, tracker_config, private_classes=private_classes,

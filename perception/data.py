@@ -14,9 +14,16 @@ read with PyYAML when that is installed, else by :func:`parse_simple_yaml` (the 
 above). A label line with more than 5 numbers is a YOLO segment (polygon) and becomes its box; a
 missing label file is an image without objects.
 
+Ignore regions ("don't care" boxes: objects that are there but too small or too hidden to be
+labelled; :class:`scmp_sim.perception_data.LabelRule`) live in ``DATA/ignore/<split>/*.txt`` in
+the label format (a folder other YOLO tools skip); a missing file or folder means none. They
+travel with the targets as rows of class -1 (through the same augmentation): the loss does not
+push objectness to 0 on predictions over them, and the evaluation counts a detection on one
+neither as a hit nor as a false alarm (COCO's crowd rule).
+
 :class:`YoloDataset` items are ``(image, targets, info)``: the image letterboxed to the model
 size as a uint8 (3, S, S) RGB tensor (divide by 255 for the model), targets (n, 5) float
-``cls, cx, cy, w, h`` in the letterboxed image's pixels, and info ``{"path", "shape" (h, w of
+``cls, cx, cy, w, h`` in the letterboxed image's pixels (class -1: an ignore region), and info ``{"path", "shape" (h, w of
 the original), "ratio", "pad" (x, y)}``; :func:`collate_fn` batches them (targets gain the
 image index as their first column). Training augmentation (:class:`Augment`): random scale and
 translation (one resize + paste), HSV jitter, horizontal flips; vertical flips and 90 degree
@@ -241,6 +248,16 @@ def label_path(image: Path) -> Path:
     return image.with_suffix(".txt")
 
 
+def ignore_path(image: Path) -> Path:
+    """images/.../x.jpg -> ignore/.../x.txt (the ignore regions' file; see the module docstring)."""
+    parts = list(image.parts)
+    for i in range(len(parts) - 2, -1, -1):
+        if parts[i] == "images":
+            parts[i] = "ignore"
+            return Path(*parts).with_suffix(".txt")
+    return image.with_suffix(".ignore.txt")
+
+
 def read_labels(path: Path, num_classes: int | None = None) -> np.ndarray:
     """(n, 5) float32 ``cls, cx, cy, w, h`` (normalised); a missing file gives (0, 5)."""
     path = Path(path)
@@ -416,7 +433,8 @@ class YoloDataset(Dataset):
     """One split of a YOLO-layout data set; see the module docstring for items and layout."""
 
     def __init__(self, data: str | Path, split: str = "train", img_size: int = 416, augment: bool = False,
-                 aug: Augment | None = None, seed: int = 0, num_classes: int | None = None):
+                 aug: Augment | None = None, seed: int = 0, num_classes: int | None = None,
+                 ignore_regions: bool = True):
         self.spec = resolve_dataset(data)
         if split not in self.spec.splits:
             raise DatasetError(f"{data}: no split {split!r} (have {sorted(self.spec.splits) or 'none'})")
@@ -431,6 +449,11 @@ class YoloDataset(Dataset):
         if not self.files:
             raise DatasetError(f"{data}: split {split!r} has no images")
         self.labels = [read_labels(label_path(f), nc) for f in self.files]
+        # ignore regions as class -1 rows (None: the data set has none)
+        self.ignores = [read_labels(ignore_path(f), nc) for f in self.files] if ignore_regions else None
+        if self.ignores is not None:
+            for a in self.ignores:
+                a[:, 0] = -1.0
 
     @property
     def names(self) -> tuple[str, ...] | None:
@@ -452,6 +475,8 @@ class YoloDataset(Dataset):
         img = self.load_image(i)
         h0, w0 = img.shape[:2]
         lab = self.labels[i]
+        if self.ignores is not None and len(self.ignores[i]):
+            lab = np.concatenate([lab, self.ignores[i]], 0)
         S = self.img_size
         # normalised cxcywh -> original-pixel xyxy
         boxes = np.stack([(lab[:, 1] - lab[:, 3] / 2) * w0, (lab[:, 2] - lab[:, 4] / 2) * h0,

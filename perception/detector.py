@@ -22,7 +22,7 @@ import torch
 from perception.data import letterbox, unletterbox_boxes
 from perception.model import DetectorConfig, YoloDetector
 from perception.nms import decode
-from perception.weights import WeightsFile, load_model
+from perception.weights import WeightsFile, load_model, operating_conf
 
 # BGR drawing colours per class index (sparse, medium, dense, commercial, then cycling)
 _COLOURS = ((80, 200, 80), (0, 200, 255), (40, 40, 230), (230, 120, 30), (200, 80, 200), (160, 160, 160))
@@ -58,13 +58,14 @@ class Detection:
 class Detector:
     """``Detector(weights_path)`` or ``Detector(model=m, config=c)``; see the module docstring.
 
-    ``conf``: the score threshold (objectness x class probability); ``iou``: the NMS overlap
+    ``conf``: the score threshold (objectness x class probability; default the weights file's
+    operating threshold, :func:`perception.weights.operating_conf`, else 0.25); ``iou``: the NMS overlap
     threshold; ``max_det``: detections per frame at most; ``jit``: run the single-frame input
     through a frozen TorchScript trace of the fused model (checked against the eager model at
     load; the eager ``model`` otherwise, and for any other input shape)."""
 
     def __init__(self, weights: str | Path | None = None, *, model: YoloDetector | None = None,
-                 config: DetectorConfig | None = None, conf: float = 0.25, iou: float = 0.5,
+                 config: DetectorConfig | None = None, conf: float | None = None, iou: float = 0.5,
                  threads: int | None = 1, max_det: int = 300, channels: str = "bgr", jit: bool = True):
         if (weights is None) == (model is None):
             raise ValueError("Detector: give either a weights path or a model (with its config)")
@@ -80,6 +81,7 @@ class Detector:
         if channels not in ("bgr", "rgb"):
             raise ValueError(f"Detector: channels must be 'bgr' or 'rgb', got {channels!r}")
         self.config = config
+        conf = operating_conf(self.weights) if conf is None else conf
         self.conf, self.iou, self.max_det, self.channels = float(conf), float(iou), int(max_det), channels
         if threads is not None:
             torch.set_num_threads(int(threads))

@@ -10,6 +10,13 @@ recall at an operating threshold.
 * Precision / recall / F1 at ``conf`` (the operating threshold of a deployed detector): the
   detections scoring at least ``conf`` are matched greedily by score to the unmatched ground
   truth box of the same class with the highest IoU >= ``iou`` (COCO's rule).
+* Ignore regions (optional, per image (k, 4) ``x1, y1, x2, y2`` or (k, 5) with a class column
+  first, which is not used): buildings that are there but under the label rule
+  (:mod:`perception.data`). A detection that matches no ground truth box but lies mostly inside
+  one (intersection over the detection's area >= ``iou``) counts neither as a hit nor as a false
+  alarm, for every class (COCO's crowd rule, class-agnostic as KITTI's DontCare): for mAP they
+  enter pycocotools as crowd annotations of every class, at the operating point such a
+  detection is dropped before counting. Recall is unchanged (ignore regions are not targets).
 * Recall of private regions (:func:`private_recall`): the ground truth of the private classes
   (sparse, medium, dense) found at the operating point by a private-class detection, and by
   one of its own class.
@@ -93,19 +100,58 @@ def _iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return inter / np.maximum(area(a)[:, None] + area(b)[None] - inter, 1e-12)
 
 
+def _ignore_boxes(ignore, n: int) -> list[np.ndarray]:
+    """Per image (k, 4) xyxy ignore boxes (accepts None, (k, 4) or (k, 5) with a class column)."""
+    if ignore is None:
+        return [np.zeros((0, 4)) for _ in range(n)]
+    if len(ignore) != n:
+        raise ValueError(f"evaluate: {len(ignore)} ignore lists for {n} images")
+    out = []
+    for g in ignore:
+        if isinstance(g, torch.Tensor):
+            g = g.detach().cpu().numpy()
+        g = np.asarray(g, dtype=np.float64)
+        if g.size == 0:
+            out.append(np.zeros((0, 4)))
+            continue
+        if g.ndim != 2 or g.shape[1] not in (4, 5):
+            raise ValueError(f"evaluate: ignore boxes must be (k, 4) or (k, 5), got shape {g.shape}")
+        out.append(g[:, -4:])
+    return out
+
+
+def _in_ignore(d: np.ndarray, g: np.ndarray, thr: float) -> np.ndarray:
+    """Per detection row of ``d`` (xyxy first): lies inside an ignore box of ``g`` (intersection
+    over the detection's area >= thr)."""
+    if not len(d) or not len(g):
+        return np.zeros(len(d), bool)
+    lt = np.maximum(d[:, None, :2], g[None, :, :2])
+    rb = np.minimum(d[:, None, 2:4], g[None, :, 2:4])
+    inter = np.clip(rb - lt, 0, None).prod(-1)
+    area = np.clip(d[:, 2] - d[:, 0], 0, None) * np.clip(d[:, 3] - d[:, 1], 0, None)
+    return (inter / np.maximum(area, 1e-12)[:, None]).max(1) >= thr
+
+
 def coco_map(detections: Sequence[np.ndarray], targets: Sequence[np.ndarray], num_classes: int,
-             max_det: int = 300) -> tuple[float, float, np.ndarray, np.ndarray]:
-    """(mAP@0.5, mAP@0.5:0.95, AP@0.5 per class, AP@0.5:0.95 per class) by pycocotools."""
+             max_det: int = 300, ignore: Sequence[np.ndarray] | None = None) -> tuple[float, float, np.ndarray, np.ndarray]:
+    """(mAP@0.5, mAP@0.5:0.95, AP@0.5 per class, AP@0.5:0.95 per class) by pycocotools;
+    ``ignore``: per image ignore boxes (crowd annotations of every class)."""
+    ign = _ignore_boxes(ignore, len(targets))
     from pycocotools.coco import COCO
     from pycocotools.cocoeval import COCOeval
 
-    images, anns, dets = [], [], []
+    images, anns, dets, crowd = [], [], [], []
     for img_id, (d, t) in enumerate(zip(detections, targets), 1):
         images.append({"id": img_id})
         for c, x1, y1, x2, y2 in t:
             w, h = max(x2 - x1, 0.0), max(y2 - y1, 0.0)
             anns.append({"id": len(anns) + 1, "image_id": img_id, "category_id": int(c) + 1,
                          "bbox": [float(x1), float(y1), float(w), float(h)], "area": float(w * h), "iscrowd": 0})
+        for x1, y1, x2, y2 in ign[img_id - 1]:
+            w, h = max(x2 - x1, 0.0), max(y2 - y1, 0.0)
+            for k in range(num_classes):
+                crowd.append({"id": 0, "image_id": img_id, "category_id": k + 1,
+                              "bbox": [float(x1), float(y1), float(w), float(h)], "area": float(w * h), "iscrowd": 1})
         for x1, y1, x2, y2, s, c in d:
             dets.append({"image_id": img_id, "category_id": int(c) + 1,
                          "bbox": [float(x1), float(y1), float(max(x2 - x1, 0.0)), float(max(y2 - y1, 0.0))],
@@ -117,6 +163,9 @@ def coco_map(detections: Sequence[np.ndarray], targets: Sequence[np.ndarray], nu
             has_gt[a["category_id"] - 1] = True
     if not anns:
         return float("nan"), float("nan"), nan.copy(), nan.copy()
+    for a in crowd:
+        a["id"] = len(anns) + 1
+        anns.append(a)
     if not dets:
         z = np.where(has_gt, 0.0, np.nan)
         return 0.0, 0.0, z, z.copy()
@@ -150,32 +199,35 @@ def coco_map(detections: Sequence[np.ndarray], targets: Sequence[np.ndarray], nu
 
 
 def precision_recall(detections: Sequence[np.ndarray], targets: Sequence[np.ndarray], num_classes: int,
-                     conf: float = 0.25, iou: float = 0.5) -> dict:
-    """Greedy matching at an operating point; per class and overall tp / fp / targets counts."""
+                     conf: float = 0.25, iou: float = 0.5, ignore: Sequence[np.ndarray] | None = None) -> dict:
+    """Greedy matching at an operating point; per class and overall tp / fp / targets counts,
+    and ``ignored``: unmatched detections inside an ignore region (not counted as fp)."""
     tp = np.zeros(num_classes, int)
     fp = np.zeros(num_classes, int)
     nt = np.zeros(num_classes, int)
-    for d, t in zip(detections, targets):
+    ig = np.zeros(num_classes, int)
+    for d, t, g in zip(detections, targets, _ignore_boxes(ignore, len(targets))):
         for k in range(num_classes):
             tk = t[t[:, 0] == k, 1:5]
             dk = d[(d[:, 5] == k) & (d[:, 4] >= conf)]
             nt[k] += len(tk)
             if not len(dk):
                 continue
-            if not len(tk):
-                fp[k] += len(dk)
-                continue
             dk = dk[np.argsort(-dk[:, 4], kind="stable")]
-            m = _iou(dk[:, :4], tk)
-            used = np.zeros(len(tk), bool)
-            for row in m:
-                cand = np.where(~used & (row >= iou))[0]
-                if len(cand):
-                    used[cand[np.argmax(row[cand])]] = True
-                    tp[k] += 1
-                else:
-                    fp[k] += 1
-    return {"tp": tp, "fp": fp, "targets": nt}
+            hit = np.zeros(len(dk), bool)
+            if len(tk):
+                m = _iou(dk[:, :4], tk)
+                used = np.zeros(len(tk), bool)
+                for j, row in enumerate(m):
+                    cand = np.where(~used & (row >= iou))[0]
+                    if len(cand):
+                        used[cand[np.argmax(row[cand])]] = True
+                        hit[j] = True
+            skip = ~hit & _in_ignore(dk, g, iou)
+            tp[k] += int(hit.sum())
+            ig[k] += int(skip.sum())
+            fp[k] += int((~hit & ~skip).sum())
+    return {"tp": tp, "fp": fp, "targets": nt, "ignored": ig}
 
 
 #: The privacy-sensitive classes (private regions); the fourth, 'commercial', is an obstacle.
@@ -216,9 +268,9 @@ def private_recall(detections: Sequence[np.ndarray], targets: Sequence[np.ndarra
     return (found_any / total if total else nan, found_own / total if total else nan, total)
 
 
-def _operating_point(dets, tgts, names, conf, iou):
+def _operating_point(dets, tgts, names, conf, iou, ignore=None):
     nc = len(names)
-    pr = precision_recall(dets, tgts, nc, conf, iou)
+    pr = precision_recall(dets, tgts, nc, conf, iou, ignore)
     tp, fp, nt = pr["tp"].sum(), pr["fp"].sum(), pr["targets"].sum()
     precision = tp / (tp + fp) if tp + fp else (1.0 if nt == 0 else 0.0)
     recall = tp / nt if nt else float("nan")
@@ -233,16 +285,18 @@ def _operating_point(dets, tgts, names, conf, iou):
 
 
 def evaluate(detections: Sequence, targets: Sequence, names: Sequence[str] | int, conf: float = 0.25,
-             iou: float = 0.5, max_det: int = 300) -> EvalResult:
-    """Metrics over images; see the module docstring for the formats."""
+             iou: float = 0.5, max_det: int = 300, ignore: Sequence | None = None) -> EvalResult:
+    """Metrics over images; see the module docstring for the formats (``ignore``: per image
+    ignore boxes, or None)."""
     names = [str(i) for i in range(names)] if isinstance(names, int) else [str(n) for n in names]
     nc = len(names)
     if len(detections) != len(targets):
         raise ValueError(f"evaluate: {len(detections)} detection lists for {len(targets)} images")
     dets = [_as_np(d, 6) for d in detections]
     tgts = [_as_np(t, 5) for t in targets]
-    map50, map_, ap50, ap = coco_map(dets, tgts, nc, max_det)
-    precision, recall, f1, per_class, nt = _operating_point(dets, tgts, names, conf, iou)
+    ign = _ignore_boxes(ignore, len(tgts))
+    map50, map_, ap50, ap = coco_map(dets, tgts, nc, max_det, ign)
+    precision, recall, f1, per_class, nt = _operating_point(dets, tgts, names, conf, iou, ign)
     pr_any, pr_own, pn = private_recall(dets, tgts, names, conf, iou)
     return EvalResult(map50=map50, map=map_, ap50=dict(zip(names, map(float, ap50))), ap=dict(zip(names, map(float, ap))),
                       precision=precision, recall=recall, f1=f1, conf=conf, iou=iou,
@@ -254,10 +308,11 @@ def evaluate(detections: Sequence, targets: Sequence, names: Sequence[str] | int
 def predict_dataset(model: torch.nn.Module, config: DetectorConfig, dataset, batch: int = 8,
                     conf_thres: float = 0.001, iou_thres: float = 0.6, max_det: int = 300,
                     progress: bool = False, device: str | torch.device = "cpu",
-                    operating: tuple[float, float] | None = None):
+                    operating: tuple[float, float] | None = None, return_ignore: bool = False):
     """Run ``model`` over ``dataset`` (letterboxed, in input pixels); returns (detections,
-    targets) lists in :func:`evaluate`'s formats, and with ``operating = (conf, nms_iou)`` also
-    the detections decoded at that operating point (a third list)."""
+    targets) lists in :func:`evaluate`'s formats, with ``operating = (conf, nms_iou)`` also
+    the detections decoded at that operating point (a third list), and with ``return_ignore``
+    the per-image ignore boxes (k, 4) xyxy (the targets' class -1 rows; last list)."""
     from torch.utils.data import DataLoader
     from tqdm import tqdm
 
@@ -269,7 +324,7 @@ def predict_dataset(model: torch.nn.Module, config: DetectorConfig, dataset, bat
     aug = getattr(dataset, "augment", False)
     if aug:
         dataset.augment = False
-    dets, tgts, ops = [], [], []
+    dets, tgts, ops, igns = [], [], [], []
     try:
         loader = DataLoader(dataset, batch_size=batch, shuffle=False, collate_fn=collate_fn)
         for imgs, targets, _ in tqdm(loader, desc="val", leave=False, disable=not progress):
@@ -279,6 +334,8 @@ def predict_dataset(model: torch.nn.Module, config: DetectorConfig, dataset, bat
             op = decode(raw, config, operating[0], operating[1], max_det) if operating else out
             for i, d in enumerate(out):
                 t = targets[targets[:, 0] == i]
+                igns.append(xywh_to_xyxy(t[t[:, 1] < 0, 2:6]).numpy())
+                t = t[t[:, 1] >= 0]
                 tgts.append(torch.cat((t[:, 1:2], xywh_to_xyxy(t[:, 2:6])), 1).numpy())
                 dets.append(d.cpu().numpy())
                 ops.append(op[i].cpu().numpy())
@@ -286,21 +343,80 @@ def predict_dataset(model: torch.nn.Module, config: DetectorConfig, dataset, bat
         if aug:
             dataset.augment = True
         model.train(was_training)
-    return (dets, tgts, ops) if operating else (dets, tgts)
+    out = (dets, tgts, ops) if operating else (dets, tgts)
+    return out + (igns,) if return_ignore else out
 
 
 def evaluate_model(model: torch.nn.Module, config: DetectorConfig, dataset, batch: int = 8,
-                   conf_thres: float = 0.001, iou_thres: float = 0.6, conf: float = 0.25, iou: float = 0.5,
+                   conf_thres: float = 0.001, iou_thres: float | None = None, conf: float = 0.25, iou: float = 0.5,
                    nms_iou: float = 0.5, max_det: int = 300, progress: bool = False,
-                   device: str | torch.device = "cpu") -> EvalResult:
-    """mAP over detections down to ``conf_thres`` (NMS at ``iou_thres``), and precision / recall
-    of the detections a deployed detector gives (score >= ``conf``, NMS at ``nms_iou``), matched
-    at IoU ``iou``."""
-    dets, tgts, ops = predict_dataset(model, config, dataset, batch, conf_thres, iou_thres, max_det, progress,
-                                      device, operating=(conf, nms_iou))
-    res = evaluate(dets, tgts, config.names, conf=conf, iou=iou, max_det=max_det)
+                   device: str | torch.device = "cpu", use_ignore: bool = True) -> EvalResult:
+    """mAP over detections down to ``conf_thres`` (NMS at ``iou_thres``; default ``nms_iou``,
+    the deployed detector's NMS), and precision / recall of the detections a deployed detector
+    gives (score >= ``conf``, NMS at ``nms_iou``), matched at IoU ``iou``; the data set's ignore
+    regions count (see the module docstring) unless ``use_ignore`` is False."""
+    iou_thres = nms_iou if iou_thres is None else iou_thres
+    dets, tgts, ops, igns = predict_dataset(model, config, dataset, batch, conf_thres, iou_thres, max_det, progress,
+                                            device, operating=(conf, nms_iou), return_ignore=True)
+    igns = igns if use_ignore else None
+    res = evaluate(dets, tgts, config.names, conf=conf, iou=iou, max_det=max_det, ignore=igns)
     ops = [_as_np(d, 6) for d in ops]
     tgts = [_as_np(t, 5) for t in tgts]
-    res.precision, res.recall, res.f1, res.per_class, _ = _operating_point(ops, tgts, list(config.names), conf, iou)
+    res.precision, res.recall, res.f1, res.per_class, _ = _operating_point(ops, tgts, list(config.names), conf, iou, igns)
     res.private_recall, res.private_recall_exact, res.private_targets = private_recall(ops, tgts, list(config.names), conf, iou)
     return res
+
+
+@dataclass
+class OperatingPoint:
+    """The operating score threshold chosen for a private-region recall target on a split, and
+    what the deployed detector does there (see :func:`choose_operating_conf`)."""
+
+    conf: float
+    target_recall: float
+    private_recall: float
+    private_recall_exact: float
+    precision: float                 # all classes, ignore regions honoured
+    recall: float                    # all classes, own class
+    met: bool                        # the target is reachable at conf >= the lowest tried
+    curve: list = field(default_factory=list)   # (conf, private recall, precision) per tried threshold
+
+    def to_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+def choose_operating_conf(model: torch.nn.Module, config: DetectorConfig, dataset, target_recall: float = 0.95,
+                          nms_iou: float = 0.5, iou: float = 0.5, lowest: float = 0.01, step: float = 0.01,
+                          batch: int = 8, progress: bool = False, device: str | torch.device = "cpu") -> OperatingPoint:
+    """The highest score threshold (on a ``step`` grid from 0.5 down to ``lowest``) at which the
+    deployed detector (NMS ``nms_iou``) finds at least ``target_recall`` of the private regions
+    of ``dataset`` (:func:`private_recall`): a privacy planner would rather see a false house
+    than miss a real one, so the threshold is set by the recall it must reach, on a split
+    that is not the one the figures are reported on. Filtering after NMS at ``lowest`` equals
+    running NMS at each threshold (a box is only suppressed by higher-scoring ones). When the
+    target is out of reach the lowest threshold is returned with ``met`` False."""
+    if not 0.0 < target_recall <= 1.0:
+        raise ValueError(f"target recall must be in (0, 1], got {target_recall}")
+    _, tgts, ops, igns = predict_dataset(model, config, dataset, batch, lowest, nms_iou, 300, progress, device,
+                                         operating=(lowest, nms_iou), return_ignore=True)
+    ops = [_as_np(d, 6) for d in ops]
+    tgts = [_as_np(t, 5) for t in tgts]
+    names = list(config.names)
+    grid = np.round(np.arange(0.5, lowest - 1e-9, -step), 6)
+    curve, chosen = [], None
+    for c in grid:
+        pr_any, pr_own, _ = private_recall(ops, tgts, names, float(c), iou)
+        precision, recall, _, _, _ = _operating_point(ops, tgts, names, float(c), iou, igns)
+        curve.append((float(c), float(pr_any), float(precision)))
+        if chosen is None and pr_any >= target_recall:
+            chosen = (float(c), pr_any, pr_own, precision, recall)
+    met = chosen is not None
+    if not met:
+        c = float(grid[-1])
+        pr_any, pr_own, _ = private_recall(ops, tgts, names, c, iou)
+        precision, recall, _, _, _ = _operating_point(ops, tgts, names, c, iou, igns)
+        chosen = (c, pr_any, pr_own, precision, recall)
+    c, pr_any, pr_own, precision, recall = chosen
+    return OperatingPoint(conf=c, target_recall=float(target_recall), private_recall=float(pr_any),
+                          private_recall_exact=float(pr_own), precision=float(precision), recall=float(recall),
+                          met=met, curve=curve)

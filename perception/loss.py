@@ -1,7 +1,8 @@
 """The YOLO training loss: target assignment, CIoU box loss, BCE objectness and class losses.
 
 Targets are one (n, 6) tensor for the batch, rows ``image index, class, cx, cy, w, h`` in input
-pixels (what :func:`perception.data.collate_fn` gives).
+pixels (what :func:`perception.data.collate_fn` gives); rows of class -1 are ignore regions
+(objects too small or too hidden to label, :mod:`perception.data`).
 
 Assignment, per scale (stride s, anchors (aw, ah) in pixels):
 
@@ -20,6 +21,10 @@ Terms, for the predicted boxes of the positive (image, anchor, cell) entries:
   it is ``(1 - iou_ratio) + iou_ratio * IoU`` (the detached IoU of the prediction with its box, the
   largest if several boxes claim the entry); per-scale weights ``balance`` (finer scales have more
   cells, so more negatives per positive: default 4, 1, 0.4 for strides 8, 16, 32; 1, 0.4 for 16, 32);
+* ignore regions: a prediction whose decoded box overlaps an ignore region with IoU >=
+  ``ignore_iou`` is left out of the objectness term unless it is a positive (YOLOv3's ignore
+  rule, applied to the don't-care boxes): the model is not taught to call a visible building
+  background because it is a few pixels under the label rule;
 * class: BCE of the class logits against one-hot targets (optionally label-smoothed), over
   positives.
 
@@ -51,6 +56,7 @@ class LossWeights:
     label_smoothing: float = 0.0
     box_loss: str = "ciou"           # "ciou" or "giou"
     neighbours: bool = True
+    ignore_iou: float = 0.4          # see the module docstring (ignore regions)
 
 
 def bbox_iou(b1: torch.Tensor, b2: torch.Tensor, kind: str = "ciou", eps: float = 1e-7) -> torch.Tensor:
@@ -152,10 +158,39 @@ class YoloLoss(nn.Module):
             result.append(((t_all[:, 0].long(), a_all, gy, gx), box, anchors[a_all] / stride, t_all[:, 1].long()))
         return result
 
+    def _ignore_mask(self, out: torch.Tensor, level: int, ignore: torch.Tensor) -> torch.Tensor | None:
+        """(B, A, H, W) bool: predictions of scale ``level`` over an ignore region (IoU >=
+        ``ignore_iou`` of the decoded box with one of its image's ignore boxes), or None."""
+        if not ignore.numel():
+            return None
+        stride = self.config.strides[level]
+        bs, na, h, wd, _ = out.shape
+        with torch.no_grad():
+            y = out[..., :4].detach().float().sigmoid()
+            gy, gx = torch.meshgrid(torch.arange(h, device=out.device), torch.arange(wd, device=out.device), indexing="ij")
+            grid = torch.stack((gx, gy), -1).to(y.dtype)
+            xy = (y[..., :2] * 2 - 0.5 + grid) * stride
+            wh = (y[..., 2:4] * 2) ** 2 * self.anchors[level].to(out.device).view(1, na, 1, 1, 2)
+            p1, p2 = xy - wh / 2, xy + wh / 2                                   # (B, A, H, W, 2)
+            mask = torch.zeros(out.shape[:4], dtype=torch.bool, device=out.device)
+            img = ignore[:, 0].long()
+            for b in img.unique().tolist():
+                g = ignore[img == b, 2:6]
+                g1, g2 = g[:, :2] - g[:, 2:] / 2, g[:, :2] + g[:, 2:] / 2       # (k, 2)
+                a1, a2 = p1[b].reshape(-1, 1, 2), p2[b].reshape(-1, 1, 2)
+                inter = (torch.minimum(a2, g2) - torch.maximum(a1, g1)).clamp(min=0).prod(-1)
+                area_p = (a2 - a1).prod(-1)
+                area_g = (g2 - g1).prod(-1)
+                iou = inter / (area_p + area_g - inter + 1e-9)
+                mask[b] = (iou.max(1).values >= self.w.ignore_iou).view(na, h, wd)
+        return mask
+
     def forward(self, outputs: list[torch.Tensor], targets: torch.Tensor):
         cfg, w = self.config, self.w
         device = outputs[0].device
         targets = targets.to(device=device, dtype=torch.float32)
+        ignore = targets[targets[:, 1] < 0]
+        targets = targets[targets[:, 1] >= 0]
         lbox = torch.zeros((), device=device)
         lobj = torch.zeros((), device=device)
         lcls = torch.zeros((), device=device)
@@ -178,7 +213,12 @@ class YoloLoss(nn.Module):
                     tc = torch.full_like(ps[:, 5:], neg_t)
                     tc[torch.arange(len(tcls), device=device), tcls] = pos_t
                     lcls = lcls + F.binary_cross_entropy_with_logits(ps[:, 5:], tc)
-            lobj = lobj + F.binary_cross_entropy_with_logits(out[..., 4], tobj) * self.balance[i]
+            mask = self._ignore_mask(out, i, ignore)
+            if mask is None:
+                lobj = lobj + F.binary_cross_entropy_with_logits(out[..., 4], tobj) * self.balance[i]
+            else:
+                keep = (~mask | (tobj > 0)).to(out.dtype)
+                lobj = lobj + F.binary_cross_entropy_with_logits(out[..., 4], tobj, weight=keep) * self.balance[i]
         lbox, lobj, lcls = lbox * w.box, lobj * w.obj, lcls * w.cls
         total = lbox + lobj + lcls
         return total, {"box": lbox.detach(), "obj": lobj.detach(), "cls": lcls.detach()}

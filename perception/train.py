@@ -44,7 +44,7 @@ from perception.model import CLASS_NAMES, DetectorConfig, YoloDetector, anchor_f
 from perception.weights import WeightsError, config_differences, load_weights, save_weights
 
 CSV_FIELDS = ("epoch", "lr", "loss", "box", "obj", "cls", "images_per_s", "seconds",
-              "val_map50", "val_map", "val_precision", "val_recall")
+              "val_map50", "val_map", "val_precision", "val_recall", "val_private_recall")
 
 
 class TrainError(RuntimeError):
@@ -349,7 +349,8 @@ def _train(spec, data_dir, out_dir, config, ckpt, epochs, batch, lr, seed, progr
         if val_ds is not None and ((epoch + 1) % val_every == 0 or epoch + 1 == epochs):
             res: EvalResult = evaluate_model(ema.ema if ema is not None else model, config, val_ds, batch=batch,
                                              progress=progress, device=device)
-            row.update(val_map50=res.map50, val_map=res.map, val_precision=res.precision, val_recall=res.recall)
+            row.update(val_map50=res.map50, val_map=res.map, val_precision=res.precision, val_recall=res.recall,
+                       val_private_recall=res.private_recall)
             fitness = res.map50 if math.isfinite(res.map50) else -1.0
             if fitness > best_fitness or not best_path.exists():
                 best_fitness, improved = max(fitness, best_fitness), True

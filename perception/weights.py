@@ -57,6 +57,21 @@ class WeightsFile:
         return self.config.names
 
 
+#: Operating score threshold of a weights file whose metadata names none.
+DEFAULT_CONF = 0.25
+
+
+def operating_conf(weights: "WeightsFile | None") -> float:
+    """The file's operating score threshold: ``metadata["operating"]["conf"]`` (chosen when the
+    file was made, on a selection split, for the private-region recall target; the model card
+    says how), else :data:`DEFAULT_CONF`."""
+    try:
+        v = float(((weights.metadata or {}).get("operating") or {}).get("conf"))
+    except (AttributeError, TypeError, ValueError):
+        return DEFAULT_CONF
+    return v if 0.0 < v < 1.0 else DEFAULT_CONF
+
+
 def tensor_sha256(state_dict: dict) -> str:
     h = hashlib.sha256()
     for k in sorted(state_dict):

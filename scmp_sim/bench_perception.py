@@ -190,6 +190,8 @@ def run_perception_bench(args) -> int:
             raise UserError(str(e)) from None
         print(f"bench perception: evaluating on {args.eval_data} [{args.eval_split}] ...", file=sys.stderr)
         ev = evaluate_model(det.model, det.config, ds, conf=det.conf)
+        ev_plain = evaluate_model(det.model, det.config, ds, conf=det.conf, use_ignore=False)
+        n_ignore = sum(len(a) for a in ds.ignores) if ds.ignores is not None else 0
 
     m = machine_info()
     goal = "PASS" if b["model_ms_median"] <= 5.0 else "MISS"
@@ -207,9 +209,13 @@ def run_perception_bench(args) -> int:
     if ev is not None:
         ok50 = "PASS" if ev.map50 >= 0.90 else "MISS"
         okr = "PASS" if ev.private_recall >= 0.95 else "MISS"
-        lines += ["", f"Detection on `{args.eval_data}` [{args.eval_split}]: {ev.n_images} frames, {ev.n_targets} boxes "
-                  "(pycocotools; operating point conf "
-                  f"{ev.conf:g}, NMS 0.5, match IoU 0.5):", "",
+        op = (det.weights.metadata or {}).get("operating") if det.weights is not None else None
+        op_txt = (f"the weights file's operating threshold, chosen on `{op.get('data')}` [{op.get('split')}] for private "
+                  f"recall {op.get('target_private_recall')}" if op else "the default threshold")
+        lines += ["", f"Detection on `{args.eval_data}` [{args.eval_split}]: {ev.n_images} frames, {ev.n_targets} boxes, "
+                  f"{n_ignore} ignore regions (visible buildings under the label rule: a detection on one counts "
+                  "neither way) (pycocotools; operating point conf "
+                  f"{ev.conf:g}, {op_txt}; NMS 0.5, match IoU 0.5):", "",
                   "| class | AP@0.5 | AP@0.5:0.95 | boxes | recall | precision |", "|---|---|---|---|---|---|"]
         for name in ev.ap50:
             pc = ev.per_class.get(name, {})
@@ -219,7 +225,10 @@ def run_perception_bench(args) -> int:
                   f"{ev.recall:.3f} | {ev.precision:.3f} |", "",
                   f"Recall of private regions (sparse, medium, dense; {ev.private_targets} boxes): "
                   f"**{ev.private_recall:.3f}** found as a private class (goal >= 0.95: {okr}), "
-                  f"{ev.private_recall_exact:.3f} as their own class."]
+                  f"{ev.private_recall_exact:.3f} as their own class.", "",
+                  f"Without the ignore regions (a detection on a building under the label rule is a false alarm): "
+                  f"mAP@0.5 {ev_plain.map50:.3f}, mAP@0.5:0.95 {ev_plain.map:.3f}, precision {ev_plain.precision:.3f} "
+                  f"(recall unchanged)."]
     if rl is not None:
         d, nr, wd = rl["detectable"], rl["near"], rl["wide"]
         ok = "PASS" if d["median_m"] <= 5.0 and d["p95_m"] <= 10.0 else "MISS"

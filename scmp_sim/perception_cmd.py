@@ -67,14 +67,19 @@ def _load_model(path):
 def cmd_eval(args) -> int:
     from perception.data import DatasetError, YoloDataset
     from perception.evaluate import evaluate_model
+    from perception.weights import operating_conf
 
     model, wf = _load_model(args.weights)
     try:
         ds = YoloDataset(args.data, args.split, wf.config.img_size, augment=False)
     except DatasetError as e:
         raise _user_error(str(e)) from None
-    r = evaluate_model(model, wf.config, ds, conf=args.conf, progress=not args.no_progress)
-    print(f"{args.weights} on {args.data} [{args.split}]: {r.n_images} images, {r.n_targets} boxes")
+    conf = args.conf if args.conf is not None else operating_conf(wf)
+    r = evaluate_model(model, wf.config, ds, conf=conf, nms_iou=args.nms, progress=not args.no_progress,
+                       use_ignore=not args.no_ignore)
+    n_ign = sum(len(a) for a in ds.ignores) if ds.ignores is not None and not args.no_ignore else 0
+    print(f"{args.weights} on {args.data} [{args.split}]: {r.n_images} images, {r.n_targets} boxes"
+          + (f", {n_ign} ignore regions" if n_ign else (" (ignore regions not used)" if args.no_ignore else "")))
     print(f"mAP@0.5 {r.map50:.3f}  mAP@0.5:0.95 {r.map:.3f}  precision {r.precision:.3f}  recall {r.recall:.3f} "
           f"at conf {r.conf:g}")
     if r.private_targets:
@@ -88,6 +93,41 @@ def cmd_eval(args) -> int:
     if args.json:
         Path(args.json).write_text(json.dumps(r.to_dict(), indent=1))
     return 0
+
+
+def cmd_calibrate(args) -> int:
+    """Set a weights file's operating threshold for a private-region recall target on a split."""
+    from perception.data import DatasetError, YoloDataset
+    from perception.evaluate import choose_operating_conf
+    from perception.weights import WeightsError, load_weights, save_weights
+
+    model, wf = _load_model(args.weights)
+    try:
+        ds = YoloDataset(args.data, args.split, wf.config.img_size, augment=False)
+    except DatasetError as e:
+        raise _user_error(str(e)) from None
+    if not 0.0 < args.recall <= 1.0:
+        raise _user_error(f"--recall must be in (0, 1], got {args.recall}")
+    op = choose_operating_conf(model, wf.config, ds, args.recall, nms_iou=args.nms, progress=not args.no_progress)
+    print(f"{args.weights} on {args.data} [{args.split}]: operating threshold {op.conf:g}: private recall "
+          f"{op.private_recall:.3f} (target {op.target_recall:g}{'' if op.met else ', NOT reached'}), "
+          f"precision {op.precision:.3f}, recall {op.recall:.3f}")
+    out = Path(args.out) if args.out else Path(args.weights)
+    try:
+        full = load_weights(args.weights)
+    except WeightsError as e:
+        raise _user_error(str(e)) from None
+    meta = dict(full.metadata or {})
+    meta["operating"] = {"conf": op.conf, "nms_iou": args.nms, "target_private_recall": op.target_recall,
+                         "met": op.met, "private_recall": round(op.private_recall, 4),
+                         "precision": round(op.precision, 4), "data": str(args.data), "split": args.split,
+                         "images": len(ds)}
+    try:
+        save_weights(out, full.state_dict, full.config, meta, full.train_state)
+    except OSError as e:
+        raise _user_error(f"cannot write {out}: {e}") from None
+    print(f"operating threshold written into {out}", file=sys.stderr)
+    return 0 if op.met else 1
 
 
 def cmd_detect(args) -> int:
@@ -150,14 +190,28 @@ def register(sub) -> None:
     q.add_argument("data", help="data set folder or its dataset.yaml")
     q.add_argument("--weights", default=str(DEFAULT_WEIGHTS), help="weights file (default the shipped one)")
     q.add_argument("--split", default="val")
-    q.add_argument("--conf", type=float, default=0.25, help="operating confidence threshold (default 0.25)")
+    q.add_argument("--conf", type=float, default=None,
+                   help="operating confidence threshold (default the weights file's, else 0.25)")
+    q.add_argument("--nms", type=float, default=0.5, help="NMS IoU of the detector (default 0.5)")
+    q.add_argument("--no-ignore", action="store_true",
+                   help="count detections on the data set's ignore regions (visible buildings under the label rule) as false alarms")
     q.add_argument("--json", default=None, help="also write the metrics as JSON")
     q.add_argument("--no-progress", action="store_true")
     q.set_defaults(func=cmd_eval)
 
+    q = ps.add_parser("calibrate", help="set the weights file's operating threshold for a private-region recall target")
+    q.add_argument("data", help="data set folder or its dataset.yaml (a held-out selection split, not the test split)")
+    q.add_argument("--weights", default=str(DEFAULT_WEIGHTS), help="weights file (default the shipped one)")
+    q.add_argument("--split", default="val")
+    q.add_argument("--recall", type=float, default=0.95, help="private-region recall to reach (default 0.95)")
+    q.add_argument("--nms", type=float, default=0.5, help="NMS IoU of the detector (default 0.5)")
+    q.add_argument("--out", default=None, help="weights file to write (default: rewrite --weights in place, atomically)")
+    q.add_argument("--no-progress", action="store_true")
+    q.set_defaults(func=cmd_calibrate)
+
     q = ps.add_parser("detect", help="detect buildings in an image and draw the boxes")
     q.add_argument("image")
     q.add_argument("--weights", default=str(DEFAULT_WEIGHTS))
-    q.add_argument("--conf", type=float, default=0.25)
+    q.add_argument("--conf", type=float, default=None, help="score threshold (default the weights file's operating one)")
     q.add_argument("-o", "--output", default=None, help="image to write (default IMAGE_boxes.png)")
     q.set_defaults(func=cmd_detect)

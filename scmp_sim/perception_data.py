@@ -71,7 +71,11 @@ appearance draws may take their own ``appearance_seed``):
   with a 256 px floor a detector part-trained on these frames missed (IoU < 0.5) 43 % of the
   Portland boxes of 256-400 px, 10 % of those of 400-800 px and under 2 % of larger ones. 400 px
   is a 13 m house about 100 m away seen from 45 m up, beyond the planner's view radius (3 cells,
-  30 m); DetectorPerception cuts at 150 m.
+  30 m); DetectorPerception cuts at 150 m. The buildings the rule drops but that show at least
+  ``ignore_min_pixels`` (16) pixels are written as ignore regions (don't-care boxes): without
+  them training calls a 390 px house background and a 400 px one a house, which made the
+  detector hesitate on every house near the floor (recall 0.72 on Portland boxes of 400-600 px,
+  0.96-0.98 above), and the evaluation called a detection of a real, visible house a false alarm.
 
 Layout written under ``out_dir`` (YOLO / Ultralytics):
 
@@ -81,10 +85,15 @@ Layout written under ``out_dir`` (YOLO / Ultralytics):
   (``train: images/train``, ``val: images/val``, ...), ``nc: 4``, ``names``; a second call for
   another split into the same ``out_dir`` merges it; a call for a split already there replaces
   that split's files;
+* ``ignore/<split>/00000.txt``: the image's ignore regions in the label format (classed
+  buildings visible but under the rule: :class:`LabelRule`); YOLO tools that do not know the
+  folder skip it, :class:`perception.data.YoloDataset` reads it (training does not call them
+  background, evaluation counts a detection on one neither way);
 * ``<split>.json`` sidecar: settings, sources, and per image its file, source, camera pose
   (position, 3x3 rotation optical -> ENU, altitude, pitch, heading), intrinsics, appearance
   draws, and per box class, building index into the source city's ``buildings``, source id,
-  pixel box ``[x0, y0, x1, y1]`` (inclusive), visible pixels, YOLO numbers.
+  pixel box ``[x0, y0, x1, y1]`` (inclusive), visible pixels, YOLO numbers; and its ignore
+  regions (class, building, pixel box, visible pixels).
 """
 
 from __future__ import annotations
@@ -143,10 +152,15 @@ REPO = Path(__file__).resolve().parents[1]
 @dataclass(frozen=True)
 class LabelRule:
     """Which visible buildings get a box: at least ``min_pixels`` visible pixels, and visible
-    pixels at least ``min_fill`` of the tight box's area (see the module docstring for why 400)."""
+    pixels at least ``min_fill`` of the tight box's area (see the module docstring for why 400).
+    A classed building that fails the rule but shows at least ``ignore_min_pixels`` pixels is an
+    ignore region ("don't care", as KITTI's DontCare or COCO's crowd boxes): it is really there,
+    so a detection on it is neither a hit nor a false alarm, and training does not teach the
+    model to call it background."""
 
     min_pixels: int = 400
     min_fill: float = 0.3
+    ignore_min_pixels: int = 16
 
 
 @dataclass(frozen=True)
@@ -687,11 +701,18 @@ def boxes_from_segmentation(seg: np.ndarray, city: City, rule: LabelRule = Label
     """One :class:`Box` per building index (>= 0) in ``seg`` (the CameraFrame convention) that
     passes ``rule``; class from ``city.buildings[i].cls`` (ignored buildings never get one).
     Sorted by building index."""
+    return label_segmentation(seg, city, rule)[0]
+
+
+def label_segmentation(seg: np.ndarray, city: City, rule: LabelRule = LabelRule()) -> tuple[list[Box], list[Box]]:
+    """(boxes, ignore regions): the boxes of :func:`boxes_from_segmentation`, and a box per
+    classed building that fails ``rule`` with at least ``rule.ignore_min_pixels`` visible pixels
+    (too small or too occluded to label; see :class:`LabelRule`). Both sorted by building index."""
     seg = np.asarray(seg)
     w = seg.shape[1]
     flat = np.flatnonzero(seg.ravel() >= 0)
     if flat.size == 0:
-        return []
+        return [], []
     lab = seg.ravel()[flat]
     order = np.argsort(lab, kind="stable")
     lab, flat = lab[order], flat[order]
@@ -700,7 +721,7 @@ def boxes_from_segmentation(seg: np.ndarray, city: City, rule: LabelRule = Label
     counts = np.diff(np.r_[starts, lab.size])
     x0, x1 = np.minimum.reduceat(cols, starts), np.maximum.reduceat(cols, starts)
     y0, y1 = np.minimum.reduceat(rows, starts), np.maximum.reduceat(rows, starts)
-    out = []
+    out, ignored = [], []
     for k, i in enumerate(lab[starts].tolist()):
         b = city.buildings[i]
         cid = CLASS_ID.get(b.cls)
@@ -708,10 +729,13 @@ def boxes_from_segmentation(seg: np.ndarray, city: City, rule: LabelRule = Label
             continue
         n = int(counts[k])
         area = int((x1[k] - x0[k] + 1) * (y1[k] - y0[k] + 1))
+        box = Box(cid, int(i), b.source_id, int(x0[k]), int(y0[k]), int(x1[k]), int(y1[k]), n)
         if n < rule.min_pixels or n < rule.min_fill * area:
+            if n >= rule.ignore_min_pixels:
+                ignored.append(box)
             continue
-        out.append(Box(cid, int(i), b.source_id, int(x0[k]), int(y0[k]), int(x1[k]), int(y1[k]), n))
-    return out
+        out.append(box)
+    return out, ignored
 
 
 def yolo_lines(boxes: Iterable[Box], image_w: int, image_h: int) -> str:
@@ -723,13 +747,15 @@ def yolo_lines(boxes: Iterable[Box], image_w: int, image_h: int) -> str:
 
 @dataclass(frozen=True, eq=False)
 class Sample:
-    """One rendered training image: RGB (uint8, before JPEG), boxes, pose, segmentation, draws."""
+    """One rendered training image: RGB (uint8, before JPEG), boxes, pose, segmentation, draws,
+    ignore regions (:func:`label_segmentation`)."""
 
     rgb: np.ndarray
     boxes: list[Box]
     pose: CameraPose
     segmentation: np.ndarray
     appearance: dict
+    ignored: list[Box] = field(default_factory=list)
 
 
 def render_sample(src: SourceScene, pose: CameraPose, rng: np.random.Generator | None = None,
@@ -752,7 +778,8 @@ def render_sample(src: SourceScene, pose: CameraPose, rng: np.random.Generator |
     depth = linearise_depth(zbuf, pose.intrinsics.near, pose.intrinsics.far)
     rgb, post = postprocess(np.ascontiguousarray(rgba[..., :3]), sky, depth, rng, app)
     draws.update(post)
-    return Sample(rgb, boxes_from_segmentation(seg, src.city, rule), pose, seg, draws)
+    boxes, ignored = label_segmentation(seg, src.city, rule)
+    return Sample(rgb, boxes, pose, seg, draws, ignored)
 
 
 def encode_jpeg(rgb: np.ndarray, quality: int) -> bytes:
@@ -780,6 +807,7 @@ class DatasetStats:
     empty_images: int = 0
     scene_seconds: float = 0.0
     notes: list[str] = field(default_factory=list)
+    ignore_regions: int = 0
 
     @property
     def total_boxes(self) -> int:
@@ -792,7 +820,7 @@ class DatasetStats:
     def summary(self) -> str:
         per = ", ".join(f"{c} {self.boxes.get(c, 0)}" for c in CLASSES)
         lines = [(f"{self.split}: {self.images} images, {self.total_boxes} boxes ({per}), "
-                  f"{self.empty_images} without boxes, {self.seconds:.1f} s ({self.images_per_second:.1f} images/s) "
+                  f"{self.ignore_regions} ignore regions, {self.empty_images} without boxes, {self.seconds:.1f} s ({self.images_per_second:.1f} images/s) "
                   f"-> {self.out_dir}")]
         return "\n".join(lines + [f"note: {n}" for n in self.notes])
 
@@ -800,7 +828,7 @@ class DatasetStats:
         return {"split": self.split, "out_dir": self.out_dir, "images": self.images, "boxes": dict(self.boxes),
                 "seconds": round(self.seconds, 3), "images_per_second": round(self.images_per_second, 3),
                 "sources": list(self.sources), "images_per_source": dict(self.images_per_source),
-                "empty_images": self.empty_images, "scene_seconds": round(self.scene_seconds, 3),
+                "empty_images": self.empty_images, "ignore_regions": self.ignore_regions, "scene_seconds": round(self.scene_seconds, 3),
                 "notes": list(self.notes)}
 
 
@@ -843,7 +871,7 @@ def write_dataset_yaml(out_dir: str | Path) -> Path:
 
 
 def _clear_split(root: Path, split: str) -> None:
-    for sub, pat in (("images", "*.jpg"), ("labels", "*.txt")):
+    for sub, pat in (("images", "*.jpg"), ("labels", "*.txt"), ("ignore", "*.txt")):
         d = root / sub / split
         if d.is_dir():
             for f in d.glob(pat):
@@ -894,13 +922,16 @@ def _run_job(job: _Job, progress=None) -> tuple[list[dict], float]:
             (root / "images" / job.split / f"{name}.jpg").write_bytes(encode_jpeg(s.rgb, s.appearance["jpeg_quality"]))
             w = h = job.image_size
             (root / "labels" / job.split / f"{name}.txt").write_text(yolo_lines(s.boxes, w, h))
+            (root / "ignore" / job.split / f"{name}.txt").write_text(yolo_lines(s.ignored, w, h))
             records.append({
                 "index": i, "image": f"images/{job.split}/{name}.jpg", "label": f"labels/{job.split}/{name}.txt",
                 "source": src.spec, "camera": pose.to_json(), "appearance": s.appearance,
                 "boxes": [{"cls": b.cls, "class": CLASSES[b.cls], "building": b.building, "source_id": b.source_id,
                            "bbox_px": [b.x0, b.y0, b.x1, b.y1], "pixels": b.pixels,
                            "truncated": b.truncated(w, h), "yolo": [round(v, 6) for v in b.yolo(w, h)]}
-                          for b in s.boxes]})
+                          for b in s.boxes],
+                "ignore": [{"cls": b.cls, "building": b.building, "bbox_px": [b.x0, b.y0, b.x1, b.y1],
+                            "pixels": b.pixels} for b in s.ignored]})
             if progress is not None:
                 progress(1)
         load_s = ss.load_s
@@ -942,6 +973,7 @@ def generate_dataset(out_dir: str | Path, sources: Sequence[str | City] | None, 
     root = Path(out_dir)
     (root / "images" / split).mkdir(parents=True, exist_ok=True)
     (root / "labels" / split).mkdir(parents=True, exist_ok=True)
+    (root / "ignore" / split).mkdir(parents=True, exist_ok=True)
     _clear_split(root, split)
     width = max(5, len(str(max(n_images - 1, 0))))
     app_seed = seed if appearance_seed is None else int(appearance_seed)
@@ -986,10 +1018,11 @@ def generate_dataset(out_dir: str | Path, sources: Sequence[str | City] | None, 
             boxes[b["class"]] += 1
     spec_names = [load_spec_name(s) for s in sources]
     stats = DatasetStats(split, str(root.resolve()), len(records), boxes, time.perf_counter() - t0, spec_names,
-                         per_source, empty, scene_s, notes)
+                         per_source, empty, scene_s, notes, sum(len(r["ignore"]) for r in records))
     meta = {"format": "scmp-sim perception dataset v1", "split": split, "classes": list(CLASSES), "seed": int(seed),
             "appearance_seed": app_seed, "image_size": int(image_size), "sources": spec_names,
-            "label_rule": {"min_pixels": rule.min_pixels, "min_fill": rule.min_fill},
+            "label_rule": {"min_pixels": rule.min_pixels, "min_fill": rule.min_fill,
+                           "ignore_min_pixels": rule.ignore_min_pixels},
             "pose_ranges": {"altitude_m": list(poses.altitude_m), "pitch_deg": list(poses.pitch_deg),
                             "hfov_deg": list(poses.hfov_deg), "clearance_m": poses.clearance_m},
             "stats": stats.to_json(), "images": records}

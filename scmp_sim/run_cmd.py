@@ -56,8 +56,9 @@ def load_world(world: str | None, data_dir: str | None, seed: int = 0):
         raise UserError(str(e)) from None
 
 
-def make_perception(kind: str, scenario, weights: str | None = None, conf: float = 0.25):
-    """'yolo': DetectorPerception over the shipped detector (perception/weights/buildings.pt);
+def make_perception(kind: str, scenario, weights: str | None = None, conf: float | None = None):
+    """'yolo': DetectorPerception over the shipped detector (perception/weights/buildings.pt) at
+    ``conf`` (default the weights file's operating threshold);
     'oracle': OraclePerception (the grid model's view radius)."""
     kind = kind.lower()
     if kind == "oracle":

@@ -167,6 +167,33 @@ def test_target_assignment():
     assert torch.isfinite(empty) and parts["box"] == 0
 
 
+def test_ignore_regions_leave_objectness_alone():
+    """A prediction lying on an ignore region (class -1 row) gets no objectness gradient; the
+    same prediction elsewhere, and every other cell, is pushed towards background as before."""
+    c = DetectorConfig(img_size=128)
+    loss = YoloLoss(c)
+    outs = [torch.zeros(1, 3, 128 // s, 128 // s, 9, requires_grad=True) for s in c.strides]
+    # at zero logits a stride-8 prediction of anchor 0 is the anchor's box at its cell centre + 0.5
+    from perception.model import anchor_tensor
+    aw, ah = anchor_tensor(c)[0, 0].tolist()
+    gx, gy = 10, 6
+    cx, cy = (gx + 0.5) * 8, (gy + 0.5) * 8
+    ign = torch.tensor([[0, -1, cx, cy, float(aw), float(ah)]])
+    real = torch.tensor([[0, 1, 100.0, 100.0, 30.0, 30.0]])
+    total, _ = loss(outs, torch.cat([real, ign]))
+    total.backward()
+    g = outs[0].grad[0, :, :, :, 4]
+    assert g[0, gy, gx] == 0                       # the prediction on the ignore region
+    assert g[0, gy, gx + 4] != 0 and g[0, 2, 2] != 0          # the rest still learn background
+    # without the ignore row: the same cell is a negative like any other
+    outs2 = [o.detach().clone().requires_grad_(True) for o in outs]
+    loss(outs2, real)[0].backward()
+    assert outs2[0].grad[0, 0, gy, gx, 4] != 0
+    # ignore rows never become positives (no box or class loss from them)
+    only_ign, parts = loss([o.detach() for o in outs], ign)
+    assert parts["box"] == 0 and parts["cls"] == 0 and torch.isfinite(only_ign)
+
+
 def test_loss_goes_down_on_a_batch(data, small_config):
     torch.manual_seed(0)
     ds = YoloDataset(data, "train", 96)
@@ -295,6 +322,30 @@ def test_evaluator_known_cases():
     assert "mAP@0.5" in perfect.summary() and perfect.to_dict()["ap50"]["medium"] is None
 
 
+def test_evaluator_ignore_regions():
+    """A detection inside an ignore region counts neither way (any class); one mostly outside
+    is still a false alarm; recall and true hits are unchanged."""
+    gt = [np.array([[0, 10, 10, 110, 110.0]])]
+    ign = [np.array([[200, 200, 230, 230.0]])]
+    dets = [np.array([[10, 10, 110, 110, 0.5, 0], [201, 199, 231, 229, 0.9, 2]])]   # on the ignore box, another class
+    plain = evaluate(dets, gt, NAMES, conf=0.25)
+    assert plain.precision == 0.5 and plain.map50 < 1.0                            # the FP ranks first
+    with_ign = evaluate(dets, gt, NAMES, conf=0.25, ignore=ign)
+    assert with_ign.precision == 1.0 and with_ign.recall == 1.0
+    assert with_ign.map50 == pytest.approx(1.0) and with_ign.per_class["dense"]["fp"] == 0
+    # (k, 5) rows with a class column are accepted too
+    assert evaluate(dets, gt, NAMES, ignore=[np.array([[3, 200, 200, 230, 230.0]])]).precision == 1.0
+    # mostly outside the region (intersection over the detection 0.3): still a false alarm
+    off = [np.array([[10, 10, 110, 110, 0.5, 0], [221, 200, 251, 230, 0.9, 0]])]
+    r = evaluate(off, gt, NAMES, conf=0.25, ignore=ign)
+    assert r.precision == 0.5 and r.map50 < 1.0
+    # an ignore region is never a target: a detection matching a real box still counts as a hit
+    both = evaluate([np.array([[10, 10, 110, 110, 0.9, 0]])], gt, NAMES, ignore=[np.array([[10, 10, 110, 110.0]])])
+    assert both.recall == 1.0 and both.map50 == pytest.approx(1.0)
+    with pytest.raises(ValueError, match="ignore"):
+        evaluate(dets, gt, NAMES, ignore=[np.zeros((1, 3))])
+
+
 def test_private_recall_known_cases():
     from perception.evaluate import private_recall
     gt = [np.array([[0, 0, 0, 10, 10.0], [1, 20, 20, 30, 30], [2, 40, 40, 50, 50], [3, 60, 60, 70, 70]])]
@@ -353,6 +404,31 @@ def test_dataset_layout_and_labels(data, tmp_path):
         resolve_dataset(tmp_path / "nowhere")
     with pytest.raises(DatasetError, match="no split"):
         YoloDataset(data, "test", 96)
+
+
+def test_dataset_reads_ignore_regions(data, tmp_path):
+    """ignore/<split>/x.txt rows arrive as class -1 targets (through the augmentation too);
+    evaluate_model drops them from the targets and uses them as ignore regions."""
+    import shutil
+    d = tmp_path / "d"
+    shutil.copytree(data, d)
+    (d / "ignore" / "val").mkdir(parents=True)
+    files = sorted((d / "images" / "val").glob("*.png"))
+    (d / "ignore" / "val" / (files[0].stem + ".txt")).write_text("2 0.2 0.2 0.1 0.1\n")
+    ds = YoloDataset(d, "val", 96)
+    assert ds.ignores is not None and len(ds.ignores[0]) == 1 and all(len(a) == 0 for a in ds.ignores[1:])
+    _, t, _ = ds[0]
+    assert (t[:, 0] == -1).sum() == 1 and torch.allclose(t[t[:, 0] == -1, 1:], torch.tensor([[19.2, 19.2, 9.6, 9.6]]))
+    assert len(t) == len(YoloDataset(data, "val", 96)[0][1]) + 1
+    assert not (YoloDataset(d, "val", 96, ignore_regions=False)[0][1][:, 0] < 0).any()
+    aug = YoloDataset(d, "val", 96, augment=True, aug=Augment(scale=0.0, translate=0.0, hflip=1.0))
+    ta = aug[0][1]
+    assert torch.allclose(ta[ta[:, 0] == -1, 1:], torch.tensor([[96 - 19.2, 19.2, 9.6, 9.6]]), atol=1e-4)
+    from perception.evaluate import predict_dataset
+    model = build_model(DetectorConfig(img_size=96))
+    dets, tgts, igns = predict_dataset(model, model.config, ds, return_ignore=True)
+    assert all((t[:, 0] >= 0).all() for t in tgts) and igns[0].shape == (1, 4) and igns[1].shape == (0, 4)
+    assert np.allclose(igns[0], [[14.4, 14.4, 24.0, 24.0]])
 
 
 def test_letterbox_round_trip():
@@ -487,6 +563,29 @@ def test_train_smoke_and_outputs(data, small_config, tmp_path):
     again = evaluate_model(model, wf.config, YoloDataset(data, "val", 96))
     assert again.map50 == pytest.approx(wf.metadata["val_map50"], abs=1e-9)
     assert again.map50 == pytest.approx(max(r["val_map50"] for r in res.history), abs=1e-9)
+    # the operating threshold for a private-recall target: the highest threshold reaching it,
+    # recall falls as the threshold rises, and the calibrate command writes it into the file
+    from perception.evaluate import choose_operating_conf, private_recall
+    val = YoloDataset(data, "val", 96)
+    op = choose_operating_conf(model, wf.config, val, 0.5)
+    confs = [c for c, _, _ in op.curve]
+    recalls = [r for _, r, _ in op.curve]
+    assert confs == sorted(confs, reverse=True) and recalls == sorted(recalls)
+    if op.met:
+        assert op.private_recall >= 0.5 and all(r < 0.5 for c, r, _ in op.curve if c > op.conf + 1e-9)
+    else:
+        assert op.conf == pytest.approx(0.01) and op.private_recall < 0.5
+    from perception.evaluate import predict_dataset
+    _, t, ops = predict_dataset(model, wf.config, val, operating=(op.conf, 0.5))
+    assert private_recall(ops, t, list(wf.config.names), op.conf)[0] == pytest.approx(op.private_recall)
+    from scmp_sim.cli import main
+    out = tmp_path / "cal.pt"
+    rc = main(["perception", "calibrate", str(data), "--weights", str(res.best), "--recall", "0.5", "--out", str(out),
+               "--no-progress"])
+    assert rc == (0 if op.met else 1)
+    cal = load_weights(out)
+    assert cal.metadata["operating"]["conf"] == op.conf and cal.metadata["operating"]["target_private_recall"] == 0.5
+    assert Detector(out, jit=False).conf == op.conf and cal.sha256 == load_weights(res.best).sha256
     # an existing run is not overwritten; nothing to resume is an error
     with pytest.raises(TrainError, match="holds a run"):
         train(data, tmp_path / "run", epochs=1, config=small_config, progress=False)
@@ -604,6 +703,25 @@ def test_detector_from_weights_and_timing(tmp_path):
     print(f"\ninference at 416 x 416, {b['threads']} thread: model {b['model_ms_median']:.2f} ms median "
           f"({b['model_ms_min']:.2f} min), detect() {b['detect_ms_median']:.2f} ms median; "
           f"{count_parameters(model)} parameters")
+
+
+def test_operating_threshold_comes_from_the_weights_file(tmp_path):
+    from perception.weights import DEFAULT_CONF, operating_conf
+    cfg = DetectorConfig()
+    model = build_model(cfg)
+    plain = save_weights(tmp_path / "a.pt", model, cfg)
+    tuned = save_weights(tmp_path / "b.pt", model, cfg, {"operating": {"conf": 0.12, "why": "test"}})
+    assert operating_conf(load_weights(plain)) == DEFAULT_CONF == 0.25
+    assert operating_conf(load_weights(tuned)) == 0.12
+    assert Detector(plain, jit=False).conf == 0.25 and Detector(tuned, jit=False).conf == 0.12
+    assert Detector(tuned, conf=0.4, jit=False).conf == 0.4
+    bad = save_weights(tmp_path / "c.pt", model, cfg, {"operating": {"conf": "high"}})
+    assert operating_conf(load_weights(bad)) == 0.25
+    from perception.api import DetectorPerception
+    from perception.localise import GridFrame
+    grid = GridFrame(0.0, 0.0, 10.0, (10, 10, 10))
+    assert DetectorPerception(Detector(tuned, jit=False), grid).min_score == 0.12    # fuses what the detector keeps
+    assert DetectorPerception(Detector(tuned, jit=False), grid, min_score=0.3).min_score == 0.3
 
 
 def test_traced_detector_matches_the_eager_one():

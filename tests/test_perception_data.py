@@ -24,6 +24,7 @@ from scmp_sim.perception_data import (
     SourceScene,
     boxes_from_segmentation,
     camera_pose,
+    label_segmentation,
     generate_dataset,
     read_dataset_yaml,
     render_sample,
@@ -131,6 +132,13 @@ def test_label_rule_on_a_hand_made_mask():
     loose = boxes_from_segmentation(seg, city, LabelRule(min_pixels=10, min_fill=0.0))
     assert [b.building for b in loose] == [0, 1, 2, 3]
     assert loose[0].yolo(60, 60) == pytest.approx((7 / 60, 7 / 60, 10 / 60, 10 / 60))
+    # what the rule drops becomes an ignore region when it shows enough pixels; the ignored
+    # (unclassed) building never does
+    kept, ign = label_segmentation(seg, city, LabelRule(min_pixels=64, min_fill=0.3, ignore_min_pixels=16))
+    assert [b.building for b in kept] == [0, 3]
+    assert [(b.building, b.cls, b.x0, b.y0, b.x1, b.y1, b.pixels) for b in ign] == [
+        (1, 1, 20, 20, 28, 26, 63), (2, 2, 28, 30, 59, 59, 90)]
+    assert [b.building for b in label_segmentation(seg, city, LabelRule(64, 0.3, ignore_min_pixels=80))[1]] == [2]
 
 
 def test_randomisation_changes_pixels_not_boxes(hand_scene):
@@ -182,6 +190,22 @@ def test_small_run_writes_a_yolo_dataset(tmp_path, cache):
         r = np.array(cam["rotation"])
         assert np.allclose(r.T @ r, np.eye(3), atol=1e-6)
     assert total > 0 and total == sum(st.boxes.values()) and len(seen) >= 3
+    # ignore regions: one file per image beside the labels, rows = the sidecar's "ignore" list,
+    # each a classed building that failed the rule with at least ignore_min_pixels pixels
+    n_ign = 0
+    for rec in meta["images"]:
+        rows = _read_labels(out / "ignore" / "train" / Path(rec["label"]).name)
+        assert len(rows) == len(rec["ignore"])
+        labelled = {b["building"] for b in rec["boxes"]}
+        for row, g in zip(rows, rec["ignore"]):
+            assert row[0] == g["cls"] and g["building"] not in labelled
+            x0, y0, x1, y1 = g["bbox_px"]
+            fill = g["pixels"] / ((x1 - x0 + 1) * (y1 - y0 + 1))
+            assert 16 <= g["pixels"] and (g["pixels"] < 64 or fill < 0.3)
+            assert row[1:] == pytest.approx(((x0 + x1 + 1) / 384, (y0 + y1 + 1) / 384, (x1 - x0 + 1) / 192,
+                                             (y1 - y0 + 1) / 192), abs=2e-6)
+            n_ign += 1
+    assert n_ign > 0 and n_ign == st.ignore_regions == meta["stats"]["ignore_regions"]
     # the sidecar's pose and intrinsics reproduce the boxes: each lies inside its building's
     # projected silhouette box (a synthetic building: footprint corners, base and roof)
     from scmp_sim.perception_data import load_source
