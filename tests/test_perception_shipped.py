@@ -17,15 +17,17 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 WEIGHTS = ROOT / "perception" / "weights" / "buildings.pt"
-FRAMES = 100
+FRAMES = 300
 SEED = 20261212          # not a seed of the shipped train (0) or val (1, 2) splits
 
 
-#: Measured on the shipped weights (model card): 300 held-out Portland frames give mAP@0.5 0.872,
-#: private-region recall 0.912 at conf 0.25. These floors (60 frames of another seed gave 0.818 and 0.908) catch a regression on a 100-frame draw;
-#: the issue's goal (>= 0.90, >= 0.95) is the xfail test below until a detector reaches it.
-FLOOR_MAP50 = 0.78
-FLOOR_PRIVATE_RECALL = 0.87
+#: Measured on the shipped weights (model card): the 300 held-out Portland test frames (seed 1)
+#: give mAP@0.5 0.926, private-region recall 0.962 at the file's threshold (0.24); the 300 frames
+#: of this seed 0.921 and 0.954 (100 of them alone: 0.919, 0.949: +-0.006 on ~1,350 boxes, so the
+#: goal is checked on 300). The floors catch a regression well before the goal would fail.
+FLOOR_MAP50 = 0.88
+FLOOR_PRIVATE_RECALL = 0.93
+FLOOR_CLASS_AP50 = 0.80
 
 
 @pytest.fixture(scope="module")
@@ -56,12 +58,12 @@ def test_shipped_weights_on_fresh_held_out_frames(fresh_eval):
     r = fresh_eval
     assert r.map50 >= FLOOR_MAP50, r.summary()
     assert r.private_recall >= FLOOR_PRIVATE_RECALL, r.summary()
-    assert all(ap >= 0.6 for ap in r.ap50.values()), r.summary()       # every class is detected
+    assert all(ap >= FLOOR_CLASS_AP50 for ap in r.ap50.values()), r.summary()       # every class is detected
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason="the issue's goal is not reached yet (shipped: mAP@0.5 0.872, private recall 0.912 "
-                          "on 300 held-out frames); see perception/weights/MODEL_CARD.md", strict=False)
 def test_shipped_weights_reach_the_issue_goal(fresh_eval):
+    """mAP@0.5 >= 0.90 over the four classes; private regions found >= 95 % at the operating
+    threshold (the one the weights file carries, chosen on another split)."""
     assert fresh_eval.map50 >= 0.90, fresh_eval.summary()
     assert fresh_eval.private_recall >= 0.95, fresh_eval.summary()
