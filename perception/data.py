@@ -238,24 +238,24 @@ def image_files(folders: Sequence[Path]) -> list[Path]:
     return sorted(files)
 
 
-def label_path(image: Path) -> Path:
-    """images/.../x.jpg -> labels/.../x.txt (the last 'images' component becomes 'labels')."""
+def _beside_images(image: Path, folder: str, fallback_suffix: str) -> Path:
+    """images/.../x.jpg -> <folder>/.../x.txt (the last 'images' component replaced)."""
     parts = list(image.parts)
     for i in range(len(parts) - 2, -1, -1):
         if parts[i] == "images":
-            parts[i] = "labels"
+            parts[i] = folder
             return Path(*parts).with_suffix(".txt")
-    return image.with_suffix(".txt")
+    return image.with_suffix(fallback_suffix)
+
+
+def label_path(image: Path) -> Path:
+    """images/.../x.jpg -> labels/.../x.txt (the last 'images' component becomes 'labels')."""
+    return _beside_images(image, "labels", ".txt")
 
 
 def ignore_path(image: Path) -> Path:
     """images/.../x.jpg -> ignore/.../x.txt (the ignore regions' file; see the module docstring)."""
-    parts = list(image.parts)
-    for i in range(len(parts) - 2, -1, -1):
-        if parts[i] == "images":
-            parts[i] = "ignore"
-            return Path(*parts).with_suffix(".txt")
-    return image.with_suffix(".ignore.txt")
+    return _beside_images(image, "ignore", ".ignore.txt")
 
 
 def read_labels(path: Path, num_classes: int | None = None) -> np.ndarray:

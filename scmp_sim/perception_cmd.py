@@ -64,16 +64,23 @@ def _load_model(path):
         raise _user_error(str(e)) from None
 
 
-def cmd_eval(args) -> int:
+def _model_and_split(args):
+    """(model, weights file, data set split) from --weights, DATA and --split; one-line errors."""
     from perception.data import DatasetError, YoloDataset
-    from perception.evaluate import evaluate_model
-    from perception.weights import operating_conf
 
     model, wf = _load_model(args.weights)
     try:
         ds = YoloDataset(args.data, args.split, wf.config.img_size, augment=False)
     except DatasetError as e:
         raise _user_error(str(e)) from None
+    return model, wf, ds
+
+
+def cmd_eval(args) -> int:
+    from perception.evaluate import evaluate_model
+    from perception.weights import operating_conf
+
+    model, wf, ds = _model_and_split(args)
     conf = args.conf if args.conf is not None else operating_conf(wf)
     r = evaluate_model(model, wf.config, ds, conf=conf, nms_iou=args.nms, progress=not args.no_progress,
                        use_ignore=not args.no_ignore)
@@ -97,17 +104,12 @@ def cmd_eval(args) -> int:
 
 def cmd_calibrate(args) -> int:
     """Set a weights file's operating threshold for a private-region recall target on a split."""
-    from perception.data import DatasetError, YoloDataset
     from perception.evaluate import choose_operating_conf
     from perception.weights import WeightsError, load_weights, save_weights
 
-    model, wf = _load_model(args.weights)
-    try:
-        ds = YoloDataset(args.data, args.split, wf.config.img_size, augment=False)
-    except DatasetError as e:
-        raise _user_error(str(e)) from None
     if not 0.0 < args.recall <= 1.0:
         raise _user_error(f"--recall must be in (0, 1], got {args.recall}")
+    model, wf, ds = _model_and_split(args)
     op = choose_operating_conf(model, wf.config, ds, args.recall, nms_iou=args.nms, progress=not args.no_progress)
     print(f"{args.weights} on {args.data} [{args.split}]: operating threshold {op.conf:g}: private recall "
           f"{op.private_recall:.3f} (target {op.target_recall:g}{'' if op.met else ', NOT reached'}), "

@@ -62,6 +62,13 @@ def test_bad_weights_and_images_are_one_line(tmp_path):
     r = run("perception", "detect", str(img), "--weights", str(bad))
     assert r.returncode == 2 and str(bad) in r.stderr and len(r.stderr.strip().splitlines()) == 1
     assert "Traceback" not in r.stderr
+    # calibrate: a bad target, a bad weights file, a missing data set: one line each, nothing written
+    out = tmp_path / "cal.pt"
+    for args, says in ((["--recall", "1.5"], "--recall"), (["--weights", str(bad)], str(bad)),
+                       (["--weights", str(WEIGHTS)], "no such data set")):
+        r = run("perception", "calibrate", str(tmp_path / "nowhere"), "--out", str(out), "--no-progress", *args)
+        assert r.returncode == 2 and says in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+        assert "Traceback" not in r.stderr and not out.exists()
 
 
 def test_shipped_weights_load_and_detect():
