@@ -306,7 +306,7 @@ def evaluate(detections: Sequence, targets: Sequence, names: Sequence[str] | int
 
 @torch.no_grad()
 def predict_dataset(model: torch.nn.Module, config: DetectorConfig, dataset, batch: int = 8,
-                    conf_thres: float = 0.001, iou_thres: float = 0.6, max_det: int = 300,
+                    conf_thres: float = 0.001, iou_thres: float = 0.5, max_det: int = 300,
                     progress: bool = False, device: str | torch.device = "cpu",
                     operating: tuple[float, float] | None = None, return_ignore: bool = False):
     """Run ``model`` over ``dataset`` (letterboxed, in input pixels); returns (detections,
@@ -358,12 +358,21 @@ def evaluate_model(model: torch.nn.Module, config: DetectorConfig, dataset, batc
     iou_thres = nms_iou if iou_thres is None else iou_thres
     dets, tgts, ops, igns = predict_dataset(model, config, dataset, batch, conf_thres, iou_thres, max_det, progress,
                                             device, operating=(conf, nms_iou), return_ignore=True)
-    igns = igns if use_ignore else None
-    res = evaluate(dets, tgts, config.names, conf=conf, iou=iou, max_det=max_det, ignore=igns)
+    return evaluate_predictions(dets, tgts, ops, config.names, conf, iou, max_det, igns if use_ignore else None)
+
+
+def evaluate_predictions(dets, tgts, ops, names: Sequence[str], conf: float = 0.25, iou: float = 0.5,
+                         max_det: int = 300, ignore: Sequence | None = None) -> EvalResult:
+    """:func:`evaluate_model`'s metrics from :func:`predict_dataset`'s lists: mAP over ``dets``,
+    precision / recall and private recall over ``ops`` (the deployed detector's boxes);
+    ``ignore``: per-image ignore boxes or None. Evaluating one prediction run several ways
+    (with and without ignore regions) needs the model only once."""
+    names = list(names)
+    res = evaluate(dets, tgts, names, conf=conf, iou=iou, max_det=max_det, ignore=ignore)
     ops = [_as_np(d, 6) for d in ops]
     tgts = [_as_np(t, 5) for t in tgts]
-    res.precision, res.recall, res.f1, res.per_class, _ = _operating_point(ops, tgts, list(config.names), conf, iou, igns)
-    res.private_recall, res.private_recall_exact, res.private_targets = private_recall(ops, tgts, list(config.names), conf, iou)
+    res.precision, res.recall, res.f1, res.per_class, _ = _operating_point(ops, tgts, names, conf, iou, ignore)
+    res.private_recall, res.private_recall_exact, res.private_targets = private_recall(ops, tgts, names, conf, iou)
     return res
 
 
@@ -397,26 +406,20 @@ def choose_operating_conf(model: torch.nn.Module, config: DetectorConfig, datase
     target is out of reach the lowest threshold is returned with ``met`` False."""
     if not 0.0 < target_recall <= 1.0:
         raise ValueError(f"target recall must be in (0, 1], got {target_recall}")
-    _, tgts, ops, igns = predict_dataset(model, config, dataset, batch, lowest, nms_iou, 300, progress, device,
-                                         operating=(lowest, nms_iou), return_ignore=True)
+    ops, tgts, igns = predict_dataset(model, config, dataset, batch, lowest, nms_iou, 300, progress, device,
+                                      return_ignore=True)
     ops = [_as_np(d, 6) for d in ops]
     tgts = [_as_np(t, 5) for t in tgts]
     names = list(config.names)
-    grid = np.round(np.arange(0.5, lowest - 1e-9, -step), 6)
-    curve, chosen = [], None
-    for c in grid:
+    points = []                                  # (conf, private recall, own-class, precision, recall)
+    for c in np.round(np.arange(0.5, lowest - 1e-9, -step), 6):
         pr_any, pr_own, _ = private_recall(ops, tgts, names, float(c), iou)
         precision, recall, _, _, _ = _operating_point(ops, tgts, names, float(c), iou, igns)
-        curve.append((float(c), float(pr_any), float(precision)))
-        if chosen is None and pr_any >= target_recall:
-            chosen = (float(c), pr_any, pr_own, precision, recall)
-    met = chosen is not None
-    if not met:
-        c = float(grid[-1])
-        pr_any, pr_own, _ = private_recall(ops, tgts, names, c, iou)
-        precision, recall, _, _, _ = _operating_point(ops, tgts, names, c, iou, igns)
-        chosen = (c, pr_any, pr_own, precision, recall)
-    c, pr_any, pr_own, precision, recall = chosen
+        points.append((float(c), pr_any, pr_own, precision, recall))
+    reached = [p for p in points if p[1] >= target_recall]
+    met = bool(reached)
+    c, pr_any, pr_own, precision, recall = reached[0] if met else points[-1]
+    curve = [(p[0], float(p[1]), float(p[3])) for p in points]
     return OperatingPoint(conf=c, target_recall=float(target_recall), private_recall=float(pr_any),
                           private_recall_exact=float(pr_own), precision=float(precision), recall=float(recall),
                           met=met, curve=curve)

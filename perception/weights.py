@@ -232,9 +232,11 @@ def load_weights(path: str | Path, expected: DetectorConfig | None = None, train
                        sha256=digest, train_state=ts)
 
 
-def load_model(path: str | Path, expected: DetectorConfig | None = None) -> tuple[YoloDetector, WeightsFile]:
-    """An eval-mode model (not fused) with the file's weights, and the file's contents."""
-    wf = load_weights(path, expected)
+def load_model(path: str | Path, expected: DetectorConfig | None = None,
+               train_state: bool = False) -> tuple[YoloDetector, WeightsFile]:
+    """An eval-mode model (not fused) with the file's weights, and the file's contents (with its
+    training state when ``train_state``)."""
+    wf = load_weights(path, expected, train_state)
     model = build_model(wf.config)
     try:
         model.load_state_dict(wf.state_dict, strict=True)

@@ -183,14 +183,16 @@ def run_perception_bench(args) -> int:
     ev = None
     if args.eval_data:
         from perception.data import DatasetError, YoloDataset
-        from perception.evaluate import evaluate_model
+        from perception.evaluate import evaluate_predictions, predict_dataset
         try:
             ds = YoloDataset(args.eval_data, args.eval_split, det.config.img_size, augment=False)
         except DatasetError as e:
             raise UserError(str(e)) from None
         print(f"bench perception: evaluating on {args.eval_data} [{args.eval_split}] ...", file=sys.stderr)
-        ev = evaluate_model(det.model, det.config, ds, conf=det.conf)
-        ev_plain = evaluate_model(det.model, det.config, ds, conf=det.conf, use_ignore=False)
+        dets, tgts, ops, igns = predict_dataset(det.model, det.config, ds, iou_thres=det.iou,
+                                                operating=(det.conf, det.iou), return_ignore=True)
+        ev = evaluate_predictions(dets, tgts, ops, det.config.names, det.conf, ignore=igns)
+        ev_plain = evaluate_predictions(dets, tgts, ops, det.config.names, det.conf)
         n_ignore = sum(len(a) for a in ds.ignores) if ds.ignores is not None else 0
 
     m = machine_info()

@@ -55,20 +55,20 @@ def cmd_train(args) -> int:
     return 0
 
 
-def _load_model(path):
+def _load_model(path, train_state: bool = False):
     from perception.weights import WeightsError, load_model
 
     try:
-        return load_model(path)
+        return load_model(path, train_state=train_state)
     except WeightsError as e:
         raise _user_error(str(e)) from None
 
 
-def _model_and_split(args):
+def _model_and_split(args, train_state: bool = False):
     """(model, weights file, data set split) from --weights, DATA and --split; one-line errors."""
     from perception.data import DatasetError, YoloDataset
 
-    model, wf = _load_model(args.weights)
+    model, wf = _load_model(args.weights, train_state)
     try:
         ds = YoloDataset(args.data, args.split, wf.config.img_size, augment=False)
     except DatasetError as e:
@@ -105,27 +105,23 @@ def cmd_eval(args) -> int:
 def cmd_calibrate(args) -> int:
     """Set a weights file's operating threshold for a private-region recall target on a split."""
     from perception.evaluate import choose_operating_conf
-    from perception.weights import WeightsError, load_weights, save_weights
+    from perception.weights import save_weights
 
     if not 0.0 < args.recall <= 1.0:
         raise _user_error(f"--recall must be in (0, 1], got {args.recall}")
-    model, wf, ds = _model_and_split(args)
+    model, wf, ds = _model_and_split(args, train_state=True)     # a run's last.pt stays resumable
     op = choose_operating_conf(model, wf.config, ds, args.recall, nms_iou=args.nms, progress=not args.no_progress)
     print(f"{args.weights} on {args.data} [{args.split}]: operating threshold {op.conf:g}: private recall "
           f"{op.private_recall:.3f} (target {op.target_recall:g}{'' if op.met else ', NOT reached'}), "
           f"precision {op.precision:.3f}, recall {op.recall:.3f}")
     out = Path(args.out) if args.out else Path(args.weights)
-    try:
-        full = load_weights(args.weights)
-    except WeightsError as e:
-        raise _user_error(str(e)) from None
-    meta = dict(full.metadata or {})
+    meta = dict(wf.metadata or {})
     meta["operating"] = {"conf": op.conf, "nms_iou": args.nms, "target_private_recall": op.target_recall,
                          "met": op.met, "private_recall": round(op.private_recall, 4),
                          "precision": round(op.precision, 4), "data": str(args.data), "split": args.split,
                          "images": len(ds)}
     try:
-        save_weights(out, full.state_dict, full.config, meta, full.train_state)
+        save_weights(out, wf.state_dict, wf.config, meta, wf.train_state)
     except OSError as e:
         raise _user_error(f"cannot write {out}: {e}") from None
     print(f"operating threshold written into {out}", file=sys.stderr)

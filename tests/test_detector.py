@@ -554,6 +554,7 @@ def test_train_smoke_and_outputs(data, small_config, tmp_path):
     assert [int(r["epoch"]) for r in rows] == [1, 2, 3, 4, 5, 6] and all(r["val_map50"] != "" for r in rows)
     assert float(rows[-1]["loss"]) == pytest.approx(losses[-1], rel=1e-4)
     wf = load_weights(res.last, train_state=True)
+    wf_last_sha = wf.sha256
     assert wf.metadata["epoch"] == 6 and wf.train_state["epoch"] == 6 and wf.config == small_config
     assert "model" in wf.train_state and "optimizer" in wf.train_state
     best = load_weights(res.best, train_state=True)
@@ -586,6 +587,14 @@ def test_train_smoke_and_outputs(data, small_config, tmp_path):
     cal = load_weights(out)
     assert cal.metadata["operating"]["conf"] == op.conf and cal.metadata["operating"]["target_private_recall"] == 0.5
     assert Detector(out, jit=False).conf == op.conf and cal.sha256 == load_weights(res.best).sha256
+    # in place on a run's last.pt: the training state survives (the run stays resumable)
+    import shutil
+    last = tmp_path / "last_copy.pt"
+    shutil.copy(res.last, last)
+    main(["perception", "calibrate", str(data), "--weights", str(last), "--recall", "0.5", "--no-progress"])
+    kept = load_weights(last, train_state=True)
+    assert 0.0 < kept.metadata["operating"]["conf"] <= 0.5
+    assert kept.train_state is not None and kept.train_state["epoch"] == 6 and kept.sha256 == wf_last_sha
     # an existing run is not overwritten; nothing to resume is an error
     with pytest.raises(TrainError, match="holds a run"):
         train(data, tmp_path / "run", epochs=1, config=small_config, progress=False)
