@@ -4,7 +4,9 @@
   train, evaluate, weights modules beside it); weights ship in ``perception/weights/``.
 - :mod:`perception.localise` and :mod:`perception.fusion`: monocular localisation of boxes into
   the planner's grid and fusion across frames.
-- :mod:`perception.api`: the ``Perception`` protocol and ``DetectorPerception``.
+- :mod:`perception.types`: the shared types (class names, ``BoxDetection``, ``RegionUpdate``,
+  the ``Perception`` protocol), numpy only; :mod:`perception.api` re-exports them beside
+  ``DetectorPerception``.
 Nothing here imports PyBullet or scmp_sim; the simulator's ground-truth oracle lives in
-``scmp_sim.perception_oracle``.
+``scmp_sim.sensing.oracle``.
 """

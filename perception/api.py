@@ -9,102 +9,48 @@
   see :func:`as_detections`) + monocular localisation (:mod:`perception.localise`) + fusion
   across frames (:class:`perception.fusion.RegionTracker`).
 * :class:`BoxDetection`: one detected box (x1, y1, x2, y2 in continuous pixels, score, class
-  index, class name), field for field ``perception.detector.Detection``; defined here so that
-  this module never imports the torch detector (it did not exist when this was written).
+  index, class name), field for field ``perception.detector.Detection``; defined (with
+  :class:`RegionUpdate`, :class:`Perception`, :data:`PRIVATE_CLASSES`) in
+  :mod:`perception.types`, which imports no torch, and re-exported here.
   :func:`as_detections` takes ``Detection`` items (or any object with x1..y2, score, cls /
   name attributes, dicts, arrays, tensors) as they come.
 
 The ground-truth counterpart (same interface, no detector) is
-``scmp_sim.perception_oracle.OraclePerception``.
+``scmp_sim.sensing.oracle.OraclePerception``.
 """
 
 from __future__ import annotations
 
 import inspect
 from collections.abc import Sequence
-from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
+from typing import Any
 
 import numpy as np
 
+from .fusion import RegionTracker, TrackerConfig
 from .localise import (
     CameraModel,
     GridFrame,
     HeightPriors,
     Localisation,
     LocaliseConfig,
-    canonical_class,
     localise_box,
 )
+from .types import (
+    CLASS_NAMES,
+    PRIVATE_CLASSES,
+    BoxDetection,
+    Perception,
+    RegionUpdate,
+    canonical_class,
+    kind_of,
+)
 
-if TYPE_CHECKING:  # pragma: no cover
-    from .fusion import RegionTracker, TrackerConfig
-
-#: Detector classes whose buildings are private regions; anything else is an obstacle.
-PRIVATE_CLASSES = frozenset({"sparse", "medium", "dense"})
-
-
-@dataclass(frozen=True)
-class BoxDetection:
-    """A detected box: [x1, x2) x [y1, y2) continuous pixels, score in [0, 1], class index and name."""
-
-    x1: float
-    y1: float
-    x2: float
-    y2: float
-    score: float = 1.0
-    cls: int = -1
-    name: str = ""
-
-    @property
-    def area(self) -> float:
-        return max(self.x2 - self.x1, 0.0) * max(self.y2 - self.y1, 0.0)
-
-    @property
-    def xyxy(self) -> tuple[float, float, float, float]:
-        return (self.x1, self.y1, self.x2, self.y2)
-
-
-@dataclass(frozen=True, eq=False)
-class RegionUpdate:
-    """A region (building) found or changed.
-
-    track_id: stable id (the oracle: the planner's region index); cls: class name ('sparse',
-    'medium', 'dense', 'commercial'); centre: (3,) ENU m, the footprint centre at roof height;
-    cell: (i, j, k) grid cell of the centre, at the building's lowest layer; cells: every grid
-    cell the building fills (footprint columns x layers, the grid's rasterisation rule), empty
-    if it lies outside the grid; first_seen_frame / first_seen_t: the frame (count of observe
-    calls, from 0) and time of its first detection; confidence in [0, 1]; kind: 'private'
-    (a residential class) or 'obstacle'; sigma_m: 1-sigma horizontal position uncertainty;
-    hits: detections fused; new: first report of this track."""
-
-    track_id: int
-    cls: str
-    centre: np.ndarray
-    cell: tuple[int, int, int]
-    cells: tuple[tuple[int, int, int], ...]
-    first_seen_frame: int
-    first_seen_t: float
-    confidence: float
-    kind: str
-    sigma_m: float = 0.0
-    hits: int = 1
-    new: bool = True
-
-    @property
-    def private(self) -> bool:
-        return self.kind == "private"
-
-
-@runtime_checkable
-class Perception(Protocol):
-    """Camera frames in, regions out (see the module docstring for what a frame must have)."""
-
-    def observe(self, frame: Any) -> list[RegionUpdate]: ...
-
-
-def kind_of(cls: str | None, private_classes=PRIVATE_CLASSES) -> str:
-    return "private" if canonical_class(cls) in private_classes else "obstacle"
+# the shared types live in perception.types; they are re-exported here, where users import them
+__all__ = [
+    "CLASS_NAMES", "PRIVATE_CLASSES", "BoxDetection", "DetectorPerception", "Perception", "RegionUpdate",
+    "as_detections", "canonical_class", "kind_of",
+]
 
 
 def _to_numpy(x) -> np.ndarray:
@@ -181,7 +127,6 @@ class DetectorPerception:
                  tracker_config: TrackerConfig | None = None, min_score: float | None = None,
                  min_box_px: float = 64.0, max_range_m: float = 150.0,
                  private_classes=PRIVATE_CLASSES) -> None:
-        from .fusion import RegionTracker
         self.detector = detector
         self.grid = grid if isinstance(grid, GridFrame) else GridFrame.from_spec(grid)
         names = class_names if class_names is not None else getattr(detector, "class_names", None)

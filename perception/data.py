@@ -15,7 +15,7 @@ above). A label line with more than 5 numbers is a YOLO segment (polygon) and be
 missing label file is an image without objects.
 
 Ignore regions ("don't care" boxes: objects that are there but too small or too hidden to be
-labelled; :class:`scmp_sim.perception_data.LabelRule`) live in ``DATA/ignore/<split>/*.txt`` in
+labelled; :class:`scmp_sim.datagen.dataset.LabelRule`) live in ``DATA/ignore/<split>/*.txt`` in
 the label format (a folder other YOLO tools skip); a missing file or folder means none. They
 travel with the targets as rows of class -1 (through the same augmentation): the loss does not
 push objectness to 0 on predictions over them, and the evaluation counts a detection on one
@@ -44,12 +44,13 @@ import cv2
 import numpy as np
 import torch
 from torch.utils.data import Dataset
+from .errors import PerceptionError
 
 IMAGE_EXTS = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp")
 PAD_VALUE = 114
 
 
-class DatasetError(ValueError):
+class DatasetError(PerceptionError, ValueError):
     """A data set that cannot be read: missing folder, bad yaml, malformed label line (one line,
     naming the file)."""
 
@@ -144,7 +145,7 @@ def read_dataset_yaml(path: str | Path) -> dict:
     except OSError as e:
         raise DatasetError(f"{path}: cannot read ({e.strerror or e})") from None
     try:
-        import yaml  # optional
+        import yaml  # lazy: PyYAML is optional (else the built-in parser below)
     except ImportError:
         return parse_simple_yaml(text, str(path))
     try:

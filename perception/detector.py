@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import copy
 import time
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
@@ -89,7 +90,6 @@ class Detector:
         self._traced = None
         if jit:      # a frozen TorchScript trace for the one input shape detect() uses: ~20 % faster
             try:
-                import warnings
                 ex = torch.zeros(1, 3, config.img_size, config.img_size).contiguous(memory_format=torch.channels_last)
                 with warnings.catch_warnings(), torch.inference_mode(False), torch.no_grad():
                     warnings.simplefilter("ignore")

@@ -30,12 +30,17 @@ import contextlib
 import io
 import math
 from dataclasses import dataclass, field
-from typing import Sequence
+from typing import Collection, Sequence
 
 import numpy as np
 import torch
+from torch.utils.data import DataLoader
+from tqdm import tqdm
 
+from perception.data import collate_fn
 from perception.model import DetectorConfig
+from perception.nms import decode, xywh_to_xyxy
+from perception.types import PRIVATE_CLASSES
 
 
 @dataclass
@@ -137,7 +142,7 @@ def coco_map(detections: Sequence[np.ndarray], targets: Sequence[np.ndarray], nu
     """(mAP@0.5, mAP@0.5:0.95, AP@0.5 per class, AP@0.5:0.95 per class) by pycocotools;
     ``ignore``: per image ignore boxes (crowd annotations of every class)."""
     ign = _ignore_boxes(ignore, len(targets))
-    from pycocotools.coco import COCO
+    from pycocotools.coco import COCO  # lazy: only the mAP needs pycocotools (~0.1 s to import)
     from pycocotools.cocoeval import COCOeval
 
     images, anns, dets, crowd = [], [], [], []
@@ -230,12 +235,8 @@ def precision_recall(detections: Sequence[np.ndarray], targets: Sequence[np.ndar
     return {"tp": tp, "fp": fp, "targets": nt, "ignored": ig}
 
 
-#: The privacy-sensitive classes (private regions); the fourth, 'commercial', is an obstacle.
-PRIVATE_CLASSES = ("sparse", "medium", "dense")
-
-
 def private_recall(detections: Sequence[np.ndarray], targets: Sequence[np.ndarray], names: Sequence[str],
-                   conf: float = 0.25, iou: float = 0.5, private: Sequence[str] = PRIVATE_CLASSES) -> tuple[float, float, int]:
+                   conf: float = 0.25, iou: float = 0.5, private: Collection[str] = PRIVATE_CLASSES) -> tuple[float, float, int]:
     """(recall as any private class, recall as the own class, private targets) at an operating
     point: the ground-truth boxes of the ``private`` classes, matched greedily by score (one
     detection per box) to detections scoring >= ``conf`` with IoU >= ``iou`` whose class is
@@ -313,12 +314,6 @@ def predict_dataset(model: torch.nn.Module, config: DetectorConfig, dataset, bat
     targets) lists in :func:`evaluate`'s formats, with ``operating = (conf, nms_iou)`` also
     the detections decoded at that operating point (a third list), and with ``return_ignore``
     the per-image ignore boxes (k, 4) xyxy (the targets' class -1 rows; last list)."""
-    from torch.utils.data import DataLoader
-    from tqdm import tqdm
-
-    from perception.data import collate_fn
-    from perception.nms import decode, xywh_to_xyxy
-
     was_training = model.training
     model.eval()
     aug = getattr(dataset, "augment", False)

@@ -26,7 +26,7 @@ Per frame (:meth:`RegionTracker.update`):
 5. New tracks: unassociated detections start tentative tracks (first-seen frame and time are
    this frame's), except near-duplicates (within ``duplicate_m`` of a track updated this frame).
 
-Output: :class:`perception.api.RegionUpdate` for each track newly confirmed (``new``) or, once
+Output: :class:`perception.types.RegionUpdate` for each track newly confirmed (``new``) or, once
 confirmed, whose class, cell, cells changed or whose centre moved more than ``report_move_m``
 since it was last reported.
 """
@@ -38,8 +38,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .api import PRIVATE_CLASSES, RegionUpdate, kind_of
-from .localise import CameraModel, GridFrame, Localisation, canonical_class
+from .localise import CameraModel, GridFrame, Localisation
+from .types import PRIVATE_CLASSES, RegionUpdate, canonical_class, kind_of
 
 
 @dataclass(frozen=True)

@@ -49,15 +49,7 @@ from typing import Any
 
 import numpy as np
 
-#: Detector class names treated as the same class for height priors (and for fusion votes).
-CLASS_ALIASES = {"obstacle": "commercial", "house": "sparse", "apartment": "dense", "apartments": "dense"}
-
-
-def canonical_class(name: str | None) -> str | None:
-    if name is None:
-        return None
-    n = str(name).strip().lower()
-    return CLASS_ALIASES.get(n, n)
+from .types import CLASS_ALIASES, canonical_class  # noqa: F401 - CLASS_ALIASES re-exported
 
 
 # --- camera and grid -----------------------------------------------------------------------

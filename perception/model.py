@@ -42,7 +42,9 @@ import numpy as np
 import torch
 from torch import nn
 
-CLASS_NAMES = ("sparse", "medium", "dense", "commercial")
+from perception.data import label_box_sizes
+from perception.types import CLASS_NAMES
+from .errors import PerceptionError
 
 # Anchors (w, h) in pixels of a 416 px input, per scale (stride 8, 16, 32), 3 each: detached
 # houses are about 10-40 px across at survey altitude, row houses and small apartment blocks
@@ -64,7 +66,7 @@ def default_anchors(strides: Sequence[int]) -> tuple:
     return DEFAULT_ANCHORS if len(strides) == 3 else DEFAULT_ANCHORS_2
 
 
-class ConfigError(ValueError):
+class ConfigError(PerceptionError, ValueError):
     """A DetectorConfig that cannot describe a model (one line)."""
 
 
@@ -416,8 +418,6 @@ def kmeans_anchors(data: str | Path | Iterable[tuple[float, float]], k: int = 9,
     sizes are read from their headers) or over an iterable of (w, h) pixel sizes.
     Use with :meth:`DetectorConfig.with_anchors`."""
     if isinstance(data, (str, Path)):
-        from perception.data import label_box_sizes
-
         wh = label_box_sizes(data, split=split, img_size=img_size)
     else:
         wh = np.asarray(list(data), dtype=np.float64).reshape(-1, 2)

@@ -40,14 +40,16 @@ from tqdm import tqdm
 from perception.data import Augment, YoloDataset, collate_fn, label_box_sizes, resolve_dataset, worker_init
 from perception.evaluate import EvalResult, evaluate_model
 from perception.loss import LossWeights, YoloLoss
-from perception.model import CLASS_NAMES, DetectorConfig, YoloDetector, anchor_fit, build_model, kmeans_anchors
+from perception.model import DetectorConfig, YoloDetector, anchor_fit, build_model, kmeans_anchors
+from perception.types import CLASS_NAMES
 from perception.weights import WeightsError, config_differences, load_weights, save_weights
+from .errors import PerceptionError
 
 CSV_FIELDS = ("epoch", "lr", "loss", "box", "obj", "cls", "images_per_s", "seconds",
               "val_map50", "val_map", "val_precision", "val_recall", "val_private_recall")
 
 
-class TrainError(RuntimeError):
+class TrainError(PerceptionError, RuntimeError):
     """Training cannot start or continue (one line)."""
 
 

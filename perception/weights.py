@@ -29,12 +29,13 @@ import numpy as np
 import torch
 
 from perception.model import ConfigError, DetectorConfig, YoloDetector, build_model
+from .errors import PerceptionError
 
 MAGIC = "scmp-sim-detector-weights"
 FORMAT_VERSION = 1
 
 
-class WeightsError(Exception):
+class WeightsError(PerceptionError):
     """A weights file that cannot be used; the message is one line naming the file."""
 
     def __init__(self, path, what: str):

@@ -1,5 +1,5 @@
 """Monocular localisation, fusion and the perception interface (perception/localise.py,
-perception/fusion.py, perception/api.py, scmp_sim/perception_oracle.py).
+perception/fusion.py, perception/api.py, scmp_sim/sensing/oracle.py).
 
 Unit part: exact ray/plane geometry on random synthetic cameras, the prism fit on exact boxes,
 rays that miss, a tracker fed noisy boxes of three buildings, the oracle against the grid
@@ -366,7 +366,7 @@ def test_detector_module_detections_are_accepted():
 
 def test_oracle_returns_exactly_the_regions_within_r():
     from planner.episode import Sensor
-    from scmp_sim.perception_oracle import OraclePerception
+    from scmp_sim.sensing.oracle import OraclePerception
     from scmp_sim.world.scenario import load_scenario
     sc = load_scenario("synthetic-100")
     world, gm = sc.mission.world, sc.grid
@@ -470,7 +470,7 @@ def test_localisation_on_rendered_frames(rendered, record_property):
     over the boxes the detector is trained to find (its label rule, LabelRule(): >= 400 visible
     pixels filling >= 30 % of the box; off the image border), at any range; also within
     DetectorPerception's 150 m cut, and over every box of >= 64 px area (wider, information)."""
-    from scmp_sim.perception_data import LabelRule
+    from scmp_sim.datagen.dataset import LabelRule
     rule = LabelRule()
     world, sc, scene, frames = rendered
     bl = sc.city.buildings
@@ -515,7 +515,7 @@ def test_detector_perception_on_rendered_frames(rendered):
     """The whole pipeline with a ground-truth 'detector' (boxes from the mask, clipped at the
     border as a detector's are) over one straight flight line at 25 m: confirmed private tracks
     lie on residential buildings, and cover most of what the oracle senses."""
-    from scmp_sim.perception_oracle import OraclePerception
+    from scmp_sim.sensing.oracle import OraclePerception
     from scmp_sim.sim.camera import Renderer
     from scmp_sim.sim.gimbal import gimbal_rotation
     world, sc, scene, frames = rendered

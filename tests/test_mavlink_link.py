@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from mavlink_helpers import Relay, endpoint, free_udp_port, make_world
-from scmp_sim.mavlink import open_vehicle
+from scmp_sim.assembly import open_vehicle
 from scmp_sim.mavlink.link import LinkError, parse_connection
 from scmp_sim.mavlink.signing import SigningError, load_key, setup_signing, write_key
 from scmp_sim.mavlink.vehicle import MavlinkVehicle

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 from mavlink_helpers import endpoint, free_udp_port
-from scmp_sim.events import EventBus
-from scmp_sim.mavlink import open_vehicle
-from scmp_sim.mission import run_mission
-from scmp_sim.perception_oracle import OraclePerception
+from scmp_sim.mission.events import EventBus
+from scmp_sim.assembly import open_vehicle
+from scmp_sim.mission.loop import run_mission
+from scmp_sim.sensing.oracle import OraclePerception
 from scmp_sim.world.scenario import load_scenario
 
 #: Where each planning step's arrival is logged: the straight-run logic takes the step when the

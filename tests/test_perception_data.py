@@ -1,4 +1,4 @@
-"""The detector's training data (scmp_sim.perception_data): boxes from the segmentation mask
+"""The detector's training data (scmp_sim.datagen.dataset): boxes from the segmentation mask
 agree with an independent pinhole projection of the buildings' corners on a hand-made scene,
 the label rule drops small / sparse / hidden buildings and never labels ignored ones, the YOLO
 files, dataset.yaml and JSON sidecar parse back and agree, output is deterministic per seed,
@@ -16,7 +16,7 @@ import pytest
 from shapely import affinity
 from shapely.geometry import box
 
-from scmp_sim.perception_data import (
+from scmp_sim.datagen.dataset import (
     CLASSES,
     Appearance,
     LabelRule,
@@ -208,7 +208,7 @@ def test_small_run_writes_a_yolo_dataset(tmp_path, cache):
     assert n_ign > 0 and n_ign == st.ignore_regions == meta["stats"]["ignore_regions"]
     # the sidecar's pose and intrinsics reproduce the boxes: each lies inside its building's
     # projected silhouette box (a synthetic building: footprint corners, base and roof)
-    from scmp_sim.perception_data import load_source
+    from scmp_sim.datagen.dataset import load_source
     city = load_source("synthetic:0").city
     checked = 0
     for rec in meta["images"]:
@@ -272,7 +272,7 @@ def test_rerun_replaces_a_split(tmp_path, cache):
 def test_view_culling_never_misses_a_visible_building(cache):
     """Re-colouring skips bodies outside the view frustum: every building the mask shows must be
     in the culled set, so the image is the one a full re-colouring gives."""
-    from scmp_sim.perception_data import PoseRanges, load_source
+    from scmp_sim.datagen.dataset import PoseRanges, load_source
     with SourceScene(load_source("synthetic:0"), cache) as ss:
         culled = 0
         for i in range(12):
@@ -288,7 +288,7 @@ def test_view_culling_never_misses_a_visible_building(cache):
 def test_default_label_rule_and_class_mixing():
     """The default label rule (400 visible px, 30 % fill), and the 'mixed:' training cities:
     the synthetic city with shares of its houses re-classed, deterministically."""
-    from scmp_sim.perception_data import DEFAULT_TRAIN_SOURCES, MIXED_SHARES, load_source, mix_classes
+    from scmp_sim.datagen.dataset import DEFAULT_TRAIN_SOURCES, MIXED_SHARES, load_source, mix_classes
     assert LabelRule() == LabelRule(min_pixels=400, min_fill=0.3)
     city = City("m", PORTLAND_GATEWAY, (_b(box(0, 0, 1, 1), 3.0, BuildingClass.SPARSE, "b0"),))
     seg = np.full((40, 40), -2, dtype=np.int32)
@@ -317,7 +317,7 @@ def test_class_palettes_are_disjoint_hue_families():
     (warm / blue / teal / achromatic), no palette shared between classes."""
     import colorsys
 
-    from scmp_sim.perception_data import CLASS_PALETTES, PALETTES
+    from scmp_sim.datagen.dataset import CLASS_PALETTES, PALETTES
     used = [set(CLASS_PALETTES[k]) for k in range(4)]
     for i in range(4):
         for j in range(i + 1, 4):

@@ -37,7 +37,7 @@ def fresh_eval(tmp_path_factory):
     from perception.data import YoloDataset
     from perception.evaluate import evaluate_model
     from perception.weights import load_model, operating_conf
-    from scmp_sim.perception_data import generate_dataset
+    from scmp_sim.datagen.dataset import generate_dataset
 
     tmp = tmp_path_factory.mktemp("fresh")
     st = generate_dataset(tmp / "ds", None, FRAMES, seed=SEED, split_name="val", progress=False, cache_dir=tmp / "meshes")

@@ -10,11 +10,11 @@ import pytest
 
 from planner.model import RiskClass
 from planner.risk import pr
-from scmp_sim.events import EventBus
-from scmp_sim.flightlog import FlightLog, read_log
-from scmp_sim.mission import run_mission
-from scmp_sim.perception_oracle import OraclePerception
-from scmp_sim.report import (
+from scmp_sim.mission.events import EventBus
+from scmp_sim.outputs.flightlog import FlightLog, read_log
+from scmp_sim.mission.loop import run_mission
+from scmp_sim.sensing.oracle import OraclePerception
+from scmp_sim.outputs.report import (
     ReportCollector,
     privacy_report,
     render_html,

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from scmp_sim.cli import main
-from scmp_sim.flightlog import read_log
+from scmp_sim.outputs.flightlog import read_log
 
 REPO = Path(__file__).resolve().parents[1]
 

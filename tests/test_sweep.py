@@ -1,4 +1,4 @@
-"""Sweeps (scmp_sim.sweep): the same episodes on a process pool and on a real 2-worker Dask
+"""Sweeps (scmp_sim.experiments.sweep): the same episodes on a process pool and on a real 2-worker Dask
 LocalCluster, failures recorded, and the results file's resume rules."""
 
 from __future__ import annotations
@@ -8,9 +8,9 @@ import socket
 
 import pytest
 
-from scmp_sim.experiments import Condition, table1_conditions
-from scmp_sim.sweep import LocalExecutor, ResultsFile, Task, make_executor, run_sweep, ExecutorError
-from scmp_sim.sweep_tasks import grid_tasks
+from scmp_sim.experiments.tables import Condition, table1_conditions
+from scmp_sim.experiments.sweep import LocalExecutor, ResultsFile, Task, make_executor, run_sweep, ExecutorError
+from scmp_sim.experiments.tasks import grid_tasks
 
 PLANNERS = ("SC", "PP", "SC-MP")
 

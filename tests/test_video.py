@@ -1,7 +1,7 @@
-"""The run video (scmp_sim.video.VideoRecorder) and the chase camera (scmp_sim.sim.chase): an
+"""The run video (scmp_sim.outputs.video.VideoRecorder) and the chase camera (scmp_sim.sim.chase): an
 H.264 MP4 that decodes with the expected frame count and size, chase view | onboard view.
 
-Events: a grid-level SC-MP flight of the real synthetic-50 world (scmp_sim.viewer.replay);
+Events: a grid-level SC-MP flight of the real synthetic-50 world (scmp_sim.mission.replay);
 onboard frames rendered by the simulator's camera over the real city at the flown poses, with
 detection boxes from the frame's segmentation (as the oracle perception would give)."""
 
@@ -16,13 +16,13 @@ import pybullet as p
 import pytest
 
 from perception.api import BoxDetection
-from scmp_sim.events import FrameCaptured
+from scmp_sim.mission.events import FrameCaptured
 from scmp_sim.sim.camera import Renderer, camera_frame, camera_intrinsics
 from scmp_sim.sim.chase import ChaseCamera, look_at
 from scmp_sim.sim.gimbal import gimbal_rotation, quat_to_matrix
 from scmp_sim.sim.scene import CityScene
-from scmp_sim.video import VideoRecorder, timelapse
-from scmp_sim.viewer.replay import grid_events
+from scmp_sim.outputs.video import VideoRecorder, timelapse
+from scmp_sim.mission.replay import grid_events
 from scmp_sim.world.mesh import build_meshes
 from scmp_sim.world.scenario import load_scenario
 

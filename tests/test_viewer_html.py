@@ -1,8 +1,8 @@
-"""The static HTML view (scmp_sim.viewer.html.HtmlRecorder) of a run: self-contained, animated,
+"""The static HTML view (scmp_sim.outputs.viewer.html.HtmlRecorder) of a run: self-contained, animated,
 renders in headless Chromium with the paper's Fig. 2 path colours and fetches nothing.
 
 The run is a grid-level SC-MP flight of the real synthetic-50 world with the real planner
-(scmp_sim.viewer.replay), plus one camera-reconfigured segment so all three path colours show;
+(scmp_sim.mission.replay), plus one camera-reconfigured segment so all three path colours show;
 no simulator, no mission loop."""
 
 from __future__ import annotations
@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 import umsgpack
 
-from scmp_sim.viewer import scene3d as s3
-from scmp_sim.viewer.browser import colour_fraction, find_chromium, page_requests, screenshot
-from scmp_sim.viewer.html import HtmlRecorder
-from scmp_sim.viewer.replay import grid_events, with_camera_segment
+from scmp_sim.outputs.viewer import scene3d as s3
+from scmp_sim.outputs.viewer.browser import colour_fraction, find_chromium, page_requests, screenshot
+from scmp_sim.outputs.viewer.html import HtmlRecorder
+from scmp_sim.mission.replay import grid_events, with_camera_segment
 from scmp_sim.world.scenario import load_scenario
 
 

@@ -1,4 +1,4 @@
-"""The live meshcat view (scmp_sim.viewer.meshcat_view.MeshcatView): a real meshcat server
+"""The live meshcat view (scmp_sim.outputs.viewer.meshcat_view.MeshcatView): a real meshcat server
 bound to 127.0.0.1 only, fed a real world's event stream, loaded by a real browser."""
 
 from __future__ import annotations
@@ -8,11 +8,11 @@ import urllib.request
 
 import pytest
 
-from scmp_sim.viewer import scene3d as s3
-from scmp_sim.viewer.browser import colour_fraction, find_chromium, screenshot_live
-from scmp_sim.viewer.meshcat_view import MeshcatView
-from scmp_sim.viewer.replay import grid_events
-from scmp_sim.viewer.server import listening_sockets
+from scmp_sim.outputs.viewer import scene3d as s3
+from scmp_sim.outputs.viewer.browser import colour_fraction, find_chromium, screenshot_live
+from scmp_sim.outputs.viewer.meshcat_view import MeshcatView
+from scmp_sim.mission.replay import grid_events
+from scmp_sim.outputs.viewer.server import listening_sockets
 from scmp_sim.world.scenario import load_scenario
 
 

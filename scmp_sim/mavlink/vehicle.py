@@ -722,7 +722,7 @@ class MavlinkVehicle:
 
     def set_camera_mode(self, mode: str) -> None:
         """A planner camera mode (assets/m100/params.toml [camera_modes]) as gimbal set-points."""
-        from ..sim.vehicle import load_camera_modes
+        from ..vehicle.camera_modes import load_camera_modes
 
         modes = load_camera_modes()
         if mode not in modes:

@@ -27,6 +27,7 @@ which the matrix given to it undoes (:data:`SAMPLE_OFFSET`). The view is
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import math
 import os
 import pkgutil
@@ -34,12 +35,17 @@ import subprocess
 import sys
 import time
 from dataclasses import replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pybullet as p
 
 from ..vehicle import CameraFrame, CameraIntrinsics
-from .scene import SKY, CityScene
+from .airframe import load_airframe
+from .segmentation import SKY
+
+if TYPE_CHECKING:  # annotations only: scene imports this module (the EGL helpers), not the reverse
+    from .scene import CityScene
 
 RENDERERS = ("tiny", "egl")
 
@@ -52,7 +58,6 @@ class RendererError(RuntimeError):
 
 def _camera_params(params):
     if params is None:
-        from .airframe import load_airframe
         params = load_airframe()
     return getattr(params, "camera", params)
 
@@ -155,7 +160,6 @@ def _flush_all() -> None:
         except (AttributeError, ValueError, OSError):
             pass
     try:
-        import ctypes
         ctypes.CDLL(None).fflush(None)
     except (OSError, AttributeError):
         pass

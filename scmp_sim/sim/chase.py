@@ -1,5 +1,5 @@
 """A chase camera over a :class:`~scmp_sim.sim.scene.CityScene`: the city seen from behind and
-above the UAV, with the UAV in the picture (for the run video, ``scmp_sim.video``).
+above the UAV, with the UAV in the picture (for the run video, ``scmp_sim.outputs.video``).
 
 It renders through the scene's render client (:class:`~scmp_sim.sim.camera.Renderer`, the
 same TinyRenderer / EGL client as the onboard camera), which already holds the UAV's visual
@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..vehicle import CameraIntrinsics
+from scmp_sim.sim.camera import Renderer
 
 
 @dataclass
@@ -62,7 +63,6 @@ class ChaseCamera:
 
     def __init__(self, scene, renderer=None, size: tuple[int, int] = (320, 360),
                  settings: ChaseSettings | None = None) -> None:
-        from .camera import Renderer
 
         self.scene = scene
         self.renderer = renderer if isinstance(renderer, Renderer) else Renderer(renderer)

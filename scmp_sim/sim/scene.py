@@ -43,10 +43,9 @@ from shapely.strtree import STRtree
 
 from ..world.city import BuildingClass, City
 from ..world.mesh import MESHED_CLASSES, MeshSet, building_colour
-
-SKY = -1
-GROUND = -2
-UAV = -3
+from .airframe import load_airframe
+from .camera import RendererError, egl_status, load_egl_plugin, quiet_native_output, resolve_renderer
+from .segmentation import GROUND, SKY, UAV
 
 #: PyBullet's per-shape limits for createCollisionShape(GEOM_MESH, vertices=..., indices=...).
 MAX_MESH_VERTICES = 131072
@@ -276,14 +275,12 @@ class CityScene:
         if self.closed:
             raise RuntimeError("the scene is closed")
         if kind == "auto":
-            from .camera import resolve_renderer
             kind = resolve_renderer("auto")
         if kind in self._render:
             return self._render[kind]
         if kind not in ("tiny", "egl"):
             raise ValueError(f"renderer kind must be 'tiny', 'egl' or 'auto', got {kind!r}")
         if kind == "egl":          # probe in a child first: the plugin exit()s when EGL cannot start
-            from .camera import RendererError, egl_status
             ok, why = egl_status()
             if not ok:
                 raise RendererError(f"the EGL renderer does not work here: {why}")
@@ -291,7 +288,6 @@ class CityScene:
         plugin = None
         try:
             if kind == "egl":
-                from .camera import load_egl_plugin
                 plugin = load_egl_plugin(client)
             rw = self._load_render(client, kind, owned=True, egl_plugin=plugin)
         except BaseException:
@@ -389,8 +385,6 @@ class CityScene:
 
     def _uav_body(self, client: int) -> int:
         """A simple M100 silhouette: centre box, two crossed arm bars (FLU body frame)."""
-        from .airframe import load_airframe
-
         try:
             a = load_airframe()
             sx, sy, sz = a.body.centre_size_m
@@ -472,7 +466,6 @@ class CityScene:
             return
         for rw in self._render.values():
             if rw.owned:
-                from .camera import quiet_native_output
                 try:  # disconnecting also unloads the EGL plugin (which says so on stdout)
                     with quiet_native_output(rw.egl_plugin is not None):
                         p.disconnect(rw.client)

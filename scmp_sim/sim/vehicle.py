@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import math
 import sys
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Sequence
 
@@ -33,8 +32,10 @@ import numpy as np
 import pybullet as p
 
 from ..vehicle import CameraFrame, VehicleError, VehicleEvent, VehicleState
+from ..vehicle.camera_modes import load_camera_modes
 from ..world.city import City
 from ..world.grid import GridMap
+from ..world.mesh import build_meshes
 from . import fastloop as fl
 from .airframe import ASSETS, GRAVITY, Airframe, load_airframe
 from .clearance import ClearanceMap, clearance_map
@@ -44,31 +45,11 @@ from .dynamics import RotorDynamics, Wind, configure_body, read_state
 from .gimbal import Gimbal
 from .scene import CityScene
 
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
-
 URDF = ASSETS / "m100_flight.urdf"  # the airframe without gimbal links: the gimbal is kinematic
 KERNEL_CLEARANCE_M = 1.0   # free flight (compiled loop) above this height of the landing gear, m
 KERNEL_SYNC_STEPS = 4      # steps per compiled batch near a building = collision-check period (60 Hz)
 KERNEL_FREE_STEPS = 24     # steps per compiled batch clear of every building (0.1 s)
 CLEARANCE_MARGIN_M = 1.5   # horizontal margin of the clearance map (airframe radius 0.49 m + slack)
-
-
-@dataclass(frozen=True)
-class CameraModeSetting:
-    """A planner camera mode as gimbal set-points (assets/m100/params.toml [camera_modes])."""
-
-    pitch_deg: float
-    yaw_deg: float
-    hfov_deg: float
-
-
-def load_camera_modes(path: Path = ASSETS / "params.toml") -> dict[str, CameraModeSetting]:
-    doc = tomllib.loads(Path(path).read_text())
-    return {name: CameraModeSetting(float(t["pitch_deg"]), float(t.get("yaw_deg", 0.0)), float(t["hfov_deg"]))
-            for name, t in doc.get("camera_modes", {}).items()}
 
 
 class SimVehicle:
@@ -514,12 +495,11 @@ class SimVehicle:
         self.close()
 
 
-def sim_vehicle_for(scenario, **kw) -> SimVehicle:
-    """A SimVehicle standing at the scenario's start column, over its city."""
-    from ..world.mesh import build_meshes
-
+def sim_vehicle_for(scenario, *, mesh_set=None, cache_dir=None, **kw) -> SimVehicle:
+    """A SimVehicle standing at the scenario's start column, over its city: the built meshes
+    ``mesh_set`` (scmp_sim.world.mesh.build_meshes), else those of the mesh cache ``cache_dir``."""
     if scenario.city is None:
         raise VehicleError(f"world {scenario.name} has no city to fly in (a pure grid world)")
-    ms = build_meshes(scenario.city, kw.pop("cache_dir", None))
+    ms = mesh_set if mesh_set is not None else build_meshes(scenario.city, cache_dir)
     return SimVehicle(scenario.city, ms, scenario.grid, start_cell=scenario.mission.world.start,
                       cruise_speed=scenario.cruise_speed, **kw)

@@ -16,10 +16,11 @@ import numpy as np
 from shapely.geometry import MultiPolygon, Polygon
 from shapely.geometry.base import BaseGeometry
 
+from ..errors import UserError
 from .geo import GeoFrame
 
 
-class WorldDataError(ValueError):
+class WorldDataError(UserError, ValueError):
     """Bad world data or world file. The message is one line naming the file (and feature id)."""
 
 

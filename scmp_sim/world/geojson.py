@@ -18,27 +18,19 @@ geometry, malformed / non-finite / out-of-range coordinates, unclosed or degener
 from __future__ import annotations
 
 import json
-import os
 from collections.abc import Iterable
-from pathlib import Path
+from functools import partial
 from typing import Any
 
 import numpy as np
 
 from .city import City, WorldDataError, check_data_file
+from .footprints import RawFeature
 from .geo import GeoFrame
-from .mapping import (
-    FieldMapping,
-    RawFeature,
-    TagMapping,
-    as_paths,
-    build_city,
-    unique_labels,
-)
+from .loader import FileLog, PathLike, load_files
+from .mapping import FieldMapping, TagMapping
 
 __all__ = ["load_geojson"]
-
-PathLike = str | os.PathLike
 
 _WGS84_CRS = {"urn:ogc:def:crs:ogc:1.3:crs84", "urn:ogc:def:crs:ogc::crs84", "crs84", "epsg:4326",
               "urn:ogc:def:crs:epsg::4326", "urn:ogc:def:crs:epsg:4326", "wgs84", "wgs 84"}
@@ -124,8 +116,8 @@ def _parts(geom: Any) -> list[tuple[np.ndarray, list[np.ndarray]]]:
     raise ValueError(f"geometry type {gt!r} is not Polygon or MultiPolygon")
 
 
-def _features(doc: Any, path: PathLike, label: str, fields: FieldMapping, mapping: TagMapping,
-              warnings: list[str]) -> tuple[list[RawFeature], int]:
+def _features(doc: Any, path: PathLike, log: FileLog, fields: FieldMapping, mapping: TagMapping) -> list[RawFeature]:
+    """The building features of one parsed file; bad features are skipped in ``log``."""
     if not isinstance(doc, dict):
         raise WorldDataError(f"{path}: not a GeoJSON FeatureCollection (top level is a JSON {_jtype(doc)})")
     if doc.get("type") != "FeatureCollection":
@@ -134,8 +126,8 @@ def _features(doc: Any, path: PathLike, label: str, fields: FieldMapping, mappin
     items = doc.get("features")
     if not isinstance(items, list):
         raise WorldDataError(f"{path}: 'features' is {_jtype(items)}, not a list")
+    label = log.label
     feats: list[RawFeature] = []
-    skipped = 0
     unmapped: dict[str, int] = {}
     for i, item in enumerate(items):
         fid = f"feature/#{i}"  # index in the file, when the feature has no id
@@ -158,8 +150,7 @@ def _features(doc: Any, path: PathLike, label: str, fields: FieldMapping, mappin
                 raise ValueError(f"properties is a JSON {_jtype(props)}, not an object")
             parts = _parts(item.get("geometry"))
         except ValueError as e:
-            skipped += 1
-            warnings.append(f"{label} {fid}: {e} (skipped)")
+            log.skip(fid, str(e))
             continue
         tags = fields.to_tags(props)
         f, raw = fields.class_value(props)
@@ -169,9 +160,18 @@ def _features(doc: Any, path: PathLike, label: str, fields: FieldMapping, mappin
     if unmapped:
         top = sorted(unmapped.items(), key=lambda kv: -kv[1])
         shown = ", ".join(f"{k!r} ({n})" for k, n in top[:5]) + (", ..." if len(top) > 5 else "")
-        warnings.append(f"{label}: {sum(unmapped.values())} features with class values not in the mapping, "
-                        f"made {mapping.default_class.value}: {shown}")
-    return feats, skipped
+        log.warnings.append(f"{label}: {sum(unmapped.values())} features with class values not in the mapping, "
+                            f"made {mapping.default_class.value}: {shown}")
+    return feats
+
+
+def _read_buildings(path: PathLike, log: FileLog, fields: FieldMapping,
+                    mapping: TagMapping) -> tuple[list[RawFeature], str]:
+    """One file for :func:`load_files`: its building features, and what it held when none."""
+    feats = _features(_load_json(path), path, log, fields, mapping)
+    if feats:
+        return feats, ""
+    return feats, f"{log.skipped} features, all skipped" if log.skipped else "empty FeatureCollection"
 
 
 def _jtype(v: Any) -> str:
@@ -192,19 +192,5 @@ def load_geojson(paths: PathLike | Iterable[PathLike], frame: GeoFrame | None = 
     """
     mapping = mapping or TagMapping()
     fields = fields or FieldMapping()
-    plist = as_paths(paths)
-    labels, stems = unique_labels(plist)
-    warnings: list[str] = []
-    feats: list[RawFeature] = []
-    detail: dict[str, str] = {}
-    for p, label in zip(plist, labels):
-        f, skipped = _features(_load_json(p), p, label, fields, mapping, warnings)
-        feats.extend(f)
-        if not f:
-            detail[label] = f"{skipped} features, all skipped" if skipped else "empty FeatureCollection"
-    if name is None:
-        s = list(stems.values())
-        name = "+".join(Path(x).name for x in s) if len(s) <= 4 else f"{Path(s[0]).name}+{len(s) - 1}"
-    return build_city(feats, frame=frame, mapping=mapping, name=name, source=";".join(str(p) for p in plist),
-                      warnings=warnings, files=labels, stems=stems, empty_detail=detail)
-
+    return load_files(paths, partial(_read_buildings, fields=fields, mapping=mapping), frame=frame,
+                      mapping=mapping, name=name)

@@ -51,37 +51,31 @@ such as a TOML table (:meth:`TagMapping.from_dict`, :meth:`FieldMapping.from_dic
     height_unit = "ft"
     levels_fields = ["NUM_STORY"]
 
-This module also holds the shared last step of every importer, :func:`build_city`: rings in
-lon/lat -> validated shapely footprints in the local frame -> classified :class:`Building`\\ s.
+Only tags and numbers live here: the footprint geometry is :mod:`.footprints`, the import loop
+shared by the readers (footprint -> classify -> :class:`Building`) is :mod:`.loader`.
 """
 
 from __future__ import annotations
 
 import math
 import re
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from dataclasses import fields as dc_fields
 from typing import Any, NamedTuple
 
 import numpy as np
-import shapely
-import shapely.errors
-from shapely.geometry import MultiPolygon, Polygon
-from shapely.geometry.base import BaseGeometry
 
-from .city import Building, BuildingClass, City, WorldDataError
-from .geo import GeoFrame
+from .city import BuildingClass, WorldDataError
 
 __all__ = [
     "CLASS_TAG",
     "REASON_TAG",
     "Classification",
     "FieldMapping",
-    "RawFeature",
     "TagMapping",
-    "build_city",
     "classify_feature",
+    "parse_ele",
     "parse_height",
     "parse_levels",
 ]
@@ -373,11 +367,12 @@ class TagMapping:
         """Base elevation (m, relative to the frame origin): 0 unless ``use_ele``."""
         if not self.use_ele:
             return 0.0
-        e = _ele(tags.get(self.ele_key))
+        e = parse_ele(tags.get(self.ele_key))
         return 0.0 if e is None else e - origin_alt
 
 
-def _ele(v: Any) -> float | None:
+def parse_ele(v: Any) -> float | None:
+    """An elevation in metres ('90.5', '90.5 m', 90) within -1000..10000 m, or None."""
     if v is None or isinstance(v, bool):
         return None
     try:
@@ -466,282 +461,29 @@ class FieldMapping:
                     tags[REASON_TAG] = f"{f}={raw}"
             else:
                 tags["building"] = target
-        for f in self.height_fields:
-            h = parse_height(props.get(f), self.height_unit)
-            if h is not None:
-                tags["height"] = f"{h:.3f} m"
-                break
-            if props.get(f) not in (None, ""):  # present but unusable: keep it visible to the summary
-                tags.setdefault("height", str(props.get(f)))
-        for f in self.levels_fields:
-            n = parse_levels(props.get(f))
-            if n is not None:
-                tags["building:levels"] = f"{n:g}"
-                break
-            if props.get(f) not in (None, ""):
-                tags.setdefault("building:levels", str(props.get(f)))
-        for f in self.ele_fields:
-            e = _ele(props.get(f))
-            if e is not None:
-                tags["ele"] = f"{e * (_FT if self.ele_unit == 'ft' else 1.0):.3f}"
-                break
+        # a value present but unusable is kept as the tag, so the import summary names it
+        h, raw = _first_usable(props, self.height_fields, lambda v: parse_height(v, self.height_unit))
+        if h is not None or raw is not None:
+            tags["height"] = f"{h:.3f} m" if h is not None else raw
+        n, raw = _first_usable(props, self.levels_fields, parse_levels)
+        if n is not None or raw is not None:
+            tags["building:levels"] = f"{n:g}" if n is not None else raw
+        e, _ = _first_usable(props, self.ele_fields, parse_ele)
+        if e is not None:
+            tags["ele"] = f"{e * (_FT if self.ele_unit == 'ft' else 1.0):.3f}"
         return tags
 
 
-# -- rings -> buildings: the last step shared by the importers ----------------------------------
-
-
-@dataclass
-class RawFeature:
-    """One source building before projection: rings as (n, 2) lon/lat arrays.
-
-    parts: [(shell, [holes])] (GeoJSON polygons, OSM outer rings with no holes yet);
-    loose_inners: inner rings to assign to the smallest part containing them (OSM relations).
-    file: the file name used in warnings; fid: 'way/-12', 'relation/-5', 'feature/3'.
-    """
-
-    file: str
-    fid: str
-    tags: dict
-    parts: list[tuple[np.ndarray, list[np.ndarray]]]
-    loose_inners: list[np.ndarray] = field(default_factory=list)
-    source_id: str = ""
-
-    def lonlat_bounds(self) -> tuple[float, float, float, float]:
-        a = np.concatenate([p[0] for p in self.parts])
-        return float(a[:, 0].min()), float(a[:, 1].min()), float(a[:, 0].max()), float(a[:, 1].max())
-
-
-#: Rings enclosing less than this (m2) are degenerate (collinear points, slivers of rounding).
-_MIN_RING_AREA = 0.01
-
-
-class FeatureError(Exception):
-    """A problem with one feature: skipped, reported as one warning line."""
-
-
-def _ring_polygon(xy: np.ndarray, what: str, notes: list[str]) -> BaseGeometry | None:
-    """A valid polygonal geometry from one ring in metres, or None (reason in ``notes``)."""
-    if not np.all(np.isfinite(xy)):
-        notes.append(f"{what}: not projectable (too far from the frame origin)")
-        return None
-    keep = np.ones(len(xy), bool)
-    keep[1:] = np.any(np.diff(xy, axis=0) != 0, axis=1)
-    xy = xy[keep]
-    if len(xy) > 1 and np.array_equal(xy[0], xy[-1]):
-        xy = xy[:-1]
-    if len(np.unique(xy, axis=0)) < 3:
-        notes.append(f"{what}: degenerate ring ({len(xy)} distinct points)")
-        return None
-    poly = Polygon(xy)
-    if poly.is_valid:
-        if poly.area < _MIN_RING_AREA:
-            notes.append(f"{what}: degenerate ring (zero area)")
-            return None
-        return poly
-    why = shapely.is_valid_reason(poly).split("[")[0].strip()
-    fixed = _polygonal(shapely.make_valid(poly))
-    if fixed is None or fixed.area < _MIN_RING_AREA:
-        notes.append(f"{what}: degenerate ring ({why}), dropped")
-        return None
-    notes.append(f"{what}: invalid ring repaired with make_valid ({why})")
-    return fixed
-
-
-def _polygonal(g: BaseGeometry) -> BaseGeometry | None:
-    """Only the polygonal part of g (Polygon or MultiPolygon), None if there is none."""
-    if g is None or g.is_empty:
-        return None
-    if isinstance(g, (Polygon, MultiPolygon)):
-        return g
-    polys: list[Polygon] = []
-    for sub in getattr(g, "geoms", []):
-        p = _polygonal(sub)
-        if p is not None:
-            polys.extend(p.geoms if isinstance(p, MultiPolygon) else [p])
-    if not polys:
-        return None
-    return polys[0] if len(polys) == 1 else shapely.union_all(polys)
-
-
-def footprint(feat: RawFeature, frame: GeoFrame, notes: list[str]) -> BaseGeometry:
-    """The feature's validated footprint in metres (holes removed); FeatureError if none is left.
-
-    Repairs and dropped rings are appended to ``notes`` (one short phrase each)."""
-
-    def proj(ring: np.ndarray) -> np.ndarray:
-        e, n = frame.to_local(ring[:, 0], ring[:, 1])
-        return np.column_stack([np.atleast_1d(e), np.atleast_1d(n)])
-
-    shells: list[BaseGeometry] = []
-    for i, (shell, holes) in enumerate(feat.parts):
-        what = "outer ring" if len(feat.parts) == 1 else f"outer ring {i + 1}"
-        g = _ring_polygon(proj(shell), what, notes)
-        if g is None:
-            continue
-        for j, h in enumerate(holes):
-            hg = _ring_polygon(proj(h), f"inner ring {j + 1}" if len(holes) > 1 else "inner ring", notes)
-            if hg is not None:
-                g = g.difference(hg)
-        g = _polygonal(g)
-        if g is not None:
-            shells.append(g)
-    if not shells:
-        raise FeatureError(notes.pop() if notes else "no polygon")
-    if feat.loose_inners:
-        # each inner ring goes to the smallest outer ring that holds most of it
-        original = list(shells)
-        order = sorted(range(len(shells)), key=lambda k: original[k].area)
-        for j, h in enumerate(feat.loose_inners):
-            what = "inner ring" if len(feat.loose_inners) == 1 else f"inner ring {j + 1}"
-            hg = _ring_polygon(proj(h), what, notes)
-            if hg is None:
-                continue
-            k = next((k for k in order if original[k].intersection(hg).area > 0.5 * hg.area), None)
-            if k is None:
-                notes.append(f"{what}: outside every outer ring, ignored")
-                continue
-            g = _polygonal(shells[k].difference(hg))
-            if g is None:
-                notes.append(f"{what}: covers its whole outer ring, ignored")
-            else:
-                shells[k] = g
-    g = shells[0] if len(shells) == 1 else _polygonal(shapely.union_all(shells))
-    if g is None or g.is_empty or g.area <= 0.0:
-        raise FeatureError("empty footprint after removing inner rings")
-    return g
-
-
-def default_frame(feats: Sequence[RawFeature], alt: float = 0.0) -> GeoFrame:
-    """Centre of the lon/lat bounding box of the features, at altitude ``alt``."""
-    b = np.array([f.lonlat_bounds() for f in feats])
-    return GeoFrame(lat=float((b[:, 1].min() + b[:, 3].max()) / 2), lon=float((b[:, 0].min() + b[:, 2].max()) / 2),
-                    alt=alt)
-
-
-def source_ids(feats: Sequence[RawFeature], stems: Mapping[str, str], warnings: list[str] | None = None) -> None:
-    """Set ``source_id``: the plain fid, or '<file stem>:<fid>' for every feature when ids collide
-    across files (``stems``: file label -> stem). An id repeated inside one file gets '~2', '~3'...
-    (with a warning line)."""
-    seen: dict[str, str] = {}
-    collide = False
-    for f in feats:
-        if seen.setdefault(f.fid, f.file) != f.file:
-            collide = True
-            break
-    count: dict[str, int] = {}
-    for f in feats:
-        sid = f"{stems[f.file]}:{f.fid}" if collide else f.fid
-        count[sid] = count.get(sid, 0) + 1
-        if count[sid] > 1:
-            if warnings is not None:
-                warnings.append(f"{f.file} {f.fid}: id repeated in the file, imported as {sid}~{count[sid]}")
-            sid = f"{sid}~{count[sid]}"
-        f.source_id = sid
-
-
-def build_city(feats: Sequence[RawFeature], *, frame: GeoFrame | None, mapping: TagMapping, name: str,
-               source: str, warnings: list[str], files: Sequence[str], stems: Mapping[str, str] | None = None,
-               empty_detail: Mapping[str, str] | None = None) -> City:
-    """Project, validate and classify raw features into a City; WorldDataError when none is left.
-
-    ``warnings`` (lines already collected by the reader) is extended with one line per skipped or
-    repaired feature, a line per file that holds no building, and per file one summary line for
-    class-default heights and one for unusable height values. ``files``: the file labels in
-    order; ``stems``: label -> stem for prefixed source ids; ``empty_detail``: per file, what it
-    held instead of buildings (e.g. '12 nodes, 3 ways, no building tags').
-    """
-    stems = dict(stems or {f: f for f in files})
-    empty_detail = dict(empty_detail or {})
-    label = " + ".join(files) if len(files) <= 3 else f"{files[0]} + {len(files) - 1} more files"
-    feats = [f for f in feats if f.parts]
-    have = {f.file for f in feats}
-    empty = [fl for fl in files if fl not in have]
-    if not feats:
-        if len(files) == 1:
-            d = empty_detail.get(files[0], "")
-            raise WorldDataError(f"{source}: no buildings" + (f" ({d})" if d else ""))
-        raise WorldDataError(f"{label}: no buildings in any file")
-    for fl in empty:
-        d = empty_detail.get(fl, "")
-        warnings.append(f"{fl}: no buildings" + (f" ({d})" if d else ""))
-    if frame is None:
-        alt = 0.0
-        if mapping.use_ele:
-            eles = [e for e in (_ele(f.tags.get(mapping.ele_key)) for f in feats) if e is not None]
-            alt = float(min(eles)) if eles else 0.0
-        frame = default_frame(feats, alt)
-    b = np.array([f.lonlat_bounds() for f in feats])
-    span_e = (b[:, 2].max() - b[:, 0].min()) * 111.32 * math.cos(math.radians(frame.lat))
-    span_n = (b[:, 3].max() - b[:, 1].min()) * 111.2
-    if not (span_e < 100.0 and span_n < 100.0):
-        warnings.append(f"{label}: data span {span_e:.0f} km x {span_n:.0f} km; the local frame is "
-                        "accurate over a few km only")
-    source_ids(feats, stems, warnings)
-    buildings: list[Building] = []
-    stats = {fl: {"n": 0, "default": 0, "bad": []} for fl in files}
-    for f in feats:
-        notes: list[str] = []
-        try:
-            g = footprint(f, frame, notes)
-        except (FeatureError, ValueError, shapely.errors.GEOSException) as e:
-            warnings.extend(f"{f.file} {f.fid}: {n}" for n in notes)
-            warnings.append(f"{f.file} {f.fid}: {e} (skipped)")
-            continue
-        warnings.extend(f"{f.file} {f.fid}: {n}" for n in notes)
-        c = mapping.classify(f.tags, float(g.area))
-        st = stats.setdefault(f.file, {"n": 0, "default": 0, "bad": []})
-        st["n"] += 1
-        st["default"] += c.height_rule == "class_default"
-        bad = mapping.unusable_height_values(f.tags)
-        if bad:
-            st["bad"].append(f"{f.fid} {bad[0]}")
-        buildings.append(Building(footprint=g, height=float(c.height), cls=c.cls, source_id=f.source_id,
-                                  base=float(mapping.base(f.tags, frame.alt)), height_rule=c.height_rule,
-                                  tags=dict(f.tags), ignored_reason=c.ignored_reason))
-    for fl, st in stats.items():
-        if st["bad"]:
-            warnings.append(f"{fl}: {len(st['bad'])} unusable height/levels values ignored (first: {st['bad'][0]})")
-        if st["default"]:
-            warnings.append(f"{fl}: {st['default']} of {st['n']} buildings have no usable height or levels; "
-                            "class default heights used")
-    if not buildings:
-        first = next((w for w in warnings if w.endswith(" (skipped)")), "")
-        where = source if len(files) == 1 else label
-        raise WorldDataError(f"{where}: no buildings imported ({len(feats)} building features, all skipped"
-                             + (f"; first: {first}" if first else "") + ")")
-    return City(name=name, frame=frame, buildings=tuple(buildings), source=source, warnings=tuple(warnings))
-
-
-def as_paths(paths: Any) -> list:
-    """A single path or an iterable of paths -> list."""
-    from os import PathLike
-    if isinstance(paths, (str, bytes, PathLike)):
-        return [paths]
-    try:
-        out = list(paths)
-    except TypeError:
-        raise WorldDataError(f"expected a path or a list of paths, got {type(paths).__name__}") from None
-    if not out:
-        raise WorldDataError("no input files given")
-    return out
-
-
-def unique_labels(paths: Iterable) -> tuple[list[str], dict[str, str]]:
-    """File labels for warnings (the base name, or the full path when names repeat) and stems."""
-    from pathlib import Path
-    ps = [Path(p) for p in paths]
-    names = [p.name for p in ps]
-    labels = names if len(set(names)) == len(names) else [str(p) for p in ps]
-    if len(set(labels)) != len(labels):
-        dup = next(x for x in labels if labels.count(x) > 1)
-        raise WorldDataError(f"{dup}: file given twice")
-    stems = {}
-    for lab, p in zip(labels, ps):
-        s = p.name
-        for suf in (".osm.pbf", ".osm.xml", ".osm.gz", ".osm.bz2", ".geojson", ".json", ".osm", ".pbf", ".xml"):
-            if s.lower().endswith(suf):
-                s = s[: -len(suf)]
-                break
-        stems[lab] = s if lab == p.name else str(p.with_name(s))
-    return labels, stems
+def _first_usable(props: Mapping[str, Any], names: tuple[str, ...],
+                  parse: Callable[[Any], float | None]) -> tuple[float | None, str | None]:
+    """(parsed value of the first property in ``names`` that parses, None) or, when none does,
+    (None, the first present non-empty raw value as text, or None)."""
+    raw = None
+    for f in names:
+        v = props.get(f)
+        x = parse(v)
+        if x is not None:
+            return x, None
+        if raw is None and v not in (None, ""):
+            raw = str(v)
+    return None, raw

@@ -27,21 +27,21 @@ prefix: ``'1n2e34a:way/-123'``.
 
 from __future__ import annotations
 
-import os
 import re
 from collections.abc import Iterable
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 import osmium
 
 from .city import City, WorldDataError, check_data_file
+from .footprints import RawFeature
 from .geo import GeoFrame
-from .mapping import RawFeature, TagMapping, as_paths, build_city, unique_labels
+from .loader import FileLog, PathLike, load_files
+from .mapping import TagMapping
 
 __all__ = ["load_osm"]
-
-PathLike = str | os.PathLike
 
 
 class _Store(osmium.SimpleHandler):
@@ -166,17 +166,13 @@ def _coords(refs: Iterable[int], st: _Store) -> np.ndarray:
     return np.array([st.nodes[r] for r in refs], dtype=np.float64)
 
 
-def _features(st: _Store, label: str, mapping: TagMapping, warnings: list[str]) -> tuple[list[RawFeature], int]:
-    """The building features of one file, and how many building features were skipped."""
+def _features(st: _Store, log: FileLog, mapping: TagMapping) -> list[RawFeature]:
+    """The building features of one file (closed ways, then multipolygon relations); the
+    building features that cannot be read are skipped in ``log``."""
+    label, skip = log.label, log.skip
     feats: list[RawFeature] = []
-    skipped = 0
     members_used: set[int] = set()
     rel_feats: list[RawFeature] = []
-
-    def skip(fid: str, why: str) -> None:
-        nonlocal skipped
-        skipped += 1
-        warnings.append(f"{label} {fid}: {why} (skipped)")
 
     for rid, (members, tags) in st.rels.items():
         fid = f"relation/{rid}"
@@ -224,7 +220,19 @@ def _features(st: _Store, label: str, mapping: TagMapping, warnings: list[str]) 
             feats.append(RawFeature(label, fid, dict(tags), [(_coords(refs, st), [])]))
         except ValueError as e:
             skip(fid, str(e))
-    return feats + rel_feats, skipped
+    return feats + rel_feats
+
+
+def _read_buildings(path: PathLike, log: FileLog, mapping: TagMapping) -> tuple[list[RawFeature], str]:
+    """One file for :func:`load_files`: its building features, and what it held when none."""
+    st = _read(path)
+    feats = _features(st, log, mapping)
+    if feats:
+        return feats, ""
+    if log.skipped:
+        return feats, f"{log.skipped} building features, all skipped; first: {log.first_skip}"
+    return feats, (f"{len(st.nodes) + len(st.bad_nodes)} nodes, {len(st.ways)} ways, "
+                   f"{len(st.rels)} relations, none tagged {mapping.class_key}=*")
 
 
 def load_osm(paths: PathLike | Iterable[PathLike], frame: GeoFrame | None = None,
@@ -237,23 +245,4 @@ def load_osm(paths: PathLike | Iterable[PathLike], frame: GeoFrame | None = None
     Raises WorldDataError (one line, naming the file) for unreadable files or no buildings.
     """
     mapping = mapping or TagMapping()
-    plist = as_paths(paths)
-    labels, stems = unique_labels(plist)
-    warnings: list[str] = []
-    feats: list[RawFeature] = []
-    detail: dict[str, str] = {}
-    for p, label in zip(plist, labels):
-        st = _read(p)
-        f, skipped = _features(st, label, mapping, warnings)
-        feats.extend(f)
-        if not f:
-            first = next((w for w in warnings if w.startswith(f"{label} ") and w.endswith(" (skipped)")), "")
-            first = first[len(label) + 1:].removesuffix(" (skipped)")
-            detail[label] = (f"{skipped} building features, all skipped; first: {first}" if skipped else
-                             f"{len(st.nodes) + len(st.bad_nodes)} nodes, {len(st.ways)} ways, "
-                             f"{len(st.rels)} relations, none tagged {mapping.class_key}=*")
-    if name is None:
-        s = list(stems.values())
-        name = "+".join(Path(x).name for x in s) if len(s) <= 4 else f"{Path(s[0]).name}+{len(s) - 1}"
-    return build_city(feats, frame=frame, mapping=mapping, name=name, source=";".join(str(p) for p in plist),
-                      warnings=warnings, files=labels, stems=stems, empty_detail=detail)
+    return load_files(paths, partial(_read_buildings, mapping=mapping), frame=frame, mapping=mapping, name=name)

@@ -11,7 +11,7 @@ Schema (tables and keys; every key but ``source.kind`` has a default)::
     # random:    obstacle_density, private_density, seed       (planner.generate)
     # synthetic: seed, size_m = [east, north]                  (scmp_sim.world.synthetic)
     # boxes:     [[source.boxes]] min = [e, n], max = [e, n], height = m, class = "sparse", base = 0
-    # grid:      the cell-level tables of scmp_sim/gridfile.py ([grid] obstacles, [[regions]], ...)
+    # grid:      the cell-level tables of scmp_sim/world/gridfile.py ([grid] obstacles, [[regions]], ...)
     [source.mapping]          # osm/geojson: overrides of scmp_sim.world.mapping.TagMapping
 
     [frame]                   # origin of the local ENU frame (default: centre of the data)
@@ -36,8 +36,8 @@ Schema (tables and keys; every key but ``source.kind`` has a default)::
     cruise_speed = 5.0        # m/s; one step = cell_size / cruise_speed seconds
     reference_via = [[5, 5, 2]]   # cells the offline reference must pass through (default none)
 
-    [camera]                  # as in scmp_sim/gridfile.py
-    [risk_classes.sparse]     # as in scmp_sim/gridfile.py
+    [camera]                  # as in scmp_sim/world/gridfile.py
+    [risk_classes.sparse]     # as in scmp_sim/world/gridfile.py
 
 The data directory comes from ``--data-dir`` or the environment variable ``SCMP_DATA_DIR``;
 worlds never hold copies of data files. Errors are :class:`WorldDataError`, one line naming the
@@ -47,7 +47,6 @@ world file (and the data file and feature where there is one).
 from __future__ import annotations
 
 import math
-import os
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -58,16 +57,24 @@ from planner.generate import prior_mask, random_world
 from planner.model import PlannerInputError, TimeBudget, manhattan
 from planner.online import Mission
 
-from .city import Building, BuildingClass, City, WorldDataError
-from .geo import GeoFrame
-from .grid import GridMap, GridSpec, discretise
+from scmp_sim.resources import WORLDS_DIR, data_dir
+from scmp_sim.world.city import Building, BuildingClass, City, WorldDataError
+from scmp_sim.world.geo import GeoFrame
+from scmp_sim.world.grid import GridMap, GridSpec, discretise
+from scmp_sim.world.gridfile import camera_from_table, risk_classes_from_doc
+from scmp_sim.world.gridfile import GridFileError, parse_grid_mission
+from scmp_sim.world.mesh import grid_city
+from scmp_sim.world.synthetic import synthetic_city
+from scmp_sim.world.mapping import TagMapping
+from scmp_sim.world.osm import load_osm
+from scmp_sim.world.geojson import load_geojson
 
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
     import tomli as tomllib
 
-REPO_WORLDS = Path(__file__).resolve().parents[2] / "worlds"
+REPO_WORLDS = WORLDS_DIR
 #: Origin used by worlds with no real location (random, synthetic, boxes): Portland Gateway.
 DEFAULT_FRAME = GeoFrame(45.5263, -122.5479, 0.0)
 KINDS = ("random", "synthetic", "osm", "geojson", "boxes", "grid")
@@ -108,9 +115,6 @@ def resolve_world(world: str | Path) -> Path:
     raise WorldDataError(f"no world {str(world)!r}: give a path or one of {', '.join(names)}")
 
 
-def data_dir(explicit: str | Path | None) -> Path | None:
-    d = explicit if explicit is not None else os.environ.get("SCMP_DATA_DIR")
-    return Path(d) if d else None
 
 
 def _table(data: dict, key: str) -> dict:
@@ -217,7 +221,6 @@ def scenario_from_dict(doc: dict, name: str, source: str, ddir: Path | None) -> 
     description = str(doc.get("description", ""))
 
     if kind == "grid":
-        from ..gridfile import GridFileError, parse_grid_mission
         try:
             gm = parse_grid_mission(doc, source)
         except GridFileError as e:
@@ -244,12 +247,10 @@ def scenario_from_dict(doc: dict, name: str, source: str, ddir: Path | None) -> 
         lp = _num(src, "private_density", 0.1, "source")
         rng = np.random.default_rng(int(_num(src, "seed", 0, "source")))
         world = random_world(rng, shape, lo, lp, start, goal).world
-        from .mesh import grid_city
         city = grid_city(world, cell, frame)
         spec = GridSpec((0.0, 0.0), cell, shape)
     else:
         if kind == "synthetic":
-            from .synthetic import synthetic_city
             size = src.get("size_m", [shape[0] * cell, shape[1] * cell])
             frame = _frame(doc, DEFAULT_FRAME)
             city = synthetic_city(int(_num(src, "seed", 0, "source")), (float(size[0]), float(size[1])), frame=frame)
@@ -257,13 +258,10 @@ def scenario_from_dict(doc: dict, name: str, source: str, ddir: Path | None) -> 
             files = _files(src, ddir, name)
             frame = _frame(doc, None)
             mapping_t = src.get("mapping")
-            from .mapping import TagMapping
             mapping = TagMapping.from_dict(mapping_t) if mapping_t else None
             if kind == "osm":
-                from .osm import load_osm
                 city = load_osm(files, frame=frame, mapping=mapping, name=name)
             else:
-                from .geojson import load_geojson
                 city = load_geojson(files, frame=frame, mapping=mapping, name=name)
             warnings = tuple(city.warnings)
         else:  # boxes
@@ -287,7 +285,6 @@ def scenario_from_dict(doc: dict, name: str, source: str, ddir: Path | None) -> 
     gmap = discretise(city, spec)
     if kind != "random" and not city.modelled():
         raise WorldDataError("the world has no buildings to fly among")
-    from ..gridfile import camera_from_table, risk_classes_from_doc
     classes = risk_classes_from_doc(doc)
     world = gmap.grid_world(start, goal, classes)
     d = manhattan(start, goal)

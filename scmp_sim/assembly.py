@@ -1,0 +1,195 @@
+"""The composition root: the one place that builds a run.
+
+A run is a world (a :class:`~scmp_sim.world.scenario.Scenario`), a vehicle behind a link
+(``sim``: the PyBullet M100; ``mavlink``: a MAVLink aircraft, real or ``scmp-sim sitl``), a
+perception (``yolo`` or ``oracle``), a planner, an :class:`~scmp_sim.mission.events.EventBus`
+with the chosen outputs subscribed, and the mission loop that flies it
+(:func:`scmp_sim.mission.loop.run_mission`). ``scmp-sim run``, ``bench sil``, the ``experiment
+--sim`` sweep workers and (for its vehicle) ``scmp-sim sitl`` all come through here::
+
+    spec = RunSpec(planner="scmp", perception="yolo", link="sim")
+    with assemble_run(scenario, spec) as run:       # perception, vehicle, event bus
+        run.subscribe(FlightLog(out / "flight_log.jsonl"))
+        result = run.fly()                           # MissionResult
+    # leaving the block closes the bus (subscribers flush) and the vehicle
+
+Callers that keep expensive parts between runs (a sweep worker's meshes and detector) or wrap
+them (a benchmark's timers) pass them in (``mesh_set=``, ``perception=``, ``vehicle=``).
+
+Imports: world, vehicle, sim, mavlink, sensing, mission (it is above them all); nothing imports
+it but the commands, benchmarks and experiments.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import scmp_sim.mavlink  # noqa: F401  (sets MAVLINK20=1 before pymavlink loads)
+from scmp_sim.errors import UserError
+from scmp_sim.mavlink.vehicle import MavlinkVehicle
+from scmp_sim.mission.config import MissionConfig, MissionResult, planner_name
+from scmp_sim.mission.events import EventBus
+from scmp_sim.mission.loop import run_mission
+from scmp_sim.sensing.factory import check_perception, make_perception
+from scmp_sim.sim.vehicle import sim_vehicle_for
+from scmp_sim.vehicle import VehicleError
+
+#: How a mission reaches its aircraft.
+LINKS = ("sim", "mavlink")
+#: Options that only the simulator takes; dropped for ``link='mavlink'`` so a caller can pass
+#: the same options to both links.
+SIM_ONLY_OPTIONS = ("cache_dir", "control_hz", "renderer", "integrator", "resolution", "wind", "airframe",
+                    "mesh_set")
+
+
+def open_vehicle(link: str, scenario, *, connect: str | None = None, video: str | None = None, **kw):
+    """The vehicle a mission flies: ``link='sim'`` -> a SimVehicle standing at the scenario's
+    start column (``scmp_sim.sim.vehicle.sim_vehicle_for(scenario, **kw)``: ``mesh_set`` or
+    ``cache_dir``, ``control_hz``, ``renderer``, ...; ``connect`` and ``video`` must be None);
+    ``link='mavlink'`` -> a connected :class:`~scmp_sim.mavlink.vehicle.MavlinkVehicle` on
+    ``connect`` (a connection string, :func:`scmp_sim.mavlink.link.parse_connection`), positions
+    in the scenario's local ENU frame through its GeoFrame, camera frames from ``video`` (a
+    cv2.VideoCapture URL or device; None: capture() raises). Simulator-only keywords
+    (:data:`SIM_ONLY_OPTIONS`) are ignored for 'mavlink'; other keywords go to MavlinkVehicle
+    (signing_key, link_timeout_s, ...).
+
+    Raises :class:`scmp_sim.vehicle.VehicleError` (one line) for an unknown link, a bad
+    connection string, or a vehicle that does not answer.
+    """
+    if link == "sim":
+        if connect is not None or video is not None:
+            raise VehicleError("--connect and --video are for --link mavlink; the simulator needs neither")
+        return sim_vehicle_for(scenario, **kw)
+    if link == "mavlink":
+        if not connect:
+            raise VehicleError("--link mavlink needs --connect (e.g. udpin:127.0.0.1:14550)")
+        for k in SIM_ONLY_OPTIONS:
+            kw.pop(k, None)
+        return MavlinkVehicle.for_scenario(scenario, connect, video=video, **kw)
+    raise VehicleError(f"unknown link {link!r}: use 'sim' or 'mavlink'")
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """What to fly, apart from the world: names as the command line takes them, checked and
+    normalised on construction (``planner`` becomes the planner/online.py name, ``perception``
+    lower case); a bad name is a one-line :class:`~scmp_sim.errors.UserError`.
+
+    planner: scmp | pp | sc | exact | exact-nocam; perception: yolo | oracle; link: sim |
+    mavlink, with ``connect`` / ``video`` / ``signing_key`` for MAVLink; ``cache_dir``,
+    ``control_hz`` (a divisor of the 240 Hz physics), ``renderer`` for the simulator;
+    ``weights`` / ``conf`` for YOLO; ``view_radius`` (cells) for the oracle (default the
+    world's); ``seed`` draws the prior map, ``exploration_rate`` its share (default the world's).
+    """
+
+    planner: str = "SC-MP"
+    perception: str = "yolo"
+    link: str = "sim"
+    connect: str | None = None
+    video: str | None = None
+    signing_key: str | None = None
+    cache_dir: str | None = None
+    control_hz: int | None = None
+    renderer: str | None = None
+    weights: str | None = None
+    conf: float | None = None
+    view_radius: float | None = None
+    seed: int = 0
+    exploration_rate: float | None = None
+    config: MissionConfig = field(default_factory=MissionConfig)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "planner", planner_name(self.planner))
+        object.__setattr__(self, "perception", check_perception(self.perception))
+        if self.link not in LINKS:
+            raise UserError(f"unknown link {self.link!r}: use {' or '.join(LINKS)}")
+        if self.signing_key and self.link != "mavlink":
+            raise UserError("--signing-key is for --link mavlink")
+        if self.control_hz is not None and (self.control_hz < 1 or 240 % self.control_hz):
+            raise UserError(f"--control-hz must divide the 240 Hz physics rate, got {self.control_hz}")
+        if self.exploration_rate is not None and not (0.0 <= self.exploration_rate <= 1.0):
+            raise UserError(f"--exploration-rate must be in [0, 1], got {self.exploration_rate}")
+
+    def with_(self, **changes) -> "RunSpec":
+        return replace(self, **changes)
+
+
+def check_flyable(scenario) -> None:
+    """A one-line UserError for a world with no city to fly in (a pure grid world)."""
+    if scenario.city is None:
+        raise UserError(f"world {scenario.name} is a pure grid world with no city to fly in; "
+                        "use `scmp-sim plan` for it")
+
+
+def make_run_perception(scenario, spec: RunSpec, detector=None):
+    """The spec's perception for ``scenario`` (``detector``: shared YOLO weights)."""
+    return make_perception(spec.perception, scenario, spec.weights, spec.conf, view_radius=spec.view_radius,
+                           detector=detector)
+
+
+def make_run_vehicle(scenario, spec: RunSpec, mesh_set=None):
+    """The spec's vehicle for ``scenario`` (``mesh_set``: prebuilt city meshes for the simulator)."""
+    if spec.link == "sim":
+        check_flyable(scenario)
+    kw = {"signing_key": spec.signing_key} if spec.signing_key else {}
+    if mesh_set is not None:
+        kw["mesh_set"] = mesh_set
+    return open_vehicle(spec.link, scenario, connect=spec.connect, video=spec.video, cache_dir=spec.cache_dir,
+                        control_hz=spec.control_hz, renderer=spec.renderer, **kw)
+
+
+class Run:
+    """An assembled run: ``vehicle``, ``perception``, ``bus``; :meth:`fly` flies it once.
+
+    Use it as a context manager (or call :meth:`close`): closing closes the bus first (the
+    subscribers flush: log, HTML view, video) and then the vehicle."""
+
+    def __init__(self, scenario, spec: RunSpec, vehicle, perception, bus: EventBus) -> None:
+        self.scenario = scenario
+        self.spec = spec
+        self.vehicle = vehicle
+        self.perception = perception
+        self.bus = bus
+        self._closed = False
+
+    def subscribe(self, subscriber) -> None:
+        """Add an output (an event-bus subscriber: flight log, viewer, recorder, progress bar)."""
+        self.bus.subscribe(subscriber)
+
+    def fly(self) -> MissionResult:
+        s = self.spec
+        return run_mission(self.scenario, self.vehicle, self.perception, s.planner, self.bus, seed=s.seed,
+                           exploration_rate=s.exploration_rate, config=s.config, perception_name=s.perception,
+                           world_name=self.scenario.name)
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self.bus.close()
+        finally:
+            self.vehicle.close()
+
+    def __enter__(self) -> "Run":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def assemble_run(scenario, spec: RunSpec, *, perception=None, vehicle=None, mesh_set=None, detector=None,
+                 subscribers=()) -> Run:
+    """Build a :class:`Run` of ``scenario`` as ``spec`` says: the perception (unless given),
+    then the vehicle (unless given; ``mesh_set`` reuses built meshes), an event bus with
+    ``subscribers``. If building the vehicle fails nothing is left open."""
+    if spec.link == "sim":
+        check_flyable(scenario)
+    if perception is None:
+        perception = make_run_perception(scenario, spec, detector)
+    if vehicle is None:
+        vehicle = make_run_vehicle(scenario, spec, mesh_set)
+    bus = EventBus()
+    for sub in subscribers:
+        bus.subscribe(sub)
+    return Run(scenario, spec, vehicle, perception, bus)

@@ -1,0 +1,193 @@
+"""``scmp-sim bench sim``: simulator speed over a city scene.
+
+- Real-time factor (simulated seconds per wall second, no rendering) of the M100 flying a
+  straight 100 m leg at cruise speed over the scene, 45 m up: the compiled loop (the default),
+  the compiled loop with a contact query every 4 steps everywhere (worst case), the
+  PyBullet-integrating reference loop at 240 Hz and at 60 Hz control, and PyBullet stepping
+  alone (forces held, no controller) as the baseline of the same run.
+- Camera frame time at 416x416 and 640x480 for TinyRenderer and EGL (where the plugin loads),
+  from 60 m up looking straight down over the grid centre, median of ``--frames``.
+"""
+
+from __future__ import annotations
+
+import statistics
+import sys
+import time
+
+import numpy as np
+
+from scmp_sim.cli import UserError
+
+SECTION = "sim"
+
+
+def _log(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def _leg_rt(sc, seconds: float, cache_dir, repeats: int, **kw) -> dict:
+    """Median real-time factor of ``repeats`` straight 100 m x 100 m legs 45 m up."""
+    from scmp_sim.sim.clearance import ClearanceMap
+    from scmp_sim.sim.vehicle import sim_vehicle_for
+
+    worst = kw.pop("check_everywhere", False)
+    rts, near, crashed, dist = [], 0.0, False, 0.0
+    v = sim_vehicle_for(sc, cache_dir=cache_dir, **kw)
+    try:
+        if worst:   # every free-flight batch counts as near a building: contact checks every 4 steps
+            v._clearance = ClearanceMap(np.full((1, 1), np.inf), -1e8, -1e8, 1e9, 0.0)
+        v.arm()
+        v.takeoff(45.0)
+        for _ in range(repeats):
+            start = v.state().position.copy()
+            v.controller.set_position_target(start + np.array([100.0, 100.0, 0.0]), sc.cruise_speed)
+            n = int(round(seconds / v.dt))
+            k0, c0 = v.kernel_steps, v.kernel_checked_steps
+            t0 = time.perf_counter()
+            v.step(n)
+            rts.append(n * v.dt / (time.perf_counter() - t0))
+            near = (v.kernel_checked_steps - c0) / max(v.kernel_steps - k0, 1)
+            crashed |= v.crashed
+            dist = float(np.linalg.norm(v.state().position - start))
+            v.controller.set_position_target(start, sc.cruise_speed)   # fly back (not timed)
+            v.step(n)
+    finally:
+        v.close()
+    return {"rt": statistics.median(rts), "runs": rts, "crashed": crashed, "distance": dist, "near": near}
+
+
+def realtime_factors(sc, seconds: float, cache_dir, repeats: int = 3) -> dict:
+    import pybullet as p
+
+    from scmp_sim.sim.vehicle import sim_vehicle_for
+
+    out = {
+        "compiled loop (default), controller at 240 Hz": _leg_rt(sc, seconds, cache_dir, repeats),
+        "compiled loop, PyBullet contact check every 4 steps everywhere (worst case)":
+            _leg_rt(sc, seconds, cache_dir, repeats, check_everywhere=True),
+        "PyBullet integrating, controller at 240 Hz": _leg_rt(sc, seconds / 4, cache_dir, 1, integrator="bullet"),
+        "PyBullet integrating, controller at 60 Hz (4 substeps)":
+            _leg_rt(sc, seconds / 4, cache_dir, 1, integrator="bullet", control_hz=60),
+    }
+    # PyBullet alone on the same scene and body: constant hover forces, no Python control
+    v = sim_vehicle_for(sc, cache_dir=cache_dir, integrator="bullet")
+    try:
+        v.arm()
+        v.takeoff(45.0)
+        w = v.rotors.w.copy()
+        thrust = float(v.airframe.rotor.thrust_coefficient * (w ** 2).sum())
+        rts = []
+        pose = p.getBasePositionAndOrientation(v.body, physicsClientId=v.client)
+        for _ in range(repeats):
+            # from the same hover pose each time (held forces drift; a body that wanders into the
+            # city would be timed on its contacts)
+            p.resetBasePositionAndOrientation(v.body, *pose, physicsClientId=v.client)
+            p.resetBaseVelocity(v.body, [0, 0, 0], [0, 0, 0], physicsClientId=v.client)
+            m = int(round(seconds / v.dt))
+            t0 = time.perf_counter()
+            for _ in range(m):
+                p.applyExternalForce(v.body, -1, [0, 0, thrust], [0, 0, 0], p.LINK_FRAME, physicsClientId=v.client)
+                p.stepSimulation(physicsClientId=v.client)
+            rts.append(m * v.dt / (time.perf_counter() - t0))
+        out["PyBullet stepping alone (240 Hz, forces held, no controller)"] = {
+            "rt": statistics.median(rts), "runs": rts, "crashed": False, "distance": float("nan"), "near": None}
+    finally:
+        v.close()
+    return out
+
+
+def frame_times(sc, frames: int, cache_dir) -> dict:
+    import pybullet as p
+
+    from scmp_sim.sim.airframe import load_airframe
+    from scmp_sim.sim.camera import Renderer, camera_intrinsics, egl_status
+    from scmp_sim.sim.scene import CityScene
+    from scmp_sim.world.mesh import build_meshes
+
+    a = load_airframe()
+    ms = build_meshes(sc.city, cache_dir)
+    c = p.connect(p.DIRECT)
+    scene = CityScene(sc.city, ms, c)
+    e0, n0, e1, n1 = sc.grid.spec.extent
+    pos = np.array([(e0 + e1) / 2, (n0 + n1) / 2, 60.0])
+    # optical frame -> ENU, columns x (image right) = east, y (image down) = south, z (forward) = down
+    rot = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]])
+    out = {}
+    egl_ok, egl_why = egl_status()
+    try:
+        for kind in ("tiny", "egl"):
+            if kind == "egl" and not egl_ok:
+                out[kind] = {"note": f"EGL not available: {egl_why}"}
+                continue
+            r = Renderer(kind)
+            for res in ((416, 416), (640, 480)):
+                k = camera_intrinsics(a, res)
+                r.render(scene, pos, rot, k)  # warm-up (first frames load textures / print banners)
+                ts = []
+                for _ in range(frames):
+                    t0 = time.perf_counter()
+                    r.render(scene, pos, rot, k)
+                    ts.append(time.perf_counter() - t0)
+                out.setdefault(kind, {})[f"{res[0]}x{res[1]}"] = statistics.median(ts)
+    finally:
+        scene.close()
+        p.disconnect(c)
+    return out
+
+
+def run_sim_bench(args) -> int:
+    from scmp_sim.bench.planner import bench_world, emit_section, section_head
+
+    if args.frames < 1 or args.seconds <= 0:
+        raise UserError("--frames must be >= 1 and --seconds > 0")
+    sc, note = bench_world(args.world, args.data_dir)
+    _log(f"bench sim on {sc.name}{note}: real-time factors over {args.seconds:g} s of flight ...")
+    rts = realtime_factors(sc, args.seconds, args.cache_dir)
+    _log("frame times ...")
+    fts = frame_times(sc, args.frames, args.cache_dir)
+    lines = section_head(SECTION, "Simulator", "scmp-sim bench sim", "scmp_sim/bench/sim.py") + [
+             f"- scene: `{sc.name}`{note}, {len(sc.city.modelled())} buildings as merged static meshes; the M100 "
+             f"flies a straight leg at {sc.cruise_speed:g} m/s, 45 m up, for {args.seconds:g} simulated seconds; "
+             "no rendering during the run", "",
+             "| loop | real-time factor (median) | runs | goal |", "|---|---|---|---|"]
+    base = rts["PyBullet stepping alone (240 Hz, forces held, no controller)"]["rt"]
+    for label, r in rts.items():
+        goal = "" if label.startswith("PyBullet stepping") else (
+            ">= 500x: " + ("PASS" if r["rt"] >= 500 else "MISS"))
+        runs = ", ".join(f"{x:,.0f}" for x in r["runs"])
+        lines.append(f"| {label} | {r['rt']:,.0f}x ({r['rt'] / base:.2f} of PyBullet alone) | {runs} | {goal} |")
+    near = rts["compiled loop (default), controller at 240 Hz"]["near"]
+    lines += ["", "The compiled loop (scmp_sim/sim/fastloop.py, numba) runs the controller, rotor lag, forces and "
+              "the rigid body in one call per batch; PyBullet keeps the scene, the contacts near buildings and "
+              "the ground, and everything after a crash. Clear of every building (the clearance map, "
+              "scmp_sim/sim/clearance.py) it skips PyBullet's contact query; within the map's margin it asks "
+              f"PyBullet after every 4 steps (share of this leg's steps near a building: {100 * (near or 0):.0f}%; "
+              "the worst-case row asks everywhere). The PyBullet-integrating rows are the reference loop "
+              "(`integrator='bullet'`), bound by Python per step; tests/test_fastloop.py checks both fly the same "
+              "leg within 5 cm.", "",
+              f"Camera frame time (median of {args.frames}, 60 m up, straight down over the grid centre; "
+              "whole `Renderer.render`: image, depth, segmentation mapped to buildings):", "",
+              "| renderer | 416x416 | 640x480 |", "|---|---|---|"]
+    for kind, r in fts.items():
+        if "note" in r:
+            lines.append(f"| {kind} | {r['note']} | |")
+        else:
+            lines.append(f"| {kind} | {1000 * r['416x416']:.0f} ms | {1000 * r['640x480']:.0f} ms |")
+    lines += ["", "On this machine EGL runs on Mesa llvmpipe (software), so it is not faster than TinyRenderer; "
+              "`Renderer('auto')` picks EGL only on a hardware GPU."]
+    emit_section(args.out, SECTION, "Simulator", lines)
+    return 0
+
+
+def add_sim_bench(sub) -> None:
+    q = sub.add_parser("sim", help="simulator real-time factor and camera frame times",
+                       description=__doc__.splitlines()[0])
+    q.add_argument("--world", default="portland-gateway-100",
+                   help="world (default portland-gateway-100; synthetic-100 when no data directory)")
+    q.add_argument("--data-dir", default=None, help="data directory (default $SCMP_DATA_DIR)")
+    q.add_argument("--seconds", type=float, default=20.0, help="simulated seconds per loop (default 20)")
+    q.add_argument("--frames", type=int, default=10, help="frames per renderer and size (default 10)")
+    q.add_argument("--cache-dir", default=None, help="mesh cache (default $SCMP_CACHE_DIR or ~/.cache/scmp-sim)")
+    q.add_argument("--out", default="BENCHMARKS.md", help="markdown file to update; '-' for none")
+    q.set_defaults(func=run_sim_bench)

@@ -1,0 +1,190 @@
+"""``scmp-sim perception dataset|train|eval|detect``: the building detector's data, training and use.
+
+- dataset: render a YOLO data set from the simulator (scmp_sim.datagen.dataset): train split
+  from synthetic (and a few voxel) worlds, val split from Portland (held out) when the data
+  directory is given, else held-out synthetic cities.
+- train: the plain-torch YOLO detector (perception/) on such a data set; resumable.
+- eval: mAP@0.5 and mAP@0.5:0.95 (pycocotools) and precision/recall at the operating threshold.
+- detect: boxes on an image, drawn into a copy.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from scmp_sim.cli import options
+from scmp_sim.errors import UserError
+from scmp_sim.resources import DEFAULT_WEIGHTS
+
+# perception.* (torch), cv2 and the data-set renderer (pybullet) are imported inside the commands:
+# they are heavy, and every `scmp-sim` command builds this parser. perception's own errors
+# (DatasetError, TrainError, WeightsError, ...) are in scmp_sim.errors.USER_ERRORS.
+
+
+def cmd_dataset(args) -> int:
+    from scmp_sim.datagen.dataset import generate_dataset
+
+    sources = [s.strip() for s in args.sources.split(",")] if args.sources else None
+    if args.images < 1:
+        raise UserError(f"--images must be >= 1, got {args.images}")
+    st = generate_dataset(args.out, sources, args.images, seed=args.seed, image_size=args.size,
+                          split_name=args.split, cache_dir=args.cache_dir, progress=not args.no_progress,
+                          jobs=args.jobs, data_dir=args.data_dir)
+    print(st.summary())
+    return 0
+
+
+def cmd_train(args) -> int:
+    from perception.train import train
+
+    res = train(args.data, args.out, epochs=args.epochs, batch=args.batch, img_size=args.size, lr=args.lr,
+                seed=args.seed, resume=args.resume, progress=not args.no_progress, threads=args.threads,
+                init=args.init, val_every=args.val_every)
+    print(f"trained {res.epochs} epochs in {res.seconds:.0f} s ({res.images_per_s:.1f} images/s); "
+          f"last {res.last}; best {res.best} (mAP@0.5 {res.best_map50})")
+    return 0
+
+
+def _model_and_split(args, train_state: bool = False):
+    """(model, weights file, data set split) from --weights, DATA and --split; one-line errors."""
+    from perception.data import YoloDataset
+    from perception.weights import load_model
+
+    model, wf = load_model(args.weights, train_state=train_state)
+    return model, wf, YoloDataset(args.data, args.split, wf.config.img_size, augment=False)
+
+
+def cmd_eval(args) -> int:
+    from perception.evaluate import evaluate_model
+    from perception.weights import operating_conf
+
+    model, wf, ds = _model_and_split(args)
+    conf = args.conf if args.conf is not None else operating_conf(wf)
+    r = evaluate_model(model, wf.config, ds, conf=conf, nms_iou=args.nms, progress=not args.no_progress,
+                       use_ignore=not args.no_ignore)
+    n_ign = sum(len(a) for a in ds.ignores) if ds.ignores is not None and not args.no_ignore else 0
+    print(f"{args.weights} on {args.data} [{args.split}]: {r.n_images} images, {r.n_targets} boxes"
+          + (f", {n_ign} ignore regions" if n_ign else (" (ignore regions not used)" if args.no_ignore else "")))
+    print(f"mAP@0.5 {r.map50:.3f}  mAP@0.5:0.95 {r.map:.3f}  precision {r.precision:.3f}  recall {r.recall:.3f} "
+          f"at conf {r.conf:g}")
+    if r.private_targets:
+        print(f"private regions (sparse, medium, dense; {r.private_targets} boxes): recall {r.private_recall:.3f} "
+              f"as any private class, {r.private_recall_exact:.3f} as their own class")
+    for name, ap in r.ap50.items():
+        pc = r.per_class.get(name, {})
+        print(f"  {name:<11} AP@0.5 {ap if ap == ap else float('nan'):.3f}  AP@0.5:0.95 {r.ap.get(name, float('nan')):.3f}"
+              f"  targets {pc.get('targets', 0)}"
+              f"  recall {pc.get('recall', float('nan')):.3f}")
+    if args.json:
+        Path(args.json).write_text(json.dumps(r.to_dict(), indent=1))
+    return 0
+
+
+def cmd_calibrate(args) -> int:
+    """Set a weights file's operating threshold for a private-region recall target on a split."""
+    from perception.evaluate import choose_operating_conf
+    from perception.weights import save_weights
+
+    if not 0.0 < args.recall <= 1.0:
+        raise UserError(f"--recall must be in (0, 1], got {args.recall}")
+    model, wf, ds = _model_and_split(args, train_state=True)     # a run's last.pt stays resumable
+    op = choose_operating_conf(model, wf.config, ds, args.recall, nms_iou=args.nms, progress=not args.no_progress)
+    print(f"{args.weights} on {args.data} [{args.split}]: operating threshold {op.conf:g}: private recall "
+          f"{op.private_recall:.3f} (target {op.target_recall:g}{'' if op.met else ', NOT reached'}), "
+          f"precision {op.precision:.3f}, recall {op.recall:.3f}")
+    out = Path(args.out) if args.out else Path(args.weights)
+    meta = dict(wf.metadata or {})
+    meta["operating"] = {"conf": op.conf, "nms_iou": args.nms, "target_private_recall": op.target_recall,
+                         "met": op.met, "private_recall": round(op.private_recall, 4),
+                         "precision": round(op.precision, 4), "data": str(args.data), "split": args.split,
+                         "images": len(ds)}
+    try:
+        save_weights(out, wf.state_dict, wf.config, meta, wf.train_state)
+    except OSError as e:
+        raise UserError(f"cannot write {out}: {e}") from None
+    print(f"operating threshold written into {out}", file=sys.stderr)
+    return 0 if op.met else 1
+
+
+def cmd_detect(args) -> int:
+    import cv2
+
+    from perception.detector import Detector
+
+    img = cv2.imread(str(args.image), cv2.IMREAD_COLOR)
+    if img is None:
+        raise UserError(f"{args.image}: not an image file OpenCV can read")
+    det = Detector(args.weights, conf=args.conf)
+    found = det.detect(img, channels="bgr")
+    for d in found:
+        print(f"{d.name:<11} {d.score:.2f}  ({d.x1:.0f}, {d.y1:.0f}, {d.x2:.0f}, {d.y2:.0f})")
+    out = Path(args.output) if args.output else Path(args.image).with_name(Path(args.image).stem + "_boxes.png")
+    if not cv2.imwrite(str(out), det.draw(img, found)):
+        raise UserError(f"cannot write {out}")
+    print(f"{len(found)} boxes; drawn into {out}", file=sys.stderr)
+    return 0
+
+
+def register(sub) -> None:
+    p = sub.add_parser("perception", help="detector data set, training, evaluation, detection")
+    ps = p.add_subparsers(dest="perception_command", metavar="ACTION", required=True)
+
+    q = ps.add_parser("dataset", help="render a YOLO data set from the simulator")
+    q.add_argument("--out", required=True, help="data set folder (images/, labels/, dataset.yaml)")
+    q.add_argument("--split", default="train", help="split name (default train; 'val' uses the held-out worlds)")
+    q.add_argument("--images", type=int, default=2000, help="images to render (default 2000)")
+    q.add_argument("--sources", default=None,
+                   help="comma-separated sources: synthetic:SEED, random:SEED or world names (default per split)")
+    q.add_argument("--size", type=int, default=416, help="image size in pixels (default 416)")
+    q.add_argument("--seed", type=int, default=0)
+    q.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
+    options.world_dirs(q)
+    options.no_progress(q)
+    q.set_defaults(func=cmd_dataset)
+
+    q = ps.add_parser("train", help="train the detector (resumable)")
+    q.add_argument("data", help="data set folder or its dataset.yaml")
+    q.add_argument("--out", default="runs/detector", help="run folder: checkpoints, log CSV (default runs/detector)")
+    q.add_argument("--epochs", type=int, default=30)
+    q.add_argument("--batch", type=int, default=16)
+    q.add_argument("--size", type=int, default=None, help="input size (default the model's, 416)")
+    q.add_argument("--lr", type=float, default=2e-3)
+    q.add_argument("--seed", type=int, default=0)
+    q.add_argument("--threads", type=int, default=None, help="torch CPU threads (default all cores)")
+    q.add_argument("--resume", action="store_true", help="continue from <out>/last.pt")
+    q.add_argument("--init", default=None, help="start a fresh run from these weights (fine-tuning; e.g. the shipped file)")
+    q.add_argument("--val-every", type=int, default=1, help="evaluate the val split every N epochs (default 1)")
+    options.no_progress(q)
+    q.set_defaults(func=cmd_train)
+
+    q = ps.add_parser("eval", help="mAP@0.5, mAP@0.5:0.95, precision and recall on a split")
+    q.add_argument("data", help="data set folder or its dataset.yaml")
+    q.add_argument("--weights", default=str(DEFAULT_WEIGHTS), help="weights file (default the shipped one)")
+    q.add_argument("--split", default="val")
+    q.add_argument("--conf", type=float, default=None,
+                   help="operating confidence threshold (default the weights file's, else 0.25)")
+    q.add_argument("--nms", type=float, default=0.5, help="NMS IoU of the detector (default 0.5)")
+    q.add_argument("--no-ignore", action="store_true",
+                   help="count detections on the data set's ignore regions (visible buildings under the label rule) as false alarms")
+    q.add_argument("--json", default=None, help="also write the metrics as JSON")
+    options.no_progress(q)
+    q.set_defaults(func=cmd_eval)
+
+    q = ps.add_parser("calibrate", help="set the weights file's operating threshold for a private-region recall target")
+    q.add_argument("data", help="data set folder or its dataset.yaml (a held-out selection split, not the test split)")
+    q.add_argument("--weights", default=str(DEFAULT_WEIGHTS), help="weights file (default the shipped one)")
+    q.add_argument("--split", default="val")
+    q.add_argument("--recall", type=float, default=0.95, help="private-region recall to reach (default 0.95)")
+    q.add_argument("--nms", type=float, default=0.5, help="NMS IoU of the detector (default 0.5)")
+    q.add_argument("--out", default=None, help="weights file to write (default: rewrite --weights in place, atomically)")
+    options.no_progress(q)
+    q.set_defaults(func=cmd_calibrate)
+
+    q = ps.add_parser("detect", help="detect buildings in an image and draw the boxes")
+    q.add_argument("image")
+    q.add_argument("--weights", default=str(DEFAULT_WEIGHTS))
+    q.add_argument("--conf", type=float, default=None, help="score threshold (default the weights file's operating one)")
+    q.add_argument("-o", "--output", default=None, help="image to write (default IMAGE_boxes.png)")
+    q.set_defaults(func=cmd_detect)

@@ -1,0 +1,93 @@
+"""``scmp-sim plan``: plan the reference and exact paths on a world, then fly it with planners.
+
+Without a world it flies the embedded grid default (scmp_sim.world.defaults): a seeded synthetic
+city (scmp_sim.world.synthetic) of 500 m x 500 m on a 50x50x10 grid of 10 m cells, R 3, ER 0.5.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from planner.episode import GroundTruth, run_episode
+from planner.exact import Infeasible
+from planner.online import PLANNERS, Knowledge, make_planner, reference_plan, solve_full
+
+from scmp_sim.cli import options
+from scmp_sim.errors import UserError
+from scmp_sim.world.defaults import load_world
+
+
+def _fmt_path(cells: np.ndarray, modes: np.ndarray, nominal: int) -> str:
+    parts = []
+    for c, m in zip(cells, modes):
+        s = f"({c[0]},{c[1]},{c[2]})"
+        parts.append(s + ("*" if m != nominal else ""))
+    return " ".join(parts)
+
+
+def cmd_plan(args) -> int:
+    sc = load_world(args.mission, args.data_dir, args.seed, flight=False)
+    mission = sc.mission
+    view_radius = sc.view_radius if args.view_radius is None else args.view_radius
+    if view_radius < 0:
+        raise UserError(f"--view-radius must be >= 0, got {view_radius}")
+    names = list(PLANNERS) if args.planner.lower() == "all" else [p.strip() for p in args.planner.split(",")]
+    planners = [make_planner(n) for n in names if n]
+
+    ref = reference_plan(mission, Knowledge(mission.world, mission.camera, sc.prior))
+    if isinstance(ref, Infeasible):
+        raise UserError(f"{sc.source}: impossible mission: {ref}")
+    w = mission.world
+    b = mission.budget
+    print(f"mission {sc.source}: grid {w.shape}, {int(w.obstacles.sum())} obstacle cells, "
+          f"{w.n_regions} private regions ({int(sc.prior.sum())} known before flight), "
+          f"start {w.start} goal {w.goal}, T_b {b.t_b:g} T_plan {b.t_plan:g}, R {view_radius:g}")
+    print(f"reference path ((4) on the prior map; {ref.steps} steps, prior-map risk {ref.risk:.3f}): "
+          f"{_fmt_path(ref.path, np.zeros(len(ref.path), dtype=int), 0)}")
+    full = Knowledge(mission.world, mission.camera, np.ones(w.n_regions, dtype=bool))
+    ex = solve_full(mission, full, w.start, 0, with_camera=True)
+    if isinstance(ex, Infeasible):
+        print(f"exact path: {ex}")
+    else:
+        print(f"exact path ((8) with every region known; {ex.steps} steps, PR {ex.risk:.3f}, "
+              f"objective {ex.objective:.3f}): {_fmt_path(ex.path, np.concatenate([[0], ex.modes]), mission.camera.nominal)}")
+    if args.gps and sc.grid is not None:
+        gps = sc.grid.cell_to_gps(ref.path)
+        print("reference waypoints (lat, lon, alt m): "
+              + " ".join(f"({la:.7f},{lo:.7f},{al:.1f})" for la, lo, al in gps))
+    truth = GroundTruth(mission)
+    results = []
+    for p in planners:
+        r = run_episode(mission, p, sc.prior, view_radius, truth, record=True)
+        results.append(r)
+        print(f"\n{r.planner}: {r.status}" + (f" ({r.detail})" if r.detail else ""))
+        print(f"  path ({r.steps} steps; * = camera reconfigured): "
+              f"{_fmt_path(r.path, r.modes, mission.camera.nominal)}")
+        print(f"  PR {r.risk:.3f}  intrusion {100 * r.intrusion_rate:.1f}%  exposure {100 * r.exposure_rate:.1f}%"
+              f"  reconfigured {100 * r.reconfiguration_rate:.1f}%  replanned {100 * r.replanning_rate:.1f}%"
+              f"  planning {1000 * r.plan_time_mean_s:.3f} ms/step")
+    if args.json:
+        doc = {"mission": sc.source, "reference": ref.path.tolist(),
+               "results": [{**r.metrics(), "path": r.path.tolist(), "modes": r.modes.tolist()} for r in results]}
+        try:
+            Path(args.json).write_text(json.dumps(doc, indent=1))
+        except OSError as e:
+            raise UserError(f"cannot write {args.json}: {e.strerror}") from None
+    return 0 if all(r.reached for r in results) else 1
+
+
+def register(sub) -> None:
+    p = sub.add_parser("plan", help="fly one grid mission (TOML file or the embedded default)",
+                       description=__doc__.splitlines()[0])
+    options.world_arg(p, dest="mission")
+    options.data_dir(p)
+    p.add_argument("--gps", action="store_true", help="also print the reference waypoints as lat/lon/alt")
+    p.add_argument("--planner", default="SC-MP",
+                   help=f"planner(s), comma-separated, or 'all' ({', '.join(PLANNERS)}); default SC-MP")
+    p.add_argument("--view-radius", type=float, default=None, help="override the sensing radius R (cells)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the embedded synthetic default world")
+    p.add_argument("--json", default=None, help="also write the result as JSON to this file")
+    p.set_defaults(func=cmd_plan)

@@ -1,0 +1,188 @@
+"""``scmp-sim world info|map|build WORLD``: look at a world, draw its grid, build its meshes."""
+
+from __future__ import annotations
+
+import time
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+
+from planner.online import Knowledge, reference_plan
+
+from scmp_sim.cli import options
+from scmp_sim.errors import UserError
+from scmp_sim.world.city import BuildingClass
+from scmp_sim.world.grid import CODE
+from scmp_sim.world.mesh import build_meshes
+from scmp_sim.world.scenario import Scenario, load_scenario
+
+
+def _load(args) -> Scenario:
+    return load_scenario(args.world, args.data_dir)
+
+
+def describe(sc: Scenario) -> str:
+    w = sc.mission.world
+    b = sc.mission.budget
+    lines = [f"world {sc.name} ({sc.kind}) from {sc.source}"]
+    if sc.description:
+        lines.append(f"  {sc.description}")
+    if sc.city is not None:
+        city = sc.city
+        f = city.frame
+        lines.append(f"  city: {city.name}{' (synthetic)' if city.synthetic else ''}, {len(city.buildings)} buildings, "
+                     f"frame origin lat {f.lat:.6f} lon {f.lon:.6f} alt {f.alt:g} m")
+        lines.append(f"  {'class':<10}{'buildings':>10}{'median h m':>12}{'max h m':>9}{'median m2':>11}")
+        for c in BuildingClass:
+            bs = city.of_class(c)
+            if not bs:
+                lines.append(f"  {c.value:<10}{0:>10}")
+                continue
+            hs = np.array([x.height for x in bs])
+            ar = np.array([x.area for x in bs])
+            lines.append(f"  {c.value:<10}{len(bs):>10}{np.median(hs):>12.1f}{hs.max():>9.1f}{np.median(ar):>11.0f}")
+        rules = Counter(x.height_rule for x in city.modelled())
+        lines.append("  heights from: " + ", ".join(f"{k} {v}" for k, v in sorted(rules.items())))
+        reasons = Counter(x.ignored_reason for x in city.of_class(BuildingClass.IGNORED))
+        if reasons:
+            lines.append("  ignored: " + ", ".join(f"{k or 'unspecified'} {v}" for k, v in sorted(reasons.items())))
+        if sc.warnings:
+            lines.append(f"  import warnings: {len(sc.warnings)} (first: {sc.warnings[0]})")
+    if sc.grid is not None:
+        g = sc.grid
+        st = g.stats()
+        e0, n0, e1, n1 = g.spec.extent
+        lines.append(f"  grid {g.shape} cells of {g.spec.cell_size:g} m, east {e0:.0f}..{e1:.0f} m, "
+                     f"north {n0:.0f}..{n1:.0f} m; {st['buildings_in_grid']} buildings in it")
+        sw = g.cell_to_gps((0, 0, 0))
+        ne = g.cell_to_gps((g.shape[0] - 1, g.shape[1] - 1, 0))
+        lines.append(f"  GPS of cell centres: (0,0,0) lat {sw[0]:.6f} lon {sw[1]:.6f}; "
+                     f"({g.shape[0] - 1},{g.shape[1] - 1},0) lat {ne[0]:.6f} lon {ne[1]:.6f}")
+        occ = st["cells_per_class"]
+        lines.append("  occupied cells: " + ", ".join(f"{k} {v}" for k, v in occ.items())
+                     + f"; lambda_o {st['lambda_o']:.4f}, lambda_p {st['lambda_p']:.4f}")
+    else:
+        lines.append(f"  grid {w.shape}: {int(w.obstacles.sum())} obstacle cells, {w.n_regions} private regions")
+    lines.append(f"  mission: start {w.start} goal {w.goal}, T_b {b.t_b:g} T_plan {b.t_plan:g} eta {b.eta:g}, "
+                 f"R {sc.view_radius:g}, {w.n_regions} regions ({int(sc.prior.sum())} known before flight), "
+                 f"cruise {sc.cruise_speed:g} m/s ({sc.step_seconds:g} s a step)")
+    return "\n".join(lines)
+
+
+def cmd_info(args) -> int:
+    print(describe(_load(args)))
+    return 0
+
+
+#: RGB per class code, light (low) to dark (tall) ends: residential reds, obstacles blues.
+_COLOURS = {
+    CODE[BuildingClass.SPARSE]: ((1.0, 0.72, 0.72), (0.62, 0.0, 0.0)),
+    CODE[BuildingClass.MEDIUM]: ((1.0, 0.80, 0.62), (0.70, 0.22, 0.0)),
+    CODE[BuildingClass.DENSE]: ((0.98, 0.70, 0.86), (0.55, 0.0, 0.30)),
+    CODE[BuildingClass.OBSTACLE]: ((0.72, 0.80, 1.0), (0.0, 0.10, 0.55)),
+}
+
+
+def top_down_image(sc: Scenario) -> np.ndarray:
+    """(Y, X, 3) RGB in [0, 1]: each column coloured by its top building cell's class, darker
+    with the number of occupied layers; white where empty."""
+    w = sc.mission.world
+    if sc.grid is not None:
+        codes = sc.grid.cell_class
+    else:
+        codes = w.obstacles.astype(np.uint8) * CODE[BuildingClass.OBSTACLE]
+        names = [rc.name for rc in w.risk_classes]
+        for c, k in zip(w.region_centres, w.region_classes):
+            cls = BuildingClass(names[k]) if names[k] in {x.value for x in BuildingClass} else BuildingClass.SPARSE
+            codes[tuple(c)] = CODE[cls]
+    X, Y, Z = codes.shape
+    top = codes.max(axis=2)
+    layers = (codes > 0).sum(axis=2)
+    img = np.ones((Y, X, 3))
+    for code, (lo, hi) in _COLOURS.items():
+        m = top == code
+        if not m.any():
+            continue
+        xs, ys = np.nonzero(m)
+        t = np.clip((layers[xs, ys] - 1) / max(1, min(Z, 3) - 1), 0, 1)[:, None]
+        img[ys, xs] = np.array(lo)[None, :] * (1 - t) + np.array(hi)[None, :] * t
+    return img
+
+
+def cmd_map(args) -> int:
+    # matplotlib: heavy, only for the map
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Patch
+
+    sc = _load(args)
+    w = sc.mission.world
+    img = top_down_image(sc)
+    X, Y, _ = w.shape
+    size = min(12.0, max(5.0, X / 8))
+    fig, ax = plt.subplots(figsize=(size + 2.5, size * Y / X + 0.8))
+    ax.imshow(img, origin="lower", interpolation="nearest", extent=(-0.5, X - 0.5, -0.5, Y - 0.5))
+    if args.path:
+        ref = reference_plan(sc.mission, Knowledge(w, sc.mission.camera, sc.prior))
+        if getattr(ref, "feasible", False):
+            ax.plot(ref.path[:, 0], ref.path[:, 1], color="black", lw=1.5, label="reference path")
+    ax.plot(*w.start[:2], marker="o", color="gold", mec="black", ms=10, ls="none", label=f"start {w.start}")
+    ax.plot(*w.goal[:2], marker="*", color="gold", mec="black", ms=14, ls="none", label=f"goal {w.goal}")
+    handles = [Patch(color=_COLOURS[CODE[c]][1], label=c.value) for c in
+               (BuildingClass.SPARSE, BuildingClass.MEDIUM, BuildingClass.DENSE, BuildingClass.OBSTACLE)]
+    h2, _ = ax.get_legend_handles_labels()
+    ax.legend(handles=handles + h2, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
+    cs = sc.cell_size
+    ax.set_xlabel(f"x (cells of {cs:g} m, east)")
+    ax.set_ylabel("y (cells, north)")
+    ax.set_title(f"{sc.name}: {X}x{Y}x{w.shape[2]} grid, darker = taller")
+    fig.tight_layout()
+    out = Path(args.output)
+    try:
+        fig.savefig(out, dpi=110)
+    except OSError as e:
+        raise UserError(f"cannot write {out}: {e.strerror}") from None
+    finally:
+        plt.close(fig)
+    print(f"wrote {out}")
+    return 0
+
+
+def cmd_build(args) -> int:
+    sc = _load(args)
+    if sc.city is None:
+        raise UserError(f"world {sc.name} is a pure grid world ({sc.kind}): it has no buildings to mesh")
+    t0 = time.perf_counter()
+    ms = build_meshes(sc.city, Path(args.cache_dir) if args.cache_dir else None)
+    dt = time.perf_counter() - t0
+    print(f"meshes of {sc.name}: {len(sc.city.modelled())} buildings in {dt:.2f} s "
+          f"({'from the cache' if ms.from_cache else 'built and cached'}) in {ms.paths.directory}")
+    for cls, mesh in ms.meshes.items():
+        print(f"  {cls.value:<9} {len(mesh.faces):>7} faces  {ms.paths.obj[cls]}")
+    print(f"  scene     {ms.paths.glb}")
+    print(f"  manifest  {ms.paths.manifest}")
+    return 0
+
+
+def register(sub) -> None:
+    p = sub.add_parser("world", help="inspect a world, draw its grid map, build its meshes")
+    wsub = p.add_subparsers(dest="world_command", metavar="ACTION", required=True)
+
+    def common(q):
+        q.add_argument("world", help="a world name under worlds/ (e.g. portland-gateway-100) or a path")
+        options.data_dir(q)
+
+    q = wsub.add_parser("info", help="counts per class, heights, grid occupancy, lambdas")
+    common(q)
+    q.set_defaults(func=cmd_info)
+    q = wsub.add_parser("map", help="top-down grid map (PNG) with start, goal and classes")
+    common(q)
+    q.add_argument("-o", "--output", default="map.png", help="PNG file to write (default map.png)")
+    q.add_argument("--path", action="store_true", help="also draw the reference path")
+    q.set_defaults(func=cmd_map)
+    q = wsub.add_parser("build", help="build the building meshes into the cache")
+    common(q)
+    options.cache_dir(q)
+    q.set_defaults(func=cmd_build)

@@ -1,0 +1,184 @@
+"""The experiments' tables and figure: what ``scmp-sim experiment`` prints and draws.
+
+Text tables of the grid summaries (:func:`scmp_sim.experiments.grid.summarise`) beside the
+paper's published numbers (``scmp_sim/data/paper_tables.json``, Luo et al. Tables I and II, in
+percent), the Fig. 3 data and plot, and the ``--sim`` comparison table (each mission beside its
+grid episode). Ours are printed as mean ± 95% CI over worlds, rates in percent.
+
+Imports: numpy, :mod:`scmp_sim.resources`, :mod:`scmp_sim.experiments.conditions`; matplotlib
+only inside :func:`plot_fig3`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from scmp_sim.experiments.conditions import FIG3_ER, FIG3_PANELS, FIG3_R
+from scmp_sim.resources import PAPER_TABLES
+
+
+def paper_tables() -> dict:
+    """The paper's Tables I and II (percent), as shipped in scmp_sim/data/paper_tables.json."""
+    return json.loads(PAPER_TABLES.read_text())
+
+
+def _pct(mean: float, half: float) -> str:
+    if not math.isfinite(mean):
+        return "n/a"
+    return f"{100 * mean:5.1f}±{100 * half:3.1f}" if math.isfinite(half) else f"{100 * mean:5.1f}"
+
+
+def _find(summary: list[dict], planner: str, **cond) -> dict | None:
+    for s in summary:
+        if s["planner"] == planner and all(math.isclose(s[k], v) for k, v in cond.items()):
+            return s
+    return None
+
+
+def format_table1(summary: list[dict], planners: tuple[str, ...]) -> str:
+    paper = paper_tables()["table1"]
+    cols = paper["columns"]
+    head = "Table I: probability of privacy intrusion (%), lambda_o=0.3 lambda_p=0.1 T_b=32 delta=0.125\n"
+    head += "ours: mean ± 95% CI over worlds; paper: Luo et al. Table I\n"
+    hdr = f"{'strategy':<12}" + "".join(f"{f'R={r} ER={er}':>22}" for r, er in cols)
+    lines = [head, hdr, f"{'':<12}" + "".join(f"{'ours':>13}{'paper':>9}" for _ in cols)]
+    for p in planners:
+        cells = []
+        for ci, (r, er) in enumerate(cols):
+            s = _find(summary, p, view_radius=r, exploration_rate=er)
+            ours = _pct(s["intrusion_rate"], s["intrusion_rate_ci95"]) if s else "n/a"
+            pv = paper["rows"].get(p)
+            cells.append(f"{ours:>13}{(f'{pv[ci]:.1f}' if pv else '/'):>9}")
+        lines.append(f"{p:<12}" + "".join(cells))
+    lines.append(_extra(summary, planners, [dict(view_radius=r, exploration_rate=er) for r, er in cols],
+                        [f"R={r} ER={er}" for r, er in cols]))
+    return "\n".join(lines)
+
+
+def format_table2(summary: list[dict], planners: tuple[str, ...]) -> str:
+    paper = paper_tables()["table2"]
+    tbs = paper["columns"]
+    lines = ["Table II: probability of camera configuration / trajectory replanning (%),",
+             "lambda_o=0.2 lambda_p=0.1 R=3 ER=0.5; ours: mean ± 95% CI; paper: Luo et al. Table II", ""]
+    hdr = f"{'strategy':<12}" + "".join(f"{f'camera T_b={t}':>22}" for t in tbs) + "".join(
+        f"{f'replanning T_b={t}':>22}" for t in tbs)
+    lines += [hdr, f"{'':<12}" + f"{'ours':>13}{'paper':>9}" * (2 * len(tbs))]
+    for p in planners:
+        cells = []
+        for metric, key in (("reconfiguration_rate", "reconfiguration_rate"), ("replanning_rate", "replanning_rate")):
+            for ti, tb in enumerate(tbs):
+                s = _find(summary, p, t_b=tb)
+                ours = _pct(s[metric], s[metric + "_ci95"]) if s else "n/a"
+                pv = paper[key].get(p)
+                cells.append(f"{ours:>13}{(f'{pv[ti]:.1f}' if pv else '/'):>9}")
+        lines.append(f"{p:<12}" + "".join(cells))
+    lines.append(_extra(summary, planners, [dict(t_b=t) for t in tbs], [f"T_b={t}" for t in tbs]))
+    return "\n".join(lines)
+
+
+def _extra(summary: list[dict], planners: tuple[str, ...], conds: list[dict], labels: list[str]) -> str:
+    """The other metrics per condition: PR, completion time, exposure, outcomes, planning time."""
+    lines = ["", "Other metrics (mean ± 95% CI): PR = accumulated privacy risk (eq 2, true regions),",
+             "time = completion steps, expo = exposure rate %, reach = share reached %,",
+             "attempts = steps that solved a replanning problem %, ms = planning ms/step"]
+    for cond, label in zip(conds, labels):
+        lines.append(f"  {label}")
+        for p in planners:
+            s = _find(summary, p, **cond)
+            if not s:
+                continue
+            lines.append(
+                f"    {p:<12} PR {s['risk']:7.2f}±{s['risk_ci95']:5.2f}  time {s['steps']:5.2f}±{s['steps_ci95']:4.2f}"
+                f"  expo {_pct(s['exposure_rate'], s['exposure_rate_ci95'])}  reach {100 * s['reached']:5.1f}"
+                f"  attempts {_pct(s['replan_attempt_rate'], s['replan_attempt_rate_ci95'])}"
+                f"  ms {1000 * s['plan_time_mean_s']:6.3f}")
+    return "\n".join(lines)
+
+
+def format_fig3(summary: list[dict], planners: tuple[str, ...]) -> str:
+    lines = ["Fig. 3 data: PR and completion time (mean ± 95% CI), T_b=32 delta=0.125"]
+    for lo, lp in FIG3_PANELS:
+        lines.append(f"  lambda_o={lo} lambda_p={lp}")
+        for er in FIG3_ER:
+            for r in FIG3_R:
+                parts = []
+                for p in planners:
+                    s = _find(summary, p, lambda_o=lo, lambda_p=lp, view_radius=r, exploration_rate=er)
+                    if s:
+                        parts.append(f"{p} PR {s['risk']:6.2f}±{s['risk_ci95']:4.2f} t {s['steps']:5.2f}")
+                lines.append(f"    ER={er} R={r}: " + " | ".join(parts))
+    return "\n".join(lines)
+
+
+def plot_fig3(summary: list[dict], planners: tuple[str, ...], path: Path) -> None:
+    """Fig. 3 layout: one column per (lambda_o, lambda_p); PR on top, completion time below;
+    x = view radius R, one colour per method, one line style per ER."""
+    # matplotlib: heavy, only for fig3 (the tables need none of it)
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    colours = {"SC": "tab:orange", "PP": "tab:blue", "SC-MP": "tab:green", "EXACT": "tab:gray",
+               "EXACT-NOCAM": "tab:purple"}
+    styles = dict(zip(FIG3_ER, ("-", "--", ":")))
+    n = len(FIG3_PANELS)
+    fig, axes = plt.subplots(2, n, figsize=(4.2 * n, 7.0), sharex=True, squeeze=False)
+    for col, (lo, lp) in enumerate(FIG3_PANELS):
+        for row, metric, ylabel in ((0, "risk", "privacy violation risk PR"), (1, "steps", "completion time (steps)")):
+            ax = axes[row][col]
+            for p in planners:
+                for er in FIG3_ER:
+                    pts = [_find(summary, p, lambda_o=lo, lambda_p=lp, view_radius=r, exploration_rate=er)
+                           for r in FIG3_R]
+                    if not all(pts):
+                        continue
+                    y = np.array([s[metric] for s in pts])
+                    e = np.array([s[metric + "_ci95"] for s in pts])
+                    ax.errorbar(FIG3_R, y, yerr=e, color=colours.get(p), linestyle=styles[er], marker="o",
+                                markersize=3, capsize=2, label=f"{p} ER={er}")
+            if row == 0:
+                ax.set_title(f"({chr(97 + col)}) λo={lo}, λp={lp}")
+            else:
+                ax.set_xlabel("view radius R (cells)")
+            if col == 0:
+                ax.set_ylabel(ylabel)
+            ax.set_xticks(FIG3_R)
+            ax.grid(alpha=0.3)
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 6), fontsize=8, frameon=False)
+    fig.suptitle("Mission completion time and privacy violation risk (10x10x10, T_b=32, δ=0.125)")
+    fig.tight_layout(rect=(0, 0.08, 1, 0.96))
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+#: The text table of each grid experiment.
+FORMATTERS = {"table1": format_table1, "table2": format_table2, "fig3": format_fig3}
+
+
+def format_sim(summary: list[dict]) -> str:
+    """The --sim table: one line per (world, R, ER, planner, perception, camera), the grid
+    episode's figures beside the missions' (:func:`scmp_sim.experiments.simulated.summarise_sim`)."""
+    by = {}
+    for s in summary:
+        by.setdefault(tuple(s[k] for k in ("world", "view_radius", "exploration_rate", "planner", "perception",
+                                           "camera_coupled")), {})[s["mode"]] = s
+    head = ["world", "R", "ER", "planner", "perception", "camera", "n", "reached grid/sim", "PR grid", "PR sim",
+            "intrusion grid", "intrusion sim", "exposure grid", "exposure sim", "steps grid/sim", "RTF"]
+    lines = []
+    for k, d in by.items():
+        g, s = d.get("grid", {}), d.get("sim", {})
+        lines.append([k[0], f"{k[1]:g}", f"{k[2]:g}", k[3], k[4], "coupled" if k[5] else "nominal", str(s.get("n", 0)),
+                      f"{g.get('reached', math.nan):.2f}/{s.get('reached', math.nan):.2f}",
+                      f"{g.get('risk', math.nan):.2f}", f"{s.get('risk', math.nan):.2f}",
+                      f"{100 * g.get('intrusion_rate', math.nan):.1f}%", f"{100 * s.get('intrusion_rate', math.nan):.1f}%",
+                      f"{100 * g.get('exposure_rate', math.nan):.1f}%", f"{100 * s.get('exposure_rate', math.nan):.1f}%",
+                      f"{g.get('steps', math.nan):.1f}/{s.get('steps', math.nan):.1f}",
+                      f"{s.get('realtime_factor', math.nan):.1f}x"])
+    widths = [max(len(h), *(len(r[i]) for r in lines)) if lines else len(h) for i, h in enumerate(head)]
+    fmt = "  ".join("{:<%d}" % w for w in widths)
+    return "\n".join([fmt.format(*head), fmt.format(*("-" * w for w in widths))] + [fmt.format(*r) for r in lines])

@@ -1,0 +1,337 @@
+"""A run's outputs from its event stream: ``summary.json`` and the privacy report.
+
+The privacy report is built from the flight log's records alone (:func:`privacy_report` takes
+the JSON records, as :func:`scmp_sim.outputs.flightlog.read_log` returns them, or a live run's events
+through :class:`ReportCollector`), so anyone holding a log can rebuild and check it. For every
+true private region of the world it gives:
+
+* ``min_distance_m``: the least distance between the vehicle (pose samples and cell arrivals)
+  and the region's centre (the centre of its grid cell, ENU m);
+* ``time_inside_r_high_s``: pose samples within r_high of the centre times the sampling period
+  (``1 / pose_hz``), and ``camera_inside_s``: that time split by the camera mode commanded then;
+* ``accrued_risk``: the region's own eq (1) term summed over the flown cells with the flown mode
+  (planner.risk.pr, distances in cells, the mode's ||ws||): the per-region split of the run's PR;
+  the sum over regions equals ``summary.json``'s ``pr`` (inf inside an r_low zone);
+* ``detected``: 'before flight' (the prior map), the time and step of the first map update that
+  made it known (``as <class>`` when perception gave it another class), or 'never'.
+
+:func:`render_html` writes one self-contained page (inline CSS and SVG, no scripts or links).
+"""
+
+from __future__ import annotations
+
+import html
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from scmp_sim.mission.events import record
+
+REPORT_JSON = "privacy_report.json"
+REPORT_HTML = "privacy_report.html"
+SUMMARY_JSON = "summary.json"
+
+
+class ReportCollector:
+    """A bus subscriber keeping the records the report needs (not frames' pixels)."""
+
+    KINDS = {"run_started", "pose", "step", "map_update", "run_ended", "camera_mode", "plan", "vehicle"}
+
+    def __init__(self) -> None:
+        self.records: list[dict] = []
+
+    def on_event(self, event) -> None:
+        if getattr(event, "kind", None) in self.KINDS:
+            self.records.append(record(event))
+
+
+def _pr(d: np.ndarray, h: np.ndarray, r_low: np.ndarray, r_high: np.ndarray, ws: float) -> np.ndarray:
+    """Eq (1) elementwise: inf within r_low, h exp(-(ws/2) d^2) within r_high, else 0."""
+    out = np.where(d <= r_high, h * np.exp(-(ws / 2.0) * d * d), 0.0)
+    return np.where(d <= r_low, np.inf, out)
+
+
+def _num(x: float) -> float | None:
+    return float(x) if x is not None and math.isfinite(x) else None
+
+
+def privacy_report(records: list[dict]) -> dict:
+    """The privacy report (a JSON-ready dict) of one run's log records."""
+    starts = [r for r in records if r.get("kind") == "run_started"]
+    if not starts:
+        raise ValueError("the log has no run_started record")
+    rs = starts[0]
+    ended = next((r for r in records if r.get("kind") == "run_ended"), None)
+    cs = float(rs["cell_size_m"])
+    ws = [float(x) for x in rs.get("camera_ws") or []]
+    mode_names = list(rs.get("camera_modes") or [])
+    pose_hz = float((rs.get("settings") or {}).get("pose_hz") or 5.0)
+    regions = rs.get("regions") or []
+    n = len(regions)
+    cells = np.array([r["cell"] for r in regions], dtype=float).reshape(-1, 3)
+    centres = np.array([r["centre"] for r in regions], dtype=float).reshape(-1, 3)
+    h = np.array([float(r["h"]) if r.get("h") is not None else math.nan for r in regions])
+    r_low = np.array([float(r["r_low_m"]) / cs for r in regions])
+    r_high_m = np.array([float(r["r_high_m"]) for r in regions])
+    r_high = r_high_m / cs
+
+    poses = [r for r in records if r.get("kind") == "pose"]
+    steps = [r for r in records if r.get("kind") == "step"]
+    pts = [p["position"] for p in poses] + [s["position"] for s in steps]
+    min_d = np.full(n, np.inf)
+    inside_s = np.zeros(n)
+    cam_inside: list[dict[str, float]] = [dict() for _ in range(n)]
+    dt = 1.0 / pose_hz
+    if n and pts:
+        P = np.array(pts, dtype=float)
+        for a in range(0, len(P), 512):           # chunks keep the (samples x regions) block small
+            d = np.linalg.norm(P[a:a + 512, None, :] - centres[None, :, :], axis=2)
+            min_d = np.minimum(min_d, d.min(axis=0))
+        if poses:
+            Q = np.array([p["position"] for p in poses], dtype=float)
+            modes = [p.get("camera_mode", "") for p in poses]
+            for a in range(0, len(Q), 512):
+                d = np.linalg.norm(Q[a:a + 512, None, :] - centres[None, :, :], axis=2)
+                ins = d <= r_high_m[None, :]
+                inside_s += ins.sum(axis=0) * dt
+                for si, ri in zip(*np.nonzero(ins)):
+                    m = modes[a + si]
+                    cam_inside[ri][m] = cam_inside[ri].get(m, 0.0) + dt
+    risk = np.zeros(n)
+    for s in steps:
+        k = int(s.get("mode_index", 0))
+        if not n or not ws:
+            break
+        d = np.linalg.norm(cells - np.array(s["cell"], dtype=float)[None, :], axis=1)
+        risk = risk + _pr(d, h, r_low, r_high, ws[k] if k < len(ws) else ws[0])
+
+    detected: list[dict] = [{"when": "before flight", "t": None, "step": None} if r.get("known_before_flight")
+                            else {"when": "never", "t": None, "step": None} for r in regions]
+    by_cell: dict[tuple, list[int]] = {}
+    for i, r in enumerate(regions):
+        by_cell.setdefault(tuple(int(v) for v in r["cell"]), []).append(i)
+    for mu in (r for r in records if r.get("kind") == "map_update"):
+        for i in mu.get("known_regions") or []:
+            if 0 <= int(i) < n and detected[int(i)]["when"] == "never":
+                detected[int(i)] = {"when": f"t = {mu['t']:.1f} s, step {mu['step']}", "t": mu["t"],
+                                    "step": mu["step"]}
+        for e in mu.get("extra_regions") or []:
+            _, cell, cls = e
+            for i in by_cell.get(tuple(int(v) for v in cell), []):
+                if detected[i]["when"] == "never":
+                    detected[i] = {"when": f"t = {mu['t']:.1f} s, step {mu['step']} (as {cls})", "t": mu["t"],
+                                   "step": mu["step"], "as": cls}
+
+    out_regions = []
+    for i, r in enumerate(regions):
+        out_regions.append({
+            "index": int(r["index"]), "class": r["cls"], "cell": [int(v) for v in r["cell"]],
+            "centre_m": [round(float(v), 2) for v in r["centre"]], "r_low_m": r["r_low_m"], "r_high_m": r["r_high_m"],
+            "known_before_flight": bool(r.get("known_before_flight")),
+            "min_distance_m": _num(min_d[i]), "time_inside_r_high_s": round(float(inside_s[i]), 3),
+            "camera_inside_s": {k: round(v, 3) for k, v in sorted(cam_inside[i].items())},
+            "accrued_risk": _num(risk[i]) if np.isfinite(risk[i]) else None,
+            "accrued_risk_infinite": bool(np.isinf(risk[i])),
+            "detected": detected[i]["when"], "detected_t_s": detected[i]["t"], "detected_step": detected[i]["step"],
+        })
+    summary = (ended or {}).get("summary") or {}
+    total = float(np.sum(risk)) if n else 0.0
+    entered = [o for o in out_regions if o["time_inside_r_high_s"] > 0 or (o["accrued_risk"] or 0) > 0]
+    return {
+        "run": {k: rs.get(k) for k in ("world", "planner", "perception", "seed")}
+               | {"status": (ended or {}).get("status", "unfinished (no run_ended record)"),
+                  "detail": (ended or {}).get("detail", "")},
+        "method": ("distances from pose samples at %g Hz and cell arrivals to each region's cell centre; "
+                   "time inside = samples within r_high x %.3g s; risk = eq (1) per flown cell with the flown "
+                   "camera mode (distances in cells)" % (pose_hz, dt)),
+        "camera_modes": {m: (ws[k] if k < len(ws) else None) for k, m in enumerate(mode_names)},
+        "totals": {
+            "regions": n, "regions_entered": len(entered),
+            "regions_known_before_flight": sum(o["known_before_flight"] for o in out_regions),
+            "regions_detected_in_flight": sum(o["detected_t_s"] is not None for o in out_regions),
+            "regions_never_detected": sum(o["detected"] == "never" for o in out_regions),
+            "accrued_risk": _num(total) if math.isfinite(total) else None,
+            "summary_pr": summary.get("pr"),
+            "time_inside_any_r_high_s": _time_inside_any(poses, centres, r_high_m, dt),
+            "flight_time_s": summary.get("sim_time_s"),
+        },
+        "regions": out_regions,
+    }
+
+
+def _time_inside_any(poses: list[dict], centres: np.ndarray, r_high_m: np.ndarray, dt: float) -> float:
+    if not poses or not len(centres):
+        return 0.0
+    Q = np.array([p["position"] for p in poses], dtype=float)
+    hit = 0
+    for a in range(0, len(Q), 512):
+        d = np.linalg.norm(Q[a:a + 512, None, :] - centres[None, :, :], axis=2)
+        hit += int(np.any(d <= r_high_m[None, :], axis=1).sum())
+    return round(hit * dt, 3)
+
+
+# ----------------------------------------------------------------------------------- HTML
+
+_CSS = """body{font-family:system-ui,sans-serif;margin:2em;max-width:1100px;color:#222}
+h1{font-size:1.5em}table{border-collapse:collapse;font-size:.9em}td,th{border:1px solid #ccc;padding:.25em .5em}
+th{background:#eee}td.n{text-align:right}.ok{color:#1a7f37}.bad{color:#b42318}.muted{color:#666}
+svg{border:1px solid #ccc;background:#fafafa}"""
+
+
+def _svg(records: list[dict], report: dict, size: int = 520) -> str:
+    rs = next(r for r in records if r.get("kind") == "run_started")
+    shape = rs["grid_shape"]
+    cs = float(rs["cell_size_m"])
+    ox, oy = float(rs["grid_origin"][0]), float(rs["grid_origin"][1])
+    W, H = shape[0] * cs, shape[1] * cs
+    s = size / max(W, H)
+
+    def xy(p) -> tuple[float, float]:
+        return (float(p[0]) - ox) * s, size - (float(p[1]) - oy) * s
+
+    parts = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{size}" height="{size}" viewBox="0 0 {size} {size}">']
+    for r in report["regions"]:
+        x, y = xy(r["centre_m"])
+        risk = r["accrued_risk"] if r["accrued_risk"] is not None else (1e9 if r["accrued_risk_infinite"] else 0)
+        col = "#b42318" if risk > 0 else ("#f79009" if r["time_inside_r_high_s"] > 0 else "#98a2b3")
+        parts.append(f'<circle cx="{x:.1f}" cy="{y:.1f}" r="{max(1.5, r["r_high_m"] * s):.1f}" fill="{col}" '
+                     f'fill-opacity="0.25" stroke="{col}" stroke-width="0.5"/>')
+    ref = rs.get("reference") or []
+    if ref:
+        pts = " ".join("%.1f,%.1f" % xy([ox + (c[0] + 0.5) * cs, oy + (c[1] + 0.5) * cs]) for c in ref)
+        parts.append(f'<polyline points="{pts}" fill="none" stroke="#000" stroke-width="1" stroke-dasharray="4 3"/>')
+    poses = [r["position"] for r in records if r.get("kind") == "pose"]
+    if poses:
+        pts = " ".join("%.1f,%.1f" % xy(p) for p in poses)
+        parts.append(f'<polyline points="{pts}" fill="none" stroke="#1570ef" stroke-width="1.5"/>')
+    for st in (r for r in records if r.get("kind") == "step" and r.get("mode_index", 0) != 0):
+        x, y = xy(st["position"])
+        parts.append(f'<circle cx="{x:.1f}" cy="{y:.1f}" r="2.5" fill="#12b76a"/>')
+    parts.append("</svg>")
+    return "".join(parts)
+
+
+def render_html(report: dict, records: list[dict] | None = None) -> str:
+    """A self-contained HTML page of the privacy report (and the run's summary)."""
+    e = html.escape
+    run = report["run"]
+    tot = report["totals"]
+    summary = next((r.get("summary") for r in (records or []) if r.get("kind") == "run_ended"), None) or {}
+    status = run.get("status", "")
+    rows = sorted((r for r in report["regions"]
+                   if r["time_inside_r_high_s"] > 0 or (r["accrued_risk"] or 0) > 0 or r["accrued_risk_infinite"]
+                   or (r["min_distance_m"] is not None and r["min_distance_m"] <= 2 * r["r_high_m"])),
+                  key=lambda r: (-(math.inf if r["accrued_risk_infinite"] else (r["accrued_risk"] or 0.0)),
+                                 r["min_distance_m"] if r["min_distance_m"] is not None else math.inf))
+
+    def fmt(x, nd=2) -> str:
+        return "–" if x is None else f"{x:.{nd}f}"
+
+    out = ["<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>",
+           f"<title>Privacy report: {e(str(run.get('world')))} / {e(str(run.get('planner')))}</title>",
+           f"<style>{_CSS}</style></head><body>",
+           f"<h1>Privacy report — {e(str(run.get('world')))}, planner {e(str(run.get('planner')))}</h1>",
+           f"<p>Perception <b>{e(str(run.get('perception')))}</b>, seed {e(str(run.get('seed')))}, status "
+           f"<b class='{'ok' if status == 'goal' else 'bad'}'>{e(str(status))}</b>"
+           + (f" ({e(str(run.get('detail')))})" if run.get("detail") else "") + ".</p>",
+           "<h2>Summary</h2><table>"]
+    items = [("accrued privacy risk (PR, eq 2)", fmt(tot.get("accrued_risk"), 3)),
+             ("private regions in the world", tot["regions"]),
+             ("known before flight / detected in flight / never detected",
+              f"{tot['regions_known_before_flight']} / {tot['regions_detected_in_flight']} / "
+              f"{tot['regions_never_detected']}"),
+             ("regions whose r_high sphere the UAV entered or that accrued risk", tot["regions_entered"]),
+             ("time inside some r_high sphere", f"{tot['time_inside_any_r_high_s']:.1f} s"),
+             ("flight time", fmt(tot.get("flight_time_s"), 1) + " s")]
+    for k in ("steps", "completion_time_s", "intrusion_rate", "exposure_rate", "reconfigurations", "replans",
+              "realtime_factor"):
+        if k in summary:
+            v = summary[k]
+            items.append((k.replace("_", " "), fmt(v, 3) if isinstance(v, float) else e(str(v))))
+    out += [f"<tr><th style='text-align:left'>{e(str(k))}</th><td class='n'>{v}</td></tr>" for k, v in items]
+    out.append("</table>")
+    if records:
+        out += ["<h2>Map</h2><p class='muted'>Top-down: blue the flown track, dashed black the reference path, "
+                "green dots cells flown with the camera reconfigured; circles are the private regions' r_high "
+                "(red: risk accrued, orange: entered, grey: not approached).</p>", _svg(records, report)]
+    out += [f"<h2>Regions approached ({len(rows)} of {tot['regions']})</h2>",
+            f"<p class='muted'>{e(report['method'])}. Regions never within 2 r_high of the UAV are left out here; "
+            "the JSON report lists all.</p>",
+            "<table><tr><th>region</th><th>class</th><th>cell</th><th>min distance (m)</th><th>r_high (m)</th>"
+            "<th>time inside r_high (s)</th><th>camera while inside</th><th>accrued risk</th><th>detected</th></tr>"]
+    for r in rows:
+        cam = ", ".join(f"{e(k)} {v:.1f} s" for k, v in r["camera_inside_s"].items()) or "–"
+        risk = "inf" if r["accrued_risk_infinite"] else fmt(r["accrued_risk"], 3)
+        out.append(f"<tr><td class='n'>{r['index']}</td><td>{e(r['class'])}</td><td>{tuple(r['cell'])}</td>"
+                   f"<td class='n'>{fmt(r['min_distance_m'], 1)}</td><td class='n'>{r['r_high_m']:.0f}</td>"
+                   f"<td class='n'>{r['time_inside_r_high_s']:.1f}</td><td>{cam}</td><td class='n'>{risk}</td>"
+                   f"<td>{e(r['detected'])}</td></tr>")
+    out.append("</table></body></html>")
+    return "\n".join(out)
+
+
+# ----------------------------------------------------------------------------------- files
+
+
+def _write(path: Path, text: str) -> None:
+    """Write via a temporary file and rename: a half-written output never replaces a whole one."""
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text, encoding="utf-8")
+    tmp.replace(path)
+
+
+def write_summary(out_dir: str | Path, summary: dict) -> Path:
+    p = Path(out_dir) / SUMMARY_JSON
+    _write(p, json.dumps(summary, indent=1, default=_default))
+    return p
+
+
+def write_privacy_report(out_dir: str | Path, records: list[dict]) -> tuple[Path, Path]:
+    rep = privacy_report(records)
+    pj = Path(out_dir) / REPORT_JSON
+    ph = Path(out_dir) / REPORT_HTML
+    _write(pj, json.dumps(rep, indent=1, default=_default))
+    _write(ph, render_html(rep, records))
+    return pj, ph
+
+
+def _default(x: Any):
+    if isinstance(x, np.generic):
+        return x.item()
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    return str(x)
+
+
+# ----------------------------------------------------------------------------- on screen
+
+def _fmt(v, nd: int = 2) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, float):
+        return f"{v:.{nd}f}"
+    return str(v)
+
+
+def screen_summary(s: dict, out: Path, files: list[Path]) -> str:
+    """The few lines ``scmp-sim run`` prints at the end of a run: outcome, budget, metrics, outputs."""
+    lines = [f"{s['world']}: {s['planner']} with {s['perception']} perception, seed {s['seed']}: "
+             f"{s['status'].upper()}" + (f" ({s['detail']})" if s.get("detail") else ""),
+             f"  steps {s['steps']} of T_plan {s['t_plan']:g}; completion {_fmt(s['completion_time_s'], 1)} s "
+             f"(budget {s['time_budget_s']:.0f} s + {s['time_allowance_s']:.0f} s allowance: "
+             f"{'within' if s['within_budget'] else 'NOT within'})",
+             f"  PR {_fmt(s['pr'], 3)}   intrusion {100 * s['intrusion_rate']:.1f}%   exposure "
+             f"{100 * s['exposure_rate']:.1f}%   reconfigured {100 * s['reconfiguration_rate']:.1f}% "
+             f"({s['reconfigurations']} mode changes)   replans {s['replans']}",
+             f"  regions {s['regions']}: {s['regions_known_before_flight']} known before flight, "
+             f"{s['regions_detected_in_flight']} detected in flight ({s['extra_regions']} extra believed); "
+             f"{s['frames']} frames, {s['detections']} detections",
+             f"  crash: {'YES' if s['crashed'] else 'no'}   sim {s['sim_time_s']:.1f} s in {s['wall_time_s']:.1f} s "
+             f"wall: {_fmt(s['realtime_factor'], 1)}x real time",
+             f"  outputs in {out}/: " + ", ".join(p.name for p in files)]
+    if s.get("event_errors"):
+        lines.append("  subscriber errors: " + "; ".join(s["event_errors"]))
+    return "\n".join(lines)

@@ -1,0 +1,283 @@
+"""The run video: an H.264 MP4 of a chase view and the onboard gimbal view side by side.
+
+    rec = VideoRecorder("run.mp4", chase=ChaseCamera(vehicle.scene)); bus.subscribe(rec)
+
+Frames are written on PoseSample events at ``fps`` frames per *simulated* second: a pose at
+time t brings the video up to frame floor((t - t_first) fps) (a pose rate below ``fps`` repeats
+frames, above it skips poses), so a run of T simulated seconds gives floor(T fps) + 1 frames and
+plays in real time. Each frame:
+
+* left half: ``chase(pose)`` (e.g. :class:`scmp_sim.sim.chase.ChaseCamera`); without a chase
+  callable (or when it returns None) a top-down map drawn from the RunStarted event: buildings
+  by class, the reference path black, phase-1 detours blue, phase-2 segments green (the 3D
+  views' colours), the UAV as a yellow arrow;
+* right half: the latest onboard frame (FrameCaptured; held until the next one), letterboxed,
+  with its detection boxes (perception.api.BoxDetection: residential classes red, others
+  blue, with name and score);
+* a HUD (cv2.putText, the Hershey fonts built into OpenCV: nothing to download): simulated
+  time, risk accrued, camera mode, planner phase, and the run's planner and world.
+
+Encoding: imageio-ffmpeg's bundled ffmpeg with libx264 (OpenCV's wheel cannot write H.264
+here), yuv420p, CRF ``crf`` (default 27: a few hundred kB per minute of this content),
+``+faststart`` so browsers start playing before the file is loaded. Sizes must be even.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+from scmp_sim.outputs.viewer.scene3d import PlanTracker
+from scmp_sim.outputs.viewer import scene3d as s3
+
+RESIDENTIAL = ("sparse", "medium", "dense", "private", "residential")
+FONT = 0  # cv2.FONT_HERSHEY_SIMPLEX
+
+
+def _cv2():
+    import cv2
+
+    return cv2
+
+
+class VideoRecorder:
+    """Record a run's events into an H.264 MP4 at ``path`` (see module doc). chase: a callable
+    (PoseSample) -> RGB uint8 image or None; fps: frames per simulated second; size: (width,
+    height) of the whole frame, both even."""
+
+    def __init__(self, path, chase: Callable | None = None, fps: float = 10, size: tuple[int, int] = (640, 360),
+                 *, crf: int = 27, preset: str = "veryfast") -> None:
+        w, h = (int(size[0]), int(size[1]))
+        if w < 64 or h < 64 or w % 2 or h % 2:
+            raise ValueError(f"video size must be even and at least 64x64, got {size!r}")
+        if not (fps > 0 and math.isfinite(fps)):
+            raise ValueError(f"fps must be > 0, got {fps!r}")
+        self.path = Path(path)
+        self.chase = chase
+        self.fps = float(fps)
+        self.size = (w, h)
+        self.crf = int(crf)
+        self.preset = preset
+        self.left_w = (w // 2) & ~1
+        self.right_w = w - self.left_w
+        self.frames_written = 0
+        self.chase_failures = 0
+        self.t0: float | None = None
+        self.started = None
+        self.status = ""
+        self._onboard = None          # (rgb, detections, t)
+        self._writer = None
+        self._map = None
+        self._tracker = None
+        self.closed = False
+
+    # --- events ---------------------------------------------------------------------------------
+    def on_event(self, ev) -> None:
+        kind = getattr(ev, "kind", "")
+        if kind == "run_started":
+            self.started = ev
+
+            self._tracker = PlanTracker()
+            self._tracker.start(ev.reference)
+            self._map = None
+        elif kind == "frame":
+            rgb = getattr(ev.frame, "rgb", None)
+            if rgb is not None:
+                self._onboard = (np.asarray(rgb), tuple(ev.detections), float(ev.t))
+        elif kind == "plan" and self._tracker is not None and ev.phase != "abort":
+            self._tracker.change(ev.phase, ev.cells, ev.modes)
+        elif kind == "step" and self._tracker is not None:
+            self._tracker.arrive(ev.cell)
+        elif kind == "run_ended":
+            self.status = str(ev.status)
+        elif kind == "pose":
+            self._pose(ev)
+
+    def _pose(self, ev) -> None:
+        t = float(ev.t)
+        if self.t0 is None:
+            self.t0 = t
+        due = int(math.floor((t - self.t0) * self.fps + 1e-6)) + 1
+        if due <= self.frames_written:
+            return
+        frame = self.compose(ev)
+        w = self._open()
+        data = frame.tobytes()
+        while self.frames_written < due:
+            w.send(data)
+            self.frames_written += 1
+
+    def _open(self):
+        if self._writer is None:
+            import imageio_ffmpeg
+
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._writer = imageio_ffmpeg.write_frames(
+                str(self.path), self.size, fps=self.fps, codec="libx264", pix_fmt_in="rgb24",
+                pix_fmt_out="yuv420p", quality=None, macro_block_size=2, ffmpeg_log_level="error",
+                output_params=["-crf", str(self.crf), "-preset", self.preset, "-movflags", "+faststart"])
+            self._writer.send(None)
+        return self._writer
+
+    # --- drawing --------------------------------------------------------------------------------
+    def compose(self, pose) -> np.ndarray:
+        """The (H, W, 3) RGB frame for a pose (chase or map | onboard, HUD)."""
+        cv2 = _cv2()
+        w, h = self.size
+        out = np.zeros((h, w, 3), dtype=np.uint8)
+        left = None
+        if self.chase is not None:
+            try:
+                left = self.chase(pose)
+            except Exception:   # noqa: BLE001 - a failing chase view falls back to the map
+                self.chase_failures += 1
+                left = None
+        if left is None:
+            left = self._map_view(pose)
+        left = np.asarray(left, dtype=np.uint8)
+        if left.shape[:2] != (h, self.left_w):
+            left = cv2.resize(left, (self.left_w, h), interpolation=cv2.INTER_AREA)
+        out[:, :self.left_w] = left[..., :3]
+        out[:, self.left_w:] = self._onboard_view(pose)
+        cv2.line(out, (self.left_w, 0), (self.left_w, h - 1), (255, 255, 255), 1)
+        self._hud(out, pose)
+        return out
+
+    def _onboard_view(self, pose) -> np.ndarray:
+        cv2 = _cv2()
+        w, h = self.right_w, self.size[1]
+        panel = np.full((h, w, 3), 24, dtype=np.uint8)
+        if self._onboard is None:
+            self._text(panel, "onboard camera: no frame yet", (8, h // 2), 0.45, (200, 200, 200))
+            return panel
+        rgb, dets, t = self._onboard
+        fh, fw = rgb.shape[:2]
+        s = min(w / fw, (h - 40) / fh)
+        nw, nh = max(1, int(fw * s)), max(1, int(fh * s))
+        x0, y0 = (w - nw) // 2, 24 + (h - 40 - nh) // 2
+        panel[y0:y0 + nh, x0:x0 + nw] = cv2.resize(np.ascontiguousarray(rgb[..., :3]), (nw, nh),
+                                                   interpolation=cv2.INTER_AREA)
+        for d in dets:
+            x1, y1, x2, y2 = (float(getattr(d, a)) for a in ("x1", "y1", "x2", "y2"))
+            name = str(getattr(d, "name", "") or getattr(d, "cls", ""))
+            col = (255, 60, 40) if name in RESIDENTIAL else (60, 140, 255)
+            p1 = (int(x0 + x1 * s), int(y0 + y1 * s))
+            p2 = (int(x0 + x2 * s), int(y0 + y2 * s))
+            cv2.rectangle(panel, p1, p2, col, 1, cv2.LINE_AA)
+            label = f"{name} {float(getattr(d, 'score', 1.0)):.2f}"
+            self._text(panel, label, (p1[0], max(10, p1[1] - 3)), 0.33, col)
+        age = float(pose.t) - t
+        self._text(panel, f"onboard  pitch {math.degrees(float(pose.gimbal_pitch)):+.0f} deg  "
+                          f"{len(dets)} det  frame -{age:.1f} s", (6, h - 8), 0.38, (230, 230, 230))
+        self._text(panel, "onboard gimbal camera", (6, 36), 0.38, (255, 255, 255))
+        return panel
+
+    def _map_view(self, pose) -> np.ndarray:
+        """Top-down map (left panel without a chase view)."""
+        cv2 = _cv2()
+
+        w, h = self.left_w, self.size[1]
+        ev = self.started
+        if ev is None:
+            return np.full((h, w, 3), 40, dtype=np.uint8)
+        frame = s3.GridFrame.of(ev)
+        lo, hi = frame.extent()
+        sc = min((w - 16) / max(hi[0] - lo[0], 1e-6), (h - 56) / max(hi[1] - lo[1], 1e-6))
+        ox, oy = (w - sc * (hi[0] - lo[0])) / 2, 40 + (h - 56 - sc * (hi[1] - lo[1])) / 2
+
+        def px(xy) -> np.ndarray:
+            xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+            return np.stack([ox + (xy[:, 0] - lo[0]) * sc, h - (oy + (xy[:, 1] - lo[1]) * sc)], axis=1)
+
+        if self._map is None:
+            base = np.full((h, w, 3), 235, dtype=np.uint8)
+            for b in sorted(ev.buildings, key=lambda b: b.height_m):
+                rgb = (s3.building_rgb(b.cls, b.height_m) * 255).astype(int).tolist()
+                pts = np.round(px(b.footprint) * 4).astype(np.int32)
+                cv2.fillPoly(base, [pts], rgb, cv2.LINE_AA, shift=2)
+            self._map = base
+        img = self._map.copy()
+        ref = self._tracker.reference if self._tracker else []
+        if len(ref) > 1:
+            pts = np.round(px([frame.centre(c)[:2] for c in ref]) * 4).astype(np.int32)
+            cv2.polylines(img, [pts], False, s3.PATH_COLOURS["reference"], 1, cv2.LINE_AA, shift=2)
+        if self._tracker is not None:
+            for a, b, lab in self._tracker.edges():
+                if lab == "reference":
+                    continue
+                p = np.round(px([frame.centre(a)[:2], frame.centre(b)[:2]]) * 4).astype(np.int32)
+                cv2.line(img, tuple(p[0]), tuple(p[1]), s3.PATH_COLOURS.get(lab, (150, 0, 200)), 2, cv2.LINE_AA,
+                         shift=2)
+        q = px(np.asarray(pose.position, dtype=float)[:2])[0]
+        v = np.asarray(pose.velocity, dtype=float)
+        yaw = math.atan2(v[1], v[0]) if math.hypot(v[0], v[1]) > 0.3 else 0.0
+        tip = q + 9 * np.array([math.cos(yaw), -math.sin(yaw)])
+        cv2.circle(img, (int(q[0]), int(q[1])), 5, (255, 200, 0), -1, cv2.LINE_AA)
+        cv2.circle(img, (int(q[0]), int(q[1])), 5, (0, 0, 0), 1, cv2.LINE_AA)
+        cv2.line(img, (int(q[0]), int(q[1])), (int(tip[0]), int(tip[1])), (0, 0, 0), 2, cv2.LINE_AA)
+        self._text(img, "map (no chase view)", (6, 36), 0.38, (255, 255, 255))
+        return img
+
+    def _text(self, img, s: str, org, scale: float, colour, box: bool = True) -> None:
+        """Text at ``org`` (baseline left), on a dark box so it reads over any picture."""
+        cv2 = _cv2()
+        x, y = int(org[0]), int(org[1])
+        if box:
+            (tw, th), base = cv2.getTextSize(s, FONT, scale, 1)
+            x0, y0, x1, y1 = max(0, x - 2), max(0, y - th - 3), min(img.shape[1], x + tw + 2), min(img.shape[0], y + base + 1)
+            img[y0:y1, x0:x1] = (img[y0:y1, x0:x1].astype(np.uint16) // 4).astype(np.uint8)
+        cv2.putText(img, s, (x, y), FONT, scale, tuple(int(c) for c in colour), 1, cv2.LINE_AA)
+
+    def _hud(self, img, pose) -> None:
+
+        w, h = self.size
+        img[:22] = 20
+        phase = str(pose.phase)
+        pcol = s3.PATH_COLOURS.get(s3.PHASE_LABEL.get(phase, phase), (200, 200, 200))
+        pcol = {(0, 0, 0): (230, 230, 230), (0, 0, 255): (110, 150, 255)}.get(tuple(pcol), pcol)
+        self._text(img, f"t {float(pose.t):6.1f} s   risk {float(pose.risk):.3f}   camera {pose.camera_mode}",
+                   (6, 15), 0.45, (255, 255, 255), box=False)
+        self._text(img, f"phase {phase}", (w - 140, 15), 0.45, pcol, box=False)
+        ev = self.started
+        if ev is not None:
+            label = f"{ev.planner} | {ev.world}" + (f" | {self.status}" if self.status else "")
+            self._text(img, label, (6, h - 8), 0.38, (255, 255, 255))
+
+    # --- lifetime -------------------------------------------------------------------------------
+    def close(self) -> None:
+        """Finish the file (an MP4 is only playable once closed). A run with no pose writes none."""
+        if self.closed:
+            return
+        self.closed = True
+        if self._writer is not None:
+            self._writer.close()
+            self._writer = None
+
+    def __enter__(self) -> "VideoRecorder":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def timelapse(src, dst, factor: float = 4.0, crf: int = 27) -> Path:
+    """Re-encode the MP4 ``src`` into ``dst`` played ``factor`` times faster at the same frame
+    rate (ffmpeg drops the frames in between), H.264 again: how the demo clips in videos/ are
+    made short from full ``--record`` flights."""
+    import subprocess
+
+    import imageio_ffmpeg
+
+    if not factor >= 1.0:
+        raise ValueError(f"factor must be >= 1, got {factor!r}")
+    dst = Path(dst)
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    cmd = [imageio_ffmpeg.get_ffmpeg_exe(), "-y", "-loglevel", "error", "-i", str(src), "-an",
+           "-vf", f"setpts=PTS/{float(factor):g}", "-c:v", "libx264", "-pix_fmt", "yuv420p", "-crf", str(int(crf)),
+           "-preset", "veryfast", "-movflags", "+faststart", str(dst)]
+    r = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    if r.returncode != 0:
+        raise RuntimeError(f"ffmpeg failed on {src}: {r.stderr.strip()[-300:]}")
+    return dst

@@ -1,0 +1,153 @@
+"""The ``Vehicle`` protocol: what the mission code asks of an aircraft, simulated or real.
+
+Frames and units: positions are local ENU metres (east, north, up) in the world's frame
+(``scmp_sim.world.geo.GeoFrame``), velocities m/s, angles radians unless a name says ``_deg``,
+time seconds since the vehicle started. Attitude is a quaternion (x, y, z, w), body frame
+FLU (x forward, y left, z up). No PyBullet (or MAVLink) types cross this interface: the
+simulator (``scmp_sim.sim.vehicle.SimVehicle``) and the MAVLink link implement it alike.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable, Protocol, Sequence, runtime_checkable
+
+import numpy as np
+
+from scmp_sim.errors import UserError
+
+
+class VehicleError(UserError, RuntimeError):
+    """A command the vehicle cannot carry out (not armed, out of limits, crashed). One line."""
+
+
+@dataclass(frozen=True)
+class VehicleState:
+    t: float                      # s
+    position: np.ndarray          # (3,) ENU m
+    velocity: np.ndarray          # (3,) ENU m/s
+    attitude: np.ndarray          # (4,) quaternion x, y, z, w (body FLU -> ENU)
+    angular_velocity: np.ndarray  # (3,) body rad/s
+    rotor_speeds: np.ndarray      # (n,) rad/s
+    gimbal_pitch: float           # rad, 0 = level, negative = looking down
+    gimbal_yaw: float             # rad, relative to the body's heading
+    armed: bool
+    airborne: bool
+    crashed: bool
+
+    @property
+    def yaw(self) -> float:
+        x, y, z, w = self.attitude
+        return float(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
+
+
+@dataclass(frozen=True)
+class CameraIntrinsics:
+    """Pinhole model: pixel (u, v) = (fx X/Z + cx, fy Y/Z + cy) in the camera's optical frame
+    (x right, y down, z forward)."""
+
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    hfov_deg: float
+    near: float
+    far: float
+
+    @staticmethod
+    def from_fov(width: int, height: int, hfov_deg: float, near: float = 0.1, far: float = 500.0) -> "CameraIntrinsics":
+        fx = (width / 2) / np.tan(np.radians(hfov_deg) / 2)
+        return CameraIntrinsics(width, height, float(fx), float(fx), width / 2, height / 2, hfov_deg, near, far)
+
+    @property
+    def vfov_deg(self) -> float:
+        return float(np.degrees(2 * np.arctan((self.height / 2) / self.fy)))
+
+    def matrix(self) -> np.ndarray:
+        return np.array([[self.fx, 0, self.cx], [0, self.fy, self.cy], [0, 0, 1.0]])
+
+
+@dataclass(frozen=True, eq=False)
+class CameraFrame:
+    """One captured frame and where it was taken from.
+
+    rgb: (H, W, 3) uint8; depth: (H, W) metres along the optical axis (inf for sky);
+    segmentation: (H, W) int32 building index into the city (-1 none, -2 ground, -3 the UAV),
+    or None where the source has none (a real camera); position: camera centre ENU m;
+    rotation: (3, 3) camera optical frame -> ENU.
+    """
+
+    t: float
+    rgb: np.ndarray
+    depth: np.ndarray | None
+    segmentation: np.ndarray | None
+    position: np.ndarray
+    rotation: np.ndarray
+    intrinsics: CameraIntrinsics
+    renderer: str = ""
+
+    def ray(self, u: float, v: float) -> np.ndarray:
+        """Unit ENU direction of the ray through pixel (u, v)."""
+        k = self.intrinsics
+        d = np.array([(u - k.cx) / k.fx, (v - k.cy) / k.fy, 1.0])
+        d = self.rotation @ d
+        return d / np.linalg.norm(d)
+
+    def unproject(self, u: int, v: int) -> np.ndarray:
+        """ENU point seen at pixel (u, v), from the depth image."""
+        if self.depth is None:
+            raise VehicleError("this frame has no depth image")
+        k = self.intrinsics
+        z = float(self.depth[v, u])
+        p = np.array([(u + 0.5 - k.cx) / k.fx * z, (v + 0.5 - k.cy) / k.fy * z, z])
+        return self.position + self.rotation @ p
+
+
+@dataclass(frozen=True)
+class VehicleEvent:
+    """Something that happened, detail one line. kind: 'crash', 'takeoff', 'landed', 'limit' (a
+    command saturated or refused, e.g. a geofence), and over MAVLink also 'link' (the vehicle's
+    heartbeat was lost or came back), 'failsafe' (the vehicle entered its failsafe) and 'mode'
+    (the vehicle changed flight mode)."""
+
+    t: float
+    kind: str
+    detail: str
+    position: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+
+@runtime_checkable
+class Vehicle(Protocol):
+    """Commands block until done (or ``timeout_s`` passes) and return whether they succeeded."""
+
+    def arm(self) -> None: ...
+
+    def takeoff(self, altitude_m: float, timeout_s: float = 30.0) -> bool: ...
+
+    def goto(self, position: Sequence[float], speed_m_s: float | None = None, yaw: float | None = None,
+             tolerance_m: float = 0.3, timeout_s: float = 120.0) -> bool: ...
+
+    def goto_cell(self, cell: Sequence[int], speed_m_s: float | None = None, timeout_s: float = 120.0) -> bool: ...
+
+    def set_velocity(self, velocity: Sequence[float], yaw_rate: float = 0.0, duration_s: float = 0.0) -> None: ...
+
+    def set_gimbal(self, pitch_deg: float, yaw_deg: float = 0.0, wait: bool = True) -> bool: ...
+
+    def set_camera_mode(self, mode: str) -> None: ...
+
+    def state(self) -> VehicleState: ...
+
+    def capture(self) -> CameraFrame: ...
+
+    def land(self, timeout_s: float | None = None) -> bool: ...
+
+    def events(self) -> list[VehicleEvent]: ...
+
+    def add_listener(self, callback: Callable[[VehicleState], None], hz: float) -> None:
+        """Telemetry: ``callback(state)`` about every 1/hz seconds while commands run."""
+
+    def remove_listener(self, callback: Callable[[VehicleState], None]) -> None: ...
+
+    def close(self) -> None: ...

@@ -1,1 +1,0 @@
-"""Viewers of a run's event stream (scmp_sim.events): the live meshcat view and the static HTML."""

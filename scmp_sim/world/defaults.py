@@ -1,0 +1,53 @@
+"""The embedded default worlds: what ``scmp-sim plan`` and ``scmp-sim run`` fly without a world
+file, and :func:`load_world`, the one loader of "a world name, a world file or the default".
+
+Both defaults are the same seeded synthetic 500 m x 500 m city on a 50x50x10 grid of 10 m cells
+(:mod:`scmp_sim.world.synthetic`, no data directory needed), crossed corner to corner:
+- ``plan``'s grid default: layer 0, R 3, ER 0.5;
+- ``run``'s flight default: 15 m up (grid layer 1, where the houses' risk spheres reach and the
+  nadir camera sees them), ER 0.3 (the paper's Table I low exploration rate: a third of the
+  regions found online).
+
+Imports: :mod:`scmp_sim.world.scenario`.
+"""
+
+from __future__ import annotations
+
+from scmp_sim.world.scenario import Scenario, load_scenario, scenario_from_dict
+
+#: ``scmp-sim run``'s default: grid layer flown and exploration rate.
+FLIGHT_LAYER = 1
+FLIGHT_ER = 0.3
+
+
+def grid_default_data(seed: int = 0) -> dict:
+    """``scmp-sim plan``'s embedded world as world-file data (the schema of world/scenario.py)."""
+    return {"name": f"synthetic-default-{seed}",
+            "description": "embedded default: a synthetic city (no data directory needed)",
+            "source": {"kind": "synthetic", "seed": seed, "size_m": [500, 500]},
+            "grid": {"cell_size": 10.0, "shape": [50, 50, 10], "origin": [0.0, 0.0], "start": [0, 0, 0],
+                     "goal": [49, 49, 0]},
+            "mission": {"delta": 0.125, "view_radius": 3, "exploration_rate": 0.5, "seed": seed}}
+
+
+def flight_default_data(seed: int = 0) -> dict:
+    """``scmp-sim run``'s embedded world: the grid default flown on layer 1 at ER 0.3."""
+    d = grid_default_data(seed)
+    d["grid"]["start"] = [0, 0, FLIGHT_LAYER]
+    d["grid"]["goal"] = [49, 49, FLIGHT_LAYER]
+    d["mission"]["exploration_rate"] = FLIGHT_ER
+    return d
+
+
+def load_world(world: str | None, data_dir: str | None = None, seed: int = 0, *,
+               flight: bool = True) -> Scenario:
+    """The scenario of ``world`` (a name under worlds/ or a world file), or, for None or
+    ``'default'``, the embedded default of seed ``seed``: the flight default (``flight=True``,
+    ``scmp-sim run``) or the grid default (``scmp-sim plan``). Bad input raises a one-line
+    :class:`~scmp_sim.world.city.WorldDataError`."""
+    if world and world != "default":
+        return load_scenario(world, data_dir)
+    if flight:
+        return scenario_from_dict(flight_default_data(seed), "default",
+                                  f"<embedded synthetic city, seed {seed}, layer {FLIGHT_LAYER}>", None)
+    return scenario_from_dict(grid_default_data(seed), "default", f"<embedded synthetic city, seed {seed}>", None)
