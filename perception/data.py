@@ -15,7 +15,7 @@ above). A label line with more than 5 numbers is a YOLO segment (polygon) and be
 missing label file is an image without objects.
 
 Ignore regions ("don't care" boxes: objects that are there but too small or too hidden to be
-labelled; :class:`scmp_sim.datagen.dataset.LabelRule`) live in ``DATA/ignore/<split>/*.txt`` in
+labelled; :class:`scmp_sim.datagen.settings.LabelRule`) live in ``DATA/ignore/<split>/*.txt`` in
 the label format (a folder other YOLO tools skip); a missing file or folder means none. They
 travel with the targets as rows of class -1 (through the same augmentation): the loss does not
 push objectness to 0 on predictions over them, and the evaluation counts a detection on one

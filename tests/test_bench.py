@@ -13,8 +13,9 @@ from planner.exact import Infeasible, Plan, Window
 from planner.generate import random_world
 from planner.model import TimeBudget
 from planner.online import Knowledge, Mission, full_window
-from scmp_sim import bench
-from scmp_sim.cli import UserError
+from scmp_sim.bench import planner as bench
+from scmp_sim.cli import bench as cli_bench
+from scmp_sim.errors import UserError
 
 
 def _random_instance(rng: np.random.Generator):
@@ -106,7 +107,7 @@ def test_heap_trivial_cases_match_exact():
 def _parser():
     p = argparse.ArgumentParser(prog="scmp-sim")
     sub = p.add_subparsers(dest="command", required=True)
-    bench.register(sub)
+    cli_bench.register(sub)
     return p
 
 

@@ -470,7 +470,7 @@ def test_localisation_on_rendered_frames(rendered, record_property):
     over the boxes the detector is trained to find (its label rule, LabelRule(): >= 400 visible
     pixels filling >= 30 % of the box; off the image border), at any range; also within
     DetectorPerception's 150 m cut, and over every box of >= 64 px area (wider, information)."""
-    from scmp_sim.datagen.dataset import LabelRule
+    from scmp_sim.datagen.settings import LabelRule
     rule = LabelRule()
     world, sc, scene, frames = rendered
     bl = sc.city.buildings

@@ -16,19 +16,14 @@ import pytest
 from shapely import affinity
 from shapely.geometry import box
 
-from scmp_sim.datagen.dataset import (
-    CLASSES,
-    Appearance,
-    LabelRule,
-    Source,
-    SourceScene,
-    boxes_from_segmentation,
-    camera_pose,
-    label_segmentation,
-    generate_dataset,
-    read_dataset_yaml,
-    render_sample,
-)
+from scmp_sim.datagen.dataset import generate_dataset
+from scmp_sim.datagen.labels import boxes_from_segmentation, label_segmentation
+from scmp_sim.datagen.poses import camera_pose
+from scmp_sim.datagen.render import render_sample
+from scmp_sim.datagen.settings import CLASSES, Appearance, LabelRule
+from scmp_sim.datagen.source_scene import SourceScene
+from scmp_sim.datagen.sources import Source
+from scmp_sim.datagen.yolo_files import read_dataset_yaml
 from scmp_sim.world.city import Building, BuildingClass, City
 from scmp_sim.world.synthetic import PORTLAND_GATEWAY
 
@@ -208,7 +203,7 @@ def test_small_run_writes_a_yolo_dataset(tmp_path, cache):
     assert n_ign > 0 and n_ign == st.ignore_regions == meta["stats"]["ignore_regions"]
     # the sidecar's pose and intrinsics reproduce the boxes: each lies inside its building's
     # projected silhouette box (a synthetic building: footprint corners, base and roof)
-    from scmp_sim.datagen.dataset import load_source
+    from scmp_sim.datagen.sources import load_source
     city = load_source("synthetic:0").city
     checked = 0
     for rec in meta["images"]:
@@ -272,7 +267,8 @@ def test_rerun_replaces_a_split(tmp_path, cache):
 def test_view_culling_never_misses_a_visible_building(cache):
     """Re-colouring skips bodies outside the view frustum: every building the mask shows must be
     in the culled set, so the image is the one a full re-colouring gives."""
-    from scmp_sim.datagen.dataset import PoseRanges, load_source
+    from scmp_sim.datagen.settings import PoseRanges
+    from scmp_sim.datagen.sources import load_source
     with SourceScene(load_source("synthetic:0"), cache) as ss:
         culled = 0
         for i in range(12):
@@ -288,7 +284,7 @@ def test_view_culling_never_misses_a_visible_building(cache):
 def test_default_label_rule_and_class_mixing():
     """The default label rule (400 visible px, 30 % fill), and the 'mixed:' training cities:
     the synthetic city with shares of its houses re-classed, deterministically."""
-    from scmp_sim.datagen.dataset import DEFAULT_TRAIN_SOURCES, MIXED_SHARES, load_source, mix_classes
+    from scmp_sim.datagen.sources import DEFAULT_TRAIN_SOURCES, MIXED_SHARES, load_source, mix_classes
     assert LabelRule() == LabelRule(min_pixels=400, min_fill=0.3)
     city = City("m", PORTLAND_GATEWAY, (_b(box(0, 0, 1, 1), 3.0, BuildingClass.SPARSE, "b0"),))
     seg = np.full((40, 40), -2, dtype=np.int32)
@@ -317,7 +313,7 @@ def test_class_palettes_are_disjoint_hue_families():
     (warm / blue / teal / achromatic), no palette shared between classes."""
     import colorsys
 
-    from scmp_sim.datagen.dataset import CLASS_PALETTES, PALETTES
+    from scmp_sim.datagen.palettes import CLASS_PALETTES, PALETTES
     used = [set(CLASS_PALETTES[k]) for k in range(4)]
     for i in range(4):
         for j in range(i + 1, 4):

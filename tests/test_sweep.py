@@ -8,7 +8,7 @@ import socket
 
 import pytest
 
-from scmp_sim.experiments.tables import Condition, table1_conditions
+from scmp_sim.experiments.conditions import Condition, table1_conditions
 from scmp_sim.experiments.sweep import LocalExecutor, ResultsFile, Task, make_executor, run_sweep, ExecutorError
 from scmp_sim.experiments.tasks import grid_tasks
 

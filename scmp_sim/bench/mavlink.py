@@ -13,46 +13,50 @@ plain pymavlink ground station in this process:
 
 from __future__ import annotations
 
-import os
+import socket
 import statistics
-import sys
 import tempfile
 import time
 from collections import Counter
 
-from scmp_sim.cli import UserError
+import scmp_sim.mavlink  # noqa: F401  (sets MAVLINK20=1 before pymavlink loads)
+from scmp_sim.bench.report import emit_section, log, section_head
+from scmp_sim.errors import UserError
+from scmp_sim.mavlink.sitl import SitlConfig, SitlEndpoint
+from scmp_sim.mavlink.vehicle import MavlinkVehicle
+from scmp_sim.world.scenario import load_scenario
+
+from pymavlink import mavutil  # noqa: E402  (after MAVLINK20=1: mavutil picks MAVLink 2)
+from pymavlink.dialects.v20 import common as mav2  # noqa: E402
 
 SECTION = "mavlink"
-
-
-def _log(msg: str) -> None:
-    print(msg, file=sys.stderr, flush=True)
+TITLE = "MAVLink link"
+DESCRIPTION = __doc__.splitlines()[0]
+#: The world the SITL endpoint flies (embedded, small: the link is timed, not the city).
+WORLD = "random-10"
 
 
 def _pct(xs, q: float) -> float:
+    """The ``q`` quantile of ``xs`` (nearest rank)."""
     xs = sorted(xs)
     return xs[min(len(xs) - 1, int(round(q * (len(xs) - 1))))]
 
 
-def run_mavlink_bench(args) -> int:
-    os.environ.setdefault("MAVLINK20", "1")
-    from pymavlink import mavutil
-    from pymavlink.dialects.v20 import common as mav2
-
-    from scmp_sim.bench.planner import emit_section, section_head
-    from scmp_sim.mavlink.sitl import SitlConfig, SitlEndpoint
-    from scmp_sim.mavlink.vehicle import MavlinkVehicle
-    from scmp_sim.world.scenario import load_scenario
-
-    if args.commands < 1 or args.seconds <= 0:
-        raise UserError("--commands must be >= 1 and --seconds > 0")
-    sc = load_scenario("random-10")
-    import socket
-
+def _free_udp_port() -> int:
+    """A loopback UDP port nothing listens on now."""
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     s.bind(("127.0.0.1", 0))
     port = s.getsockname()[1]
     s.close()
+    return port
+
+
+def run(args) -> int:
+    """``scmp-sim bench mavlink``: options commands, seconds, out."""
+    if args.commands < 1 or args.seconds <= 0:
+        raise UserError("--commands must be >= 1 and --seconds > 0")
+    sc = load_scenario(WORLD)
+    port = _free_udp_port()
     with tempfile.TemporaryDirectory() as cache:
         ep = SitlEndpoint(sc, SitlConfig(connect=f"udpout:127.0.0.1:{port}", video_port=None), cache_dir=cache)
         ep.start()
@@ -63,7 +67,7 @@ def run_mavlink_bench(args) -> int:
                 raise UserError("the SITL endpoint sent no heartbeat within 15 s")
             sysid, compid = gcs.target_system, gcs.target_component
             # telemetry rates
-            _log(f"telemetry for {args.seconds:g} s ...")
+            log(f"telemetry for {args.seconds:g} s ...")
             counts: Counter = Counter()
             t_end = time.monotonic() + args.seconds
             last_hb = 0.0
@@ -76,7 +80,7 @@ def run_mavlink_bench(args) -> int:
                 if m is not None and m.get_type() != "BAD_DATA":
                     counts[m.get_type()] += 1
             # raw command round trips
-            _log(f"{args.commands} command round trips ...")
+            log(f"{args.commands} command round trips ...")
             rtts = []
             lost = 0
             for i in range(args.commands):
@@ -97,7 +101,7 @@ def run_mavlink_bench(args) -> int:
                     gcs.mav.heartbeat_send(mav2.MAV_TYPE_GCS, mav2.MAV_AUTOPILOT_INVALID, 0, 0, 0)
             gcs.close()
             # through MavlinkVehicle (its own heartbeat, receive thread and acknowledged commands)
-            _log("MavlinkVehicle acknowledged commands ...")
+            log("MavlinkVehicle acknowledged commands ...")
             v = MavlinkVehicle(f"udpin:127.0.0.1:{port}", geo=sc.grid.frame, grid=sc.grid)
             vrtts = []
             try:
@@ -110,8 +114,8 @@ def run_mavlink_bench(args) -> int:
                 v.close()
         finally:
             ep.close()
-    lines = section_head(SECTION, "MAVLink link", "scmp-sim bench mavlink", "scmp_sim/bench/mavlink.py") + [
-             "- the SITL endpoint (PyBullet M100 on random-10, real time, in a thread) and a pymavlink ground "
+    lines = section_head(SECTION, TITLE, "scmp-sim bench mavlink", "scmp_sim/bench/mavlink.py") + [
+             f"- the SITL endpoint (PyBullet M100 on {WORLD}, real time, in a thread) and a pymavlink ground "
              "station in one process, over loopback UDP, MAVLink 2", "",
              "| command round trip | n | median | p95 | max | lost |", "|---|---|---|---|---|---|"]
     if rtts:
@@ -125,14 +129,5 @@ def run_mavlink_bench(args) -> int:
         lines.append(f"| {name} | {n / args.seconds:.1f} Hz |")
     lines += ["", "Both ends share this 2-core machine with the simulation the endpoint steps in real time; over a "
               "radio link the air time dominates these figures."]
-    emit_section(args.out, SECTION, "MAVLink link", lines)
+    emit_section(args.out, SECTION, TITLE, lines)
     return 0
-
-
-def add_mavlink_bench(sub) -> None:
-    q = sub.add_parser("mavlink", help="MAVLink command round-trip latency and telemetry rates over loopback",
-                       description=__doc__.splitlines()[0])
-    q.add_argument("--commands", type=int, default=200, help="command round trips (default 200)")
-    q.add_argument("--seconds", type=float, default=5.0, help="telemetry listening time (default 5 s)")
-    q.add_argument("--out", default="BENCHMARKS.md", help="markdown file to update; '-' for none")
-    q.set_defaults(func=run_mavlink_bench)

@@ -15,22 +15,42 @@ with its default prism fit.
 
 from __future__ import annotations
 
+import math
 import statistics
-import sys
 import time
-from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
+import pybullet as p
 
-from scmp_sim.cli import UserError
+from perception.localise import CameraModel, LocaliseConfig, localise_box
+
+from scmp_sim.bench.report import DEFAULT_WORLD, emit_section, log, section_head
+from scmp_sim.datagen.settings import LabelRule
+from scmp_sim.datagen.sources import data_dir_default
+from scmp_sim.errors import UserError
+from scmp_sim.sim.airframe import load_airframe
+from scmp_sim.sim.camera import Renderer, camera_intrinsics
+from scmp_sim.sim.gimbal import Gimbal
+from scmp_sim.sim.scene import CityScene
+from scmp_sim.world.mesh import build_meshes
+from scmp_sim.world.scenario import load_scenario
 
 SECTION = "perception"
+TITLE = "Perception"
+DESCRIPTION = __doc__.splitlines()[0]
+#: Goals: model forward per frame (ms, 1 thread), mAP@0.5, recall of private regions,
+#: localisation error on detectable boxes (median and p95, m).
+GOAL_MODEL_MS = 5.0
+GOAL_MAP50 = 0.90
+GOAL_PRIVATE_RECALL = 0.95
+GOAL_LOC_MEDIAN_M = 5.0
+GOAL_LOC_P95_M = 10.0
 
 
 def mask_boxes(seg: np.ndarray, min_pixels: int = 400, min_fill: float = 0.3, border: bool = False):
     """(building index, (x1, y1, x2, y2) continuous px, visible pixels) per building in a
-    segmentation mask, by the detector's label rule (``scmp_sim.datagen.dataset.LabelRule``:
+    segmentation mask, by the detector's label rule (``scmp_sim.datagen.settings.LabelRule``:
     at least ``min_pixels`` visible pixels filling ``min_fill`` of the box); boxes touching the
     image border are left out unless ``border``."""
     h, w = seg.shape
@@ -63,21 +83,7 @@ def rendered_localisation(world: str | None = None, frames: int = 24, seed: int 
     issue's condition), ``near`` (those localised within ``max_range_m``, DetectorPerception's
     cut) and ``wide`` (every box of at least 64 px of area, any range). Returns a dict:
     per set n, median_m, p95_m; ms_per_box; failed (None results)."""
-    import math
-
-    import pybullet as p
-
-    from perception.localise import CameraModel, LocaliseConfig, localise_box
-
-    from scmp_sim.datagen.dataset import LabelRule, data_dir_default
-    from scmp_sim.sim.airframe import load_airframe
-    from scmp_sim.sim.camera import Renderer, camera_intrinsics
-    from scmp_sim.sim.gimbal import Gimbal
-    from scmp_sim.sim.scene import CityScene
-    from scmp_sim.world.mesh import build_meshes
-    from scmp_sim.world.scenario import load_scenario
-
-    world = world or "portland-gateway-100"
+    world = world or DEFAULT_WORLD
     rule = LabelRule()
     min_pixels = rule.min_pixels if min_pixels is None else int(min_pixels)
     sc = load_scenario(world, data_dir_default(data_dir))
@@ -131,14 +137,14 @@ def rendered_localisation(world: str | None = None, frames: int = 24, seed: int 
             "failed": failed, "boxes": n_loc, "ms_per_box": 1e3 * dt / max(n_loc, 1)}
 
 
-def run_perception_bench(args) -> int:
+def run(args) -> int:
+    """``scmp-sim bench perception``: options weights, data, runs, loc_frames, loc_world,
+    data_dir, eval_data, eval_split, out."""
+    # torch (with the detector): heavy, only for this bench
     import torch
 
     from perception.detector import Detector, benchmark
-    from perception.localise import CameraModel, localise_box
     from perception.weights import WeightsError
-
-    from scmp_sim.bench.planner import emit_section, machine_info
 
     if args.runs < 1:
         raise UserError(f"--runs must be >= 1, got {args.runs}")
@@ -148,12 +154,12 @@ def run_perception_bench(args) -> int:
         raise UserError(str(e)) from None
     image = None
     if args.data:
-        import cv2
+        import cv2  # heavy, only to read a rendered frame
 
         imgs = sorted((Path(args.data) / "images").rglob("*.jpg"))
         if imgs:
             image = cv2.imread(str(imgs[0]), cv2.IMREAD_COLOR)
-    print(f"bench perception: {args.runs} runs, 1 thread ...", file=sys.stderr)
+    log(f"bench perception: {args.runs} runs, 1 thread ...")
     b = benchmark(det, image, runs=args.runs)
     n_params = sum(p.numel() for p in det.model.parameters())
 
@@ -177,40 +183,39 @@ def run_perception_bench(args) -> int:
 
     rl = None
     if args.loc_frames > 0:
-        print(f"bench perception: localisation on {args.loc_frames} rendered frames, 30-60 m ...", file=sys.stderr)
+        log(f"bench perception: localisation on {args.loc_frames} rendered frames, 30-60 m ...")
         rl = rendered_localisation(args.loc_world, frames=args.loc_frames, pitch_deg=(-90.0, -30.0),
                                    data_dir=args.data_dir)
     ev = None
     if args.eval_data:
+        # torch data loading and evaluation: heavy, only with --eval-data
         from perception.data import DatasetError, YoloDataset
         from perception.evaluate import evaluate_predictions, predict_dataset
+
         try:
             ds = YoloDataset(args.eval_data, args.eval_split, det.config.img_size, augment=False)
         except DatasetError as e:
             raise UserError(str(e)) from None
-        print(f"bench perception: evaluating on {args.eval_data} [{args.eval_split}] ...", file=sys.stderr)
+        log(f"bench perception: evaluating on {args.eval_data} [{args.eval_split}] ...")
         dets, tgts, ops, igns = predict_dataset(det.model, det.config, ds, iou_thres=det.iou,
                                                 operating=(det.conf, det.iou), return_ignore=True)
         ev = evaluate_predictions(dets, tgts, ops, det.config.names, det.conf, ignore=igns)
         ev_plain = evaluate_predictions(dets, tgts, ops, det.config.names, det.conf)
         n_ignore = sum(len(a) for a in ds.ignores) if ds.ignores is not None else 0
 
-    m = machine_info()
-    goal = "PASS" if b["model_ms_median"] <= 5.0 else "MISS"
-    lines = [f"<!-- BEGIN {SECTION} -->", "## Perception", "",
-             "Written by `scmp-sim bench perception` (scmp_sim/bench/perception.py); rerun it to refresh this section.",
-             "", f"- machine: {m['cpu']}, {m['cores']} cores, {m['ram']} RAM, torch {torch.__version__}, "
-             f"commit {m['commit']}, {datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC",
+    goal = "PASS" if b["model_ms_median"] <= GOAL_MODEL_MS else "MISS"
+    lines = section_head(SECTION, TITLE, "scmp-sim bench perception", "scmp_sim/bench/perception.py",
+                         extra=f"torch {torch.__version__}") + [
              f"- detector: `{args.weights}`, {n_params / 1e6:.2f} M parameters, input {b['img_size']}x{b['img_size']}, "
              f"1 torch thread, {'a rendered frame' if image is not None else 'a random image'}; median of {args.runs}",
              "", "| step | median | goal |", "|---|---|---|",
-             f"| model forward | {b['model_ms_median']:.2f} ms | <= 5 ms: {goal} |",
+             f"| model forward | {b['model_ms_median']:.2f} ms | <= {GOAL_MODEL_MS:g} ms: {goal} |",
              f"| whole detect (letterbox, model, decode, NMS) | {b['detect_ms_median']:.2f} ms | |",
              f"| localise one box (prism fit) | {loc_ms:.2f} ms | |",
              "", "For scale: ultralytics yolo11n measured 26.5 ms at 320 px on this machine (issue text)."]
     if ev is not None:
-        ok50 = "PASS" if ev.map50 >= 0.90 else "MISS"
-        okr = "PASS" if ev.private_recall >= 0.95 else "MISS"
+        ok50 = "PASS" if ev.map50 >= GOAL_MAP50 else "MISS"
+        okr = "PASS" if ev.private_recall >= GOAL_PRIVATE_RECALL else "MISS"
         op = (det.weights.metadata or {}).get("operating") if det.weights is not None else None
         op_txt = (f"the weights file's operating threshold, chosen on `{op.get('data')}` [{op.get('split')}] for private "
                   f"recall {op.get('target_private_recall')}" if op else "the default threshold")
@@ -223,46 +228,27 @@ def run_perception_bench(args) -> int:
             pc = ev.per_class.get(name, {})
             lines.append(f"| {name} | {ev.ap50[name]:.3f} | {ev.ap[name]:.3f} | {pc.get('targets', 0)} | "
                          f"{pc.get('recall', float('nan')):.3f} | {pc.get('precision', float('nan')):.3f} |")
-        lines += [f"| **all** | **{ev.map50:.3f}** (goal >= 0.90: {ok50}) | {ev.map:.3f} | {ev.n_targets} | "
+        lines += [f"| **all** | **{ev.map50:.3f}** (goal >= {GOAL_MAP50:.2f}: {ok50}) | {ev.map:.3f} | {ev.n_targets} | "
                   f"{ev.recall:.3f} | {ev.precision:.3f} |", "",
                   f"Recall of private regions (sparse, medium, dense; {ev.private_targets} boxes): "
-                  f"**{ev.private_recall:.3f}** found as a private class (goal >= 0.95: {okr}), "
+                  f"**{ev.private_recall:.3f}** found as a private class (goal >= {GOAL_PRIVATE_RECALL:.2f}: {okr}), "
                   f"{ev.private_recall_exact:.3f} as their own class.", "",
                   f"Without the ignore regions (a detection on a building under the label rule is a false alarm): "
                   f"mAP@0.5 {ev_plain.map50:.3f}, mAP@0.5:0.95 {ev_plain.map:.3f}, precision {ev_plain.precision:.3f} "
                   f"(recall unchanged)."]
     if rl is not None:
         d, nr, wd = rl["detectable"], rl["near"], rl["wide"]
-        ok = "PASS" if d["median_m"] <= 5.0 and d["p95_m"] <= 10.0 else "MISS"
+        ok = "PASS" if d["median_m"] <= GOAL_LOC_MEDIAN_M and d["p95_m"] <= GOAL_LOC_P95_M else "MISS"
         lines += ["", f"Localisation on rendered {rl['world']} frames ({rl['frames']} frames, 416 px, 92 deg, "
                   f"{rl['altitude_m'][0]:g}-{rl['altitude_m'][1]:g} m up, gimbal pitch {rl['pitch_deg'][0]:g}.."
                   f"{rl['pitch_deg'][1]:g}, any heading; tight boxes from the segmentation mask, off the border; "
                   "prism fit with the class height prior; error = distance to the footprint centroid):", "",
                   "| boxes | n | median | p95 | goal |", "|---|---|---|---|---|",
                   f"| the detector's label rule (>= {rl['min_pixels']} visible px), any range: the issue's condition | "
-                  f"{d['n']} | {d['median_m']:.2f} m | {d['p95_m']:.2f} m | median <= 5, p95 <= 10 m: {ok} |",
+                  f"{d['n']} | {d['median_m']:.2f} m | {d['p95_m']:.2f} m | median <= {GOAL_LOC_MEDIAN_M:g}, p95 <= {GOAL_LOC_P95_M:g} m: {ok} |",
                   f"| ... localised within {rl['max_range_m']:g} m (DetectorPerception's cut) | {nr['n']} | "
                   f"{nr['median_m']:.2f} m | {nr['p95_m']:.2f} m | |",
                   f"| every box >= 64 px of area, any range (wider, information) | {wd['n']} | {wd['median_m']:.2f} m | "
                   f"{wd['p95_m']:.2f} m | |"]
-    emit_section(args.out, SECTION, "Perception", lines)
+    emit_section(args.out, SECTION, TITLE, lines)
     return 0
-
-
-def add_perception_bench(sub) -> None:
-    from scmp_sim.cli.perception import DEFAULT_WEIGHTS
-
-    q = sub.add_parser("perception", help="detector inference time (1 thread) and localisation time",
-                       description=__doc__.splitlines()[0])
-    q.add_argument("--weights", default=str(DEFAULT_WEIGHTS), help="weights file (default the shipped one)")
-    q.add_argument("--data", default=None, help="a data set folder to take a rendered frame from")
-    q.add_argument("--runs", type=int, default=100)
-    q.add_argument("--loc-frames", type=int, default=24,
-                   help="rendered frames (30-60 m) for the localisation-error table; 0 skips it (default 24)")
-    q.add_argument("--loc-world", default=None, help="world for that table (default portland-gateway-100)")
-    q.add_argument("--data-dir", default=None, help="data directory (default $SCMP_DATA_DIR)")
-    q.add_argument("--eval-data", default=None,
-                   help="a data set folder to report detection mAP / recall on (e.g. a held-out Portland split)")
-    q.add_argument("--eval-split", default="val")
-    q.add_argument("--out", default="BENCHMARKS.md", help="markdown file to update; '-' for none")
-    q.set_defaults(func=run_perception_bench)

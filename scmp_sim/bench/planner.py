@@ -62,7 +62,6 @@ GOAL_EPISODES_PER_MIN = 2000.0
 GOAL_CORES = 2
 
 
-
 @dataclass(frozen=True)
 class Preset:
     """Settings an option left out takes: sizes (XxYxZ list), repeats (worlds per size), cap
@@ -420,8 +419,9 @@ def render_text(res: dict) -> str:
     return "\n".join(out)
 
 
-def render_markdown(res: dict, machine: dict | None = None) -> str:
-    """The '## Planner' section of BENCHMARKS.md, markers included."""
+def markdown_lines(res: dict, machine: dict | None = None) -> list[str]:
+    """The '## Planner' section of BENCHMARKS.md as lines, from the BEGIN marker up to (not
+    including) the END marker, as :func:`scmp_sim.bench.report.emit_section` takes them."""
     m = machine or machine_info()
     s = res["settings"]
     cap = s["cap"]
@@ -429,12 +429,7 @@ def render_markdown(res: dict, machine: dict | None = None) -> str:
     thr = res.get("throughput")
     mism = sum(sr.mismatches for sr in res["sizes"])
     rejected = sum(sr.rejected for sr in res["sizes"])
-    lines = [
-        f"<!-- BEGIN {SECTION} -->",
-        "## Planner",
-        "",
-        "Written by `scmp-sim bench planner` (scmp_sim/bench/planner.py); rerun it to refresh this section.",
-        "",
+    lines = section_intro(SECTION, TITLE, "scmp-sim bench planner", "scmp_sim/bench/planner.py") + [
         "### Machine",
         "",
         f"- CPU: {m['cpu']}, {m['cores']} logical cores ({m['usable']} usable by this process)",
@@ -508,28 +503,28 @@ def render_markdown(res: dict, machine: dict | None = None) -> str:
         "",
         _table(["goal", "measured", "verdict"], [list(g) for g in goals(res)], markdown=True),
         "",
-        f"<!-- END {SECTION} -->",
     ]
-    return "\n".join(lines) + "\n"
+    return lines
 
 
-# ----------------------------------------------------------------------------- CLI
+def render_markdown(res: dict, machine: dict | None = None) -> str:
+    """The '## Planner' section of BENCHMARKS.md, markers included."""
+    return "\n".join(markdown_lines(res, machine) + [f"<!-- END {SECTION} -->"]) + "\n"
 
 
-def run_planner(args: argparse.Namespace) -> int:
-    """Entry point of ``scmp-sim bench planner``."""
-    if args.quick:
-        sizes = parse_sizes(args.sizes if args.sizes is not None else QUICK["sizes"])
-        repeats = args.repeats if args.repeats is not None else QUICK["repeats"]
-        cap = args.cap if args.cap is not None else QUICK["cap"]
-        episodes = args.episodes if args.episodes is not None else QUICK["episodes"]
-        jobs = args.jobs if args.jobs is not None else min(QUICK["jobs"], os.cpu_count() or 1)
-    else:
-        sizes = parse_sizes(args.sizes if args.sizes is not None else DEFAULT_SIZES)
-        repeats = args.repeats if args.repeats is not None else 7
-        cap = args.cap if args.cap is not None else 60.0
-        episodes = args.episodes if args.episodes is not None else 2000
-        jobs = args.jobs if args.jobs is not None else (os.cpu_count() or 1)
+# ----------------------------------------------------------------------------- command
+
+
+def settings(args) -> tuple[list[tuple[int, int, int]], int, float, int, int]:
+    """(sizes, repeats, cap s, episodes, jobs) from the parsed options: each one given, else the
+    preset's (:data:`QUICK` with ``--quick``, else :data:`FULL`); UserError for a bad value."""
+    preset = QUICK if args.quick else FULL
+    cpus = os.cpu_count() or 1
+    sizes = parse_sizes(args.sizes if args.sizes is not None else preset.sizes)
+    repeats = args.repeats if args.repeats is not None else preset.repeats
+    cap = args.cap if args.cap is not None else preset.cap
+    episodes = args.episodes if args.episodes is not None else preset.episodes
+    jobs = args.jobs if args.jobs is not None else (min(preset.jobs, cpus) if preset.jobs else cpus)
     if repeats < 1:
         raise UserError(f"--repeats must be >= 1, got {repeats}")
     if not (cap > 0) or not math.isfinite(cap):
@@ -538,58 +533,18 @@ def run_planner(args: argparse.Namespace) -> int:
         raise UserError(f"--episodes must be >= 0, got {episodes}")
     if jobs < 1:
         raise UserError(f"--jobs must be >= 1, got {jobs}")
-    out = args.out
-    if out != "-":
-        parent = Path(out).resolve().parent
+    return sizes, repeats, cap, episodes, jobs
+
+
+def run(args) -> int:
+    """``scmp-sim bench planner``: options sizes, repeats, cap, episodes, jobs, seed, quick, out."""
+    sizes, repeats, cap, episodes, jobs = settings(args)
+    if args.out != "-":
+        parent = Path(args.out).resolve().parent
         if not parent.is_dir():
             raise UserError(f"--out: directory {parent} does not exist")
-
-    def log(msg: str) -> None:
-        print(msg, file=sys.stderr, flush=True)
-
     log(f"bench planner: sizes {', '.join(size_name(s) for s in sizes)}, {repeats} repeats, "
         f"heap cap {cap:g} s, {episodes} episodes on {jobs} worker(s)")
     res = bench_planner(sizes, repeats, cap, episodes, jobs, seed=args.seed, log=log)
-    print(render_text(res))
-    if out != "-":
-        write_section(Path(out), SECTION, render_markdown(res))
-        print(f"\nwrote the '## Planner' section of {out}")
+    emit_section(args.out, SECTION, TITLE, markdown_lines(res), screen=render_text(res))
     return 0
-
-
-def register(subparsers) -> None:
-    p = subparsers.add_parser("bench", help="timing benchmarks (written to BENCHMARKS.md)",
-                              description="Timing benchmarks; each writes its own section of BENCHMARKS.md.")
-    sub = p.add_subparsers(dest="bench_command", metavar="BENCHMARK", required=True)
-    q = sub.add_parser("planner", help="exact (8) solve, SC-MP step, heap baseline, episode throughput",
-                       description=__doc__.split("\n\n")[1] if __doc__ else None,
-                       formatter_class=argparse.RawDescriptionHelpFormatter)
-    q.add_argument("--sizes", default=None,
-                   help=f"comma-separated grid sizes XxYxZ (default {DEFAULT_SIZES})")
-    q.add_argument("--repeats", type=int, default=None, help="worlds per size, median taken (default 7)")
-    q.add_argument("--cap", type=float, default=None,
-                   help="wall-time cap in seconds for the heap baseline (default 60)")
-    q.add_argument("--episodes", type=int, default=None,
-                   help="grid episodes for the throughput figure, split over --jobs (default 2000; 0 skips)")
-    q.add_argument("--jobs", type=int, default=None,
-                   help="worker processes for the throughput figure (default os.cpu_count())")
-    q.add_argument("--seed", type=int, default=0, help="base seed of the worlds (default 0)")
-    q.add_argument("--out", default="BENCHMARKS.md",
-                   help="markdown file whose '## Planner' section is (re)written; '-' for none "
-                        "(default BENCHMARKS.md)")
-    q.add_argument("--quick", action="store_true",
-                   help="tiny settings for tests (sizes 6x6x4,8x8x4, 2 repeats, cap 5 s, 8 episodes)")
-    q.set_defaults(func=run_planner)
-    from scmp_sim.bench.mavlink import add_mavlink_bench
-    from scmp_sim.bench.perception import add_perception_bench
-    from scmp_sim.bench.sil import add_sil_bench
-    from scmp_sim.bench.sim import add_sim_bench
-    from scmp_sim.bench.sweep import add_sweep_bench
-    from scmp_sim.bench.world import add_world_bench
-
-    add_world_bench(sub)
-    add_sim_bench(sub)
-    add_perception_bench(sub)
-    add_sil_bench(sub)
-    add_sweep_bench(sub)
-    add_mavlink_bench(sub)

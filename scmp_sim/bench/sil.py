@@ -7,19 +7,24 @@ the flight log to a temporary file. Real-time factor = simulated flight seconds 
 of the whole mission (take-off included, vehicle and scene construction not). The wall time is
 split by timing the ``capture`` and ``observe`` calls (thin wrappers around the vehicle and the
 perception) and the planner's own step times; the rest is flying (physics, controller,
-telemetry listeners, event publishing).
+telemetry listeners, event publishing). The run is built by :mod:`scmp_sim.assembly`, with the
+timing wrappers passed in as its perception and vehicle.
 """
 
 from __future__ import annotations
 
-import sys
 import tempfile
 import time
 from pathlib import Path
 
-from scmp_sim.cli import UserError
+from scmp_sim.assembly import RunSpec, assemble_run, make_run_perception, make_run_vehicle
+from scmp_sim.bench.report import bench_world, emit_section, log, section_head
+from scmp_sim.outputs.flightlog import FlightLog
 
 SECTION = "sil"
+TITLE = "Software in the loop"
+DESCRIPTION = __doc__.split("\n\n")[0]
+#: The real-time factor (simulated s per wall s) a SIL mission must reach on the 2-core machine.
 GOAL_RTF = 10.0
 
 
@@ -44,6 +49,8 @@ class _TimedVehicle:
 
 
 class _TimedPerception:
+    """The perception with its ``observe`` calls timed (everything else passes through)."""
+
     def __init__(self, inner) -> None:
         self._inner = inner
         self.observe_s = 0.0
@@ -59,29 +66,20 @@ class _TimedPerception:
         return getattr(self._inner, name)
 
 
-def _log(msg: str) -> None:
-    print(msg, file=sys.stderr, flush=True)
-
-
-def bench_sil(sc, perception_kind: str, planner: str, control_hz: int, cache_dir) -> dict:
-    from scmp_sim.mission.events import EventBus
-    from scmp_sim.outputs.flightlog import FlightLog
-    from scmp_sim.mission.loop import run_mission
-    from scmp_sim.cli.run import make_perception, make_vehicle
-
-    per = _TimedPerception(make_perception(perception_kind, sc))
+def bench_sil(sc, spec: RunSpec) -> dict:
+    """Fly ``spec``'s mission over ``sc`` once with the flight log to a temporary file; the
+    mission summary and the wall seconds by part (setup_s: building the vehicle and scene, not
+    in the mission's wall time; capture_s, observe_s, plan_s, fly_s: the rest)."""
+    per = _TimedPerception(make_run_perception(sc, spec))
     t0 = time.perf_counter()
-    raw = make_vehicle(sc, cache_dir, control_hz)
+    raw = make_run_vehicle(sc, spec)
     setup = time.perf_counter() - t0
     v = _TimedVehicle(raw)
     with tempfile.TemporaryDirectory() as d:
-        bus = EventBus()
-        bus.subscribe(FlightLog(Path(d) / "flight_log.jsonl"))
-        try:
-            res = run_mission(sc, v, per, planner, bus, perception_name=perception_kind)
-        finally:
-            bus.close()
-            raw.close()
+        # closing the run closes the bus (the log flushes), then the vehicle
+        with assemble_run(sc, spec, perception=per, vehicle=v,
+                          subscribers=[FlightLog(Path(d) / "flight_log.jsonl")]) as run:
+            res = run.fly()
     s = res.summary
     plan_s = s["plan_time_mean_s"] * max(1, s["frames"])
     wall = s["wall_time_s"]
@@ -90,28 +88,24 @@ def bench_sil(sc, perception_kind: str, planner: str, control_hz: int, cache_dir
             "fly_s": wall - v.capture_s - per.observe_s - plan_s, "renderer": getattr(raw.renderer, "name", "?")}
 
 
-def run_sil_bench(args) -> int:
-    from scmp_sim.bench.planner import bench_world, emit_section, section_head
-
+def run(args) -> int:
+    """``scmp-sim bench sil``: options world, planner, perception, control_hz, data_dir,
+    cache_dir, out."""
     sc, note = bench_world(args.world, args.data_dir)
-    from scmp_sim.mission.loop import MissionError, planner_name
-
-    try:
-        planner_name(args.planner)
-    except MissionError as e:
-        raise UserError(str(e)) from None
-    if args.control_hz < 1 or 240 % args.control_hz:
-        raise UserError(f"--control-hz must divide the 240 Hz physics rate, got {args.control_hz}")
-    _log(f"bench sil on {sc.name}{note}: one {args.planner} mission with {args.perception} perception ...")
-    r = bench_sil(sc, args.perception, args.planner, args.control_hz, args.cache_dir)
+    # checks the planner, perception and control rate (one-line UserErrors)
+    spec = RunSpec(planner=args.planner, perception=args.perception, link="sim", cache_dir=args.cache_dir,
+                   control_hz=args.control_hz)
+    log(f"bench sil on {sc.name}{note}: one {args.planner} mission with {args.perception} perception ...")
+    r = bench_sil(sc, spec)
     s = r["summary"]
     wall = s["wall_time_s"]
     rtf = s["realtime_factor"] or 0.0
+
     def row(label: str, sec: float, what: str) -> str:
         return f"| {label} | {sec:.1f} s | {100 * sec / wall:.0f}% | {what} |"
 
     n = max(1, r["captures"])
-    lines = section_head(SECTION, "Software in the loop", "scmp-sim bench sil", "scmp_sim/bench/sil.py") + [
+    lines = section_head(SECTION, TITLE, "scmp-sim bench sil", "scmp_sim/bench/sil.py") + [
              f"- mission: `{sc.name}`{note}, {s['planner']}, {args.perception} perception (shipped detector, 1 torch "
              f"thread), controller at {args.control_hz} Hz, renderer {r['renderer']} at 416x416, one frame per "
              f"planning step, flight log written; status **{s['status']}**, {s['steps']} steps, "
@@ -130,19 +124,5 @@ def run_sil_bench(args) -> int:
              f"{100 * s['exposure_rate']:.1f}%, {s['reconfigurations']} camera mode changes, {s['replans']} replans, "
              f"{s['regions_detected_in_flight']} regions detected in flight, {s['detections']} detections in "
              f"{s['frames']} frames."]
-    emit_section(args.out, SECTION, "Software in the loop", lines)
+    emit_section(args.out, SECTION, TITLE, lines)
     return 0
-
-
-def add_sil_bench(sub) -> None:
-    q = sub.add_parser("sil", help="real-time factor of a full SIL mission (physics + camera + YOLO + planner)",
-                       description=__doc__.split("\n\n")[0])
-    q.add_argument("--world", default="portland-gateway-100",
-                   help="world (default portland-gateway-100; synthetic-100 when no data directory)")
-    q.add_argument("--planner", default="scmp", help="planner (default scmp)")
-    q.add_argument("--perception", default="yolo", help="yolo | oracle (default yolo)")
-    q.add_argument("--control-hz", type=int, default=240, help="controller rate (default 240, as `scmp-sim run`)")
-    q.add_argument("--data-dir", default=None, help="data directory (default $SCMP_DATA_DIR)")
-    q.add_argument("--cache-dir", default=None, help="mesh cache (default $SCMP_CACHE_DIR or ~/.cache/scmp-sim)")
-    q.add_argument("--out", default="BENCHMARKS.md", help="markdown file to update; '-' for none")
-    q.set_defaults(func=run_sil_bench)

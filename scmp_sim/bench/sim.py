@@ -7,30 +7,39 @@
   alone (forces held, no controller) as the baseline of the same run.
 - Camera frame time at 416x416 and 640x480 for TinyRenderer and EGL (where the plugin loads),
   from 60 m up looking straight down over the grid centre, median of ``--frames``.
+
+It flies straight legs, not a mission, so it builds its vehicle with
+:func:`scmp_sim.sim.vehicle.sim_vehicle_for` rather than through :mod:`scmp_sim.assembly`.
 """
 
 from __future__ import annotations
 
 import statistics
-import sys
 import time
 
 import numpy as np
+import pybullet as p
 
-from scmp_sim.cli import UserError
+from scmp_sim.bench.report import bench_world, emit_section, log, section_head
+from scmp_sim.errors import UserError
+from scmp_sim.sim.airframe import load_airframe
+from scmp_sim.sim.camera import Renderer, camera_intrinsics, egl_status
+from scmp_sim.sim.clearance import ClearanceMap
+from scmp_sim.sim.scene import CityScene
+from scmp_sim.sim.vehicle import sim_vehicle_for
+from scmp_sim.world.mesh import build_meshes
 
 SECTION = "sim"
-
-
-def _log(msg: str) -> None:
-    print(msg, file=sys.stderr, flush=True)
+TITLE = "Simulator"
+DESCRIPTION = __doc__.splitlines()[0]
+#: A real-time factor the compiled loop must reach (simulated s per wall s).
+GOAL_RTF = 500.0
 
 
 def _leg_rt(sc, seconds: float, cache_dir, repeats: int, **kw) -> dict:
-    """Median real-time factor of ``repeats`` straight 100 m x 100 m legs 45 m up."""
-    from scmp_sim.sim.clearance import ClearanceMap
-    from scmp_sim.sim.vehicle import sim_vehicle_for
-
+    """Median real-time factor of ``repeats`` straight 100 m x 100 m legs 45 m up, each
+    ``seconds`` simulated seconds long (``kw`` go to sim_vehicle_for; ``check_everywhere``:
+    a contact query every 4 steps everywhere)."""
     worst = kw.pop("check_everywhere", False)
     rts, near, crashed, dist = [], 0.0, False, 0.0
     v = sim_vehicle_for(sc, cache_dir=cache_dir, **kw)
@@ -58,10 +67,7 @@ def _leg_rt(sc, seconds: float, cache_dir, repeats: int, **kw) -> dict:
 
 
 def realtime_factors(sc, seconds: float, cache_dir, repeats: int = 3) -> dict:
-    import pybullet as p
-
-    from scmp_sim.sim.vehicle import sim_vehicle_for
-
+    """Real-time factor per loop (label -> rt, runs, crashed, distance m, near share)."""
     out = {
         "compiled loop (default), controller at 240 Hz": _leg_rt(sc, seconds, cache_dir, repeats),
         "compiled loop, PyBullet contact check every 4 steps everywhere (worst case)":
@@ -98,13 +104,8 @@ def realtime_factors(sc, seconds: float, cache_dir, repeats: int = 3) -> dict:
 
 
 def frame_times(sc, frames: int, cache_dir) -> dict:
-    import pybullet as p
-
-    from scmp_sim.sim.airframe import load_airframe
-    from scmp_sim.sim.camera import Renderer, camera_intrinsics, egl_status
-    from scmp_sim.sim.scene import CityScene
-    from scmp_sim.world.mesh import build_meshes
-
+    """Median seconds per ``Renderer.render`` by renderer ('tiny', 'egl') and resolution
+    ('416x416', '640x480'), or {'note': why} for a renderer that does not load."""
     a = load_airframe()
     ms = build_meshes(sc.city, cache_dir)
     c = p.connect(p.DIRECT)
@@ -136,17 +137,16 @@ def frame_times(sc, frames: int, cache_dir) -> dict:
     return out
 
 
-def run_sim_bench(args) -> int:
-    from scmp_sim.bench.planner import bench_world, emit_section, section_head
-
+def run(args) -> int:
+    """``scmp-sim bench sim``: options world, data_dir, cache_dir, seconds, frames, out."""
     if args.frames < 1 or args.seconds <= 0:
         raise UserError("--frames must be >= 1 and --seconds > 0")
     sc, note = bench_world(args.world, args.data_dir)
-    _log(f"bench sim on {sc.name}{note}: real-time factors over {args.seconds:g} s of flight ...")
+    log(f"bench sim on {sc.name}{note}: real-time factors over {args.seconds:g} s of flight ...")
     rts = realtime_factors(sc, args.seconds, args.cache_dir)
-    _log("frame times ...")
+    log("frame times ...")
     fts = frame_times(sc, args.frames, args.cache_dir)
-    lines = section_head(SECTION, "Simulator", "scmp-sim bench sim", "scmp_sim/bench/sim.py") + [
+    lines = section_head(SECTION, TITLE, "scmp-sim bench sim", "scmp_sim/bench/sim.py") + [
              f"- scene: `{sc.name}`{note}, {len(sc.city.modelled())} buildings as merged static meshes; the M100 "
              f"flies a straight leg at {sc.cruise_speed:g} m/s, 45 m up, for {args.seconds:g} simulated seconds; "
              "no rendering during the run", "",
@@ -154,7 +154,7 @@ def run_sim_bench(args) -> int:
     base = rts["PyBullet stepping alone (240 Hz, forces held, no controller)"]["rt"]
     for label, r in rts.items():
         goal = "" if label.startswith("PyBullet stepping") else (
-            ">= 500x: " + ("PASS" if r["rt"] >= 500 else "MISS"))
+            f">= {GOAL_RTF:g}x: " + ("PASS" if r["rt"] >= GOAL_RTF else "MISS"))
         runs = ", ".join(f"{x:,.0f}" for x in r["runs"])
         lines.append(f"| {label} | {r['rt']:,.0f}x ({r['rt'] / base:.2f} of PyBullet alone) | {runs} | {goal} |")
     near = rts["compiled loop (default), controller at 240 Hz"]["near"]
@@ -176,18 +176,5 @@ def run_sim_bench(args) -> int:
             lines.append(f"| {kind} | {1000 * r['416x416']:.0f} ms | {1000 * r['640x480']:.0f} ms |")
     lines += ["", "On this machine EGL runs on Mesa llvmpipe (software), so it is not faster than TinyRenderer; "
               "`Renderer('auto')` picks EGL only on a hardware GPU."]
-    emit_section(args.out, SECTION, "Simulator", lines)
+    emit_section(args.out, SECTION, TITLE, lines)
     return 0
-
-
-def add_sim_bench(sub) -> None:
-    q = sub.add_parser("sim", help="simulator real-time factor and camera frame times",
-                       description=__doc__.splitlines()[0])
-    q.add_argument("--world", default="portland-gateway-100",
-                   help="world (default portland-gateway-100; synthetic-100 when no data directory)")
-    q.add_argument("--data-dir", default=None, help="data directory (default $SCMP_DATA_DIR)")
-    q.add_argument("--seconds", type=float, default=20.0, help="simulated seconds per loop (default 20)")
-    q.add_argument("--frames", type=int, default=10, help="frames per renderer and size (default 10)")
-    q.add_argument("--cache-dir", default=None, help="mesh cache (default $SCMP_CACHE_DIR or ~/.cache/scmp-sim)")
-    q.add_argument("--out", default="BENCHMARKS.md", help="markdown file to update; '-' for none")
-    q.set_defaults(func=run_sim_bench)

@@ -13,23 +13,27 @@ worker that is measured separately here).
 
 from __future__ import annotations
 
-import sys
 import tempfile
 import time
 from pathlib import Path
 
-from scmp_sim.cli import UserError
+from scmp_sim.bench.report import emit_section, log, section_head
+from scmp_sim.errors import UserError
+from scmp_sim.experiments.sweep import ResultsFile, make_executor, run_sweep
+from scmp_sim.experiments.conditions import table1_conditions
+from scmp_sim.experiments.tasks import grid_tasks, sim_tasks
 
 SECTION = "sweep"
-
-
-def _log(msg: str) -> None:
-    print(msg, file=sys.stderr, flush=True)
+TITLE = "Experiment sweeps"
+DESCRIPTION = __doc__.splitlines()[0]
+#: The grid sweep's planners and the executors (name, workers) each sweep runs on.
+PLANNERS = ("SC", "PP", "SC-MP", "EXACT")
+EXECUTORS = (("local", 1), ("local", 2), ("dask", 2))
 
 
 def _run(tasks, executor_name: str, workers: int) -> dict:
-    from scmp_sim.experiments.sweep import ResultsFile, make_executor, run_sweep
-
+    """Run ``tasks`` on one executor into a fresh results file: where it ran, missions or
+    episodes done, wall s, episodes per minute (and per worker), failed episodes."""
     with tempfile.TemporaryDirectory() as d:
         ex = make_executor(executor_name, workers)
         try:
@@ -47,36 +51,33 @@ def _run(tasks, executor_name: str, workers: int) -> dict:
             "per_min_core": 60 * n / wall / workers, "failed": rep.failed_episodes, "workers": workers}
 
 
-def run_sweep_bench(args) -> int:
-    from scmp_sim.bench.planner import emit_section, section_head
-    from scmp_sim.experiments.tables import table1_conditions
-    from scmp_sim.experiments.tasks import grid_tasks, sim_tasks
+def _have_dask() -> bool:
+    """Whether the cluster extra (dask.distributed) is installed."""
+    try:
+        import distributed  # noqa: F401  (dask: heavy and optional, only probed here)
+    except ImportError:
+        return False
+    return True
 
+
+def run(args) -> int:
+    """``scmp-sim bench sweep``: options grid_worlds, missions, cache_dir, out."""
     if args.grid_worlds < 1 or args.missions < 0:
         raise UserError("--grid-worlds must be >= 1 and --missions >= 0")
-    try:
-        import distributed  # noqa: F401  (is the cluster extra installed?)
-        have_dask = True
-    except ImportError:
-        have_dask = False
-    planners = ("SC", "PP", "SC-MP", "EXACT")
-    grid = grid_tasks(table1_conditions(), args.grid_worlds, 11, planners)
-    rows = []
-    for name, workers in (("local", 1), ("local", 2), ("dask", 2)):
-        if name == "dask" and not have_dask:
-            continue
-        _log(f"grid: {name} x{workers} ...")
-        rows.append(("grid", _run(grid, name, workers)))
+    executors = [(name, workers) for name, workers in EXECUTORS if name != "dask" or _have_dask()]
+    grid = grid_tasks(table1_conditions(), args.grid_worlds, 11, PLANNERS)
+    sweeps = [("grid", grid)]
     if args.missions:
-        sims = sim_tasks([("random-10", None, args.cache_dir, 100 + i, 3.0, 0.5, "SC-MP", "oracle", True, 240)
-                          for i in range(args.missions)])
-        for name, workers in (("local", 1), ("local", 2), ("dask", 2)):
-            if name == "dask" and not have_dask:
-                continue
-            _log(f"full simulation: {name} x{workers} ...")
-            rows.append(("full simulation", _run(sims, name, workers)))
-    lines = section_head(SECTION, "Experiment sweeps", "scmp-sim bench sweep", "scmp_sim/bench/sweep.py") + [
-             f"- grid: Table I conditions (6) x {args.grid_worlds} seeded worlds x {len(planners)} planners = "
+        sweeps.append(("full simulation", sim_tasks([
+            ("random-10", None, args.cache_dir, 100 + i, 3.0, 0.5, "SC-MP", "oracle", True, 240)
+            for i in range(args.missions)])))
+    rows = []
+    for kind, tasks in sweeps:
+        for name, workers in executors:
+            log(f"{kind}: {name} x{workers} ...")
+            rows.append((kind, _run(tasks, name, workers)))
+    lines = section_head(SECTION, TITLE, "scmp-sim bench sweep", "scmp_sim/bench/sweep.py") + [
+             f"- grid: Table I conditions (6) x {args.grid_worlds} seeded worlds x {len(PLANNERS)} planners = "
              f"{sum(len(t.episodes) for t in grid)} episodes; full simulation: {args.missions} SC-MP missions on "
              "random-10 (oracle perception, compiled 240 Hz flight loop; the grid episode each writes beside it is "
              "not counted); results streamed to a fresh results.jsonl each time", "",
@@ -91,17 +92,7 @@ def run_sweep_bench(args) -> int:
     lines += ["", "Per-core figures are what to multiply by a cluster's core count. Dask pays a start-up "
               "(LocalCluster, worker imports) inside its wall time here, which small sweeps feel and large ones "
               "do not; full-simulation workers load the world, meshes and detector once each "
-              "(scmp_sim/experiments/tasks.py), not per episode. This machine is shared: medians of repeated runs and "
+              "(scmp_sim/experiments/workers.py), not per episode. This machine is shared: medians of repeated runs and "
               "the ratios in the same run are the figures to trust."]
-    emit_section(args.out, SECTION, "Experiment sweeps", lines)
+    emit_section(args.out, SECTION, TITLE, lines)
     return 0
-
-
-def add_sweep_bench(sub) -> None:
-    q = sub.add_parser("sweep", help="experiment sweep throughput, local vs Dask (episodes/min, per core)",
-                       description=__doc__.splitlines()[0])
-    q.add_argument("--grid-worlds", type=int, default=60, help="worlds per Table I condition (default 60)")
-    q.add_argument("--missions", type=int, default=4, help="full-simulation missions (default 4; 0 skips)")
-    q.add_argument("--cache-dir", default=None, help="mesh cache (default $SCMP_CACHE_DIR or ~/.cache/scmp-sim)")
-    q.add_argument("--out", default="BENCHMARKS.md", help="markdown file to update; '-' for none")
-    q.set_defaults(func=run_sweep_bench)

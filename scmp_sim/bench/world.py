@@ -4,27 +4,30 @@ Cold: the data files are parsed into a City, rasterised into the grid, and the m
 into an empty cache folder. Cached: the same world loaded again, the meshes now read from the
 cache. Each figure is the median over ``--repeats`` runs in this process (the OS file cache is
 warm after the first run: "cold" means the project's mesh cache is empty, not the disk cache).
+Times are wall seconds (``time.perf_counter``).
 """
 
 from __future__ import annotations
 
 import statistics
-import sys
 import tempfile
 import time
 from pathlib import Path
 
-from scmp_sim.cli import UserError
-from scmp_sim.world.city import WorldDataError
+from scmp_sim.bench.report import emit_section, log, section_head
+from scmp_sim.errors import UserError
+from scmp_sim.world.grid import discretise
+from scmp_sim.world.mesh import build_meshes
+from scmp_sim.world.scenario import load_scenario
 
 SECTION = "world"
+TITLE = "World import, grid and meshes"
+DESCRIPTION = __doc__.splitlines()[0]
 
 
 def _stage_times(world: str, ddir, cache: Path) -> dict:
-    from scmp_sim.world.grid import discretise
-    from scmp_sim.world.mesh import build_meshes
-    from scmp_sim.world.scenario import load_scenario
-
+    """One load of ``world`` with the mesh cache ``cache``: seconds per stage (load, discretise,
+    mesh), whether the meshes came from the cache, and what was loaded."""
     t0 = time.perf_counter()
     sc = load_scenario(world, ddir)  # import + discretise + mission
     t1 = time.perf_counter()
@@ -37,21 +40,17 @@ def _stage_times(world: str, ddir, cache: Path) -> dict:
             "shape": sc.grid.shape}
 
 
-def run_world_bench(args) -> int:
-    from scmp_sim.bench.planner import emit_section, section_head
-
+def run(args) -> int:
+    """``scmp-sim bench world``: options world, data_dir, repeats, out."""
     if args.repeats < 1:
         raise UserError(f"--repeats must be >= 1, got {args.repeats}")
     cold, warm = [], []
-    try:
-        for r in range(args.repeats):
-            with tempfile.TemporaryDirectory(prefix="scmp-mesh-") as d:
-                cold.append(_stage_times(args.world, args.data_dir, Path(d)))
-                warm.append(_stage_times(args.world, args.data_dir, Path(d)))
-            print(f"  run {r + 1}: cold {sum(cold[-1][k] for k in ('load', 'mesh')):.2f} s, "
-                  f"cached {sum(warm[-1][k] for k in ('load', 'mesh')):.2f} s", file=sys.stderr)
-    except WorldDataError as e:
-        raise UserError(str(e)) from None
+    for r in range(args.repeats):
+        with tempfile.TemporaryDirectory(prefix="scmp-mesh-") as d:
+            cold.append(_stage_times(args.world, args.data_dir, Path(d)))
+            warm.append(_stage_times(args.world, args.data_dir, Path(d)))
+        log(f"  run {r + 1}: cold {sum(cold[-1][k] for k in ('load', 'mesh')):.2f} s, "
+            f"cached {sum(warm[-1][k] for k in ('load', 'mesh')):.2f} s")
     if any(w["cached"] is False for w in warm) or any(c["cached"] for c in cold):
         raise UserError("mesh cache did not behave: a cold build hit the cache or a second load missed it")
 
@@ -63,7 +62,7 @@ def run_world_bench(args) -> int:
     for label, rs in (("cold (empty mesh cache)", cold), ("cached", warm)):
         total = [x["load"] + x["mesh"] for x in rs]
         rows.append((label, med(rs, "load"), med(rs, "discretise"), med(rs, "mesh"), statistics.median(total)))
-    lines = section_head(SECTION, "World import, grid and meshes", "scmp-sim bench world",
+    lines = section_head(SECTION, TITLE, "scmp-sim bench world",
                          "scmp_sim/bench/world.py") + [
              f"- world: `{info['name']}`, grid {info['shape']}, {info['buildings']} modelled buildings, "
              f"{info['cells']} building cells; median of {args.repeats} runs",
@@ -74,15 +73,5 @@ def run_world_bench(args) -> int:
     for label, load, disc, mesh, total in rows:
         lines.append(f"| {label} | {load:.2f} s | {disc:.3f} s | {mesh:.2f} s | {total:.2f} s |")
     lines += ["", f"Cached over cold, meshes: {rows[0][3] / max(rows[1][3], 1e-9):.0f}x faster."]
-    emit_section(args.out, SECTION, "World import, grid and meshes", lines)
+    emit_section(args.out, SECTION, TITLE, lines)
     return 0
-
-
-def add_world_bench(sub) -> None:
-    q = sub.add_parser("world", help="import + discretise + mesh time of a world, cold and cached",
-                       description=__doc__.splitlines()[0])
-    q.add_argument("--world", default="portland-gateway-100", help="world name or file (default portland-gateway-100)")
-    q.add_argument("--data-dir", default=None, help="data directory (default $SCMP_DATA_DIR)")
-    q.add_argument("--repeats", type=int, default=3, help="runs, median taken (default 3)")
-    q.add_argument("--out", default="BENCHMARKS.md", help="markdown file to update; '-' for none")
-    q.set_defaults(func=run_world_bench)

@@ -35,6 +35,9 @@ SIM_DEFAULT_WORLDS = "random-10"
 SIM_DEFAULT_RUNS = 2
 #: --sim: the flight controller's rate (Hz), the 240 Hz physics' divisor the missions fly at.
 SIM_CONTROL_HZ = 240
+#: --sim --coupling: the camera couplings flown (True: the gimbal really moves; False:
+#: perception through the nominal camera).
+COUPLINGS = {"on": (True,), "off": (False,), "both": (True, False)}
 #: --sim: metrics compared between each mission and its grid episode.
 SIM_METRICS = ("risk", "steps", "intrusion_rate", "exposure_rate", "reconfiguration_rate", "replanning_rate",
                "reached")

@@ -21,19 +21,28 @@ asked. dask is the optional extra ``scmp-sim[cluster]``.
 A task that raises is recorded as an ``error`` record (its episode ids, the error's type and
 one-line message) and the sweep goes on; a summary counts failures by message. Error records
 count as done (a deterministic failure would fail again) unless ``retry_failed``.
+
+Imports: the standard library, tqdm, :mod:`scmp_sim.errors`; dask.distributed only for the
+dask executor. The runners are imported by name (``RUNNERS``) where a task runs.
 """
 
 from __future__ import annotations
 
+import importlib
 import json
 import os
 import sys
 import time
 import traceback
 from collections import Counter
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator, Sequence
+
+from tqdm import tqdm
+
+from scmp_sim.errors import UserError
 
 
 @dataclass(frozen=True)
@@ -59,8 +68,6 @@ RUNNERS: dict[str, str] = {
 
 
 def _runner(kind: str) -> Callable[[dict], list[dict]]:
-    import importlib
-
     mod, fn = RUNNERS[kind].split(":")
     return getattr(importlib.import_module(mod), fn)
 
@@ -166,8 +173,6 @@ class LocalExecutor:
             for it in items:
                 yield it, fn(it)
             return
-        from concurrent.futures import ProcessPoolExecutor, as_completed
-
         self._pool = ProcessPoolExecutor(max_workers=self.jobs)
         futs = {self._pool.submit(fn, it): it for it in items}
         for f in as_completed(futs):
@@ -190,6 +195,7 @@ class DaskExecutor:
     def __init__(self, scheduler: str | None = None, workers: int = 2, dashboard: str | None = None,
                  connect_timeout_s: float = 15.0):
         try:
+            # dask.distributed: the optional extra scmp-sim[cluster], only for --executor dask
             from distributed import Client, LocalCluster
         except ImportError:
             raise ExecutorError("--executor dask needs dask.distributed: pip install 'scmp-sim[cluster]'") from None
@@ -209,12 +215,12 @@ class DaskExecutor:
         self.scheduler = scheduler
 
     def map_unordered(self, fn: Callable, items: Sequence) -> Iterator[tuple[Any, Any]]:
-        from distributed import as_completed
+        from distributed import as_completed as dask_completed   # the optional extra, see __init__
 
         item_of = {}
         for it in items:
             item_of[self.client.submit(fn, it, pure=False)] = it
-        for f in as_completed(list(item_of)):
+        for f in dask_completed(list(item_of)):
             yield item_of[f], f.result()
 
     def close(self) -> None:
@@ -231,8 +237,8 @@ class DaskExecutor:
         return f"dask ({where}), {n} worker(s)"
 
 
-class ExecutorError(RuntimeError):
-    """The executor cannot start (one line)."""
+class ExecutorError(UserError, RuntimeError):
+    """The executor cannot start (one line; the command line prints it as bad input)."""
 
 
 def make_executor(name: str, jobs: int = 1, scheduler: str | None = None, dashboard: str | None = None,
@@ -276,7 +282,6 @@ def run_sweep(tasks: Sequence[Task], results: ResultsFile, executor, *, progress
     t0 = time.perf_counter()
     bar = None
     if progress:
-        from tqdm import tqdm
         bar = tqdm(total=len(tasks), initial=rep.skipped_tasks, unit="task", file=sys.stderr,
                    dynamic_ncols=True, desc=f"sweep ({executor.name})")
     try:

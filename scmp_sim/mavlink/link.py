@@ -22,6 +22,8 @@ import re
 import socket
 from dataclasses import dataclass
 
+from pymavlink import mavutil
+
 from ..vehicle import VehicleError
 
 UDP_TCP_KINDS = ("udpin", "udpout", "tcp", "tcpin")
@@ -119,12 +121,10 @@ def open_connection(spec: LinkSpec, source_system: int = 255, source_component: 
     """Open ``spec`` with pymavlink (robust parsing: garbage becomes bad-data messages, never an
     exception). Raises :class:`LinkError` for a port in use, an unknown host, a missing device,
     a refused TCP connection."""
-    os.environ["MAVLINK20"] = "1"
-    from pymavlink import mavutil
-
+    os.environ["MAVLINK20"] = "1"      # mavlink_connection picks the dialect again from it
     if spec.kind == "serial":
         try:
-            import serial  # noqa: F401  (pymavlink's serial links need pyserial)
+            import serial  # noqa: F401  (pyserial: optional, only serial links need it; pymavlink uses it)
         except ImportError:
             raise LinkError(f"serial link {spec}: pyserial is not installed (pip install pyserial)") from None
         if not os.path.exists(spec.device) and not re.match(r"(?i)com[0-9]+", spec.device):

@@ -38,6 +38,11 @@ first frame that arrives after the call, its time the arrival time (minus ``vide
 mapped to vehicle time through the telemetry clock, and its camera pose interpolated from the
 pose history at that time (position linearly, attitude by normalised quaternion interpolation,
 gimbal angles linearly), through the M100's gimbal geometry (assets/m100/params.toml).
+
+**Modules.** This one holds :class:`MavlinkVehicle`: the connection, the Vehicle protocol's verbs
+and the listeners; the rest comes from three mixins: :mod:`.vehicle_telemetry` (the receive thread,
+state, events, and every wait), :mod:`.vehicle_commands` (COMMAND_LONG / ACK, modes, setpoints)
+and :mod:`.vehicle_camera` (frame times and camera poses).
 """
 
 from __future__ import annotations
@@ -46,46 +51,24 @@ import math
 import os
 import threading
 import time
-from bisect import bisect_left
-from collections import deque
-from dataclasses import dataclass
-from pathlib import Path
 from typing import Callable, Sequence
 
 import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mav2
 
-from . import frames as fr
+from ..vehicle import VehicleError, VehicleState
+from ..vehicle.camera_modes import CameraModeError, camera_mode
 from .link import LinkError, open_connection, parse_connection
 from .signing import load_key, setup_signing
-from ..vehicle import CameraFrame, VehicleError, VehicleEvent, VehicleState
+from .video import VideoSource
+from .vehicle_camera import VehicleCamera, m100_airframe
+from .vehicle_commands import VehicleCommands
+from .vehicle_telemetry import VehicleTelemetry
 
-os.environ["MAVLINK20"] = "1"
-from pymavlink.dialects.v20 import ardupilotmega as mav2  # noqa: E402
-
-APM_MODES = {"STABILIZE": 0, "ALT_HOLD": 2, "AUTO": 3, "GUIDED": 4, "LOITER": 5, "RTL": 6, "LAND": 9,
-             "POSHOLD": 16, "BRAKE": 17}
-#: PX4 custom modes: (main << 16) | (sub << 24) (px4_custom_mode.h)
-PX4_MODES = {"OFFBOARD": 6 << 16, "POSCTL": 3 << 16, "AUTO.LOITER": (4 << 16) | (3 << 24),
-             "AUTO.RTL": (4 << 16) | (5 << 24), "AUTO.LAND": (4 << 16) | (6 << 24),
-             "AUTO.TAKEOFF": (4 << 16) | (2 << 24)}
-RESULTS = {getattr(mav2, n): n[len("MAV_RESULT_"):] for n in dir(mav2)
-           if n.startswith("MAV_RESULT_") and n != "MAV_RESULT_ENUM_END"}
-POS_ONLY = 0b0000101111111000          # x, y, z used; velocity, acceleration, yaw rate ignored; yaw ignored
-POS_YAW = 0b0000100111111000           # ... and yaw used
-VEL_ONLY = 0b0000011111000111          # vx, vy, vz and yaw rate used
 SETPOINT_HZ = 10.0                     # PX4 offboard stream (PX4 wants > 2 Hz)
 
 
-@dataclass(frozen=True)
-class _Pose:
-    t: float
-    position: np.ndarray
-    attitude: np.ndarray
-    gimbal_pitch: float
-    gimbal_yaw: float
-
-
-class MavlinkVehicle:
+class MavlinkVehicle(VehicleTelemetry, VehicleCommands, VehicleCamera):
     """A MAVLink 2 aircraft as a :class:`scmp_sim.vehicle.Vehicle` (see the module docstring).
 
     connect: connection string; geo: the world's GeoFrame (None: the vehicle's own origin is the
@@ -117,45 +100,10 @@ class MavlinkVehicle:
         self.retries = max(1, int(retries))
         self.cruise_speed = float(cruise_speed)
         self.video_latency_s = float(video_latency_s)
-        self._cond = threading.Condition()
-        self._send_lock = threading.Lock()
-        self._events: list[VehicleEvent] = []
+        self._init_telemetry()
+        self._init_commands()
         self._listeners: list[list] = []
-        self._acks: list = []
-        self._texts: deque[tuple[float, int, str]] = deque(maxlen=64)   # (local time, severity, text)
-        self._poses: deque[_Pose] = deque(maxlen=600)
-        self._clock: deque[tuple[float, float]] = deque(maxlen=600)      # (local monotonic, vehicle t)
         self._closed = False
-        self.lost = False
-        self.target_system = 0
-        self.target_component = 0
-        self.autopilot = ""
-        self.custom_mode = -1
-        self.system_status = 0
-        self._armed = False
-        self._crashed = False
-        self._crash_detail = ""
-        self._landed_state = 0
-        self._t = 0.0
-        self._pos_local: np.ndarray | None = None
-        self._pos_global: np.ndarray | None = None
-        self._vel = np.zeros(3)
-        self._att = np.array([0.0, 0.0, 0.0, 1.0])
-        self._rates = np.zeros(3)
-        self._rotors = np.zeros(0)
-        self._gimbal = (0.0, 0.0)
-        self._gimbal_v2 = False
-        self._gimbal_limits = None                   # (pitch_min, pitch_max, yaw_min, yaw_max) deg, ours
-        self._origin_enu: np.ndarray | None = None
-        self._home_enu: np.ndarray | None = None
-        self._echo: tuple[float, np.ndarray] | None = None   # (local time, ENU target)
-        self._last_hb = 0.0
-        self._last_telemetry = 0.0
-        self._airborne_seen = False
-        self._speed_sent: float | None = None
-        self._target_sent: np.ndarray | None = None
-        self._yaw_sent: float | None = None
-        self._setpoint: tuple | None = None          # PX4 stream: (type_mask, ned xyz, ned v, yaw, yaw_rate)
         self._hfov = 92.0
         self._video = None
         self.conn = open_connection(self.spec, source_system, source_component)
@@ -168,8 +116,6 @@ class MavlinkVehicle:
         try:
             self._handshake(float(connect_timeout_s))
             if video is not None:
-                from .video import VideoSource
-
                 self._video = VideoSource(video)
         except BaseException:
             self.close()
@@ -185,14 +131,9 @@ class MavlinkVehicle:
 
     # --- connection ---------------------------------------------------------------------------
     def _handshake(self, timeout: float) -> None:
-        end = time.monotonic() + timeout
-        with self._cond:
-            while not self.target_system:
-                left = end - time.monotonic()
-                if left <= 0:
-                    hint = " (signing: is the key the vehicle's?)" if self.conn.mav.signing.secret_key else ""
-                    raise LinkError(f"no heartbeat from a vehicle on {self.spec} within {timeout:g} s{hint}")
-                self._cond.wait(min(0.2, left))
+        if not self._wait_until(lambda: self.target_system, timeout, None, poll_s=0.2):
+            hint = " (signing: is the key the vehicle's?)" if self.conn.mav.signing.secret_key else ""
+            raise LinkError(f"no heartbeat from a vehicle on {self.spec} within {timeout:g} s{hint}")
         # best effort: the streams and one-off messages this class reads (a vehicle may refuse some)
         for msg_id, hz in ((mav2.MAVLINK_MSG_ID_ATTITUDE, 20), (mav2.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 20),
                            (mav2.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 20), (mav2.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 4),
@@ -202,24 +143,9 @@ class MavlinkVehicle:
         for msg_id in (mav2.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN, mav2.MAVLINK_MSG_ID_HOME_POSITION,
                        mav2.MAVLINK_MSG_ID_GIMBAL_MANAGER_INFORMATION):
             self._command_quiet(mav2.MAV_CMD_REQUEST_MESSAGE, msg_id)
-        with self._cond:
-            end2 = time.monotonic() + min(5.0, timeout)
-            while (self._origin_enu is None or (self._pos_local is None and self._pos_global is None)) \
-                    and time.monotonic() < end2:
-                self._cond.wait(0.1)
-            if self._pos_local is None and self._pos_global is None:
-                raise LinkError(f"vehicle {self.target_system} on {self.spec} sends no position telemetry")
-
-    def _command_quiet(self, cmd: int, *p: float) -> bool:
-        try:
-            self._command(cmd, list(p), "request", tries=1)
-            return True
-        except VehicleError:
-            return False
-
-    def _send(self, fn: str, *args) -> None:
-        with self._send_lock:
-            getattr(self.conn.mav, fn)(*args)
+        self._wait_until(lambda: self._origin_enu is not None and self._has_position(), min(5.0, timeout), None)
+        if not self._has_position():
+            raise LinkError(f"vehicle {self.target_system} on {self.spec} sends no position telemetry")
 
     def _hb_loop(self) -> None:
         """GCS heartbeat at 1 Hz; the PX4 offboard setpoint stream at SETPOINT_HZ while one is set."""
@@ -238,38 +164,6 @@ class MavlinkVehicle:
                 pass
             time.sleep(1.0 / SETPOINT_HZ)
 
-    def _rx_loop(self) -> None:
-        conn = self.conn
-        while not self._closed:
-            try:
-                m = conn.recv_msg()
-            except Exception:     # socket closed under us, or a transport error: the watchdog reports it
-                if self._closed:
-                    return
-                m = None
-                time.sleep(0.05)
-            if m is None:
-                self._watchdog()
-                try:
-                    conn.select(0.05)
-                except Exception:
-                    time.sleep(0.05)
-                continue
-            try:
-                self._on_message(m)
-            except Exception:     # a malformed field must not kill the receive thread
-                pass
-
-    def _watchdog(self) -> None:
-        if self.target_system and not self.lost and not self._closed:
-            silence = time.monotonic() - self._last_hb
-            if silence > self.link_timeout_s:
-                with self._cond:
-                    self.lost = True
-                    self._setpoint = None
-                    self._event("link", f"link lost: no heartbeat from vehicle {self.target_system} for {silence:.1f} s")
-                    self._cond.notify_all()
-
     def resume(self) -> None:
         """Accept commands again after a link loss (once heartbeats are back)."""
         if time.monotonic() - self._last_hb > self.link_timeout_s:
@@ -278,265 +172,7 @@ class MavlinkVehicle:
             self.lost = False
             self._event("link", "link resumed by the operator")
 
-    # --- telemetry ----------------------------------------------------------------------------
-    def _event(self, kind: str, detail: str) -> None:
-        pos = self._position() if (self._pos_local is not None or self._pos_global is not None) else np.zeros(3)
-        self._events.append(VehicleEvent(self._t, kind, detail, pos))
-
-    def _origin_from(self, lat: float, lon: float, alt_m: float) -> np.ndarray:
-        if self.geo is None:
-            return np.zeros(3)
-        e, n = self.geo.to_local(lon, lat)
-        return np.array([float(e), float(n), alt_m - self.geo.alt])
-
-    def _position(self) -> np.ndarray:
-        if self._pos_local is not None and (self._origin_enu is not None or self.geo is None):
-            o = self._origin_enu if self._origin_enu is not None else np.zeros(3)
-            return o + self._pos_local
-        if self._pos_global is not None:
-            return self._pos_global.copy()
-        return self._pos_local.copy() if self._pos_local is not None else np.zeros(3)
-
-    def _on_message(self, m) -> None:
-        t = m.get_type()
-        if t == "BAD_DATA":
-            return
-        src = m.get_srcSystem()
-        now = time.monotonic()
-        if t == "HEARTBEAT":
-            if m.type == mav2.MAV_TYPE_GCS or m.autopilot == mav2.MAV_AUTOPILOT_INVALID:
-                return
-            with self._cond:
-                if not self.target_system:
-                    self.target_system, self.target_component = src, m.get_srcComponent()
-                    self.autopilot = "px4" if m.autopilot == mav2.MAV_AUTOPILOT_PX4 else (
-                        "ardupilot" if m.autopilot == mav2.MAV_AUTOPILOT_ARDUPILOTMEGA else f"autopilot {m.autopilot}")
-                if src != self.target_system or m.get_srcComponent() != self.target_component:
-                    return
-                self._last_hb = now
-                self._armed = bool(m.base_mode & mav2.MAV_MODE_FLAG_SAFETY_ARMED)
-                if m.custom_mode != self.custom_mode and self.custom_mode != -1:
-                    self._event("mode", f"mode {self.mode_name(m.custom_mode)}")
-                self.custom_mode = int(m.custom_mode)
-                self.system_status = int(m.system_status)
-                if m.system_status in (mav2.MAV_STATE_EMERGENCY, mav2.MAV_STATE_FLIGHT_TERMINATION) and not self._crashed:
-                    self._crashed = True
-                    self._crash_detail = self._crash_detail or "the vehicle reports an emergency"
-                    self._event("crash", self._crash_detail)
-                self._cond.notify_all()
-            return
-        if not self.target_system or src != self.target_system:
-            return
-        with self._cond:
-            if t == "ATTITUDE":
-                self._t = m.time_boot_ms / 1000.0
-                self._att = fr.attitude_from_mavlink(m.roll, m.pitch, m.yaw)
-                self._rates = np.array([m.rollspeed, -m.pitchspeed, -m.yawspeed])
-                self._clock.append((now, self._t))
-                self._last_telemetry = now
-                self._record_pose()
-            elif t == "LOCAL_POSITION_NED":
-                self._t = max(self._t, m.time_boot_ms / 1000.0)
-                self._pos_local = fr.ned_to_enu((m.x, m.y, m.z))
-                self._vel = fr.ned_to_enu((m.vx, m.vy, m.vz))
-                self._last_telemetry = now
-                self._record_pose()
-            elif t == "GLOBAL_POSITION_INT":
-                if self.geo is not None:
-                    self._pos_global = self._origin_from(m.lat / 1e7, m.lon / 1e7, m.alt / 1000.0)
-                if self._pos_local is None:
-                    self._vel = fr.ned_to_enu((m.vx / 100.0, m.vy / 100.0, m.vz / 100.0))
-                self._last_telemetry = now
-            elif t == "GIMBAL_DEVICE_ATTITUDE_STATUS":
-                self._gimbal = fr.gimbal_from_quat_wxyz(m.q)
-            elif t == "EXTENDED_SYS_STATE":
-                prev = self._landed_state
-                self._landed_state = int(m.landed_state)
-                air = self._landed_state in (mav2.MAV_LANDED_STATE_IN_AIR, mav2.MAV_LANDED_STATE_TAKEOFF,
-                                             mav2.MAV_LANDED_STATE_LANDING)
-                if air and not self._airborne_seen:
-                    self._airborne_seen = True
-                    self._event("takeoff", f"airborne at t = {self._t:.2f} s")
-                elif prev and not air and self._airborne_seen and self._landed_state == mav2.MAV_LANDED_STATE_ON_GROUND:
-                    self._airborne_seen = False
-                    p = self._position()
-                    self._event("landed", f"landed at ({p[0]:.1f}, {p[1]:.1f}) m")
-            elif t == "COMMAND_ACK":
-                self._acks.append((now, int(m.command), int(m.result)))
-                del self._acks[:-32]
-            elif t == "STATUSTEXT":
-                text = m.text.decode("ascii", "replace") if isinstance(m.text, bytes) else str(m.text)
-                text = text.split("\x00")[0].strip()
-                self._texts.append((now, int(m.severity), text))
-                low = text.lower()
-                if low.startswith("crash"):
-                    if not self._crashed:
-                        self._crashed = True
-                        self._crash_detail = text
-                        self._event("crash", text)
-                elif "failsafe" in low:
-                    self._event("failsafe", text)
-                elif low.startswith("fence"):
-                    self._event("limit", text)
-            elif t in ("POSITION_TARGET_LOCAL_NED", "POSITION_TARGET_GLOBAL_INT"):
-                if t == "POSITION_TARGET_LOCAL_NED":
-                    o = self._origin_enu if self._origin_enu is not None else np.zeros(3)
-                    tgt = o + fr.ned_to_enu((m.x, m.y, m.z))
-                elif self.geo is not None:
-                    tgt = self._origin_from(m.lat_int / 1e7, m.lon_int / 1e7, float(m.alt))
-                else:
-                    return
-                self._echo = (now, tgt)
-            elif t == "GPS_GLOBAL_ORIGIN":
-                self._origin_enu = self._origin_from(m.latitude / 1e7, m.longitude / 1e7, m.altitude / 1000.0)
-            elif t == "HOME_POSITION":
-                self._home_enu = self._origin_from(m.latitude / 1e7, m.longitude / 1e7, m.altitude / 1000.0)
-            elif t == "GIMBAL_MANAGER_INFORMATION":
-                self._gimbal_v2 = True
-                self._gimbal_limits = (math.degrees(m.pitch_min), math.degrees(m.pitch_max),
-                                       -math.degrees(m.yaw_max), -math.degrees(m.yaw_min))
-            elif t == "ESC_TELEMETRY_1_TO_4":
-                self._rotors = np.asarray(m.rpm, dtype=float) * (2 * math.pi / 60.0)
-            else:
-                return
-            self._cond.notify_all()
-
-    def _record_pose(self) -> None:
-        if self._pos_local is None and self._pos_global is None:
-            return
-        p = _Pose(self._t, self._position(), self._att.copy(), self._gimbal[0], self._gimbal[1])
-        if self._poses and self._poses[-1].t == p.t:
-            self._poses[-1] = p
-        else:
-            self._poses.append(p)
-
-    def mode_name(self, custom: int | None = None) -> str:
-        c = self.custom_mode if custom is None else custom
-        table = PX4_MODES if self.autopilot == "px4" else APM_MODES
-        for k, v in table.items():
-            if v == c:
-                return k
-        return str(c)
-
-    @property
-    def mode(self) -> str:
-        """The vehicle's flight mode name (from its HEARTBEAT)."""
-        return self.mode_name()
-
-    def _airborne(self) -> bool:
-        if self._landed_state:
-            return self._landed_state in (mav2.MAV_LANDED_STATE_IN_AIR, mav2.MAV_LANDED_STATE_TAKEOFF,
-                                          mav2.MAV_LANDED_STATE_LANDING)
-        ground = self._home_enu[2] if self._home_enu is not None else 0.0
-        return bool(self._position()[2] - ground > 0.5)
-
-    def state(self) -> VehicleState:
-        with self._cond:
-            return VehicleState(self._t, self._position(), self._vel.copy(), self._att.copy(), self._rates.copy(),
-                                self._rotors.copy(), float(self._gimbal[0]), float(self._gimbal[1]), self._armed,
-                                self._airborne(), self._crashed)
-
-    def events(self) -> list[VehicleEvent]:
-        with self._cond:
-            return list(self._events)
-
-    def status_texts(self) -> list[str]:
-        """The vehicle's STATUSTEXTs received so far (the last 64)."""
-        with self._cond:
-            return [x[2] for x in self._texts]
-
-    # --- commands -----------------------------------------------------------------------------
-    def _check(self, what: str) -> None:
-        if self._closed:
-            raise VehicleError(f"cannot {what}: the link is closed")
-        if self.lost:
-            raise VehicleError(f"cannot {what}: link lost (no heartbeat from vehicle {self.target_system} "
-                               f"for > {self.link_timeout_s:g} s)")
-        if self._crashed:
-            raise VehicleError(f"cannot {what}: the vehicle crashed ({self._crash_detail})")
-
-    def _last_text(self, since: float, max_severity: int = mav2.MAV_SEVERITY_WARNING) -> str:
-        for t, sev, text in reversed(self._texts):
-            if t >= since and sev <= max_severity:
-                return text
-        return ""
-
-    def _command(self, cmd: int, params: Sequence[float], what: str, tries: int | None = None) -> None:
-        """COMMAND_LONG with retries; raises VehicleError unless ACCEPTED."""
-        p = [float(x) for x in params] + [0.0] * (7 - len(params))
-        n = tries or self.retries
-        t_first = time.monotonic()
-        for k in range(n):
-            t_sent = time.monotonic()
-            self._send("command_long_send", self.target_system, self.target_component, cmd, k, *p)
-            end = t_sent + self.ack_timeout_s
-            with self._cond:
-                while True:
-                    ack = next((a for a in self._acks if a[0] >= t_sent and a[1] == cmd), None)
-                    if ack is not None and ack[2] == mav2.MAV_RESULT_IN_PROGRESS:
-                        self._acks.remove(ack)
-                        end = time.monotonic() + self.ack_timeout_s
-                        continue
-                    if ack is not None:
-                        self._acks.remove(ack)
-                        if ack[2] == mav2.MAV_RESULT_ACCEPTED:
-                            return
-                        self._cond.wait_for(lambda: False, 0.05)   # the STATUSTEXT that says why follows the ACK
-                        why = self._last_text(t_first - 0.05, mav2.MAV_SEVERITY_INFO)
-                        raise VehicleError(f"{what} refused by vehicle {self.target_system}: "
-                                           f"{RESULTS.get(ack[2], ack[2])}" + (f" ({why})" if why else ""))
-                    if self.lost:
-                        raise VehicleError(f"{what}: link lost")
-                    left = end - time.monotonic()
-                    if left <= 0:
-                        break
-                    self._cond.wait(left)
-        raise VehicleError(f"{what}: no COMMAND_ACK from vehicle {self.target_system} after {n} tries "
-                           f"({time.monotonic() - t_first:.1f} s)")
-
-    def _set_mode(self, name: str) -> None:
-        if self.mode == name:
-            return
-        if self.autopilot == "px4":
-            c = PX4_MODES[name]
-            self._command(mav2.MAV_CMD_DO_SET_MODE, [mav2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, (c >> 16) & 0xFF, c >> 24],
-                          f"mode {name}")
-        else:
-            self._command(mav2.MAV_CMD_DO_SET_MODE, [mav2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, APM_MODES[name]],
-                          f"mode {name}")
-        self._wait_wall(lambda: self.mode == name, 3.0, f"mode {name}: the vehicle's heartbeat does not show it")
-
-    def _wait_wall(self, pred: Callable[[], bool], timeout: float, fail: str) -> None:
-        end = time.monotonic() + timeout
-        with self._cond:
-            while not pred():
-                if self.lost:
-                    raise VehicleError(f"{fail.split(':')[0]}: link lost")
-                left = end - time.monotonic()
-                if left <= 0:
-                    raise VehicleError(fail)
-                self._cond.wait(min(left, 0.1))
-
-    def _wait_vehicle(self, pred: Callable[[], bool], timeout_s: float, what: str) -> bool:
-        """Wait until ``pred()`` or ``timeout_s`` of vehicle time pass; runs the listeners."""
-        with self._cond:
-            t0 = self._t
-        while True:
-            self._notify()
-            with self._cond:
-                if pred():
-                    return True
-                if self.lost:
-                    raise VehicleError(f"{what}: link lost (no heartbeat from vehicle {self.target_system})")
-                if self._crashed:
-                    return False
-                if self._t - t0 >= timeout_s:
-                    return False
-                if time.monotonic() - self._last_telemetry > self.link_timeout_s:
-                    raise VehicleError(f"{what}: no telemetry from vehicle {self.target_system} for "
-                                       f"{self.link_timeout_s:g} s")
-                self._cond.wait(0.05)
-
+    # --- flying -------------------------------------------------------------------------------
     def arm(self) -> None:
         self._check("arm")
         if self._armed:
@@ -544,10 +180,7 @@ class MavlinkVehicle:
         if self.autopilot != "px4":
             self._set_mode("GUIDED")
         self._command(mav2.MAV_CMD_COMPONENT_ARM_DISARM, [1], "arm")
-        self._wait_wall(lambda: self._armed, 3.0, "arm: the vehicle's heartbeat does not show it armed")
-
-    def _ground_z(self) -> float:
-        return float(self._home_enu[2]) if self._home_enu is not None else 0.0
+        self._wait_until(lambda: self._armed, 3.0, "arm", "arm: the vehicle's heartbeat does not show it armed")
 
     def takeoff(self, altitude_m: float, timeout_s: float = 30.0) -> bool:
         """Climb to ``altitude_m`` above home and hover there."""
@@ -564,68 +197,6 @@ class MavlinkVehicle:
             self._command(mav2.MAV_CMD_NAV_TAKEOFF, [0, 0, 0, math.nan, 0, 0, float(altitude_m)], "take-off")
         return self._wait_vehicle(lambda: abs(self._position()[2] - z) < 0.3 and float(np.linalg.norm(self._vel)) < 0.5,
                                   timeout_s, "take-off")
-
-    def _ned_target(self, p: np.ndarray) -> np.ndarray:
-        o = self._origin_enu if self._origin_enu is not None else np.zeros(3)
-        return fr.enu_to_ned(np.asarray(p, dtype=float) - o)
-
-    def _send_position_target(self, p: np.ndarray, yaw: float | None) -> None:
-        yaw_ned = fr.yaw_enu_to_ned(yaw) if yaw is not None else 0.0
-        mask = POS_ONLY if yaw is None else POS_YAW
-        if self._origin_enu is not None or self.geo is None:
-            n = self._ned_target(p)
-            self._send("set_position_target_local_ned_send", 0, self.target_system, self.target_component,
-                       mav2.MAV_FRAME_LOCAL_NED, mask, *n, 0, 0, 0, 0, 0, 0, yaw_ned, 0)
-        else:
-            lon, lat = self.geo.to_lonlat(float(p[0]), float(p[1]))
-            self._send("set_position_target_global_int_send", 0, self.target_system, self.target_component,
-                       mav2.MAV_FRAME_GLOBAL_INT, mask, int(round(float(lat) * 1e7)), int(round(float(lon) * 1e7)),
-                       float(p[2]) + self.geo.alt, 0, 0, 0, 0, 0, 0, yaw_ned, 0)
-
-    def _send_setpoint(self, kind: str, a: np.ndarray, yaw: float | None) -> None:
-        if kind == "pos":
-            self._send_position_target(a, yaw)
-        else:
-            v = fr.enu_to_ned(a)
-            self._send("set_position_target_local_ned_send", 0, self.target_system, self.target_component,
-                       mav2.MAV_FRAME_LOCAL_NED, VEL_ONLY, 0, 0, 0, *v, 0, 0, 0, 0, -(yaw or 0.0))
-
-    def _start_setpoint(self, p: np.ndarray, yaw: float | None) -> None:
-        self._setpoint = ("pos", np.asarray(p, dtype=float), yaw)
-        for _ in range(3):
-            self._send_setpoint(*self._setpoint)
-
-    def _target(self, p: np.ndarray, yaw: float | None, what: str) -> None:
-        """Send a new position target and wait for the vehicle to echo it (or refuse it)."""
-        if self.autopilot == "px4":
-            self._setpoint = ("pos", p.copy(), yaw)
-            if self.mode != "OFFBOARD":
-                self._start_setpoint(p, yaw)
-                self._set_mode("OFFBOARD")
-        t_first = time.monotonic()
-        for k in range(self.retries):
-            t_sent = time.monotonic()
-            self._send_position_target(p, yaw)
-            end = t_sent + self.ack_timeout_s
-            with self._cond:
-                while True:
-                    if self._echo is not None and self._echo[0] >= t_sent and np.linalg.norm(self._echo[1] - p) < 0.05:
-                        self._target_sent, self._yaw_sent = p.copy(), yaw
-                        return
-                    for t, sev, text in self._texts:
-                        if t >= t_sent and sev <= mav2.MAV_SEVERITY_WARNING and (
-                                text.lower().startswith(("fence", "guided")) or "reject" in text.lower()):
-                            raise VehicleError(f"{what} to ({p[0]:.1f}, {p[1]:.1f}, {p[2]:.1f}) refused by vehicle "
-                                               f"{self.target_system}: {text}")
-                    if self.lost:
-                        raise VehicleError(f"{what}: link lost")
-                    left = end - time.monotonic()
-                    if left <= 0:
-                        break
-                    self._cond.wait(left)
-        raise VehicleError(f"{what} to ({p[0]:.1f}, {p[1]:.1f}, {p[2]:.1f}): vehicle {self.target_system} did not "
-                           f"acknowledge the position target after {self.retries} tries "
-                           f"({time.monotonic() - t_first:.1f} s; mode {self.mode})")
 
     def goto(self, position: Sequence[float], speed_m_s: float | None = None, yaw: float | None = None,
              tolerance_m: float = 0.3, timeout_s: float = 120.0) -> bool:
@@ -686,9 +257,7 @@ class MavlinkVehicle:
     def _gimbal_limits_deg(self) -> tuple[float, float, float, float]:
         if self._gimbal_limits is not None:
             return self._gimbal_limits
-        from ..sim.airframe import load_airframe
-
-        g = load_airframe().gimbal
+        g = m100_airframe().gimbal
         return (float(g.pitch_min_deg), float(g.pitch_max_deg), float(g.yaw_min_deg), float(g.yaw_max_deg))
 
     def set_gimbal(self, pitch_deg: float, yaw_deg: float = 0.0, wait: bool = True) -> bool:
@@ -722,12 +291,10 @@ class MavlinkVehicle:
 
     def set_camera_mode(self, mode: str) -> None:
         """A planner camera mode (assets/m100/params.toml [camera_modes]) as gimbal set-points."""
-        from ..vehicle.camera_modes import load_camera_modes
-
-        modes = load_camera_modes()
-        if mode not in modes:
-            raise VehicleError(f"unknown camera mode {mode!r}; known: {', '.join(modes)}")
-        m = modes[mode]
+        try:
+            m = camera_mode(mode)
+        except CameraModeError as e:
+            raise VehicleError(str(e)) from None
         self._hfov = m.hfov_deg
         self.set_gimbal(m.pitch_deg, m.yaw_deg, wait=False)
 
@@ -736,82 +303,24 @@ class MavlinkVehicle:
         self._check("land")
         if timeout_s is None:
             timeout_s = max(self.state().position[2] - self._ground_z(), 0.0) / 0.5 + 30.0
-        self._setpoint = None
-        self._target_sent = None
-        self._command(mav2.MAV_CMD_NAV_LAND, [0, 0, 0, math.nan, math.nan, math.nan, math.nan], "land")
-        return self._wait_vehicle(lambda: not self._airborne() and not self._armed, timeout_s, "land")
+        return self._come_down(mav2.MAV_CMD_NAV_LAND, [0, 0, 0, math.nan, math.nan, math.nan, math.nan], "land",
+                               timeout_s)
 
     def rtl(self, timeout_s: float = 300.0) -> bool:
         """Return to launch and land there; True once on the ground."""
         self._check("return to launch")
+        return self._come_down(mav2.MAV_CMD_NAV_RETURN_TO_LAUNCH, [], "return to launch", timeout_s)
+
+    def _come_down(self, cmd: int, params: Sequence[float], what: str, timeout_s: float) -> bool:
+        """Stop commanding positions, send ``cmd`` and wait until the vehicle is down and disarmed."""
         self._setpoint = None
         self._target_sent = None
-        self._command(mav2.MAV_CMD_NAV_RETURN_TO_LAUNCH, [], "return to launch")
-        return self._wait_vehicle(lambda: not self._airborne() and not self._armed, timeout_s, "return to launch")
+        self._command(cmd, params, what)
+        return self._wait_vehicle(lambda: not self._airborne() and not self._armed, timeout_s, what)
 
     def disarm(self, force: bool = False) -> None:
         self._check("disarm")
         self._command(mav2.MAV_CMD_COMPONENT_ARM_DISARM, [0, 21196 if force else 0], "disarm")
-
-    # --- camera -------------------------------------------------------------------------------
-    def vehicle_time_at(self, local: float) -> float:
-        """Vehicle time (s) at local monotonic time ``local``, from the telemetry clock samples."""
-        with self._cond:
-            c = list(self._clock)
-        if not c:
-            return self._t
-        ts = [a for a, _ in c]
-        i = bisect_left(ts, local)
-        if i <= 0:
-            a, b = c[0], c[min(1, len(c) - 1)]
-        elif i >= len(c):
-            a, b = c[max(0, len(c) - 20)], c[-1]
-        else:
-            a, b = c[i - 1], c[i]
-        if b[0] - a[0] <= 1e-9:
-            return b[1] + (local - b[0])
-        rate = (b[1] - a[1]) / (b[0] - a[0])
-        return a[1] + rate * (local - a[0])
-
-    def pose_at(self, t: float) -> _Pose:
-        """The pose history interpolated at vehicle time ``t`` (clamped to the history's ends)."""
-        with self._cond:
-            h = list(self._poses)
-        if not h:
-            st = self.state()
-            return _Pose(st.t, st.position, st.attitude, st.gimbal_pitch, st.gimbal_yaw)
-        ts = [p.t for p in h]
-        i = bisect_left(ts, t)
-        if i <= 0:
-            return h[0]
-        if i >= len(h):
-            return h[-1]
-        a, b = h[i - 1], h[i]
-        w = (t - a.t) / (b.t - a.t) if b.t > a.t else 1.0
-        qb = b.attitude if float(np.dot(a.attitude, b.attitude)) >= 0 else -b.attitude
-        q = (1 - w) * a.attitude + w * qb
-        return _Pose(t, (1 - w) * a.position + w * b.position, q / np.linalg.norm(q),
-                     (1 - w) * a.gimbal_pitch + w * b.gimbal_pitch, (1 - w) * a.gimbal_yaw + w * b.gimbal_yaw)
-
-    def capture(self) -> CameraFrame:
-        """The next video frame, with the camera pose at its time (see the module docstring)."""
-        if self._video is None:
-            raise VehicleError("this vehicle has no video source: give --video URL (or MavlinkVehicle(video=...))")
-        self._notify()
-        f = self._video.next_frame(time.monotonic(), timeout_s=5.0)
-        t = self.vehicle_time_at(f.t_local - self.video_latency_s)
-        pose = self.pose_at(t)
-        from ..sim.airframe import load_airframe
-        from ..sim.camera import camera_intrinsics
-        from ..sim.gimbal import gimbal_rotation
-
-        af = _airframe(load_airframe)
-        rb = fr.quat_xyzw_to_matrix(pose.attitude)
-        pos = pose.position + rb @ np.asarray(af.gimbal.mount_offset_m, dtype=float)
-        rot = rb @ gimbal_rotation(pose.gimbal_pitch, pose.gimbal_yaw)
-        h, w = f.rgb.shape[:2]
-        k = camera_intrinsics(af, (w, h), hfov_deg=self._hfov)
-        return CameraFrame(float(t), f.rgb, None, None, pos, rot, k, renderer="video")
 
     # --- listeners, closing -------------------------------------------------------------------
     def add_listener(self, callback: Callable[[VehicleState], None], hz: float) -> None:
@@ -855,12 +364,3 @@ class MavlinkVehicle:
 
     def __exit__(self, *exc) -> None:
         self.close()
-
-
-_AIRFRAME = []
-
-
-def _airframe(loader):
-    if not _AIRFRAME:
-        _AIRFRAME.append(loader())
-    return _AIRFRAME[0]

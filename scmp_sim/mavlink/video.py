@@ -16,6 +16,7 @@ as the simulator's capture does.
 
 from __future__ import annotations
 
+import os
 import re
 import socket
 import threading
@@ -122,7 +123,7 @@ class MjpegServer:
 
     def publish_rgb(self, rgb: np.ndarray, t: float) -> None:
         """Encode an (H, W, 3) uint8 RGB frame as JPEG and hand it to every client."""
-        import cv2
+        import cv2  # cv2: heavy, only for video
 
         ok, buf = cv2.imencode(".jpg", np.ascontiguousarray(rgb[..., ::-1]), [cv2.IMWRITE_JPEG_QUALITY, self.quality])
         if ok:
@@ -193,11 +194,9 @@ class VideoSource:
         self._thread.start()
 
     def _open(self):
-        import os
-
         os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")   # FFmpeg quiet: errors come back as one line
         os.environ.setdefault("OPENCV_LOG_LEVEL", "ERROR")
-        import cv2
+        import cv2  # cv2: heavy, only for video (after the log levels above, which it reads on import)
 
         timeout_ms = int(self.open_timeout_s * 1000)
         if re.fullmatch(r"[0-9]+", self.source):

@@ -71,7 +71,7 @@ from planner.episode import GroundTruth
 from planner.exact import Infeasible
 from planner.generate import prior_mask
 from planner.model import GridWorld, PlannerInputError
-from planner.online import StepInfo, Trajectory, make_planner
+from planner.online import OnlinePlanner, StepInfo, Trajectory, make_planner
 
 from scmp_sim.mission.events import (
     BuildingInfo,
@@ -394,7 +394,7 @@ class _Run:
             return _Ending("timeout", f"take-off to {c0[2]:.1f} m did not finish")
         return None
 
-    def fly_to_goal(self, planner, traj: Trajectory) -> _Ending:
+    def fly_to_goal(self, planner: OnlinePlanner, traj: Trajectory) -> _Ending:
         """Planning steps from the start cell (in the air) until the goal or another ending."""
         self.step_started = self.now()
         cap = self.cfg.max_steps if self.cfg.max_steps is not None else int(4 * self.mission.budget.t_plan) + 10
@@ -436,7 +436,7 @@ class _Run:
             self.publish(MapUpdate(self.now(), step, tuple(updates), tuple(new), tuple(obst),
                                    tuple(extras), dropped))
 
-    def plan_step(self, planner, step: int, traj: Trajectory) -> tuple[Trajectory, StepInfo]:
+    def plan_step(self, planner: OnlinePlanner, step: int, traj: Trajectory) -> tuple[Trajectory, StepInfo]:
         """The planner's ``step`` on the current belief, timed (wall s, for ``plan_time_mean_s``)."""
         kn = self.belief.knowledge
         t_plan0 = time.perf_counter()
@@ -510,6 +510,7 @@ class _Run:
         return _Ending("error", f"vehicle: {e}")
 
     def stop_pose_samples(self) -> None:
+        """Detach the pose listener (PoseSample events stop) even from a vehicle link that is gone."""
         try:
             self.v.remove_listener(self.on_pose)
         except Exception:  # a vehicle link that is gone: nothing to remove

@@ -1,0 +1,190 @@
+"""The sweep driver: an experiment's tasks run on an executor, then its files and tables.
+
+The driver is the one process that owns an experiment's output folder (the word of
+:mod:`scmp_sim.experiments.sweep`: "a driver killed at any point ... loses at most the tasks in
+flight"). For both experiments it does the same four things, here once:
+1. run the tasks on the chosen executor into ``OUT/results.jsonl``, resuming it
+   (:func:`run_tasks`; ``fresh`` deletes it first);
+2. summarise the successful records of these tasks and write ``episodes.csv`` (one row per
+   episode), ``summary.csv`` and ``summary.json`` (``meta`` + ``summary``) (:func:`write_results`);
+3. format the table (and for fig3 draw ``fig3.png``);
+4. count the failures (:func:`failure_lines`: the tables leave failed episodes out).
+
+:func:`grid_experiment` is ``scmp-sim experiment table1|table2|fig3``, :func:`sim_experiment`
+the same with ``--sim``. They return what to print (:class:`ExperimentOutput`); printing is the
+command line's.
+
+Imports: :mod:`scmp_sim.errors`, :mod:`scmp_sim.experiments` (sweep, conditions, grid,
+simulated, tables, tasks).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from scmp_sim.errors import UserError
+from scmp_sim.experiments.conditions import COUPLINGS, EXPERIMENTS, SIM_CONTROL_HZ
+from scmp_sim.experiments.grid import summarise
+from scmp_sim.experiments.simulated import summarise_sim
+from scmp_sim.experiments.sweep import ResultsFile, SweepReport, Task, make_executor, run_sweep
+from scmp_sim.experiments.tables import FORMATTERS, format_sim, plot_fig3
+from scmp_sim.experiments.tasks import grid_tasks, sim_tasks
+
+#: The append-only results of a sweep, in the output folder; tables are computed from it alone.
+RESULTS_FILE = "results.jsonl"
+#: Bookkeeping keys of a results record that are not episode data.
+_RECORD_KEYS = ("episode", "status_record", "worker_loads")
+
+
+@dataclass(frozen=True)
+class SweepOptions:
+    """How to run a sweep's tasks: ``executor`` local (a process pool of ``jobs`` workers) or dask
+    (``scheduler`` an existing one such as tcp://host:8786, else a LocalCluster of ``jobs``
+    workers, ``dashboard`` its address); ``progress`` a bar on stderr; ``retry_failed`` runs the
+    episodes recorded as failed again; ``fresh`` deletes the results file first."""
+
+    executor: str = "local"
+    jobs: int = 1
+    scheduler: str | None = None
+    dashboard: str | None = None
+    progress: bool = True
+    retry_failed: bool = False
+    fresh: bool = False
+
+
+@dataclass
+class SweepOutcome:
+    """The successful records of a sweep's tasks (task order, bookkeeping keys dropped), its
+    report, the executor's description and the wall time (s) of the sweep."""
+
+    rows: list[dict]
+    report: SweepReport
+    where: str
+    wall_s: float
+
+
+@dataclass
+class ExperimentOutput:
+    """What an experiment has to say: ``blocks`` for stdout (each printed as one ``print``) and
+    ``failures`` for stderr (empty when every episode succeeded); its files are in ``out``."""
+
+    out: Path
+    blocks: list[str] = field(default_factory=list)
+    failures: list[str] = field(default_factory=list)
+
+
+def prepare_out(out: Path) -> Path:
+    """Create the output folder (a one-line UserError if it cannot be)."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise UserError(f"cannot create output folder {out}: {e.strerror}") from None
+    return out
+
+
+def run_tasks(tasks: list[Task], out: Path, opts: SweepOptions) -> SweepOutcome:
+    """Run ``tasks`` on the chosen executor into ``out/results.jsonl`` (resuming it: tasks whose
+    episodes are all there are skipped)."""
+    path = out / RESULTS_FILE
+    if opts.fresh and path.exists():
+        path.unlink()
+    t0 = time.perf_counter()
+    ex = make_executor(opts.executor, opts.jobs, opts.scheduler, opts.dashboard)
+    try:
+        where = ex.describe()
+        with ResultsFile(path) as rf:
+            rep = run_sweep(tasks, rf, ex, progress=opts.progress, retry_failed=opts.retry_failed)
+            recs = rf.records([e for t in tasks for e in t.episodes])
+    finally:
+        ex.close()
+    rows = [{k: v for k, v in r.items() if k not in _RECORD_KEYS} for r in recs if r.get("status_record") == "ok"]
+    return SweepOutcome(rows, rep, where, time.perf_counter() - t0)
+
+
+def write_csv(path: Path, rows: list[dict]) -> None:
+    """Rows as CSV, columns in first-seen order; nothing is written for no rows."""
+    if not rows:
+        return
+    with open(path, "w", newline="") as f:
+        names = list(dict.fromkeys(k for r in rows for k in r))
+        w = csv.DictWriter(f, fieldnames=names)
+        w.writeheader()
+        w.writerows(rows)
+
+
+def write_results(out: Path, rows: list[dict], summary: list[dict], meta: dict) -> None:
+    """``episodes.csv``, ``summary.csv`` and ``summary.json`` ({"meta", "summary"})."""
+    write_csv(out / "episodes.csv", rows)
+    write_csv(out / "summary.csv", summary)
+    (out / "summary.json").write_text(json.dumps({"meta": meta, "summary": summary}, indent=1, default=float))
+
+
+def failure_lines(rep: SweepReport) -> list[str]:
+    """The stderr lines about failed episodes (none when all succeeded)."""
+    if not rep.failed_episodes:
+        return []
+    return ["failures: " + "; ".join(rep.lines()[1:]).strip(),
+            f"{rep.failed_episodes} episode(s) failed and are left out of the tables (rerun with "
+            "--retry-failed to try them again)"]
+
+
+def grid_experiment(name: str, runs: int, seed: int, planners: tuple[str, ...], out: Path,
+                    opts: SweepOptions) -> ExperimentOutput:
+    """The grid experiment ``name`` (table1, table2, fig3): ``runs`` seeded random worlds per
+    condition group, every planner on each; writes OUT's files and returns the table."""
+    prepare_out(out)
+    conditions = EXPERIMENTS[name]()
+    tasks = grid_tasks(conditions, runs, seed, planners)
+    sw = run_tasks(tasks, out, opts)
+    rows, rep = sw.rows, sw.report
+    summary = summarise(rows)
+    meta = {"experiment": name, "runs": runs, "seed": seed, "jobs": opts.jobs, "executor": sw.where,
+            "planners": list(planners), "episodes": len(rows), "failed": rep.failed_episodes, "wall_s": sw.wall_s,
+            "results": str(out / RESULTS_FILE), "conditions": [asdict(c) for c in conditions]}
+    write_results(out, rows, summary, meta)
+    res = ExperimentOutput(out, [FORMATTERS[name](summary, planners)], failure_lines(rep))
+    if name == "fig3":
+        plot_fig3(summary, planners, out / "fig3.png")
+        res.blocks.append(f"\nfigure: {out / 'fig3.png'}")
+    ok = [r for r in rows if r["planner"] == planners[0]]
+    rejected = sum(r["rejected_draws"] for r in ok) / max(1, len(conditions))
+    ran = sum(len(t.episodes) for t in tasks) * rep.ran_tasks / max(1, len(tasks))
+    res.blocks.append(
+        f"\n{len(rows)} episodes ({ran:.0f} run now in {sw.wall_s:.1f} s on {sw.where}; {rep.skipped_tasks} of "
+        f"{rep.total_tasks} worlds already in {out / RESULTS_FILE}); worlds redrawn for an unreachable goal: "
+        f"{rejected:.0f}; results in {out}/")
+    return res
+
+
+def sim_experiment(name: str, worlds: list[str], runs: int, seed: int, planners: tuple[str, ...],
+                   perceptions: list[str], coupling: str, conditions: list[tuple[float, float]],
+                   data_dir: str | None, cache_dir: str | None, out: Path, opts: SweepOptions) -> ExperimentOutput:
+    """``experiment NAME --sim``: each (R, ER) of ``conditions`` flown ``runs`` times (prior-map
+    seeds ``seed * 1000 + i``) on each of ``worlds`` in the full simulation, per planner,
+    perception and camera coupling (``coupling``: a key of COUPLINGS), each mission beside its
+    grid episode. The oracle ignores the camera, so with both couplings it flies coupled only."""
+    prepare_out(out)
+    couplings = COUPLINGS[coupling]
+    tasks = sim_tasks([(w, data_dir, cache_dir, seed * 1000 + i, r, er, p, per, cp, SIM_CONTROL_HZ)
+                       for w in worlds for (r, er) in conditions for i in range(runs) for per in perceptions
+                       for cp in couplings for p in planners
+                       if not (per == "oracle" and cp is False and True in couplings)])
+    sw = run_tasks(tasks, out, opts)
+    rows, rep = sw.rows, sw.report
+    rows.sort(key=lambda r: (r["world"], r["view_radius"], r["exploration_rate"], r["planner"], r["perception"],
+                             not r["camera_coupled"], r["run_seed"], r["mode"]))
+    summary = summarise_sim(rows)
+    meta = {"experiment": name, "mode": "sim", "worlds": worlds, "runs": runs, "seed": seed,
+            "planners": list(planners), "perception": perceptions, "coupling": coupling,
+            "missions": len(tasks), "failed": rep.failed_episodes, "executor": sw.where, "wall_s": sw.wall_s,
+            "conditions": [{"view_radius": r, "exploration_rate": e} for r, e in conditions]}
+    write_results(out, rows, summary, meta)
+    return ExperimentOutput(out, [
+        format_sim(summary),
+        f"\n{len(tasks)} SIL missions, each with its grid episode ({rep.ran_tasks} run now in {sw.wall_s:.1f} s on "
+        f"{sw.where}, {rep.skipped_tasks} already in {out / RESULTS_FILE}); results in {out}/ (PR, intrusion, "
+        "exposure and steps are means over reached runs)"], failure_lines(rep))
