@@ -11,16 +11,17 @@ import pytest
 from perception.api import RegionUpdate
 from planner.episode import GroundTruth, run_episode
 from planner.online import make_planner
-from scmp_sim.mission.events import EventBus
-from scmp_sim.outputs.flightlog import FlightLog, read_log
+
 from scmp_sim.mission.belief import Belief
 from scmp_sim.mission.config import MissionConfig, MissionError
+from scmp_sim.mission.events import EventBus
 from scmp_sim.mission.loop import run_mission
-from scmp_sim.sensing.oracle import OraclePerception
+from scmp_sim.outputs.flightlog import FlightLog, read_log
 from scmp_sim.outputs.report import write_summary
 from scmp_sim.sensing.factory import make_perception
-from scmp_sim.world.defaults import load_world
+from scmp_sim.sensing.oracle import OraclePerception
 from scmp_sim.sim.vehicle import sim_vehicle_for
+from scmp_sim.world.defaults import load_world
 from scmp_sim.world.scenario import load_scenario
 
 

@@ -19,15 +19,10 @@ import tempfile
 import time
 from collections import Counter
 
-import scmp_sim.mavlink  # noqa: F401  (sets MAVLINK20=1 before pymavlink loads)
 from scmp_sim.bench.report import emit_section, log, section_head
 from scmp_sim.errors import UserError
-from scmp_sim.mavlink.sitl import SitlConfig, SitlEndpoint
-from scmp_sim.mavlink.vehicle import MavlinkVehicle
 from scmp_sim.world.scenario import load_scenario
 
-from pymavlink import mavutil  # noqa: E402  (after MAVLINK20=1: mavutil picks MAVLink 2)
-from pymavlink.dialects.v20 import common as mav2  # noqa: E402
 
 SECTION = "mavlink"
 TITLE = "MAVLink link"
@@ -53,6 +48,12 @@ def _free_udp_port() -> int:
 
 def run(args) -> int:
     """``scmp-sim bench mavlink``: options commands, seconds, out."""
+    # pymavlink, the SITL (pybullet): heavy; `scmp-sim` imports this module to build its parser, so it loads when the bench runs
+    from scmp_sim.mavlink.sitl import SitlConfig, SitlEndpoint
+    from scmp_sim.mavlink.vehicle import MavlinkVehicle
+    from pymavlink import mavutil  # noqa: E402  (after MAVLINK20=1: mavutil picks MAVLink 2)
+    from pymavlink.dialects.v20 import common as mav2  # noqa: E402
+
     if args.commands < 1 or args.seconds <= 0:
         raise UserError("--commands must be >= 1 and --seconds > 0")
     sc = load_scenario(WORLD)

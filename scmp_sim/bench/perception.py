@@ -21,19 +21,11 @@ import time
 from pathlib import Path
 
 import numpy as np
-import pybullet as p
 
 from perception.localise import CameraModel, LocaliseConfig, localise_box
 
 from scmp_sim.bench.report import DEFAULT_WORLD, emit_section, log, section_head
-from scmp_sim.datagen.settings import LabelRule
-from scmp_sim.datagen.sources import data_dir_default
 from scmp_sim.errors import UserError
-from scmp_sim.sim.airframe import load_airframe
-from scmp_sim.sim.camera import Renderer, camera_intrinsics
-from scmp_sim.sim.gimbal import Gimbal
-from scmp_sim.sim.scene import CityScene
-from scmp_sim.world.mesh import build_meshes
 from scmp_sim.world.scenario import load_scenario
 
 SECTION = "perception"
@@ -83,6 +75,17 @@ def rendered_localisation(world: str | None = None, frames: int = 24, seed: int 
     issue's condition), ``near`` (those localised within ``max_range_m``, DetectorPerception's
     cut) and ``wide`` (every box of at least 64 px of area, any range). Returns a dict:
     per set n, median_m, p95_m; ms_per_box; failed (None results)."""
+    # pybullet, the simulator and the data-set renderer: heavy; `scmp-sim` imports this module to build
+    # its parser, so they load when the bench renders frames
+    import pybullet as p
+    from scmp_sim.datagen.settings import LabelRule
+    from scmp_sim.datagen.sources import data_dir_default
+    from scmp_sim.sim.airframe import load_airframe
+    from scmp_sim.sim.camera import Renderer, camera_intrinsics
+    from scmp_sim.sim.gimbal import Gimbal
+    from scmp_sim.sim.scene import CityScene
+    from scmp_sim.world.mesh import build_meshes
+
     world = world or DEFAULT_WORLD
     rule = LabelRule()
     min_pixels = rule.min_pixels if min_pixels is None else int(min_pixels)

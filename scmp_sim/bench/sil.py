@@ -16,10 +16,13 @@ from __future__ import annotations
 import tempfile
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from scmp_sim.assembly import RunSpec, assemble_run, make_run_perception, make_run_vehicle
 from scmp_sim.bench.report import bench_world, emit_section, log, section_head
 from scmp_sim.outputs.flightlog import FlightLog
+
+if TYPE_CHECKING:
+    from scmp_sim.assembly import RunSpec
 
 SECTION = "sil"
 TITLE = "Software in the loop"
@@ -66,10 +69,13 @@ class _TimedPerception:
         return getattr(self._inner, name)
 
 
-def bench_sil(sc, spec: RunSpec) -> dict:
+def bench_sil(sc, spec: "RunSpec") -> dict:
     """Fly ``spec``'s mission over ``sc`` once with the flight log to a temporary file; the
     mission summary and the wall seconds by part (setup_s: building the vehicle and scene, not
     in the mission's wall time; capture_s, observe_s, plan_s, fly_s: the rest)."""
+    # the simulator (pybullet, numba, trimesh): heavy; `scmp-sim` imports this module to build its parser
+    from scmp_sim.assembly import assemble_run, make_run_perception, make_run_vehicle
+
     per = _TimedPerception(make_run_perception(sc, spec))
     t0 = time.perf_counter()
     raw = make_run_vehicle(sc, spec)
@@ -91,6 +97,8 @@ def bench_sil(sc, spec: RunSpec) -> dict:
 def run(args) -> int:
     """``scmp-sim bench sil``: options world, planner, perception, control_hz, data_dir,
     cache_dir, out."""
+    from scmp_sim.assembly import RunSpec   # see bench_sil
+
     sc, note = bench_world(args.world, args.data_dir)
     # checks the planner, perception and control rate (one-line UserErrors)
     spec = RunSpec(planner=args.planner, perception=args.perception, link="sim", cache_dir=args.cache_dir,

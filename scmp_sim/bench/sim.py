@@ -18,16 +18,9 @@ import statistics
 import time
 
 import numpy as np
-import pybullet as p
 
 from scmp_sim.bench.report import bench_world, emit_section, log, section_head
 from scmp_sim.errors import UserError
-from scmp_sim.sim.airframe import load_airframe
-from scmp_sim.sim.camera import Renderer, camera_intrinsics, egl_status
-from scmp_sim.sim.clearance import ClearanceMap
-from scmp_sim.sim.scene import CityScene
-from scmp_sim.sim.vehicle import sim_vehicle_for
-from scmp_sim.world.mesh import build_meshes
 
 SECTION = "sim"
 TITLE = "Simulator"
@@ -40,6 +33,10 @@ def _leg_rt(sc, seconds: float, cache_dir, repeats: int, **kw) -> dict:
     """Median real-time factor of ``repeats`` straight 100 m x 100 m legs 45 m up, each
     ``seconds`` simulated seconds long (``kw`` go to sim_vehicle_for; ``check_everywhere``:
     a contact query every 4 steps everywhere)."""
+    # pybullet, the simulator: heavy; `scmp-sim` imports this module to build its parser, so it loads when the bench runs
+    from scmp_sim.sim.clearance import ClearanceMap
+    from scmp_sim.sim.vehicle import sim_vehicle_for
+
     worst = kw.pop("check_everywhere", False)
     rts, near, crashed, dist = [], 0.0, False, 0.0
     v = sim_vehicle_for(sc, cache_dir=cache_dir, **kw)
@@ -68,6 +65,10 @@ def _leg_rt(sc, seconds: float, cache_dir, repeats: int, **kw) -> dict:
 
 def realtime_factors(sc, seconds: float, cache_dir, repeats: int = 3) -> dict:
     """Real-time factor per loop (label -> rt, runs, crashed, distance m, near share)."""
+    # pybullet, the simulator: heavy; `scmp-sim` imports this module to build its parser, so it loads when the bench runs
+    import pybullet as p
+    from scmp_sim.sim.vehicle import sim_vehicle_for
+
     out = {
         "compiled loop (default), controller at 240 Hz": _leg_rt(sc, seconds, cache_dir, repeats),
         "compiled loop, PyBullet contact check every 4 steps everywhere (worst case)":
@@ -106,6 +107,13 @@ def realtime_factors(sc, seconds: float, cache_dir, repeats: int = 3) -> dict:
 def frame_times(sc, frames: int, cache_dir) -> dict:
     """Median seconds per ``Renderer.render`` by renderer ('tiny', 'egl') and resolution
     ('416x416', '640x480'), or {'note': why} for a renderer that does not load."""
+    # pybullet, the simulator: heavy; `scmp-sim` imports this module to build its parser, so it loads when the bench runs
+    import pybullet as p
+    from scmp_sim.sim.airframe import load_airframe
+    from scmp_sim.sim.camera import Renderer, camera_intrinsics, egl_status
+    from scmp_sim.sim.scene import CityScene
+    from scmp_sim.world.mesh import build_meshes
+
     a = load_airframe()
     ms = build_meshes(sc.city, cache_dir)
     c = p.connect(p.DIRECT)

@@ -17,7 +17,6 @@ from pathlib import Path
 from scmp_sim.bench.report import emit_section, log, section_head
 from scmp_sim.errors import UserError
 from scmp_sim.world.grid import discretise
-from scmp_sim.world.mesh import build_meshes
 from scmp_sim.world.scenario import load_scenario
 
 SECTION = "world"
@@ -28,6 +27,9 @@ DESCRIPTION = __doc__.splitlines()[0]
 def _stage_times(world: str, ddir, cache: Path) -> dict:
     """One load of ``world`` with the mesh cache ``cache``: seconds per stage (load, discretise,
     mesh), whether the meshes came from the cache, and what was loaded."""
+    # trimesh (meshes): heavy; `scmp-sim` imports this module to build its parser, so it loads when the bench runs
+    from scmp_sim.world.mesh import build_meshes
+
     t0 = time.perf_counter()
     sc = load_scenario(world, ddir)  # import + discretise + mission
     t1 = time.perf_counter()

@@ -19,7 +19,6 @@ import math
 import sys
 from pathlib import Path
 
-from scmp_sim.assembly import RunSpec, assemble_run, check_flyable, make_run_perception
 from scmp_sim.cli import options
 from scmp_sim.errors import UserError
 from scmp_sim.mission.config import MissionConfig
@@ -27,9 +26,6 @@ from scmp_sim.outputs.files import HTML_NAME, LOG_NAME, VIDEO_NAME, pick_out_dir
 from scmp_sim.outputs.flightlog import FlightLog
 from scmp_sim.outputs.progress import Progress
 from scmp_sim.outputs.report import ReportCollector, screen_summary, write_privacy_report, write_summary
-from scmp_sim.outputs.video import VideoRecorder
-from scmp_sim.outputs.viewer.html import HtmlRecorder
-from scmp_sim.sim.chase import chase_camera
 from scmp_sim.world.defaults import load_world
 
 
@@ -46,6 +42,13 @@ def _check_options(args) -> None:
 
 
 def cmd_run(args) -> int:
+    # the flying machinery (pybullet, numba, trimesh, pymavlink, cv2) loads only when a run starts:
+    # every `scmp-sim` command builds this parser
+    from scmp_sim.assembly import RunSpec, assemble_run, check_flyable, make_run_perception
+    from scmp_sim.outputs.video import VideoRecorder
+    from scmp_sim.outputs.viewer.html import HtmlRecorder
+    from scmp_sim.sim.chase import chase_camera
+
     spec = RunSpec(planner=args.planner, perception=args.perception, link=args.link, connect=args.connect,
                    video=args.video, signing_key=args.signing_key, cache_dir=args.cache_dir,
                    control_hz=args.control_hz, renderer=args.renderer, weights=args.weights, seed=args.seed,

@@ -9,18 +9,19 @@ Everything binds 127.0.0.1 unless told otherwise. Runs until Ctrl-C (or ``--dura
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 
-from scmp_sim.assembly import check_flyable, open_vehicle
 from scmp_sim.cli import options
 from scmp_sim.errors import UserError
-from scmp_sim.mavlink.signing import load_key, write_key
-from scmp_sim.mavlink.sitl import SitlConfig, SitlEndpoint
 from scmp_sim.world.defaults import load_world
 
 
 def cmd_sitl(args) -> int:
+    # pybullet and pymavlink: heavy, loaded only when the endpoint starts (see cli/run.py)
+    from scmp_sim.assembly import check_flyable, open_vehicle
+    from scmp_sim.mavlink.signing import load_key, write_key
+    from scmp_sim.mavlink.sitl import SitlConfig, SitlEndpoint
+
     if not (args.speed > 0):
         raise UserError(f"--speed must be > 0, got {args.speed}")
     if not (args.failsafe_timeout > 0):

@@ -14,7 +14,6 @@ from scmp_sim.cli import options
 from scmp_sim.errors import UserError
 from scmp_sim.world.city import BuildingClass
 from scmp_sim.world.grid import CODE
-from scmp_sim.world.mesh import build_meshes
 from scmp_sim.world.scenario import Scenario, load_scenario
 
 
@@ -151,6 +150,8 @@ def cmd_map(args) -> int:
 
 
 def cmd_build(args) -> int:
+    from scmp_sim.world.mesh import build_meshes   # trimesh: heavy, only for `world build`
+
     sc = _load(args)
     if sc.city is None:
         raise UserError(f"world {sc.name} is a pure grid world ({sc.kind}): it has no buildings to mesh")

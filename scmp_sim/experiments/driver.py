@@ -29,7 +29,6 @@ from pathlib import Path
 from scmp_sim.errors import UserError
 from scmp_sim.experiments.conditions import COUPLINGS, EXPERIMENTS, SIM_CONTROL_HZ
 from scmp_sim.experiments.grid import summarise
-from scmp_sim.experiments.simulated import summarise_sim
 from scmp_sim.experiments.sweep import ResultsFile, SweepReport, Task, make_executor, run_sweep
 from scmp_sim.experiments.tables import FORMATTERS, format_sim, plot_fig3
 from scmp_sim.experiments.tasks import grid_tasks, sim_tasks
@@ -177,6 +176,9 @@ def sim_experiment(name: str, worlds: list[str], runs: int, seed: int, planners:
     rows, rep = sw.rows, sw.report
     rows.sort(key=lambda r: (r["world"], r["view_radius"], r["exploration_rate"], r["planner"], r["perception"],
                              not r["camera_coupled"], r["run_seed"], r["mode"]))
+    # experiments.simulated pulls in the simulator (pybullet, trimesh): heavy, only for --sim
+    from scmp_sim.experiments.simulated import summarise_sim
+
     summary = summarise_sim(rows)
     meta = {"experiment": name, "mode": "sim", "worlds": worlds, "runs": runs, "seed": seed,
             "planners": list(planners), "perception": perceptions, "coupling": coupling,

@@ -60,10 +60,10 @@ from ..vehicle import VehicleError, VehicleState
 from ..vehicle.camera_modes import CameraModeError, camera_mode
 from .link import LinkError, open_connection, parse_connection
 from .signing import load_key, setup_signing
-from .video import VideoSource
 from .vehicle_camera import VehicleCamera, m100_airframe
 from .vehicle_commands import VehicleCommands
 from .vehicle_telemetry import VehicleTelemetry
+from .video import VideoSource
 
 SETPOINT_HZ = 10.0                     # PX4 offboard stream (PX4 wants > 2 Hz)
 

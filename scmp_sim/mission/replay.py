@@ -19,15 +19,26 @@ import math
 from typing import Iterator
 
 import numpy as np
+from shapely.geometry import MultiPolygon
 
-from scmp_sim.mission.events import (BuildingInfo, CameraModeChanged, MapUpdate, PlanChanged, PoseSample, RegionInfo,
-                                     RunEnded, RunStarted, StepArrived)
-from scmp_sim.vehicle.camera_modes import load_camera_modes
-from scmp_sim.world.city import BuildingClass
-from scmp_sim.world.mesh import grid_city
 from planner.episode import GroundTruth, Sensor
 from planner.exact import Infeasible
 from planner.online import Knowledge, Trajectory, make_planner
+
+from scmp_sim.mission.events import (
+    BuildingInfo,
+    CameraModeChanged,
+    MapUpdate,
+    PlanChanged,
+    PoseSample,
+    RegionInfo,
+    RunEnded,
+    RunStarted,
+    StepArrived,
+)
+from scmp_sim.vehicle.camera_modes import load_camera_modes
+from scmp_sim.world.city import BuildingClass
+from scmp_sim.world.mesh import grid_city
 
 #: Gimbal pitch (rad) per planner camera mode, from params.toml's [camera_modes].
 MODE_PITCH = {name: m.pitch_rad for name, m in load_camera_modes().items()}
@@ -36,7 +47,6 @@ MODE_PITCH = {name: m.pitch_rad for name, m in load_camera_modes().items()}
 def buildings_of(scenario) -> tuple[BuildingInfo, ...]:
     """BuildingInfo of every non-ignored building of the scenario's city (or of its grid as
     one-cell boxes for a pure grid world)."""
-    from shapely.geometry import MultiPolygon
 
 
     city = scenario.city

@@ -25,19 +25,22 @@ here), yuv420p, CRF ``crf`` (default 27: a few hundred kB per minute of this con
 from __future__ import annotations
 
 import math
+import subprocess
 from pathlib import Path
 from typing import Callable
 
+import cv2
+import imageio_ffmpeg
 import numpy as np
-from scmp_sim.outputs.viewer.scene3d import PlanTracker
+
 from scmp_sim.outputs.viewer import scene3d as s3
+from scmp_sim.outputs.viewer.scene3d import PlanTracker
 
 RESIDENTIAL = ("sparse", "medium", "dense", "private", "residential")
 FONT = 0  # cv2.FONT_HERSHEY_SIMPLEX
 
 
 def _cv2():
-    import cv2
 
     return cv2
 
@@ -111,7 +114,6 @@ class VideoRecorder:
 
     def _open(self):
         if self._writer is None:
-            import imageio_ffmpeg
 
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._writer = imageio_ffmpeg.write_frames(
@@ -266,9 +268,7 @@ def timelapse(src, dst, factor: float = 4.0, crf: int = 27) -> Path:
     """Re-encode the MP4 ``src`` into ``dst`` played ``factor`` times faster at the same frame
     rate (ffmpeg drops the frames in between), H.264 again: how the demo clips in videos/ are
     made short from full ``--record`` flights."""
-    import subprocess
 
-    import imageio_ffmpeg
 
     if not factor >= 1.0:
         raise ValueError(f"factor must be >= 1, got {factor!r}")

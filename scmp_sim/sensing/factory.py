@@ -16,6 +16,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from perception.api import DetectorPerception
+
 from scmp_sim.errors import UserError
 from scmp_sim.resources import DEFAULT_WEIGHTS
 from scmp_sim.sensing.oracle import OraclePerception
@@ -57,6 +59,4 @@ def make_perception(kind: str, scenario, weights: str | Path | None = None, conf
         return OraclePerception(scenario, view_radius)
     if scenario.grid is None:
         raise UserError(f"world {scenario.name} has no grid map for localisation")
-    from perception.api import DetectorPerception   # torch: see load_detector
-
     return DetectorPerception(detector if detector is not None else load_detector(weights, conf), scenario.grid)

@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from ..vehicle import CameraIntrinsics
@@ -114,7 +115,6 @@ class ChaseCamera:
         return img
 
     def _ring(self, img: np.ndarray, eye, rot, pos) -> None:
-        import cv2
 
         k = self.intrinsics
         c = rot.T @ (pos - eye)

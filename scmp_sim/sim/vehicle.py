@@ -24,8 +24,6 @@ Commands block, stepping the simulation, until done or ``timeout_s`` of simulate
 from __future__ import annotations
 
 import math
-import sys
-from pathlib import Path
 from typing import Callable, Sequence
 
 import numpy as np

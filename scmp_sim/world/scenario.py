@@ -60,14 +60,10 @@ from planner.online import Mission
 from scmp_sim.resources import WORLDS_DIR, data_dir
 from scmp_sim.world.city import Building, BuildingClass, City, WorldDataError
 from scmp_sim.world.geo import GeoFrame
-from scmp_sim.world.grid import GridMap, GridSpec, discretise
-from scmp_sim.world.gridfile import camera_from_table, risk_classes_from_doc
-from scmp_sim.world.gridfile import GridFileError, parse_grid_mission
-from scmp_sim.world.mesh import grid_city
-from scmp_sim.world.synthetic import synthetic_city
-from scmp_sim.world.mapping import TagMapping
-from scmp_sim.world.osm import load_osm
 from scmp_sim.world.geojson import load_geojson
+from scmp_sim.world.grid import GridMap, GridSpec, discretise
+from scmp_sim.world.gridfile import GridFileError, camera_from_table, parse_grid_mission, risk_classes_from_doc
+from scmp_sim.world.mapping import TagMapping
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -247,12 +243,16 @@ def scenario_from_dict(doc: dict, name: str, source: str, ddir: Path | None) -> 
         lp = _num(src, "private_density", 0.1, "source")
         rng = np.random.default_rng(int(_num(src, "seed", 0, "source")))
         world = random_world(rng, shape, lo, lp, start, goal).world
+        from scmp_sim.world.mesh import grid_city  # trimesh: heavy, only for voxel worlds
+
         city = grid_city(world, cell, frame)
         spec = GridSpec((0.0, 0.0), cell, shape)
     else:
         if kind == "synthetic":
             size = src.get("size_m", [shape[0] * cell, shape[1] * cell])
             frame = _frame(doc, DEFAULT_FRAME)
+            from scmp_sim.world.synthetic import synthetic_city  # shapely/trimesh: heavy, per kind
+
             city = synthetic_city(int(_num(src, "seed", 0, "source")), (float(size[0]), float(size[1])), frame=frame)
         elif kind in ("osm", "geojson"):
             files = _files(src, ddir, name)
@@ -260,6 +260,8 @@ def scenario_from_dict(doc: dict, name: str, source: str, ddir: Path | None) -> 
             mapping_t = src.get("mapping")
             mapping = TagMapping.from_dict(mapping_t) if mapping_t else None
             if kind == "osm":
+                from scmp_sim.world.osm import load_osm  # osmium: heavy, only for OSM worlds
+
                 city = load_osm(files, frame=frame, mapping=mapping, name=name)
             else:
                 city = load_geojson(files, frame=frame, mapping=mapping, name=name)

@@ -10,15 +10,20 @@ fetch from the network, so a test can check that a static HTML fetches nothing. 
 
 from __future__ import annotations
 
+import base64
+import json
 import os
+import select
 import shutil
 import socket
 import subprocess
 import tempfile
 import threading
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 CHROMIUM_CANDIDATES = ("/usr/bin/chromium", "chromium", "chromium-browser", "google-chrome")
@@ -86,7 +91,6 @@ def screenshot(url: str, out: str | Path | None = None, size: tuple[int, int] = 
     """Screenshot ``url``. For a live page give ``timeout_ms`` (wall time before the shot);
     for a static page ``virtual_time_ms`` (Chromium's virtual time budget). out: PNG path
     (default a temporary file, removed)."""
-    import cv2
 
     exe = chromium or find_chromium()
     if exe is None:
@@ -158,11 +162,7 @@ def screenshot_live(url: str, wait_s: float = 6.0, size: tuple[int, int] = (1280
     live meshcat page receives its scene over a websocket after loading. So this drives
     Chromium over the DevTools protocol on a pipe (``--remote-debugging-pipe``: fds 3 / 4,
     NUL-terminated JSON): attach to the page, navigate, wait, ``Page.captureScreenshot``."""
-    import base64
-    import json
-    import time
 
-    import cv2
 
     exe = chromium or find_chromium()
     if exe is None:
@@ -199,7 +199,6 @@ def screenshot_live(url: str, wait_s: float = 6.0, size: tuple[int, int] = (1280
 
     def reply(i: int) -> dict:
         nonlocal buf
-        import select
 
         while True:
             while b"\0" in buf:

@@ -19,6 +19,7 @@ Scene tree (under meshcat's /meshcat root)::
 
 from __future__ import annotations
 
+import meshcat.geometry as g
 import numpy as np
 
 from scmp_sim.outputs.viewer import scene3d as s3
@@ -44,7 +45,6 @@ class RunDrawing:
 
     # --- the static scene ----------------------------------------------------------------------
     def start(self, ev) -> None:
-        import meshcat.geometry as g
 
         vis = self.vis
         self.frame = f = s3.GridFrame.of(ev)
@@ -76,7 +76,6 @@ class RunDrawing:
         self.pose_uav(f.centre(ev.start_cell), np.array([0.0, 0.0, 0.0, 1.0]), -np.pi / 2, 0.0)
 
     def _draw_uav(self) -> None:
-        import meshcat.geometry as g
 
         vis = self.vis
         k = self.uav_scale
@@ -144,7 +143,6 @@ class RunDrawing:
 
     def note(self, ev) -> str | None:
         """Mark a vehicle event where it happened (crash / failsafe: a red sphere)."""
-        import meshcat.geometry as g
 
         if self.frame is None or ev.event not in ("crash", "failsafe", "limit"):
             return None

@@ -29,11 +29,12 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import meshcat.animation as ma
 import numpy as np
 
 from scmp_sim.outputs.viewer import scene3d as s3
-from scmp_sim.outputs.viewer.server import MeshcatServer
 from scmp_sim.outputs.viewer.drawing import RunDrawing
+from scmp_sim.outputs.viewer.server import MeshcatServer
 
 
 @dataclass
@@ -130,7 +131,6 @@ class HtmlRecorder:
         return max(ts) if ts else 0.0
 
     def _draw(self, vis) -> float:
-        import meshcat.animation as ma
 
 
         r = self.rec

@@ -24,10 +24,17 @@ import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import meshcat.geometry as g
 import numpy as np
+import shapely
+import trimesh
+from meshcat import transformations as tf
+from shapely.geometry import Polygon
+from shapely.geometry.polygon import orient
+
+from scmp_sim.sim.airframe import load_airframe
 from scmp_sim.world.city import BuildingClass
 from scmp_sim.world.mesh import building_colour
-from scmp_sim.sim.airframe import load_airframe
 
 #: RGB 0..255 of each path label (Fig. 2 plus EXACT's full re-solve).
 PATH_COLOURS: dict[str, tuple[int, int, int]] = {
@@ -81,10 +88,6 @@ def building_rgb(cls: str, height_m: float) -> np.ndarray:
 def buildings_mesh(buildings) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     """Merged (vertices (n, 3), faces (m, 3), vertex colours (n, 3) in 0..1) of every building
     (``events.BuildingInfo``: footprint extruded from base to base + height), or None."""
-    import shapely
-    import trimesh
-    from shapely.geometry import Polygon
-    from shapely.geometry.polygon import orient
 
     vs, fs, cs, off = [], [], [], 0
     for b in buildings:
@@ -113,7 +116,6 @@ def buildings_mesh(buildings) -> tuple[np.ndarray, np.ndarray, np.ndarray] | Non
 
 def spheres_mesh(centres, radii, subdivisions: int = 2) -> tuple[np.ndarray, np.ndarray] | None:
     """Merged icospheres (vertices, faces) at ``centres`` (n, 3) m with ``radii`` (n,) m."""
-    import trimesh
 
     centres = np.asarray(centres, dtype=float).reshape(-1, 3)
     radii = np.asarray(radii, dtype=float).reshape(-1)
@@ -191,7 +193,6 @@ class ModelPart:
 
 
 def _origin(el) -> np.ndarray:
-    from meshcat import transformations as tf
 
     m = np.eye(4)
     o = el.find("origin") if el is not None else None
@@ -413,7 +414,6 @@ def mc_mesh(v, f, colour: int = 0x888888, opacity: float = 1.0, vertex_colours=N
             wireframe: bool = False):
     """A meshcat Mesh object of (vertices, faces): Lambert-lit (or unlit with ``basic``, for
     exact colours), translucent when opacity < 1, vertex-coloured if colours are given."""
-    import meshcat.geometry as g
 
     geom = g.TriangularMeshGeometry(np.asarray(v, dtype=np.float32), np.asarray(f, dtype=np.uint32),
                                     color=None if vertex_colours is None else np.asarray(vertex_colours, np.float32))
@@ -440,7 +440,6 @@ def camera_view(frame: GridFrame) -> tuple[np.ndarray, np.ndarray]:
 def setup_viewer(vis, frame: GridFrame, bounds: tuple[float, float, float, float] | None = None) -> None:
     """Background, ground, camera and clip planes for a city of the run's size. bounds: (x0, y0,
     x1, y1) ENU m the ground must cover besides the grid (the buildings' extent)."""
-    import meshcat.geometry as g
 
     vis["/Background"].set_property("visible", False)
     vis["/Grid"].set_property("visible", False)
