@@ -147,14 +147,10 @@ def run(args) -> int:
     import torch
 
     from perception.detector import Detector, benchmark
-    from perception.weights import WeightsError
 
     if args.runs < 1:
         raise UserError(f"--runs must be >= 1, got {args.runs}")
-    try:
-        det = Detector(args.weights, threads=1)
-    except WeightsError as e:
-        raise UserError(str(e)) from None
+    det = Detector(args.weights, threads=1)   # a bad file: WeightsError (a PerceptionError), one line
     image = None
     if args.data:
         import cv2  # heavy, only to read a rendered frame
@@ -192,13 +188,10 @@ def run(args) -> int:
     ev = None
     if args.eval_data:
         # torch data loading and evaluation: heavy, only with --eval-data
-        from perception.data import DatasetError, YoloDataset
+        from perception.data import YoloDataset
         from perception.evaluate import evaluate_predictions, predict_dataset
 
-        try:
-            ds = YoloDataset(args.eval_data, args.eval_split, det.config.img_size, augment=False)
-        except DatasetError as e:
-            raise UserError(str(e)) from None
+        ds = YoloDataset(args.eval_data, args.eval_split, det.config.img_size, augment=False)
         log(f"bench perception: evaluating on {args.eval_data} [{args.eval_split}] ...")
         dets, tgts, ops, igns = predict_dataset(det.model, det.config, ds, iou_thres=det.iou,
                                                 operating=(det.conf, det.iou), return_ignore=True)

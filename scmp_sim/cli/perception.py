@@ -127,6 +127,14 @@ def cmd_detect(args) -> int:
     return 0
 
 
+def _model_and_split_options(q, data_help: str) -> None:
+    """DATA, --weights, --split, --nms: what eval and calibrate read (see _model_and_split)."""
+    q.add_argument("data", help=data_help)
+    q.add_argument("--weights", default=str(DEFAULT_WEIGHTS), help="weights file (default the shipped one)")
+    q.add_argument("--split", default="val")
+    q.add_argument("--nms", type=float, default=0.5, help="NMS IoU of the detector (default 0.5)")
+
+
 def register(sub) -> None:
     p = sub.add_parser("perception", help="detector data set, training, evaluation, detection")
     ps = p.add_subparsers(dest="perception_command", metavar="ACTION", required=True)
@@ -160,12 +168,9 @@ def register(sub) -> None:
     q.set_defaults(func=cmd_train)
 
     q = ps.add_parser("eval", help="mAP@0.5, mAP@0.5:0.95, precision and recall on a split")
-    q.add_argument("data", help="data set folder or its dataset.yaml")
-    q.add_argument("--weights", default=str(DEFAULT_WEIGHTS), help="weights file (default the shipped one)")
-    q.add_argument("--split", default="val")
+    _model_and_split_options(q, "data set folder or its dataset.yaml")
     q.add_argument("--conf", type=float, default=None,
                    help="operating confidence threshold (default the weights file's, else 0.25)")
-    q.add_argument("--nms", type=float, default=0.5, help="NMS IoU of the detector (default 0.5)")
     q.add_argument("--no-ignore", action="store_true",
                    help="count detections on the data set's ignore regions (visible buildings under the label rule) as false alarms")
     q.add_argument("--json", default=None, help="also write the metrics as JSON")
@@ -173,11 +178,8 @@ def register(sub) -> None:
     q.set_defaults(func=cmd_eval)
 
     q = ps.add_parser("calibrate", help="set the weights file's operating threshold for a private-region recall target")
-    q.add_argument("data", help="data set folder or its dataset.yaml (a held-out selection split, not the test split)")
-    q.add_argument("--weights", default=str(DEFAULT_WEIGHTS), help="weights file (default the shipped one)")
-    q.add_argument("--split", default="val")
+    _model_and_split_options(q, "data set folder or its dataset.yaml (a held-out selection split, not the test split)")
     q.add_argument("--recall", type=float, default=0.95, help="private-region recall to reach (default 0.95)")
-    q.add_argument("--nms", type=float, default=0.5, help="NMS IoU of the detector (default 0.5)")
     q.add_argument("--out", default=None, help="weights file to write (default: rewrite --weights in place, atomically)")
     options.no_progress(q)
     q.set_defaults(func=cmd_calibrate)

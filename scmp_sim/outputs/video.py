@@ -33,10 +33,12 @@ import cv2
 import imageio_ffmpeg
 import numpy as np
 
+from perception.types import PRIVATE_CLASSES
 from scmp_sim.outputs.viewer import scene3d as s3
 from scmp_sim.outputs.viewer.scene3d import PlanTracker
 
-RESIDENTIAL = ("sparse", "medium", "dense", "private", "residential")
+#: Detection names drawn red: the detector's private classes and the generic names.
+RESIDENTIAL = PRIVATE_CLASSES | {"private", "residential"}
 FONT = 0  # cv2.FONT_HERSHEY_SIMPLEX
 
 

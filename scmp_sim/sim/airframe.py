@@ -11,6 +11,7 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..resources import M100_DIR, M100_PARAMS
 from ..world.city import WorldDataError
 
 if sys.version_info >= (3, 11):
@@ -18,8 +19,8 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-ASSETS = Path(__file__).resolve().parents[2] / "assets" / "m100"
-PARAMS_FILE = ASSETS / "params.toml"
+ASSETS = M100_DIR
+PARAMS_FILE = M100_PARAMS
 GRAVITY = 9.81
 
 

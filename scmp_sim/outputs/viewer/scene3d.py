@@ -32,6 +32,7 @@ from meshcat import transformations as tf
 from shapely.geometry import Polygon
 from shapely.geometry.polygon import orient
 
+from scmp_sim.resources import M100_DIR
 from scmp_sim.sim.airframe import load_airframe
 from scmp_sim.world.city import BuildingClass
 from scmp_sim.world.mesh import building_colour
@@ -55,7 +56,6 @@ GROUND_COLOUR = 0xD8DCD0
 BACKGROUND_TOP = [250, 250, 250]
 BACKGROUND_BOTTOM = [215, 222, 230]
 
-M100_DIR = Path(__file__).resolve().parents[2] / "assets" / "m100"
 #: The M100 is 0.65 m across: drawn this many cells wide so it shows over a city.
 UAV_SIZE_CELLS = 0.9
 M100_SPAN_M = 0.65
