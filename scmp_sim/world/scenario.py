@@ -52,6 +52,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import shapely
 
 from planner.generate import prior_mask, random_world
 from planner.model import PlannerInputError, TimeBudget, manhattan
@@ -180,8 +181,6 @@ def _frame(doc: dict, default: GeoFrame | None) -> GeoFrame | None:
 
 
 def _boxes_city(src: dict, frame: GeoFrame, name: str) -> City:
-    import shapely
-
     boxes = src.get("boxes")
     if not isinstance(boxes, list) or not boxes:
         raise WorldDataError("source.boxes must be a non-empty array of tables ([[source.boxes]])")

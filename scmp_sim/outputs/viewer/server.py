@@ -14,12 +14,14 @@ receive timeout so a dead server raises instead of hanging the flight).
 from __future__ import annotations
 
 import argparse
+import ipaddress
 import json
 import os
 import selectors
 import subprocess
 import sys
 import time
+import warnings
 import weakref
 from dataclasses import dataclass
 
@@ -100,7 +102,7 @@ class QuietWindow:
     seconds (a REQ socket that timed out is unusable: later calls raise ViewerError too)."""
 
     def __init__(self, zmq_url: str, web_url: str, timeout_s: float = 20.0) -> None:
-        import zmq
+        import zmq   # pyzmq: only when a view is asked for (see _bridge_class)
 
         self._zmq = zmq
         self.zmq_url = zmq_url
@@ -124,7 +126,7 @@ class QuietWindow:
             raise ViewerError(f"the meshcat server at {self.zmq_url} does not answer: {e}") from None
 
     def send(self, command) -> None:
-        import umsgpack
+        import umsgpack   # meshcat's wire format: only when a view is asked for
 
         data = command.lower()
         self._roundtrip([data["type"].encode("utf-8"), data["path"].encode("utf-8"), umsgpack.packb(data)])
@@ -204,11 +206,9 @@ class MeshcatServer:
 
     def visualizer(self):
         """A ``meshcat.Visualizer`` drawing into this server (rooted at /meshcat)."""
-        import warnings
-
         with warnings.catch_warnings():   # meshcat imports pyzmq's deprecated zmq.eventloop.ioloop
             warnings.simplefilter("ignore", DeprecationWarning)
-            import meshcat
+            import meshcat   # heavy (tornado, zmq): only when a view is asked for
 
         return meshcat.Visualizer(window=self.window())
 
@@ -245,8 +245,6 @@ def listening_sockets(pid: int) -> list[tuple[str, int]]:
     """(address, port) of every TCP socket process ``pid`` listens on (Linux: /proc), e.g. to
     check that a server binds to loopback only. IPv6 addresses are given in their full hex form
     with colons ("::" is "0000:...:0000")."""
-    import ipaddress
-
     inodes = set()
     fd_dir = f"/proc/{int(pid)}/fd"
     for fd in os.listdir(fd_dir):
