@@ -7,7 +7,8 @@
   'private' or 'obstacle' for a class name.
 * :class:`BoxDetection`: one detected box, field for field ``perception.detector.Detection``.
 * :class:`RegionUpdate`: a region (building) found or changed, what perception hands the
-  mission loop; :class:`Perception`: the protocol (``observe(frame) -> list[RegionUpdate]``).
+  mission loop; :class:`Perception`: the protocol (``observe(frame) -> list[RegionUpdate]``);
+  :func:`needs_images`: whether a perception reads pixels or only the frame's pose.
 
 This module imports numpy only (no torch, no other perception module, no scmp_sim), so that
 anything may use these types cheaply; :mod:`perception.api` re-exports them.
@@ -95,6 +96,18 @@ class RegionUpdate:
 
 @runtime_checkable
 class Perception(Protocol):
-    """Camera frames in, regions out (see :mod:`perception.api` for what a frame must have)."""
+    """Camera frames in, regions out (see :mod:`perception.api` for what a frame must have).
+
+    Optional, not checked by isinstance: ``needs_images: bool``. False says that ``observe``
+    reads only the frame's pose (``t``, ``position``, ``rotation``, ``intrinsics``), never its
+    pixels (the ground-truth oracle), so a frame without ``rgb`` will do: a vehicle without a
+    camera stream can still fly it. Read it with :func:`needs_images` (default True: a
+    perception that does not say otherwise gets images)."""
 
     def observe(self, frame: Any) -> list[RegionUpdate]: ...
+
+
+def needs_images(perception: Any) -> bool:
+    """Whether ``perception`` (an instance or its class) needs the frame's pixels: its
+    ``needs_images`` attribute, True where it has none (see :class:`Perception`)."""
+    return bool(getattr(perception, "needs_images", True))

@@ -29,10 +29,10 @@ from scmp_sim.errors import UserError
 from scmp_sim.mavlink.vehicle import MavlinkVehicle
 from scmp_sim.mission.config import MissionConfig, MissionResult, planner_name
 from scmp_sim.mission.events import EventBus
-from scmp_sim.mission.loop import run_mission
-from scmp_sim.sensing.factory import check_perception, make_perception
+from scmp_sim.mission.loop import check_sensing, run_mission
+from scmp_sim.sensing.factory import check_perception, kind_needs_images, make_perception
 from scmp_sim.sim.vehicle import sim_vehicle_for
-from scmp_sim.vehicle import VehicleError
+from scmp_sim.vehicle import VehicleError, has_camera
 
 #: How a mission reaches its aircraft.
 LINKS = ("sim", "mavlink")
@@ -49,7 +49,8 @@ def open_vehicle(link: str, scenario, *, connect: str | None = None, video: str 
     ``link='mavlink'`` -> a connected :class:`~scmp_sim.mavlink.vehicle.MavlinkVehicle` on
     ``connect`` (a connection string, :func:`scmp_sim.mavlink.link.parse_connection`), positions
     in the scenario's local ENU frame through its GeoFrame, camera frames from ``video`` (a
-    cv2.VideoCapture URL or device; None: capture() raises). Simulator-only keywords
+    cv2.VideoCapture URL or device; None: no images, capture() raises and the mission senses
+    from pose-only frames, enough for the oracle). Simulator-only keywords
     (:data:`SIM_ONLY_OPTIONS`) are ignored for 'mavlink'; other keywords go to MavlinkVehicle
     (signing_key, link_timeout_s, ...).
 
@@ -80,6 +81,10 @@ class RunSpec:
     ``control_hz`` (a divisor of the 240 Hz physics), ``renderer`` for the simulator;
     ``weights`` / ``conf`` for YOLO; ``view_radius`` (cells) for the oracle (default the
     world's); ``seed`` draws the prior map, ``exploration_rate`` its share (default the world's).
+
+    A perception that needs camera images (yolo) over ``link='mavlink'`` without ``video`` is
+    refused here, before a detector is loaded or a vehicle opened (let alone armed); the oracle
+    flies without video, from the pose in the telemetry.
     """
 
     planner: str = "SC-MP"
@@ -109,6 +114,16 @@ class RunSpec:
             raise UserError(f"--control-hz must divide the 240 Hz physics rate, got {self.control_hz}")
         if self.exploration_rate is not None and not (0.0 <= self.exploration_rate <= 1.0):
             raise UserError(f"--exploration-rate must be in [0, 1], got {self.exploration_rate}")
+        if not self.has_camera and kind_needs_images(self.perception):
+            raise UserError(f"--perception {self.perception} needs camera images and --link mavlink without --video "
+                            "has none: give --video URL (e.g. the SITL's http://127.0.0.1:5800/video.mjpg) or use "
+                            "--perception oracle, which needs only the pose from telemetry")
+
+    @property
+    def has_camera(self) -> bool:
+        """Whether the spec's vehicle gives camera images: the simulator does; a MAVLink aircraft
+        with ``video`` only."""
+        return self.link == "sim" or bool(self.video)
 
     def with_(self, **changes) -> "RunSpec":
         return replace(self, **changes)
@@ -182,11 +197,15 @@ def assemble_run(scenario, spec: RunSpec, *, perception=None, vehicle=None, mesh
                  subscribers=()) -> Run:
     """Build a :class:`Run` of ``scenario`` as ``spec`` says: the perception (unless given),
     then the vehicle (unless given; ``mesh_set`` reuses built meshes), an event bus with
-    ``subscribers``. If building the vehicle fails nothing is left open."""
+    ``subscribers``. If building the vehicle fails nothing is left open. A perception that
+    needs images and a vehicle without them is a one-line error (MissionError) before the
+    vehicle is opened (or, for a given vehicle, before the run is returned)."""
     if spec.link == "sim":
         check_flyable(scenario)
     if perception is None:
         perception = make_run_perception(scenario, spec, detector)
+    # whether the vehicle will have images is known from the spec: refuse before connecting
+    check_sensing(perception, spec.has_camera if vehicle is None else has_camera(vehicle), spec.perception)
     if vehicle is None:
         vehicle = make_run_vehicle(scenario, spec, mesh_set)
     bus = EventBus()

@@ -143,3 +143,36 @@ def test_experiment_sim_pairs_missions_with_grid_episodes(tmp_path, capsys):
         assert rc == 2 and needle in err and len(err.splitlines()) == 1, err
     rc = main(["experiment", "table2", "--worlds", "random-10", "--out", str(out)])
     assert rc == 2 and "--sim" in capsys.readouterr().err
+
+
+def test_output_paths_under_out_are_created(tmp_path, capsys):
+    # issue 14: `--out DIR --html DIR/run.html` was refused ("directory DIR does not exist") although
+    # --out names that very directory; nested directories under --out are made too
+    out = tmp_path / "fresh"
+    html, video = out / "run.html", out / "sub" / "deeper" / "x.mp4"
+    rc = main(["run", "random-10", "--perception", "oracle", "--planner", "pp", "--out", str(out),
+               "--html", str(html), "--record", str(video), "--no-progress", "--cache-dir", str(tmp_path / "cache")])
+    cap = capsys.readouterr()
+    assert rc == 0, cap.err
+    assert json.loads((out / "summary.json").read_text())["status"] == "goal"
+    assert html.read_text().lstrip().startswith("<!DOCTYPE html>")
+    assert video.read_bytes()[4:8] == b"ftyp" and video.stat().st_size > 10_000     # an MP4 with frames
+    assert "run.html" in cap.out and "x.mp4" in cap.out                             # listed as outputs
+
+
+@pytest.mark.parametrize("flag", ["--html", "--record"])
+def test_output_path_outside_out_needs_its_directory(flag, tmp_path, capsys):
+    out = tmp_path / "o"
+    missing = tmp_path / "missing" / "x.out"
+    rc = main(["run", "random-10", "--perception", "oracle", "--out", str(out), flag, str(missing), "--no-progress"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and flag in err[0] and str(missing.parent) in err[0], err
+    assert not out.exists() and not missing.parent.exists()          # refused before anything flew or was made
+    # under --out, a file where a directory must go is one line too, before the flight
+    (out).mkdir()
+    (out / "f").write_text("keep me")
+    rc = main(["run", "random-10", "--perception", "oracle", "--out", str(out), flag, str(out / "f" / "x.out"),
+               "--no-progress"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and flag in err[0] and "Traceback" not in err[0], err
+    assert not (out / "flight_log.jsonl").exists() and (out / "f").read_text() == "keep me"

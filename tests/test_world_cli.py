@@ -26,10 +26,14 @@ def test_every_shipped_world_loads(tmp_path):
     for required in ("random-10", "synthetic-50", "synthetic-100", "portland-gateway-50", "portland-gateway-100",
                      "field-10m"):
         assert required in names
+    from test_world_fields import write_assessor_data  # the worked example's data file is written by the tests
+
+    write_assessor_data(tmp_path / "data")
     for n in names:
         if n.startswith("portland") and not (DATA / "portland").is_dir():
             continue
-        r = run("world", "info", n, "--data-dir", str(DATA))
+        ddir = tmp_path / "data" if n == "assessor-example" else DATA
+        r = run("world", "info", n, "--data-dir", str(ddir))
         assert r.returncode == 0, (n, r.stderr)
         assert "mission: start" in r.stdout
 

@@ -31,6 +31,8 @@ BENCHES: dict[str, Bench] = {
     "perception": Bench("scmp_sim.bench.perception", "detector inference time (1 thread) and localisation time"),
     "sil": Bench("scmp_sim.bench.sil",
                  "real-time factor of a full SIL mission (physics + camera + YOLO + planner)"),
+    "run": Bench("scmp_sim.bench.run",
+                 "wall time and start-up of the main job (scmp-sim run), beside the previous code path"),
     "sweep": Bench("scmp_sim.bench.sweep", "experiment sweep throughput, local vs Dask (episodes/min, per core)"),
     "mavlink": Bench("scmp_sim.bench.mavlink",
                      "MAVLink command round-trip latency and telemetry rates over loopback"),

@@ -84,6 +84,20 @@ def _sil(q, m: ModuleType) -> None:
     options.bench_out(q, m.TITLE)
 
 
+def _run(q, m: ModuleType) -> None:
+    q.add_argument("--repeats", type=int, default=1,
+                   help="runs of each code path (and of the command), medians taken (default 1)")
+    q.add_argument("--no-previous", dest="previous", action="store_false",
+                   help="do not measure the previous code path (cf313ce's chase view and video)")
+    q.add_argument("--no-command", dest="command", action="store_false",
+                   help="do not time the real `scmp-sim run` command")
+    q.add_argument("--cold", action="store_true",
+                   help="also time a fresh clone's first run (empty numba and mesh caches: the flight loop compiles)")
+    q.add_argument("--quick", action="store_true",
+                   help=f"tiny settings for tests: {m.QUICK_STEPS} planning steps, no command run")
+    options.bench_out(q, m.TITLE)
+
+
 def _sweep(q, m: ModuleType) -> None:
     q.add_argument("--grid-worlds", type=int, default=60, help="worlds per Table I condition (default 60)")
     q.add_argument("--missions", type=int, default=4, help="full-simulation missions (default 4; 0 skips)")
@@ -99,7 +113,7 @@ def _mavlink(q, m: ModuleType) -> None:
 
 #: Each registry entry's options (name -> adds them to its parser, given the bench module).
 OPTIONS: dict[str, Callable[[argparse.ArgumentParser, ModuleType], None]] = {
-    "planner": _planner, "world": _world, "sim": _sim, "perception": _perception, "sil": _sil,
+    "planner": _planner, "world": _world, "sim": _sim, "perception": _perception, "sil": _sil, "run": _run,
     "sweep": _sweep, "mavlink": _mavlink,
 }
 

@@ -5,7 +5,16 @@ perception (YOLO + localisation + fusion, or the ground-truth oracle), the plann
 reconfigures the camera (scmp_sim/mission/loop.py). Outputs in the output directory:
 ``flight_log.jsonl`` (every event, one JSON line each, flushed per line), ``summary.json``,
 ``privacy_report.json`` and ``privacy_report.html``, and, where the viewer modules are present,
-``view.html`` (static animated 3-D view) and ``flight.mp4`` (chase + gimbal video). The run itself is assembled by :mod:`scmp_sim.assembly`.
+``view.html`` (static animated 3-D view) and ``flight.mp4`` (chase + gimbal video). The run itself
+is assembled by :mod:`scmp_sim.assembly`.
+
+``--html FILE`` / ``--record FILE`` under ``--out DIR`` are written there, their directories
+created as needed (``--out run --html run/views/run.html``); elsewhere a file's directory must
+exist.
+
+Over ``--link mavlink`` without ``--video`` the aircraft has no camera images: ``--perception
+oracle`` flies on the pose from telemetry (what one checks first with a real aircraft); YOLO
+needs ``--video`` and is refused before anything connects.
 
 Without WORLD it flies the embedded default: a seeded synthetic 500 m x 500 m city (as
 ``scmp-sim plan``'s default) crossed corner to corner 15 m up (grid layer 1, where the houses'
@@ -36,9 +45,28 @@ def _check_options(args) -> None:
         raise UserError(f"--pace must be >= 0 simulated seconds per wall second, got {args.pace}")
     if not (args.pose_hz > 0 and args.pose_hz <= 240):
         raise UserError(f"--pose-hz must be in (0, 240], got {args.pose_hz}")
+    out = Path(args.out).resolve() if args.out else None
     for flag, v in (("--html", args.html), ("--record", args.record)):
-        if v and Path(v).parent != Path("") and not Path(v).parent.is_dir():
-            raise UserError(f"{flag}: directory {Path(v).parent} does not exist")
+        if not v:
+            continue
+        parent = Path(v).parent
+        if out is not None and parent.resolve().is_relative_to(out):
+            continue                          # made with --out (_make_parents), before anything flies
+        if not parent.is_dir():
+            what = "is not a directory" if parent.exists() else "does not exist"
+            raise UserError(f"{flag}: directory {parent} {what} (only directories under --out are created)")
+
+
+def _make_parents(paths: dict[str, Path | None]) -> None:
+    """Create the directories of output files (``--html``/``--record`` under ``--out``); a
+    one-line UserError naming the flag if one cannot be made (a file in the way)."""
+    for flag, path in paths.items():
+        if path is None or path.parent.is_dir():
+            continue
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise UserError(f"{flag}: cannot create the directory {path.parent}: {e.strerror or e}") from None
 
 
 def cmd_run(args) -> int:
@@ -62,6 +90,7 @@ def cmd_run(args) -> int:
     out = pick_out_dir(args.out, name, args.force)
     html_path = Path(args.html) if args.html else (None if args.no_html else out / HTML_NAME)
     video_path = Path(args.record) if args.record else (None if args.no_video else out / VIDEO_NAME)
+    _make_parents({"--html": html_path, "--record": video_path})
     if args.meshcat:
         # meshcat (zmq, tornado): heavy, only for a live view
         from scmp_sim.outputs.viewer.meshcat_view import MeshcatView
@@ -117,7 +146,8 @@ def register(sub) -> None:
                         "/dev/ttyUSB0,57600")
     p.add_argument("--video", default=None,
                    help="--link mavlink: camera stream URL or device for perception (e.g. the SITL's "
-                        "http://127.0.0.1:5800/video.mjpg)")
+                        "http://127.0.0.1:5800/video.mjpg); yolo needs it, the oracle flies without it on the pose "
+                        "from telemetry")
     p.add_argument("--signing-key", default=None, help="--link mavlink: MAVLink 2 signing key file")
     p.add_argument("--headless", action="store_true", help="no live view (the default without --meshcat)")
     p.add_argument("--meshcat", action="store_true", help="live meshcat view in the browser")
@@ -128,9 +158,11 @@ def register(sub) -> None:
                         "watched (default 1 = real time; 0 = as fast as the simulator runs)")
     p.add_argument("--no-hold", dest="hold", action="store_false",
                    help="--meshcat: close the view when the flight ends (default: keep serving until Ctrl-C)")
-    p.add_argument("--html", default=None, metavar="FILE", help=f"static HTML view (default OUT/{HTML_NAME})")
+    p.add_argument("--html", default=None, metavar="FILE",
+                   help=f"static HTML view (default OUT/{HTML_NAME}; under --out its directories are made)")
     p.add_argument("--no-html", action="store_true", help="no static HTML view")
-    p.add_argument("--record", default=None, metavar="FILE", help=f"H.264 MP4 video (default OUT/{VIDEO_NAME})")
+    p.add_argument("--record", default=None, metavar="FILE",
+                   help=f"H.264 MP4 video (default OUT/{VIDEO_NAME}; under --out its directories are made)")
     p.add_argument("--no-video", action="store_true", help="no video")
     p.add_argument("--decouple-camera", action="store_true",
                    help="keep the gimbal nominal (perception always sees through the nominal camera)")

@@ -37,7 +37,11 @@ lost ...')`` until :meth:`resume` is called.
 first frame that arrives after the call, its time the arrival time (minus ``video_latency_s``)
 mapped to vehicle time through the telemetry clock, and its camera pose interpolated from the
 pose history at that time (position linearly, attitude by normalised quaternion interpolation,
-gimbal angles linearly), through the M100's gimbal geometry (assets/m100/params.toml).
+gimbal angles linearly), through the M100's gimbal geometry (assets/m100/params.toml). Without
+``video`` the vehicle has no camera images (``has_camera`` False, :meth:`capture` raises) and
+:meth:`pose_frame` gives the camera's pose from the latest telemetry in a frame without pixels:
+enough for the oracle perception, which reads only the pose (checking a link before a camera
+stream is set up is what one does first with a real aircraft).
 
 **Modules.** This one holds :class:`MavlinkVehicle`: the connection, the Vehicle protocol's verbs
 and the listeners; the rest comes from three mixins: :mod:`.vehicle_telemetry` (the receive thread,
@@ -73,7 +77,7 @@ class MavlinkVehicle(VehicleTelemetry, VehicleCommands, VehicleCamera):
 
     connect: connection string; geo: the world's GeoFrame (None: the vehicle's own origin is the
     world origin); grid: the world's GridMap for :meth:`goto_cell`; video: camera source (None:
-    :meth:`capture` raises); signing_key: 32 bytes or a key file path (MAVLink 2 signing);
+    no images, ``has_camera`` False, :meth:`capture` raises, :meth:`pose_frame` works); signing_key: 32 bytes or a key file path (MAVLink 2 signing);
     link_timeout_s: vehicle heartbeat silence counted as link loss; ack_timeout_s, retries:
     per command; connect_timeout_s: for the first heartbeat; cruise_speed: m/s when goto gets none.
     """

@@ -1,6 +1,8 @@
 """The camera of :class:`~.vehicle.MavlinkVehicle`: a video frame's time on the vehicle's clock
 (from the telemetry clock samples), the camera pose at that time (from the pose history) and the
-M100 gimbal geometry that turns the two into a :class:`~scmp_sim.vehicle.CameraFrame`.
+M100 gimbal geometry that turns the two into a :class:`~scmp_sim.vehicle.CameraFrame`; without a
+video source, :meth:`VehicleCamera.pose_frame`: the same geometry over the latest telemetry, a
+frame without pixels (for a perception that reads only the pose, the oracle).
 """
 
 from __future__ import annotations
@@ -80,6 +82,11 @@ class VehicleCamera:
         return Pose(t, (1 - w) * a.position + w * b.position, q / np.linalg.norm(q),
                     (1 - w) * a.gimbal_pitch + w * b.gimbal_pitch, (1 - w) * a.gimbal_yaw + w * b.gimbal_yaw)
 
+    @property
+    def has_camera(self) -> bool:
+        """Whether :meth:`capture` has a video source (``video=``); without one, :meth:`pose_frame`."""
+        return self._video is not None
+
     def capture(self) -> CameraFrame:
         """The next video frame, with the camera pose at its time (see :mod:`.vehicle`)."""
         if self._video is None:
@@ -87,11 +94,25 @@ class VehicleCamera:
         self._notify()
         f = self._video.next_frame(time.monotonic(), timeout_s=5.0)
         t = self.vehicle_time_at(f.t_local - self.video_latency_s)
-        pose = self.pose_at(t)
+        h, w = f.rgb.shape[:2]
+        return self._camera_frame(self.pose_at(t), f.rgb, (w, h), "video")
+
+    def pose_frame(self) -> CameraFrame:
+        """The camera's pose now, without pixels (``rgb`` None): the latest telemetry (position,
+        attitude, gimbal angles) through the M100 gimbal geometry, intrinsics of the current
+        camera mode at the Z3's simulated resolution. What a perception that reads only the pose
+        (the oracle) senses from when there is no video source; needs no video."""
+        self._notify()
+        st = self.state()
+        return self._camera_frame(Pose(float(st.t), st.position, st.attitude, st.gimbal_pitch, st.gimbal_yaw),
+                                  None, None, "telemetry")
+
+    def _camera_frame(self, pose: Pose, rgb, size, renderer: str) -> CameraFrame:
+        """A CameraFrame at ``pose``: camera centre and optical axes through the gimbal geometry;
+        ``size`` (width, height) px of the intrinsics, None: the camera's simulated resolution."""
         af = m100_airframe()
         rb = fr.quat_xyzw_to_matrix(pose.attitude)
         pos = pose.position + rb @ np.asarray(af.gimbal.mount_offset_m, dtype=float)
         rot = rb @ gimbal_rotation(pose.gimbal_pitch, pose.gimbal_yaw)
-        h, w = f.rgb.shape[:2]
-        k = camera_intrinsics(af, (w, h), hfov_deg=self._hfov)
-        return CameraFrame(float(t), f.rgb, None, None, pos, rot, k, renderer="video")
+        k = camera_intrinsics(af, size, hfov_deg=self._hfov)
+        return CameraFrame(float(pose.t), rgb, None, None, pos, rot, k, renderer=renderer)

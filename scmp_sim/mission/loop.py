@@ -6,6 +6,11 @@ It talks to nothing else: no PyBullet, no simulator internals, so the same loop 
 MAVLink. At every planning step (the vehicle arrives at a grid cell):
 
 1. capture a camera frame and pass it to perception (``observe(frame) -> [RegionUpdate]``);
+   a vehicle without camera images (``has_camera`` False: a MAVLink aircraft flown without a
+   video stream) gives a *pose-only* frame instead (``pose_frame()``: the camera's pose from
+   telemetry, ``rgb`` None), which serves a perception that reads only the pose (the oracle,
+   ``needs_images`` False); a perception that needs images on such a vehicle is refused before
+   anything flies (:func:`check_sensing`, a one-line MissionError);
 2. turn the region updates into the planner's knowledge (:class:`Belief`, below);
 3. run the planner's ``step`` (planner/online.py: SC-MP, PP, SC, EXACT, EXACT-NOCAM);
 4. command the camera mode of the next cell and fly to it.
@@ -73,6 +78,8 @@ from planner.generate import prior_mask
 from planner.model import GridWorld, PlannerInputError
 from planner.online import OnlinePlanner, StepInfo, Trajectory, make_planner
 
+from perception.types import needs_images
+
 from scmp_sim.mission.events import (
     BuildingInfo,
     CameraModeChanged,
@@ -89,7 +96,7 @@ from scmp_sim.mission.events import (
 )
 from scmp_sim.mission.belief import Belief
 from scmp_sim.mission.config import MissionConfig, MissionError, MissionResult, planner_name
-from scmp_sim.vehicle import VehicleError
+from scmp_sim.vehicle import VehicleError, has_camera
 from scmp_sim.vehicle.camera_modes import mode_pitches_rad
 
 # ----------------------------------------------------------------------------------- helpers
@@ -124,6 +131,17 @@ def _straight_run_end(cells: np.ndarray) -> int:
     return k
 
 
+def check_sensing(perception, camera: bool, perception_name: str = "") -> None:
+    """A one-line :class:`MissionError` where ``perception`` needs images
+    (``perception.types.needs_images``) and the vehicle has no camera (``camera`` False:
+    ``scmp_sim.vehicle.has_camera``). The loop checks it before anything flies;
+    :mod:`scmp_sim.assembly` before it opens a vehicle."""
+    if not camera and needs_images(perception):
+        name = perception_name or type(perception).__name__
+        raise MissionError(f"perception {name} needs camera images and the vehicle has no video source: give one "
+                           "(--video URL with --link mavlink) or use --perception oracle, which needs only the pose")
+
+
 class _Ending(NamedTuple):
     """How a flight ended: a :data:`~scmp_sim.mission.config.STATUSES` status and its one-line detail."""
 
@@ -136,6 +154,11 @@ class _Run:
 
     def __init__(self, scenario, vehicle, perception, planner: str, bus: EventBus, seed: int,
                  exploration_rate: float | None, cfg: MissionConfig, perception_name: str, world_name: str):
+        self.images = has_camera(vehicle)     # False: pose-only frames (vehicle.pose_frame())
+        check_sensing(perception, self.images, perception_name)
+        if not self.images and not callable(getattr(vehicle, "pose_frame", None)):
+            raise MissionError(f"{type(vehicle).__name__} has no camera images and no pose_frame(): "
+                               "nothing to sense from")
         self.sc = scenario
         self.v = vehicle
         self.per = perception
@@ -422,8 +445,9 @@ class _Run:
         return _Ending("goal", "")
 
     def sense(self, step: int) -> None:
-        """Capture a frame, pass it to perception and fold its region updates into the belief."""
-        frame = self.v.capture()
+        """Capture a frame (a pose-only one from a vehicle without camera images), pass it to
+        perception and fold its region updates into the belief."""
+        frame = self.v.capture() if self.images else self.v.pose_frame()
         updates = list(self.per.observe(frame))
         self.frames += 1
         dets = tuple(getattr(self.per, "last_detections", ()) or ())
@@ -555,7 +579,7 @@ class _Run:
             "replanning_rate": self.replans / len(self.plan_times) if self.plan_times else 0.0,
             "replan_attempt_rate": self.attempts / len(self.plan_times) if self.plan_times else 0.0,
             "plan_time_mean_s": float(np.mean(self.plan_times)) if self.plan_times else 0.0,
-            "frames": self.frames, "detections": self.detections,
+            "frames": self.frames, "camera_images": self.images, "detections": self.detections,
             "camera_coupled": self.cfg.couple_camera,
             "sim_time_s": sim, "wall_time_s": wall, "realtime_factor": sim / wall if wall > 0 else None,
             "event_errors": list(self.bus.errors),

@@ -2,10 +2,15 @@
 
     rec = VideoRecorder("run.mp4", chase=ChaseCamera(vehicle.scene)); bus.subscribe(rec)
 
-Frames are written on PoseSample events at ``fps`` frames per *simulated* second: a pose at
-time t brings the video up to frame floor((t - t_first) fps) (a pose rate below ``fps`` repeats
-frames, above it skips poses), so a run of T simulated seconds gives floor(T fps) + 1 frames and
-plays in real time. Each frame:
+Frames are written on PoseSample events at ``rate`` frames per *simulated* second: a pose at
+time t brings the video up to frame floor((t - t_first) rate) (a pose rate below ``rate``
+repeats frames, above it skips poses), so a run of T simulated seconds gives floor(T rate) + 1
+frames and plays in real time. ``rate`` is ``fps``, or the run's pose rate where RunStarted
+names a lower one (``settings['pose_hz']``, the mission loop's): the picture only changes on a
+pose, so a faster file would hold each picture twice or more, encoded and piped to ffmpeg for
+nothing (``match_pose_rate=False`` writes at ``fps`` regardless, repeating frames). So the chase
+view is rendered once per written frame, at most ``rate`` times per simulated second, and at
+the left panel's size (a chase camera with a ``resize`` method is told that size). Each frame:
 
 * left half: ``chase(pose)`` (e.g. :class:`scmp_sim.sim.chase.ChaseCamera`); without a chase
   callable (or when it returns None) a top-down map drawn from the RunStarted event: buildings
@@ -13,7 +18,8 @@ plays in real time. Each frame:
   views' colours), the UAV as a yellow arrow;
 * right half: the latest onboard frame (FrameCaptured; held until the next one), letterboxed,
   with its detection boxes (perception.api.BoxDetection: residential classes red, others
-  blue, with name and score);
+  blue, with name and score): drawn once per onboard frame, only its caption line (pitch, age)
+  per video frame;
 * a HUD (cv2.putText, the Hershey fonts built into OpenCV: nothing to download): simulated
   time, risk accrued, camera mode, planner phase, and the run's planner and world.
 
@@ -49,11 +55,13 @@ def _cv2():
 
 class VideoRecorder:
     """Record a run's events into an H.264 MP4 at ``path`` (see module doc). chase: a callable
-    (PoseSample) -> RGB uint8 image or None; fps: frames per simulated second; size: (width,
-    height) of the whole frame, both even."""
+    (PoseSample) -> RGB uint8 image or None (with a ``resize((w, h))`` method it is asked for the
+    left panel's size); fps: frames per simulated second, at most the run's pose rate unless
+    ``match_pose_rate`` is False (``rate``: the one written); size: (width, height) of the whole
+    frame, both even."""
 
     def __init__(self, path, chase: Callable | None = None, fps: float = 10, size: tuple[int, int] = (640, 360),
-                 *, crf: int = 27, preset: str = "veryfast") -> None:
+                 *, crf: int = 27, preset: str = "veryfast", match_pose_rate: bool = True) -> None:
         w, h = (int(size[0]), int(size[1]))
         if w < 64 or h < 64 or w % 2 or h % 2:
             raise ValueError(f"video size must be even and at least 64x64, got {size!r}")
@@ -62,17 +70,24 @@ class VideoRecorder:
         self.path = Path(path)
         self.chase = chase
         self.fps = float(fps)
+        self.rate = self.fps           # frames per simulated second written (see the module doc)
+        self.match_pose_rate = bool(match_pose_rate)
         self.size = (w, h)
         self.crf = int(crf)
         self.preset = preset
         self.left_w = (w // 2) & ~1
         self.right_w = w - self.left_w
+        if chase is not None and callable(getattr(chase, "resize", None)):
+            chase.resize((self.left_w, h))
         self.frames_written = 0
+        self.frames_composed = 0       # distinct pictures (each written once, or repeated)
+        self.panels_drawn = 0          # onboard panels drawn (once per onboard frame shown)
         self.chase_failures = 0
         self.t0: float | None = None
         self.started = None
         self.status = ""
         self._onboard = None          # (rgb, detections, t)
+        self._panel = None            # (the onboard panel without its caption, scale, frame id)
         self._writer = None
         self._map = None
         self._tracker = None
@@ -83,6 +98,9 @@ class VideoRecorder:
         kind = getattr(ev, "kind", "")
         if kind == "run_started":
             self.started = ev
+            pose_hz = (getattr(ev, "settings", None) or {}).get("pose_hz")
+            if self.match_pose_rate and self._writer is None and pose_hz and 0 < float(pose_hz) < self.fps:
+                self.rate = float(pose_hz)
 
             self._tracker = PlanTracker()
             self._tracker.start(ev.reference)
@@ -104,10 +122,11 @@ class VideoRecorder:
         t = float(ev.t)
         if self.t0 is None:
             self.t0 = t
-        due = int(math.floor((t - self.t0) * self.fps + 1e-6)) + 1
+        due = int(math.floor((t - self.t0) * self.rate + 1e-6)) + 1
         if due <= self.frames_written:
             return
         frame = self.compose(ev)
+        self.frames_composed += 1
         w = self._open()
         data = frame.tobytes()
         while self.frames_written < due:
@@ -119,7 +138,7 @@ class VideoRecorder:
 
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._writer = imageio_ffmpeg.write_frames(
-                str(self.path), self.size, fps=self.fps, codec="libx264", pix_fmt_in="rgb24",
+                str(self.path), self.size, fps=self.rate, codec="libx264", pix_fmt_in="rgb24",
                 pix_fmt_out="yuv420p", quality=None, macro_block_size=2, ffmpeg_log_level="error",
                 output_params=["-crf", str(self.crf), "-preset", self.preset, "-movflags", "+faststart"])
             self._writer.send(None)
@@ -150,13 +169,27 @@ class VideoRecorder:
         return out
 
     def _onboard_view(self, pose) -> np.ndarray:
-        cv2 = _cv2()
         w, h = self.right_w, self.size[1]
-        panel = np.full((h, w, 3), 24, dtype=np.uint8)
         if self._onboard is None:
+            panel = np.full((h, w, 3), 24, dtype=np.uint8)
             self._text(panel, "onboard camera: no frame yet", (8, h // 2), 0.45, (200, 200, 200))
             return panel
         rgb, dets, t = self._onboard
+        if self._panel is None or self._panel[1] is not self._onboard:
+            self._panel = (self._onboard_panel(rgb, dets), self._onboard)
+            self.panels_drawn += 1
+        panel = self._panel[0].copy()
+        age = float(pose.t) - t
+        self._text(panel, f"onboard  pitch {math.degrees(float(pose.gimbal_pitch)):+.0f} deg  "
+                          f"{len(dets)} det  frame -{age:.1f} s", (6, h - 8), 0.38, (230, 230, 230))
+        return panel
+
+    def _onboard_panel(self, rgb, dets) -> np.ndarray:
+        """The onboard panel of one frame: the image letterboxed, its boxes, the title (all but
+        the caption line, which changes with every pose)."""
+        cv2 = _cv2()
+        w, h = self.right_w, self.size[1]
+        panel = np.full((h, w, 3), 24, dtype=np.uint8)
         fh, fw = rgb.shape[:2]
         s = min(w / fw, (h - 40) / fh)
         nw, nh = max(1, int(fw * s)), max(1, int(fh * s))
@@ -172,9 +205,6 @@ class VideoRecorder:
             cv2.rectangle(panel, p1, p2, col, 1, cv2.LINE_AA)
             label = f"{name} {float(getattr(d, 'score', 1.0)):.2f}"
             self._text(panel, label, (p1[0], max(10, p1[1] - 3)), 0.33, col)
-        age = float(pose.t) - t
-        self._text(panel, f"onboard  pitch {math.degrees(float(pose.gimbal_pitch)):+.0f} deg  "
-                          f"{len(dets)} det  frame -{age:.1f} s", (6, h - 8), 0.38, (230, 230, 230))
         self._text(panel, "onboard gimbal camera", (6, 36), 0.38, (255, 255, 255))
         return panel
 

@@ -4,11 +4,13 @@
 (the shipped weights, ``scmp_sim.resources.DEFAULT_WEIGHTS``, at the file's operating threshold
 unless ``conf`` is given, one torch thread: the mission is a single-threaded loop);
 ``oracle``: :class:`~scmp_sim.sensing.oracle.OraclePerception` (the grid model's view radius).
+:func:`kind_needs_images` says, from the kind alone, whether a perception reads pixels (yolo) or
+only the camera's pose (oracle), so a run without a camera stream is refused before it starts.
 
 A detector (its weights) can be loaded once and shared between episodes (:func:`load_detector`,
 ``detector=``); everything with per-flight state (the fusion tracker) is new per Perception.
 
-Imports: perception (torch only when a detector is loaded), :mod:`scmp_sim.sensing.oracle`,
+Imports: perception (api, types; torch only when a detector is loaded), :mod:`scmp_sim.sensing.oracle`,
 :mod:`scmp_sim.errors`, :mod:`scmp_sim.resources`.
 """
 
@@ -17,13 +19,15 @@ from __future__ import annotations
 from pathlib import Path
 
 from perception.api import DetectorPerception
+from perception.types import needs_images
 
 from scmp_sim.errors import UserError
 from scmp_sim.resources import DEFAULT_WEIGHTS
 from scmp_sim.sensing.oracle import OraclePerception
 
-#: The perception kinds a run can use.
-PERCEPTIONS = ("yolo", "oracle")
+#: The perception kinds a run can use, and the class each builds.
+KINDS = {"yolo": DetectorPerception, "oracle": OraclePerception}
+PERCEPTIONS = tuple(KINDS)
 
 
 def check_perception(kind: str) -> str:
@@ -32,6 +36,12 @@ def check_perception(kind: str) -> str:
     if k not in PERCEPTIONS:
         raise UserError(f"--perception must be one of {', '.join(PERCEPTIONS)}, got {kind!r}")
     return k
+
+
+def kind_needs_images(kind: str) -> bool:
+    """Whether perception ``kind`` needs camera images (its class's ``needs_images``, read
+    before anything is built: yolo yes, oracle no: it senses from the pose alone)."""
+    return needs_images(KINDS[check_perception(kind)])
 
 
 def load_detector(weights: str | Path | None = None, conf: float | None = None):

@@ -9,6 +9,9 @@ that cell returns. Each region is reported once, when first sensed (``report='ne
 every frame it is within range (``report='visible'``). One region is one grid cell, as in the
 planner (a two-layer block is two regions); ``track_id`` is the region's index in
 ``scenario.mission.world``.
+
+It reads only the frame's position and time, never its pixels (``needs_images = False``): a
+pose-only frame (``CameraFrame`` without ``rgb``, from a vehicle's telemetry) will do.
 """
 
 from __future__ import annotations
@@ -23,6 +26,9 @@ from perception.localise import GridFrame
 
 class OraclePerception:
     """Regions within ``view_radius_cells`` (default the scenario's view radius) of the camera."""
+
+    #: the camera position is all it reads (perception.types.needs_images)
+    needs_images = False
 
     def __init__(self, scenario: Any, view_radius_cells: float | None = None, report: str = "new",
                  snap_to_cell: bool = True) -> None:

@@ -2,6 +2,11 @@
 
 Every number lives in that file with its source; nothing here hard-codes one. Derived values
 (hover rotor speed, thrust-to-weight) are properties so they always follow the file.
+
+The file is checked against :data:`PARAMS_SCHEMA` (:mod:`scmp_sim.schema`), built from the
+dataclasses' fields plus ``[camera_modes]`` (:data:`scmp_sim.vehicle.camera_modes.CAMERA_MODES`):
+an unknown table or key, or a value of the wrong type, is a one-line error naming the file, the
+table, the key and the nearest known one.
 """
 
 from __future__ import annotations
@@ -9,9 +14,12 @@ from __future__ import annotations
 import math
 import sys
 from dataclasses import dataclass
+from dataclasses import fields as dc_fields
 from pathlib import Path
 
 from ..resources import M100_DIR, M100_PARAMS
+from ..schema import INTEGER, NUMBER, STRING, Table, Value, array_of, check
+from ..vehicle.camera_modes import CAMERA_MODES
 from ..world.city import WorldDataError
 
 if sys.version_info >= (3, 11):
@@ -118,8 +126,23 @@ def _tuple(v):
     return tuple(_tuple(x) for x in v) if isinstance(v, list) else v
 
 
+#: The TOML type of each field annotation used by the dataclasses above.
+_TOML_TYPES: dict[str, Value] = {
+    "float": NUMBER, "int": INTEGER, "str": STRING,
+    "tuple[int, int]": array_of(INTEGER, length=2),
+    "tuple[float, float, float]": array_of(NUMBER, length=3),
+    "tuple[tuple[int, int], ...]": array_of(array_of(INTEGER, length=2), "an array of [width, height] pairs"),
+}
+_TABLES = (("body", Body), ("rotor", Rotor), ("aero", Aero), ("controller", ControllerLimits),
+           ("gimbal", Gimbal), ("camera", Camera))
+#: The whole of params.toml: one table per dataclass (its fields, typed), and [camera_modes].
+PARAMS_SCHEMA = Table({**{name: Table({f.name: _TOML_TYPES[str(f.type)] for f in dc_fields(cls)})
+                          for name, cls in _TABLES},
+                       "camera_modes": CAMERA_MODES})
+
+
 def load_airframe(path: str | Path = PARAMS_FILE) -> Airframe:
-    """Parse params.toml; a missing or malformed field is a one-line WorldDataError."""
+    """Parse params.toml; a missing, unknown or malformed table or field is a one-line WorldDataError."""
     p = Path(path)
     try:
         doc = tomllib.loads(p.read_text())
@@ -127,9 +150,9 @@ def load_airframe(path: str | Path = PARAMS_FILE) -> Airframe:
         raise WorldDataError(f"{p}: airframe parameter file not found") from None
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as e:
         raise WorldDataError(f"{p}: cannot read airframe parameters: {e}") from None
+    check(doc, PARAMS_SCHEMA, file=str(p), error=WorldDataError)
     parts = {}
-    for name, cls in (("body", Body), ("rotor", Rotor), ("aero", Aero), ("controller", ControllerLimits),
-                      ("gimbal", Gimbal), ("camera", Camera)):
+    for name, cls in _TABLES:
         t = doc.get(name)
         if not isinstance(t, dict):
             raise WorldDataError(f"{p}: missing [{name}] table")

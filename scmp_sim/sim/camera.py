@@ -142,6 +142,48 @@ def linearise_depth(zbuffer: np.ndarray, near: float, far: float) -> np.ndarray:
     return np.where(d >= 1.0, np.inf, z).astype(np.float32)
 
 
+def ground_mask(k: CameraIntrinsics, eye, rotation, extent, empty: np.ndarray) -> np.ndarray:
+    """Boolean HxW: the pixels among ``empty`` whose ray through the pixel centre, from ``eye``
+    (ENU m) with ``rotation`` (optical -> ENU), meets the plane z = 0 inside ``extent`` (x0, y0,
+    x1, y1) at a depth (along the optical axis) between ``k.near`` and ``k.far``: what a render
+    of the ground's top face would cover there.
+
+    A camera without roll (the optical x axis level, as :func:`scmp_sim.sim.chase.look_at` makes
+    it) meets the plane at one depth per image row, and along a row the hit moves on a straight
+    line: a row whose first and last pixels hit inside ``extent`` hits inside everywhere, so only
+    the rows that cross the extent's edge are worked out pixel by pixel."""
+    r = np.asarray(rotation, dtype=float).reshape(3, 3)
+    e = np.asarray(eye, dtype=float).reshape(3)
+    x0, y0, x1, y1 = extent
+    dx = (np.arange(k.width) + 0.5 - k.cx) / k.fx            # ray per unit optical depth, camera frame
+    dy = (np.arange(k.height) + 0.5 - k.cy) / k.fy
+    out = np.zeros(empty.shape, dtype=bool)
+
+    def hits(t, dxs, dyr):
+        """Inside the extent, for depths t and rays (dxs, dyr) (broadcast)."""
+        x = e[0] + t * (r[0, 0] * dxs + (r[0, 1] * dyr + r[0, 2]))
+        y = e[1] + t * (r[1, 0] * dxs + (r[1, 1] * dyr + r[1, 2]))
+        return (x >= x0) & (x <= x1) & (y >= y0) & (y <= y1)
+
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        if r[2, 0] == 0.0:                                    # no roll: depth per row
+            dz = r[2, 1] * dy + r[2, 2]
+            t = np.where(dz < 0, -e[2] / dz, np.inf)
+            rows = np.nonzero((dz < 0) & (t >= k.near) & (t <= k.far))[0]
+            ends = dx[[0, -1]]
+            whole = hits(t[rows, None], ends[None, :], dy[rows, None]).all(axis=1)
+            out[rows[whole]] = True
+            part = rows[~whole]
+            if len(part):
+                out[part] = hits(t[part, None], dx[None, :], dy[part, None])
+        else:
+            dz = r[2, 0] * dx[None, :] + (r[2, 1] * dy[:, None] + r[2, 2])
+            t = np.where(dz < 0, -e[2] / dz, np.inf)
+            out = (dz < 0) & (t >= k.near) & (t <= k.far) & hits(t, dx[None, :], dy[:, None])
+    out &= empty
+    return out
+
+
 # --- EGL --------------------------------------------------------------------------------------
 
 def egl_plugin_path() -> str | None:
@@ -291,6 +333,7 @@ class Renderer:
         self.light_direction = [float(x) for x in light_direction]
         self.shadow = bool(shadow)
         self.last_render_s = 0.0
+        self.last_ground = ""           # render_rgb: 'filled' (computed) or 'drawn' (rasterised)
 
     def __repr__(self) -> str:
         return f"Renderer({self.name!r}, requested {self.requested!r})"
@@ -304,10 +347,12 @@ class Renderer:
             self.name = "tiny"          # auto: EGL probed fine but failed here; fall back
             return scene.render_world("tiny")
 
-    def render_raw(self, scene: CityScene, position, rotation, intrinsics: CameraIntrinsics, uav_pose=None):
+    def render_raw(self, scene: CityScene, position, rotation, intrinsics: CameraIntrinsics, uav_pose=None,
+                   segmentation: bool = True):
         """(rgba uint8 HxWx4, z-buffer float HxW, PyBullet segmentation HxW) as PyBullet gives them.
         uav_pose: (position, quaternion) to pose the UAV's visual body first (see
-        :meth:`CityScene.set_uav_pose`)."""
+        :meth:`CityScene.set_uav_pose`); segmentation=False: PyBullet computes none (the third
+        array is then meaningless)."""
         rw = self._world(scene)
         k = intrinsics
         if uav_pose is not None:
@@ -318,7 +363,8 @@ class Renderer:
                 k.width, k.height, view_matrix(position, rotation), projection_matrix(k, rw.kind),
                 lightDirection=self.light_direction, shadow=int(self.shadow),
                 renderer=p.ER_BULLET_HARDWARE_OPENGL if rw.kind == "egl" else p.ER_TINY_RENDERER,
-                flags=p.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX, physicsClientId=rw.client)
+                flags=p.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX if segmentation else p.ER_NO_SEGMENTATION_MASK,
+                physicsClientId=rw.client)
         self.last_render_s = time.perf_counter() - t0
         rw.frames += 1
         rgba = np.asarray(rgba, dtype=np.uint8).reshape(h, w, 4)
@@ -334,6 +380,37 @@ class Renderer:
         depth = linearise_depth(zbuf, intrinsics.near, intrinsics.far)
         depth[seg == SKY] = np.inf
         return np.ascontiguousarray(rgba[..., :3]), depth, seg
+
+    def render_rgb(self, scene: CityScene, position, rotation, intrinsics: CameraIntrinsics,
+                   uav_pose=None) -> np.ndarray:
+        """The RGB image alone (uint8 HxWx3, the same pixels as :meth:`render`'s), for views that
+        need no depth or segmentation (the run video's chase view).
+
+        On TinyRenderer, whose cost grows with the pixels each triangle covers, the ground slab is
+        the dearest thing in a view across the city (measured over the embedded default city at
+        320 x 360: 20 ms a frame with it, 9 ms without). So it is not rasterised here: the scene is
+        rendered with the ground moved out of view, and every pixel left empty whose pinhole ray
+        (through its centre, as :data:`SAMPLE_OFFSET` makes TinyRenderer sample) meets the slab's
+        top face (z = 0, :meth:`CityScene.ground_extent`) between the near and far planes gets
+        the ground's one colour (:meth:`CityScene.ground_rgb`). Over 40 random chase views of that
+        city 6 of 4.6 million pixels differ from a full render (on the horizon line). EGL, with
+        shadows, or a camera at or below the ground: a full render."""
+        rw = self._world(scene)
+        eye = np.asarray(position, dtype=float).reshape(3)
+        colour = (scene.ground_rgb(rw.kind, self.light_direction, self.shadow)
+                  if rw.kind == "tiny" and eye[2] > intrinsics.near else None)
+        if colour is None:
+            rgba, _, _ = self.render_raw(scene, position, rotation, intrinsics, uav_pose, segmentation=False)
+            self.last_ground = "drawn"
+            return np.ascontiguousarray(rgba[..., :3])
+        with scene.ground_hidden(rw.kind):
+            rgba, zbuf, _ = self.render_raw(scene, position, rotation, intrinsics, uav_pose, segmentation=False)
+        fill = ground_mask(intrinsics, eye, rotation, scene.ground_extent(), zbuf >= 1.0)
+        rgba = np.ascontiguousarray(rgba)
+        px = rgba.view(np.uint32)[..., 0]                                   # one RGBA pixel per element
+        px[fill] = np.array([*colour, 255], dtype=np.uint8).view(np.uint32)[0]
+        self.last_ground = "filled"
+        return np.ascontiguousarray(rgba[..., :3])
 
     def capture(self, scene: CityScene, position, rotation, intrinsics: CameraIntrinsics, t: float = 0.0,
                 uav_pose=None) -> CameraFrame:

@@ -67,16 +67,21 @@ class ChaseCamera:
 
         self.scene = scene
         self.renderer = renderer if isinstance(renderer, Renderer) else Renderer(renderer)
-        self.size = (int(size[0]), int(size[1]))
-        if self.size[0] < 16 or self.size[1] < 16:
-            raise ValueError(f"chase view size must be at least 16x16 px, got {size!r}")
         self.settings = settings or ChaseSettings()
-        self.intrinsics = CameraIntrinsics.from_fov(self.size[0], self.size[1], self.settings.hfov_deg,
-                                                    near=0.5, far=2000.0)
+        self.resize(size)
         self._heading: float | None = None
         self._t: float | None = None
         self.frames = 0
         self.last_render_s = 0.0
+
+    def resize(self, size: tuple[int, int]) -> None:
+        """Render at ``size`` (width, height) px from now on (the video recorder asks for its
+        panel's size, so that no frame is rendered larger than it is shown)."""
+        w, h = int(size[0]), int(size[1])
+        if w < 16 or h < 16:
+            raise ValueError(f"chase view size must be at least 16x16 px, got {size!r}")
+        self.size = (w, h)
+        self.intrinsics = CameraIntrinsics.from_fov(w, h, self.settings.hfov_deg, near=0.5, far=2000.0)
 
     def heading(self, sample) -> float:
         """The camera's heading (rad, ENU, 0 = east) for this sample, rate-limited."""
@@ -106,10 +111,9 @@ class ChaseCamera:
         eye, rot = self.pose(sample)
         pos = np.asarray(sample.position, dtype=float).reshape(3)
         att = np.asarray(sample.attitude, dtype=float).reshape(4)
-        rgb, _, _ = self.renderer.render(self.scene, eye, rot, self.intrinsics, uav_pose=(pos, att))
+        img = self.renderer.render_rgb(self.scene, eye, rot, self.intrinsics, uav_pose=(pos, att))
         self.last_render_s = self.renderer.last_render_s
         self.frames += 1
-        img = np.ascontiguousarray(rgb)
         if self.settings.ring:
             self._ring(img, eye, rot, pos)
         return img

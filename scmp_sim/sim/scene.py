@@ -27,6 +27,7 @@ created earlier are invisible to it), so a render client is fixed to one rendere
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import shutil
@@ -84,6 +85,7 @@ class RenderWorld:
     egl_plugin: int | None
     load_s: float
     frames: int = 0          # frames rendered so far
+    ground_body: int | None = None   # the ground slab's visual body
 
 
 def _flat_normals(v: np.ndarray, f: np.ndarray) -> np.ndarray:
@@ -132,6 +134,8 @@ class CityScene:
         self._tmp_dirs: list[Path] = []
         self._render_dir_arg = Path(render_dir) if render_dir is not None else None
         self._obj_files: dict[int, Path] | None = None
+        self._ground_rgb: dict[tuple, np.ndarray | None] = {}   # (kind, light) -> the ground's one colour
+        self._ground_extent: tuple[float, float, float, float] | None = None
         self.closed = False
 
         t0 = time.perf_counter()
@@ -361,11 +365,10 @@ class CityScene:
             uid = p.createMultiBody(0, -1, vs, [0.0, 0.0, 0.0], physicsClientId=client)
             values[uid] = r.index
         # ground slab: top at z = 0
-        b = self.city.bounds()
-        mg = self.ground_margin_m
-        half = [max(1.0, (b[2] - b[0]) / 2 + mg), max(1.0, (b[3] - b[1]) / 2 + mg), 0.05]
+        x0, y0, x1, y1 = self.ground_extent()
+        half = [(x1 - x0) / 2, (y1 - y0) / 2, 0.05]
         gvs = p.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=list(GROUND_RGBA), physicsClientId=client)
-        g = p.createMultiBody(0, -1, gvs, [(b[0] + b[2]) / 2, (b[1] + b[3]) / 2, -0.05], physicsClientId=client)
+        g = p.createMultiBody(0, -1, gvs, [(x0 + x1) / 2, (y0 + y1) / 2, -0.05], physicsClientId=client)
         p.changeVisualShape(g, -1, specularColor=[0.0, 0.0, 0.0], physicsClientId=client)
         values[g] = GROUND
         uav = None
@@ -375,7 +378,7 @@ class CityScene:
         lut = np.full(max(values) + 2, SKY, dtype=np.int32)
         for uid, val in values.items():
             lut[uid] = val
-        rw = RenderWorld(client, kind, lut, uav, owned, egl_plugin, time.perf_counter() - t0)
+        rw = RenderWorld(client, kind, lut, uav, owned, egl_plugin, time.perf_counter() - t0, ground_body=g)
         self.load_times[f"render:{kind}"] = rw.load_s
         self.load_times[f"render:{kind}:files"] = t_files
         if uav is not None:
@@ -410,6 +413,63 @@ class CityScene:
         for rw in self._render.values():
             if rw.uav_body is not None:
                 p.resetBasePositionAndOrientation(rw.uav_body, pos.tolist(), q.tolist(), physicsClientId=rw.client)
+
+    # --- the ground (what the chase view fills in instead of rasterising it) ----------------
+    def ground_extent(self) -> tuple[float, float, float, float]:
+        """(x0, y0, x1, y1), ENU m: the top face (z = 0) of the ground slab in the render clients,
+        the city's bounds grown by ``ground_margin_m`` on every side."""
+        if self._ground_extent is None:         # City.bounds() walks every footprint: once per scene
+            b = self.city.bounds()
+            mg = self.ground_margin_m
+            cx, cy = (b[0] + b[2]) / 2, (b[1] + b[3]) / 2
+            hx, hy = max(1.0, (b[2] - b[0]) / 2 + mg), max(1.0, (b[3] - b[1]) / 2 + mg)
+            self._ground_extent = (cx - hx, cy - hy, cx + hx, cy + hy)
+        return self._ground_extent
+
+    @contextlib.contextmanager
+    def ground_hidden(self, kind: str):
+        """The render client of renderer ``kind`` with its ground slab moved 100 km down, out of
+        every view, for the duration of the block (then put back)."""
+        rw = self.render_world(kind)
+        g = rw.ground_body
+        if g is None:
+            yield rw
+            return
+        pos, orn = p.getBasePositionAndOrientation(g, physicsClientId=rw.client)
+        p.resetBasePositionAndOrientation(g, [pos[0], pos[1], -1e5], orn, physicsClientId=rw.client)
+        try:
+            yield rw
+        finally:
+            p.resetBasePositionAndOrientation(g, pos, orn, physicsClientId=rw.client)
+
+    def ground_rgb(self, kind: str, light_direction, shadow: bool = False) -> np.ndarray | None:
+        """The one RGB (uint8 (3,)) that renderer ``kind`` gives every ground pixel under
+        ``light_direction`` without shadows, or None where it is not one colour (shadows on).
+
+        Why one colour: the slab's top is a plane with one normal, one colour and no specular
+        (``specularColor`` 0), lit by a directional light, so TinyRenderer's shading is the same
+        at every pixel and from every view. Sampled once per client, light and ground colour
+        (:meth:`set_ground_colour` forgets it) from a 4 x 4 render straight down onto the slab,
+        half a margin outside the city where no building stands."""
+        if shadow:
+            return None
+        key = (kind, tuple(float(x) for x in light_direction))
+        if key in self._ground_rgb:
+            return self._ground_rgb[key]
+        rw = self.render_world(kind)
+        x0, y0, _, _ = self.ground_extent()
+        eye = [x0 + self.ground_margin_m / 2, y0 + self.ground_margin_m / 2, 10.0]   # 500 m out of the city
+        view = p.computeViewMatrix(eye, [eye[0], eye[1], 0.0], [0.0, 1.0, 0.0])
+        proj = p.computeProjectionMatrixFOV(10.0, 1.0, 1.0, 100.0)
+        with quiet_native_output(rw.kind == "egl" and rw.frames < 3):
+            _, _, rgba, _, _ = p.getCameraImage(
+                4, 4, view, proj, lightDirection=key[1], shadow=0,
+                renderer=p.ER_BULLET_HARDWARE_OPENGL if rw.kind == "egl" else p.ER_TINY_RENDERER,
+                flags=p.ER_NO_SEGMENTATION_MASK, physicsClientId=rw.client)
+        px = np.asarray(rgba, dtype=np.uint8).reshape(-1, 4)[:, :3]
+        colour = px[0].copy() if (px == px[0]).all() else None
+        self._ground_rgb[key] = colour
+        return colour
 
     def segmentation_to_buildings(self, seg_buffer, kind: str | None = None) -> np.ndarray:
         """PyBullet segmentation buffer (body unique id, or with
@@ -455,6 +515,7 @@ class CityScene:
         :data:`GROUND_RGBA`)."""
         rw = self._render_world_of(kind)
         c = [float(x) for x in rgba] + ([1.0] if len(rgba) == 3 else [])
+        self._ground_rgb = {k: v for k, v in self._ground_rgb.items() if k[0] != rw.kind}
         for u in np.nonzero(rw.lut == GROUND)[0]:
             p.changeVisualShape(int(u), -1, rgbaColor=c, physicsClientId=rw.client)
 

@@ -5,6 +5,11 @@ Frames and units: positions are local ENU metres (east, north, up) in the world'
 time seconds since the vehicle started. Attitude is a quaternion (x, y, z, w), body frame
 FLU (x forward, y left, z up). No PyBullet (or MAVLink) types cross this interface: the
 simulator (``scmp_sim.sim.vehicle.SimVehicle``) and the MAVLink link implement it alike.
+
+A vehicle may have no camera images (a MAVLink aircraft flown without a video stream): it says
+so with ``has_camera = False`` and then gives :meth:`pose_frame` instead of :meth:`capture`.
+Both members are optional (:func:`has_camera` reads the attribute, default True: a vehicle that
+does not say otherwise captures images), so the protocol's required verbs stay the same.
 """
 
 from __future__ import annotations
@@ -73,20 +78,28 @@ class CameraIntrinsics:
 class CameraFrame:
     """One captured frame and where it was taken from.
 
-    rgb: (H, W, 3) uint8; depth: (H, W) metres along the optical axis (inf for sky);
+    rgb: (H, W, 3) uint8, or None for a *pose-only* frame (where the camera was and how it
+    looked, no pixels: ``Vehicle.pose_frame()``, what a perception that needs no images, the
+    oracle, senses from); depth: (H, W) metres along the optical axis (inf for sky);
     segmentation: (H, W) int32 building index into the city (-1 none, -2 ground, -3 the UAV),
     or None where the source has none (a real camera); position: camera centre ENU m;
-    rotation: (3, 3) camera optical frame -> ENU.
+    rotation: (3, 3) camera optical frame -> ENU; intrinsics: the camera's (of the resolution
+    it would capture at, for a pose-only frame).
     """
 
     t: float
-    rgb: np.ndarray
+    rgb: np.ndarray | None
     depth: np.ndarray | None
     segmentation: np.ndarray | None
     position: np.ndarray
     rotation: np.ndarray
     intrinsics: CameraIntrinsics
     renderer: str = ""
+
+    @property
+    def has_pixels(self) -> bool:
+        """False for a pose-only frame (no ``rgb``)."""
+        return self.rgb is not None
 
     def ray(self, u: float, v: float) -> np.ndarray:
         """Unit ENU direction of the ray through pixel (u, v)."""
@@ -139,7 +152,9 @@ class Vehicle(Protocol):
 
     def state(self) -> VehicleState: ...
 
-    def capture(self) -> CameraFrame: ...
+    def capture(self) -> CameraFrame:
+        """The next camera frame with its pose (a vehicle with ``has_camera`` False raises
+        VehicleError: use its ``pose_frame()``)."""
 
     def land(self, timeout_s: float | None = None) -> bool: ...
 
@@ -151,3 +166,12 @@ class Vehicle(Protocol):
     def remove_listener(self, callback: Callable[[VehicleState], None]) -> None: ...
 
     def close(self) -> None: ...
+
+    # optional (not checked by isinstance): ``has_camera: bool`` (default True) and, where it is
+    # False, ``pose_frame() -> CameraFrame``: the camera's pose now, rgb None
+
+
+def has_camera(vehicle) -> bool:
+    """Whether ``vehicle.capture()`` gives camera images: a vehicle says otherwise with
+    ``has_camera = False`` (MavlinkVehicle without a video source); default True."""
+    return bool(getattr(vehicle, "has_camera", True))

@@ -4,9 +4,12 @@ A planner camera mode is a name (``nominal``, ``privacy``, ...; the world's ``[c
 gives its risk weight ws) and, in ``assets/m100/params.toml [camera_modes]``, gimbal set-points:
 pitch (deg, -90 straight down, +30 the Z3's upper stop), yaw relative to the heading (deg) and the
 horizontal field of view (deg). This module is the one parser of that table; the simulator, the
-MAVLink vehicle, the mission loop and the grid replay read it from here.
+MAVLink vehicle, the mission loop and the grid replay read it from here. The table is checked
+against :data:`CAMERA_MODES` (every mode needs ``pitch_deg`` and ``hfov_deg``, ``yaw_deg``
+defaults to 0; any other key is an error naming the nearest known one).
 
-Imports: the standard library, :mod:`scmp_sim.errors`, :mod:`scmp_sim.resources`.
+Imports: the standard library, :mod:`scmp_sim.errors`, :mod:`scmp_sim.resources`,
+:mod:`scmp_sim.schema`.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ from pathlib import Path
 
 from scmp_sim.errors import UserError
 from scmp_sim.resources import M100_PARAMS
+from scmp_sim.schema import NUMBER, Table, check, nearest
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -28,6 +32,11 @@ else:  # pragma: no cover
 
 class CameraModeError(UserError):
     """A camera mode that the table does not define, or a malformed table (one line)."""
+
+
+#: ``[camera_modes]``: any mode name -> its gimbal set-points (degrees).
+CAMERA_MODES = Table(values=Table({"pitch_deg": NUMBER, "yaw_deg": NUMBER, "hfov_deg": NUMBER},
+                                  required=("pitch_deg", "hfov_deg")))
 
 
 @dataclass(frozen=True)
@@ -52,11 +61,15 @@ def load_camera_modes(path: Path = M100_PARAMS) -> dict[str, CameraModeSetting]:
 def _load(path: str) -> tuple[tuple[str, CameraModeSetting], ...]:
     try:
         doc = tomllib.loads(Path(path).read_text())
-        return tuple((name, CameraModeSetting(float(t["pitch_deg"]), float(t.get("yaw_deg", 0.0)),
-                                              float(t["hfov_deg"])))
-                     for name, t in doc.get("camera_modes", {}).items())
-    except (OSError, ValueError, KeyError, TypeError) as e:
+    except (OSError, ValueError) as e:
         raise CameraModeError(f"{path} [camera_modes]: {e}") from None
+    for k in doc:  # the other tables are the airframe's (sim.airframe checks them): here only a near miss
+        if k != "camera_modes" and nearest(k, ["camera_modes"], cutoff=0.85):
+            raise CameraModeError(f"{path}: unknown table [{k}]; did you mean [camera_modes]?")
+    table = doc.get("camera_modes", {})
+    check(table, CAMERA_MODES, where="camera_modes", file=path, error=CameraModeError)
+    return tuple((name, CameraModeSetting(float(t["pitch_deg"]), float(t.get("yaw_deg", 0.0)), float(t["hfov_deg"])))
+                 for name, t in table.items())
 
 
 def camera_mode(name: str, path: Path = M100_PARAMS) -> CameraModeSetting:

@@ -148,6 +148,9 @@ def _features(doc: Any, path: PathLike, log: FileLog, fields: FieldMapping, mapp
                 props = {}
             if not isinstance(props, dict):
                 raise ValueError(f"properties is a JSON {_jtype(props)}, not an object")
+            why = fields.skip_reason(props)
+            if why:
+                raise ValueError(why)
             parts = _parts(item.get("geometry"))
         except ValueError as e:
             log.skip(fid, str(e))

@@ -41,7 +41,10 @@ Format (every table optional unless marked)::
     r_low = 0.5
     r_high = 2
 
-Any problem is reported as a :class:`GridFileError` with one line naming the file and field.
+Top-level ``name``, ``description`` and ``[source] kind = "grid"`` are allowed too. The file is
+checked against :data:`GRID_FILE` (:mod:`scmp_sim.schema`) first: an unknown table or key, or a
+value of the wrong type, is an error naming the table, the key, the known names and the nearest
+one. Any problem is reported as a :class:`GridFileError` with one line naming the file and field.
 """
 
 from __future__ import annotations
@@ -56,10 +59,35 @@ from planner.model import (DEFAULT_RISK_CLASSES, CameraConfig, CameraMode, GridW
                            TimeBudget, manhattan, risk_classes_from_mapping)
 from planner.online import Mission
 
+from scmp_sim.schema import ANY_NUMBER, BOOLEAN, INTEGER, NUMBER, STRING, Table, TableArray, array_of, check, one_of
 
 
 class GridFileError(ValueError):
     """A malformed grid mission file."""
+
+
+#: An [x, y, z] cell, or a list of them; integrality and range are checked by the parser.
+CELLS = array_of(one_of(ANY_NUMBER, array_of(ANY_NUMBER)), "an array of [x, y, z] cells")
+#: [camera]: the planner's camera modes (``ws`` range checked by planner.model.CameraMode).
+CAMERA = Table({"modes": TableArray(Table({"name": STRING, "ws": ANY_NUMBER})), "nominal": STRING})
+#: [risk_classes]: any class name -> {h, r_low, r_high} (merged over the default row of that name).
+RISK_CLASSES = Table(values=Table({"h": NUMBER, "r_low": NUMBER, "r_high": NUMBER}))
+#: [grid] of a cell-by-cell world.
+GRID = Table({"shape": array_of(INTEGER), "start": CELLS, "goal": CELLS, "obstacles": CELLS,
+              "obstacle_boxes": array_of(array_of(ANY_NUMBER), "an array of [x0, y0, z0, x1, y1, z1] boxes")})
+#: The whole grid file (a world file of source kind "grid").
+GRID_FILE = Table({
+    "name": STRING, "description": STRING,
+    "source": Table({"kind": STRING}),
+    "grid": GRID,
+    "regions": TableArray(Table({"centre": CELLS, "class": STRING, "known": BOOLEAN, "building": BOOLEAN})),
+    "random": Table({"obstacle_density": NUMBER, "private_density": NUMBER, "exploration_rate": NUMBER,
+                     "seed": INTEGER}),
+    "budget": Table({"t_b": NUMBER, "delta": NUMBER, "eta": NUMBER}),
+    "sensing": Table({"view_radius": NUMBER}),
+    "camera": CAMERA,
+    "risk_classes": RISK_CLASSES,
+})
 
 
 @dataclass(frozen=True, eq=False)
@@ -99,6 +127,7 @@ def risk_classes_from_doc(data: dict) -> tuple:
         rc = data["risk_classes"]
         if not isinstance(rc, dict):
             raise GridFileError("[risk_classes] must be a table of classes")
+        check(rc, RISK_CLASSES, where="risk_classes", error=GridFileError)
         for name, row in rc.items():
             if not isinstance(row, dict):
                 raise GridFileError(f"risk_classes.{name} must be a table with h, r_low, r_high")
@@ -113,6 +142,7 @@ def camera_from_table(cam) -> CameraConfig:
         return CameraConfig()
     if not isinstance(cam, dict):
         raise GridFileError("[camera] must be a table")
+    check(cam, CAMERA, where="camera", error=GridFileError)
     try:
         modes = tuple(CameraMode(str(m["name"]), m["ws"]) for m in cam.get("modes", []))
     except (KeyError, TypeError):
@@ -136,6 +166,7 @@ def parse_grid_mission(data: dict, source: str = "<mission>") -> GridMission:
 
 
 def _parse(data: dict, source: str) -> GridMission:
+    check(data, GRID_FILE, error=GridFileError)
     grid = data.get("grid")
     if not isinstance(grid, dict):
         raise GridFileError("missing [grid] table")

@@ -51,6 +51,13 @@ such as a TOML table (:meth:`TagMapping.from_dict`, :meth:`FieldMapping.from_dic
     height_unit = "ft"
     levels_fields = ["NUM_STORY"]
 
+In a world file these tables are ``[source.mapping]`` and (GeoJSON worlds) ``[source.fields]``.
+``from_dict`` checks a table against :data:`TAG_MAPPING` / :data:`FIELD_MAPPING`
+(:mod:`scmp_sim.schema`) first: an unknown key is a one-line WorldDataError naming the table
+(``where``: 'mapping', 'source.fields', ...), the known keys and the nearest one; a wrong type
+names the expected type. ``values`` of a FieldMapping map to a class name or to an OSM building
+value; a raw value with a dot must be quoted in TOML (``"R2.5" = "medium"``).
+
 Only tags and numbers live here: the footprint geometry is :mod:`.footprints`, the import loop
 shared by the readers (footprint -> classify -> :class:`Building`) is :mod:`.loader`.
 """
@@ -60,17 +67,20 @@ from __future__ import annotations
 import math
 import re
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
-from dataclasses import fields as dc_fields
+from dataclasses import InitVar, dataclass, field
 from typing import Any, NamedTuple
 
 import numpy as np
+
+from scmp_sim.schema import BOOLEAN, NUMBER, STRING, Table, TableArray, array_of, check, one_of
 
 from .city import BuildingClass, WorldDataError
 
 __all__ = [
     "CLASS_TAG",
+    "FIELD_MAPPING",
     "REASON_TAG",
+    "TAG_MAPPING",
     "Classification",
     "FieldMapping",
     "TagMapping",
@@ -193,11 +203,25 @@ def _table(v: Any, where: str) -> dict:
     return dict(v)
 
 
-def _check_keys(d: Mapping, cls: type, what: str) -> None:
-    known = {f.name for f in dc_fields(cls)}
-    unknown = sorted(set(d) - known)
-    if unknown:
-        raise WorldDataError(f"{what}: unknown key {unknown[0]!r} (known: {', '.join(sorted(known))})")
+_NAMES = one_of(STRING, array_of(STRING))
+
+#: The schema of a tag mapping table (a world file's ``[source.mapping]``): one entry per
+#: :class:`TagMapping` field; values are range-checked by the dataclass itself.
+TAG_MAPPING = Table({
+    "class_key": STRING, "classes": Table(values=STRING), "ignored_reasons": Table(values=STRING),
+    "default_class": STRING, "min_area_m2": NUMBER, "height_keys": _NAMES, "height_unit": STRING,
+    "max_height_m": NUMBER, "levels_keys": _NAMES, "level_height_m": NUMBER, "class_heights": Table(values=NUMBER),
+    "use_ele": BOOLEAN, "ele_key": STRING,
+    "reclass": TableArray(Table({"value": STRING, "to": STRING, "max_area_m2": NUMBER, "max_levels": NUMBER})),
+})
+
+#: The schema of a field mapping table (a GeoJSON world's ``[source.fields]``): one entry per
+#: :class:`FieldMapping` field.
+FIELD_MAPPING = Table({
+    "class_field": _NAMES, "values": Table(values=STRING), "default_value": STRING, "height_fields": _NAMES,
+    "height_unit": STRING, "levels_fields": _NAMES, "ele_fields": _NAMES, "ele_unit": STRING, "id_field": STRING,
+    "skip": Table(values=_NAMES),
+})
 
 
 class Classification(NamedTuple):
@@ -236,28 +260,31 @@ class TagMapping:
     #: max_levels = 2} turns small low apartment buildings into duplexes. Keys: value (the
     #: class-key value), to (class), optional max_area_m2 and max_levels (both must hold).
     reclass: tuple = ()
+    #: Where the table sits in its file, for error messages ('mapping', 'source.mapping'); not a field.
+    where: InitVar[str] = "mapping"
 
-    def __post_init__(self) -> None:
-        self.classes = {str(k).strip().lower(): _parse_class(v, f"mapping.classes.{k}")
+    def __post_init__(self, where: str) -> None:
+        w = where
+        self.classes = {str(k).strip().lower(): _parse_class(v, f"{w}.classes.{k}")
                         for k, v in self.classes.items()}
         self.ignored_reasons = {str(k).strip().lower(): str(v) for k, v in self.ignored_reasons.items()}
-        self.default_class = _parse_class(self.default_class, "mapping.default_class")
+        self.default_class = _parse_class(self.default_class, f"{w}.default_class")
         self.class_heights = {**_DEFAULT_HEIGHTS, **{
-            _parse_class(k, "mapping.class_heights"): _positive(v, f"mapping.class_heights.{k}")
+            _parse_class(k, f"{w}.class_heights"): _positive(v, f"{w}.class_heights.{k}")
             for k, v in self.class_heights.items()}}
-        self.min_area_m2 = _positive(self.min_area_m2, "mapping.min_area_m2", allow_zero=True)
-        self.level_height_m = _positive(self.level_height_m, "mapping.level_height_m")
-        self.max_height_m = _positive(self.max_height_m, "mapping.max_height_m")
-        self.height_keys = _keys(self.height_keys, "mapping.height_keys")
-        self.levels_keys = _keys(self.levels_keys, "mapping.levels_keys")
+        self.min_area_m2 = _positive(self.min_area_m2, f"{w}.min_area_m2", allow_zero=True)
+        self.level_height_m = _positive(self.level_height_m, f"{w}.level_height_m")
+        self.max_height_m = _positive(self.max_height_m, f"{w}.max_height_m")
+        self.height_keys = _keys(self.height_keys, f"{w}.height_keys")
+        self.levels_keys = _keys(self.levels_keys, f"{w}.levels_keys")
         if str(self.height_unit).lower() not in ("m", "ft"):
-            raise WorldDataError(f"mapping.height_unit: expected 'm' or 'ft', got {self.height_unit!r}")
+            raise WorldDataError(f"{w}.height_unit: expected 'm' or 'ft', got {self.height_unit!r}")
         self.height_unit = str(self.height_unit).lower()
         if not isinstance(self.use_ele, bool):
-            raise WorldDataError(f"mapping.use_ele: expected true or false, got {self.use_ele!r}")
+            raise WorldDataError(f"{w}.use_ele: expected true or false, got {self.use_ele!r}")
         rules = []
         for k, r in enumerate(self.reclass or ()):
-            where = f"mapping.reclass[{k}]"
+            where = f"{w}.reclass[{k}]"
             if not isinstance(r, Mapping) or "value" not in r or "to" not in r:
                 raise WorldDataError(f"{where}: expected a table with value and to")
             extra = set(r) - {"value", "to", "max_area_m2", "max_levels"}
@@ -268,19 +295,21 @@ class TagMapping:
         self.reclass = tuple(rules)
 
     @classmethod
-    def from_dict(cls, d: Mapping[str, Any] | None) -> TagMapping:
-        """From a dict / TOML table. ``classes``, ``ignored_reasons`` and ``class_heights`` are
-        merged over the defaults; unknown keys or bad values raise a one-line WorldDataError."""
+    def from_dict(cls, d: Mapping[str, Any] | None, where: str = "mapping") -> TagMapping:
+        """From a dict / TOML table (checked against :data:`TAG_MAPPING`). ``classes``,
+        ``ignored_reasons`` and ``class_heights`` are merged over the defaults; unknown keys, wrong
+        types or bad values raise a one-line WorldDataError naming ``where`` (the table's path in
+        its file) and, for a misspelt key, the nearest known one."""
         d = dict(d or {})
-        _check_keys(d, cls, "mapping")
+        check(d, TAG_MAPPING, where=where, error=WorldDataError)
         kw = dict(d)
         if "classes" in d:
-            kw["classes"] = {**_DEFAULT_CLASSES, **_table(d["classes"], "mapping.classes")}
+            kw["classes"] = {**_DEFAULT_CLASSES, **_table(d["classes"], f"{where}.classes")}
         if "ignored_reasons" in d:
-            kw["ignored_reasons"] = {**_DEFAULT_REASONS, **_table(d["ignored_reasons"], "mapping.ignored_reasons")}
+            kw["ignored_reasons"] = {**_DEFAULT_REASONS, **_table(d["ignored_reasons"], f"{where}.ignored_reasons")}
         if "class_heights" in d:
-            kw["class_heights"] = _table(d["class_heights"], "mapping.class_heights")
-        return cls(**kw)
+            kw["class_heights"] = _table(d["class_heights"], f"{where}.class_heights")
+        return cls(**kw, where=where)
 
     def to_dict(self) -> dict[str, Any]:
         """The inverse of :meth:`from_dict` (plain strings, numbers, lists and tables)."""
@@ -403,6 +432,9 @@ class FieldMapping:
     (e.g. 'height', 'MAX_HEIGHT', 'AVG_HEIGHT', a roof height), first usable wins, bare numbers in
     height_unit ('m' or 'ft'); levels_fields (e.g. 'NUM_STORY', 'building:levels'); ele_fields
     with ele_unit; id_field: property used in the source id when the feature has no 'id'.
+    skip: property -> values (case-insensitive) of features that are not buildings at all (an
+    export's district outline, a parcel, a label: ``{"feature_type": ["Region"]}``): such a
+    feature is skipped with one warning line naming it, before its geometry is read.
     """
 
     class_field: tuple[str, ...] = ("building", "BLDG_TYPE", "BLDG_USE")
@@ -414,25 +446,42 @@ class FieldMapping:
     ele_fields: tuple[str, ...] = ("ele",)
     ele_unit: str = "m"
     id_field: str | None = None
+    skip: dict[str, tuple[str, ...]] = field(default_factory=dict)
+    #: Where the table sits in its file, for error messages ('fields', 'source.fields'); not a field.
+    where: InitVar[str] = "fields"
 
-    def __post_init__(self) -> None:
-        self.class_field = _keys(self.class_field, "fields.class_field")
-        self.height_fields = _keys(self.height_fields, "fields.height_fields")
-        self.levels_fields = _keys(self.levels_fields, "fields.levels_fields")
-        self.ele_fields = _keys(self.ele_fields, "fields.ele_fields")
-        self.values = {str(k).strip().lower(): str(v).strip() for k, v in _table(self.values, "fields.values").items()}
+    def __post_init__(self, where: str) -> None:
+        w = where
+        self.class_field = _keys(self.class_field, f"{w}.class_field")
+        self.height_fields = _keys(self.height_fields, f"{w}.height_fields")
+        self.levels_fields = _keys(self.levels_fields, f"{w}.levels_fields")
+        self.ele_fields = _keys(self.ele_fields, f"{w}.ele_fields")
+        self.values = {str(k).strip().lower(): str(v).strip() for k, v in _table(self.values, f"{w}.values").items()}
         for u in ("height_unit", "ele_unit"):
             if str(getattr(self, u)).lower() not in ("m", "ft"):
-                raise WorldDataError(f"fields.{u}: expected 'm' or 'ft', got {getattr(self, u)!r}")
+                raise WorldDataError(f"{w}.{u}: expected 'm' or 'ft', got {getattr(self, u)!r}")
             setattr(self, u, str(getattr(self, u)).lower())
         if self.id_field is not None and not isinstance(self.id_field, str):
-            raise WorldDataError(f"fields.id_field: expected a string, got {self.id_field!r}")
+            raise WorldDataError(f"{w}.id_field: expected a string, got {self.id_field!r}")
+        self.skip = {str(k): tuple(str(x).strip().lower() for x in _keys(v, f"{w}.skip.{k}"))
+                     for k, v in _table(self.skip, f"{w}.skip").items()}
+
+    def skip_reason(self, props: Mapping[str, Any]) -> str | None:
+        """Why a feature is not a building (its property matched :attr:`skip`), or None."""
+        for k, values in self.skip.items():
+            v = props.get(k)
+            if v is not None and not isinstance(v, (dict, list)) and str(v).strip().lower() in values:
+                return f"{k} = {v!r}: not a building (fields.skip)"
+        return None
 
     @classmethod
-    def from_dict(cls, d: Mapping[str, Any] | None) -> FieldMapping:
+    def from_dict(cls, d: Mapping[str, Any] | None, where: str = "fields") -> FieldMapping:
+        """From a dict / TOML table (checked against :data:`FIELD_MAPPING`): unknown keys, wrong
+        types or bad values raise a one-line WorldDataError naming ``where`` (the table's path in
+        its file) and, for a misspelt key, the nearest known one."""
         d = dict(d or {})
-        _check_keys(d, cls, "fields")
-        return cls(**d)
+        check(d, FIELD_MAPPING, where=where, error=WorldDataError)
+        return cls(**d, where=where)
 
     def class_value(self, props: Mapping[str, Any]) -> tuple[str | None, Any]:
         """(field name, raw value) of the first non-empty class field, or (None, None)."""

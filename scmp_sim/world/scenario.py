@@ -1,6 +1,11 @@
 """World files (``worlds/*.toml``): everything one run needs, loaded into a :class:`Scenario`.
 
-Schema (tables and keys; every key but ``source.kind`` has a default)::
+Schema (tables and keys; every key has a default, ``source.kind`` ``"grid"``). It is enforced:
+a world file (or a dict given to :func:`scenario_from_dict`) is checked against
+:func:`world_schema` of its kind before anything is read, so an unknown table or key, a key of
+another source kind or a value of the wrong type is a one-line :class:`WorldDataError` naming the
+file, the table, the key, the known names and the nearest one (``did you mean
+obstacle_density?``)::
 
     name = "portland-gateway-100"
     description = "..."
@@ -13,6 +18,21 @@ Schema (tables and keys; every key but ``source.kind`` has a default)::
     # boxes:     [[source.boxes]] min = [e, n], max = [e, n], height = m, class = "sparse", base = 0
     # grid:      the cell-level tables of scmp_sim/world/gridfile.py ([grid] obstacles, [[regions]], ...)
     [source.mapping]          # osm/geojson: overrides of scmp_sim.world.mapping.TagMapping
+    min_area_m2 = 30          #   (class table, class heights, level height, [[source.mapping.reclass]] ...)
+
+    [source.fields]           # geojson only: which feature properties hold what, a
+    class_field = "zoning"    #   scmp_sim.world.mapping.FieldMapping (default: OSM-style
+    height_fields = ["average_roof_height"]   # 'building' / 'height' / 'building:levels', then
+    height_unit = "ft"        #   Portland-style BLDG_TYPE, MAX_HEIGHT, AVG_HEIGHT, NUM_STORY)
+    levels_fields = ["number_of_stories"]
+    id_field = "property_id"  # source id when a feature has no 'id'
+    [source.fields.values]    # raw value -> class name or OSM building value; quote keys with a dot
+    R5 = "sparse"
+    "R2.5" = "medium"
+    R1 = "dense"
+    [source.fields.skip]      # property -> values of features that are not buildings (skipped, warned)
+    feature_type = ["Region"]
+    CS = "obstacle"
 
     [frame]                   # origin of the local ENU frame (default: centre of the data)
     lat = 45.5263
@@ -39,6 +59,9 @@ Schema (tables and keys; every key but ``source.kind`` has a default)::
     [camera]                  # as in scmp_sim/world/gridfile.py
     [risk_classes.sparse]     # as in scmp_sim/world/gridfile.py
 
+``worlds/assessor-example.toml`` is a worked example of ``[source.fields]`` over an
+assessor-style GeoJSON export (zoning codes, storeys, roof heights in feet).
+
 The data directory comes from ``--data-dir`` or the environment variable ``SCMP_DATA_DIR``;
 worlds never hold copies of data files. Errors are :class:`WorldDataError`, one line naming the
 world file (and the data file and feature where there is one).
@@ -48,7 +71,7 @@ from __future__ import annotations
 
 import math
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -59,12 +82,14 @@ from planner.model import PlannerInputError, TimeBudget, manhattan
 from planner.online import Mission
 
 from scmp_sim.resources import WORLDS_DIR, data_dir
+from scmp_sim.schema import INTEGER, NUMBER, STRING, Table, TableArray, array_of, check, variants
 from scmp_sim.world.city import Building, BuildingClass, City, WorldDataError
 from scmp_sim.world.geo import GeoFrame
 from scmp_sim.world.geojson import load_geojson
 from scmp_sim.world.grid import GridMap, GridSpec, discretise
-from scmp_sim.world.gridfile import GridFileError, camera_from_table, parse_grid_mission, risk_classes_from_doc
-from scmp_sim.world.mapping import TagMapping
+from scmp_sim.world.gridfile import (CAMERA, GRID_FILE, RISK_CLASSES, GridFileError, camera_from_table,
+                                     parse_grid_mission, risk_classes_from_doc)
+from scmp_sim.world.mapping import FIELD_MAPPING, TAG_MAPPING, FieldMapping, TagMapping
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -75,6 +100,38 @@ REPO_WORLDS = WORLDS_DIR
 #: Origin used by worlds with no real location (random, synthetic, boxes): Portland Gateway.
 DEFAULT_FRAME = GeoFrame(45.5263, -122.5479, 0.0)
 KINDS = ("random", "synthetic", "osm", "geojson", "boxes", "grid")
+
+_FILES = array_of(STRING)
+_SOURCE_COMMON = {"kind": STRING}
+#: [source] per kind: the keys each kind reads.
+_SOURCES = variants({
+    "random": Table({**_SOURCE_COMMON, "obstacle_density": NUMBER, "private_density": NUMBER, "seed": INTEGER}),
+    "synthetic": Table({**_SOURCE_COMMON, "seed": INTEGER, "size_m": array_of(NUMBER)}),
+    "osm": Table({**_SOURCE_COMMON, "files": _FILES, "mapping": TAG_MAPPING}),
+    "geojson": Table({**_SOURCE_COMMON, "files": _FILES, "mapping": TAG_MAPPING, "fields": FIELD_MAPPING}),
+    "boxes": Table({**_SOURCE_COMMON, "boxes": TableArray(Table({
+        "min": array_of(NUMBER), "max": array_of(NUMBER), "height": NUMBER, "class": STRING, "base": NUMBER}))}),
+    "grid": GRID_FILE.keys["source"],
+}, "kind")
+_CELL = array_of(INTEGER, "an array of integers [x, y, z]")
+#: [grid] of a city world (every kind but grid).
+CITY_GRID = Table({"cell_size": NUMBER, "shape": array_of(INTEGER), "centre": array_of(NUMBER),
+                   "origin": array_of(NUMBER), "start": _CELL, "goal": _CELL})
+FRAME = Table({"lat": NUMBER, "lon": NUMBER, "alt": NUMBER})
+MISSION = Table({"t_b": NUMBER, "delta": NUMBER, "eta": NUMBER, "view_radius": NUMBER, "exploration_rate": NUMBER,
+                 "seed": INTEGER, "cruise_speed": NUMBER,
+                 "reference_via": array_of(array_of(INTEGER), "an array of [x, y, z] cells")})
+_GRIDS = variants({k: (GRID_FILE.keys["grid"] if k == "grid" else CITY_GRID) for k in KINDS}, "kind")
+_WORLDS = variants({
+    k: (Table({**GRID_FILE.keys, "source": _SOURCES[k], "grid": _GRIDS[k]}) if k == "grid" else
+        Table({"name": STRING, "description": STRING, "source": _SOURCES[k], "frame": FRAME, "grid": _GRIDS[k],
+               "mission": MISSION, "camera": CAMERA, "risk_classes": RISK_CLASSES}))
+    for k in KINDS}, "kind")
+
+
+def world_schema(kind: str) -> Table:
+    """The schema (:class:`scmp_sim.schema.Table`) of a world file of source kind ``kind``."""
+    return _WORLDS[kind]
 
 
 @dataclass(frozen=True, eq=False)
@@ -208,10 +265,17 @@ def _boxes_city(src: dict, frame: GeoFrame, name: str) -> City:
 
 
 def scenario_from_dict(doc: dict, name: str, source: str, ddir: Path | None) -> Scenario:
+    """A world file's parsed TOML (or the same as a dict) -> :class:`Scenario`. ``source`` names
+    the file in messages; ``ddir``: the data directory for osm/geojson files. The document is
+    checked against :func:`world_schema` of its kind first."""
     src = _table(doc, "source")
     kind = src.get("kind", "grid")
     if kind not in KINDS:
         raise WorldDataError(f"source.kind {kind!r} is not one of {', '.join(KINDS)}")
+    schema = world_schema(kind)
+    if "source" not in doc:  # say why a file is read as a grid world
+        schema = replace(schema, context="for kind 'grid' (no [source] table)")
+    check(doc, schema, file=source, error=WorldDataError)
     name = str(doc.get("name", name))
     description = str(doc.get("description", ""))
 
@@ -257,13 +321,15 @@ def scenario_from_dict(doc: dict, name: str, source: str, ddir: Path | None) -> 
             files = _files(src, ddir, name)
             frame = _frame(doc, None)
             mapping_t = src.get("mapping")
-            mapping = TagMapping.from_dict(mapping_t) if mapping_t else None
+            mapping = TagMapping.from_dict(mapping_t, where="source.mapping") if mapping_t else None
             if kind == "osm":
                 from scmp_sim.world.osm import load_osm  # osmium: heavy, only for OSM worlds
 
                 city = load_osm(files, frame=frame, mapping=mapping, name=name)
             else:
-                city = load_geojson(files, frame=frame, mapping=mapping, name=name)
+                fields_t = src.get("fields")
+                fields = FieldMapping.from_dict(fields_t, where="source.fields") if fields_t else None
+                city = load_geojson(files, frame=frame, mapping=mapping, fields=fields, name=name)
             warnings = tuple(city.warnings)
         else:  # boxes
             frame = _frame(doc, DEFAULT_FRAME)
