@@ -294,21 +294,10 @@ def test_cli_run_reports_the_abort(tmp_path, capsys):
     assert read_log(out / "flight_log.jsonl").records[-1]["detail"] == s["detail"]
 
 
-# ------------------------------------------------------------------ what the loop does not do yet
-# The retrace is flown as a plain goto: the camera keeps whatever mode it had in the abort cell,
-# the cells flown back over are not counted, and the pose samples keep the last plan's phase. Each
-# test below fails today and passes with the change to scmp_sim/mission/loop.py's safe_land that
-# its reason names (strict: remove the mark when the loop does it).
-
-RETRACE_CAMERA = ("loop.safe_land does not manage the camera: it should command, for each cell flown back over and "
-                  "for the landing descent, the least risky allowed mode on the current knowledge "
-                  "(Knowledge.cost_best()[1][cell])")
-RETRACE_COUNTED = ("loop.safe_land does not record the cells it flies back over: each should be a StepArrived "
-                   "(self.arrive), its risk added to PR")
-HOLD_PHASE = "loop.safe_land does not set the pose samples' phase: it should be 'hold' from the abort on"
+# After an abort the loop flies back protectively, counts what it flies, and says 'hold'
+# (scmp_sim/mission/loop.py, _Run.safe_land).
 
 
-@pytest.mark.xfail(strict=True, reason=RETRACE_CAMERA)
 def test_the_retrace_keeps_the_camera_protective(flights):
     """Flying back past the medium house (flown out in privacy mode) the camera must protect it
     again: in every cell after the abort where the true nominal risk is > 0 the commanded mode is
@@ -325,7 +314,6 @@ def test_the_retrace_keeps_the_camera_protective(flights):
     assert risky > 0
 
 
-@pytest.mark.xfail(strict=True, reason=RETRACE_COUNTED)
 def test_the_retrace_is_counted_as_flown(flights):
     f = flights("scmp")
     steps = [r for r in f.records if r["kind"] == "step"]
@@ -335,7 +323,6 @@ def test_the_retrace_is_counted_as_flown(flights):
     assert math.isclose(f.res.summary["pr"], steps[-1]["risk_total"])
 
 
-@pytest.mark.xfail(strict=True, reason=HOLD_PHASE)
 def test_pose_samples_after_the_abort_say_hold(flights):
     f = flights("scmp")
     after = f.poses_after_abort()[1:]          # the first may be the sample taken at the abort step

@@ -335,20 +335,32 @@ class _Run:
             if self.vehicle_notes():
                 return "collision", ""
 
-    def safe_land(self) -> str:
-        """Hold, then land where the column below is free, retracing flown cells if needed."""
+    def safe_land(self, step: int) -> str:
+        """Hold, then land where the column below is free, retracing flown cells if needed.
+
+        From the abort on, the pose samples' phase is ``hold``. Flying back is part of the
+        flight: in each cell flown back over the camera takes the least risky allowed mode on
+        what is known now (``Knowledge.cost_best``: privacy where a known region's risk reaches
+        the cell), each cell re-entered is a flown step (StepArrived, its true risk added to PR),
+        and the descent is flown in the mode with the least known risk over the column."""
+        self.phase = "hold"
+        _, best = self.belief.knowledge.cost_best()
         path = list(reversed(self.flown_cells))
         try:
             here = self.flown_cells[-1]
             self.v.goto(self.centre(here), speed_m_s=self.speed, tolerance_m=0.5, timeout_s=5.0)
-            for c in path:
+            for i, c in enumerate(path):
                 if self.column_free(c):
-                    if c != here:
-                        # back along cells already flown: known to be free
-                        i = path.index(c)
-                        for b in path[1:i + 1]:
-                            self.v.goto(self.centre(b), speed_m_s=self.speed, tolerance_m=1.0,
-                                        timeout_s=self.cfg.move_timeout_s)
+                    # back along cells already flown: known to be free
+                    for b in path[1:i + 1]:
+                        mode = int(best[b])
+                        self.set_mode(step, mode)
+                        self.v.goto(self.centre(b), speed_m_s=self.speed, tolerance_m=1.0,
+                                    timeout_s=self.cfg.move_timeout_s)
+                        step += 1
+                        self.arrive(step, Trajectory(np.array([self.flown_cells[-1], b], dtype=np.int64),
+                                                     np.array([self.mode_cmd, mode], dtype=np.int8)))
+                    self.set_mode(step, self.descent_mode(c))
                     ok = self.v.land(timeout_s=max(60.0, 3.0 * self.centre(c)[2] / 0.7))
                     self.vehicle_notes()
                     return f"landed at cell {c}" if ok else f"landing at cell {c} did not finish"
@@ -356,6 +368,14 @@ class _Run:
         except VehicleError as e:
             self.vehicle_notes()
             return f"landing failed: {e}"
+
+    def descent_mode(self, c) -> int:
+        """The allowed camera mode with the least known risk summed over cell ``c`` and the column
+        below it (ties: nominal first), for the landing descent."""
+        allowed = list(self.cam.allowed)
+        order = [self.nominal] + [k for k in allowed if k != self.nominal]
+        col = self.belief.knowledge.risk.fields[order, c[0], c[1], :c[2] + 1].sum(axis=1)
+        return int(order[int(np.argmin(col))])
 
     # --- the loop ---------------------------------------------------------------------------
     def run(self) -> MissionResult:
@@ -473,7 +493,7 @@ class _Run:
         if info.aborted:
             self.plan_changed(step, traj, traj, "abort", info.detail)
             detail = f"planner aborted at step {step}: {info.detail}"
-            return _Ending("infeasible", detail + "; " + self.safe_land())
+            return _Ending("infeasible", detail + "; " + self.safe_land(step))
         changed = not (np.array_equal(new_traj.cells, traj.cells))
         if changed or not np.array_equal(new_traj.modes[1:], traj.modes[1:]):
             self.plan_changed(step, new_traj, traj, _phase_of(self.planner_name, info), info.detail)
@@ -482,7 +502,7 @@ class _Run:
         if info.segments > 0 or info.full_replan:
             self.attempts += 1
         if new_traj.steps < 1:
-            return _Ending("infeasible", "planner returned no move; " + self.safe_land())
+            return _Ending("infeasible", "planner returned no move; " + self.safe_land(step))
         return None
 
     def leave_cell(self, step: int, traj: Trajectory) -> None:

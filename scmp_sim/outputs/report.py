@@ -316,6 +316,14 @@ def _fmt(v, nd: int = 2) -> str:
     return str(v)
 
 
+def _shown(path: Path, out: Path) -> str:
+    """A file's name relative to the output directory, or its whole path when it lies elsewhere."""
+    try:
+        return str(Path(path).resolve().relative_to(Path(out).resolve()))
+    except ValueError:
+        return str(path)
+
+
 def screen_summary(s: dict, out: Path, files: list[Path]) -> str:
     """The few lines ``scmp-sim run`` prints at the end of a run: outcome, budget, metrics, outputs."""
     lines = [f"{s['world']}: {s['planner']} with {s['perception']} perception, seed {s['seed']}: "
@@ -331,7 +339,7 @@ def screen_summary(s: dict, out: Path, files: list[Path]) -> str:
              f"{s['frames']} frames, {s['detections']} detections",
              f"  crash: {'YES' if s['crashed'] else 'no'}   sim {s['sim_time_s']:.1f} s in {s['wall_time_s']:.1f} s "
              f"wall: {_fmt(s['realtime_factor'], 1)}x real time",
-             f"  outputs in {out}/: " + ", ".join(p.name for p in files)]
+             f"  outputs in {out}/: " + ", ".join(_shown(p, out) for p in files)]
     if s.get("event_errors"):
         lines.append("  subscriber errors: " + "; ".join(s["event_errors"]))
     return "\n".join(lines)

@@ -42,7 +42,7 @@ import pybullet as p
 
 from ..vehicle import CameraFrame, CameraIntrinsics
 from .airframe import load_airframe
-from .segmentation import SKY
+from .segmentation import GROUND, SKY
 
 if TYPE_CHECKING:  # annotations only: scene imports this module (the EGL helpers), not the reverse
     from .scene import CityScene
@@ -142,11 +142,13 @@ def linearise_depth(zbuffer: np.ndarray, near: float, far: float) -> np.ndarray:
     return np.where(d >= 1.0, np.inf, z).astype(np.float32)
 
 
-def ground_mask(k: CameraIntrinsics, eye, rotation, extent, empty: np.ndarray) -> np.ndarray:
+def ground_mask(k: CameraIntrinsics, eye, rotation, extent, empty: np.ndarray,
+                with_depth: bool = False):
     """Boolean HxW: the pixels among ``empty`` whose ray through the pixel centre, from ``eye``
     (ENU m) with ``rotation`` (optical -> ENU), meets the plane z = 0 inside ``extent`` (x0, y0,
     x1, y1) at a depth (along the optical axis) between ``k.near`` and ``k.far``: what a render
-    of the ground's top face would cover there.
+    of the ground's top face would cover there. with_depth: also that depth, float32 HxW (m,
+    inf elsewhere).
 
     A camera without roll (the optical x axis level, as :func:`scmp_sim.sim.chase.look_at` makes
     it) meets the plane at one depth per image row, and along a row the hit moves on a straight
@@ -176,12 +178,15 @@ def ground_mask(k: CameraIntrinsics, eye, rotation, extent, empty: np.ndarray) -
             part = rows[~whole]
             if len(part):
                 out[part] = hits(t[part, None], dx[None, :], dy[part, None])
+            t = np.broadcast_to(t[:, None], out.shape)
         else:
             dz = r[2, 0] * dx[None, :] + (r[2, 1] * dy[:, None] + r[2, 2])
             t = np.where(dz < 0, -e[2] / dz, np.inf)
             out = (dz < 0) & (t >= k.near) & (t <= k.far) & hits(t, dx[None, :], dy[:, None])
     out &= empty
-    return out
+    if not with_depth:
+        return out
+    return out, np.where(out, t, np.inf).astype(np.float32)
 
 
 # --- EGL --------------------------------------------------------------------------------------
@@ -325,15 +330,30 @@ def resolve_renderer(kind: str | None = None) -> str:
 class Renderer:
     """Renders a :class:`CityScene` from a camera pose. ``kind``: 'tiny', 'egl' or 'auto'
     (default: $SCMP_RENDERER or 'auto'); ``name``: the one in use. light_direction: ENU
-    vector toward the light (default sun from the south-east, high)."""
+    vector toward the light (default sun from the south-east, high).
 
-    def __init__(self, kind: str | None = None, *, light_direction=(0.4, -0.5, 1.0), shadow: bool = False) -> None:
+    fill_ground (default True): on TinyRenderer, whose cost grows with the pixels each triangle
+    covers, the ground slab is the dearest thing in a frame (over the embedded default city: 14
+    of the 20 ms of a 320 x 360 chase view across the city, most of a 416 x 416 frame looking
+    down). So it is not rasterised: the scene is rendered with the ground moved out of view
+    (:meth:`CityScene.ground_hidden`), and every pixel left empty whose pinhole ray (through its
+    centre, as :data:`SAMPLE_OFFSET` makes TinyRenderer sample) meets the slab's top face (z = 0,
+    :meth:`CityScene.ground_extent`) between the near and far planes gets the ground's one
+    colour (:meth:`CityScene.ground_rgb`), segmentation GROUND and its exact depth
+    (:func:`ground_mask`). Over 40 random chase views of that city, 6 of 4.6 million pixels
+    differ from a full render (on the horizon line). EGL (where the ground costs nothing),
+    shadows (the ground is not one colour then) or a camera at or below the ground: a full
+    render."""
+
+    def __init__(self, kind: str | None = None, *, light_direction=(0.4, -0.5, 1.0), shadow: bool = False,
+                 fill_ground: bool = True) -> None:
         self.requested = (kind or os.environ.get("SCMP_RENDERER") or "auto").strip().lower()
         self.name = resolve_renderer(self.requested)
         self.light_direction = [float(x) for x in light_direction]
         self.shadow = bool(shadow)
         self.last_render_s = 0.0
-        self.last_ground = ""           # render_rgb: 'filled' (computed) or 'drawn' (rasterised)
+        self.fill_ground = bool(fill_ground)
+        self.last_ground = ""           # the last render's ground: 'filled' (computed) or 'drawn' (rasterised)
 
     def __repr__(self) -> str:
         return f"Renderer({self.name!r}, requested {self.requested!r})"
@@ -372,44 +392,60 @@ class Renderer:
         seg = np.asarray(seg, dtype=np.int64).reshape(h, w)
         return rgba, zbuf, seg
 
-    def render(self, scene: CityScene, position, rotation, intrinsics: CameraIntrinsics, uav_pose=None):
+    def render(self, scene: CityScene, position, rotation, intrinsics: CameraIntrinsics, uav_pose=None,
+               fill_ground: bool | None = None):
         """(rgb uint8 HxWx3, depth float32 HxW metres along the optical axis (inf: nothing hit),
-        segmentation int32 HxW: building index into city.buildings, -1 sky, -2 ground, -3 UAV)."""
-        rgba, zbuf, seg_raw = self.render_raw(scene, position, rotation, intrinsics, uav_pose)
+        segmentation int32 HxW: building index into city.buildings, -1 sky, -2 ground, -3 UAV).
+        fill_ground: compute the ground rather than rasterise it (default ``self.fill_ground``;
+        see the class doc): the same RGB and segmentation, the ground's exact depth."""
+        colour = self._ground_colour(scene, position, intrinsics, fill_ground)
+        if colour is None:
+            rgba, zbuf, seg_raw = self.render_raw(scene, position, rotation, intrinsics, uav_pose)
+            seg = scene.segmentation_to_buildings(seg_raw, self.name)
+            depth = linearise_depth(zbuf, intrinsics.near, intrinsics.far)
+            depth[seg == SKY] = np.inf
+            return np.ascontiguousarray(rgba[..., :3]), depth, seg
+        with scene.ground_hidden(self.name):
+            rgba, zbuf, seg_raw = self.render_raw(scene, position, rotation, intrinsics, uav_pose)
         seg = scene.segmentation_to_buildings(seg_raw, self.name)
         depth = linearise_depth(zbuf, intrinsics.near, intrinsics.far)
-        depth[seg == SKY] = np.inf
-        return np.ascontiguousarray(rgba[..., :3]), depth, seg
+        sky = seg == SKY
+        fill, ground_depth = ground_mask(intrinsics, position, rotation, scene.ground_extent(), sky, with_depth=True)
+        depth[sky] = np.inf
+        depth[fill] = ground_depth[fill]
+        seg[fill] = GROUND
+        return self._paint(rgba, fill, colour), depth, seg
 
     def render_rgb(self, scene: CityScene, position, rotation, intrinsics: CameraIntrinsics,
-                   uav_pose=None) -> np.ndarray:
-        """The RGB image alone (uint8 HxWx3, the same pixels as :meth:`render`'s), for views that
-        need no depth or segmentation (the run video's chase view).
-
-        On TinyRenderer, whose cost grows with the pixels each triangle covers, the ground slab is
-        the dearest thing in a view across the city (measured over the embedded default city at
-        320 x 360: 20 ms a frame with it, 9 ms without). So it is not rasterised here: the scene is
-        rendered with the ground moved out of view, and every pixel left empty whose pinhole ray
-        (through its centre, as :data:`SAMPLE_OFFSET` makes TinyRenderer sample) meets the slab's
-        top face (z = 0, :meth:`CityScene.ground_extent`) between the near and far planes gets
-        the ground's one colour (:meth:`CityScene.ground_rgb`). Over 40 random chase views of that
-        city 6 of 4.6 million pixels differ from a full render (on the horizon line). EGL, with
-        shadows, or a camera at or below the ground: a full render."""
-        rw = self._world(scene)
-        eye = np.asarray(position, dtype=float).reshape(3)
-        colour = (scene.ground_rgb(rw.kind, self.light_direction, self.shadow)
-                  if rw.kind == "tiny" and eye[2] > intrinsics.near else None)
+                   uav_pose=None, fill_ground: bool | None = None) -> np.ndarray:
+        """The RGB image alone (uint8 HxWx3, :meth:`render`'s pixels), for views that need no
+        depth or segmentation (the run video's chase view): PyBullet computes no segmentation."""
+        colour = self._ground_colour(scene, position, intrinsics, fill_ground)
         if colour is None:
             rgba, _, _ = self.render_raw(scene, position, rotation, intrinsics, uav_pose, segmentation=False)
-            self.last_ground = "drawn"
             return np.ascontiguousarray(rgba[..., :3])
-        with scene.ground_hidden(rw.kind):
+        with scene.ground_hidden(self.name):
             rgba, zbuf, _ = self.render_raw(scene, position, rotation, intrinsics, uav_pose, segmentation=False)
-        fill = ground_mask(intrinsics, eye, rotation, scene.ground_extent(), zbuf >= 1.0)
+        fill = ground_mask(intrinsics, position, rotation, scene.ground_extent(), zbuf >= 1.0)
+        return self._paint(rgba, fill, colour)
+
+    def _ground_colour(self, scene: CityScene, position, k: CameraIntrinsics, fill_ground: bool | None):
+        """The ground's one colour if this render fills the ground in, else None (and
+        ``last_ground`` says which)."""
+        fill = self.fill_ground if fill_ground is None else bool(fill_ground)
+        rw = self._world(scene)
+        colour = None
+        if fill and rw.kind == "tiny" and float(np.asarray(position, dtype=float).reshape(3)[2]) > k.near:
+            colour = scene.ground_rgb(rw.kind, self.light_direction, self.shadow)
+        self.last_ground = "drawn" if colour is None else "filled"
+        return colour
+
+    @staticmethod
+    def _paint(rgba: np.ndarray, fill: np.ndarray, colour) -> np.ndarray:
+        """RGB of ``rgba`` with the ``fill`` pixels set to ``colour``."""
         rgba = np.ascontiguousarray(rgba)
         px = rgba.view(np.uint32)[..., 0]                                   # one RGBA pixel per element
         px[fill] = np.array([*colour, 255], dtype=np.uint8).view(np.uint32)[0]
-        self.last_ground = "filled"
         return np.ascontiguousarray(rgba[..., :3])
 
     def capture(self, scene: CityScene, position, rotation, intrinsics: CameraIntrinsics, t: float = 0.0,
