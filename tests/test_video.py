@@ -7,6 +7,7 @@ detection boxes from the frame's segmentation (as the oracle perception would gi
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import cv2
@@ -133,3 +134,55 @@ def test_look_at_frame():
     r = look_at([0, 0, 0], [0, 10, 0])           # looking north
     assert np.allclose(r[:, 2], [0, 1, 0]) and np.allclose(r[:, 0], [1, 0, 0]) and np.allclose(r[:, 1], [0, 0, -1])
     assert np.allclose(r.T @ r, np.eye(3))
+
+
+def _with_pose_rate(events, hz):
+    """The events with RunStarted naming the pose rate, as the mission loop's settings do."""
+    return [dataclasses.replace(e, settings={**e.settings, "pose_hz": hz}) if e.kind == "run_started" else e
+            for e in events]
+
+
+def test_video_renders_the_chase_view_once_per_frame_at_the_panel_size(world, tmp_path):
+    """With poses at 2 Hz and fps 10 asked for, the file is written at the pose rate: every chase
+    render is one video frame (none repeated, none wasted), the chase camera renders at the left
+    panel's size (not its own 320x360, resized), and the onboard panel is drawn once per onboard
+    frame, not once per video frame."""
+    sc, scene = world
+    events = _with_frames(sc, scene, _with_pose_rate(list(grid_events(sc, "SC-MP", pose_hz=2.0, max_steps=6)), 2.0))
+    poses = [e for e in events if e.kind == "pose"]
+    last_pose = max(i for i, e in enumerate(events) if e.kind == "pose")
+    shown = [e for e in events[:last_pose] if e.kind == "frame"]     # onboard frames a later pose shows
+    chase = ChaseCamera(scene, "tiny", size=(320, 360))
+    path = tmp_path / "run.mp4"
+    rec = VideoRecorder(path, chase=chase, fps=10, size=(480, 270))
+    for ev in events:
+        rec.on_event(ev)
+    rec.close()
+    span = poses[-1].t - poses[0].t
+    expected = int(math.floor(span * 2.0 + 1e-6)) + 1
+    frames = _decode(path)
+    reader = imageio_ffmpeg.read_frames(str(path))
+    meta = next(reader)
+    reader.close()
+    assert len(frames) == rec.frames_written == chase.frames == len(poses) == expected
+    assert meta["fps"] == 2.0                          # chase renders per simulated second = the file's fps
+    assert abs(meta["duration"] - expected / 2.0) < 0.6  # plays in (simulated) real time
+    assert chase.size == (240, 270) and (chase.intrinsics.width, chase.intrinsics.height) == (240, 270)
+    assert chase(poses[-1]).shape == (270, 240, 3)
+    assert rec.rate == 2.0 and rec.frames_composed == expected
+    assert rec.panels_drawn == len(shown) > 0
+
+
+def test_video_keeps_fps_with_match_pose_rate_off(world, tmp_path):
+    """match_pose_rate=False: ``fps`` frames per simulated second whatever the pose rate, each
+    picture repeated (the behaviour before; bench run's previous code path)."""
+    sc, _ = world
+    events = _with_pose_rate(list(grid_events(sc, "SC-MP", pose_hz=2.0, max_steps=4)), 2.0)
+    poses = [e for e in events if e.kind == "pose"]
+    path = tmp_path / "map.mp4"
+    with VideoRecorder(path, fps=6, size=(320, 180), match_pose_rate=False) as rec:
+        for ev in events:
+            rec.on_event(ev)
+    expected = int(math.floor((poses[-1].t - poses[0].t) * 6 + 1e-6)) + 1
+    assert rec.rate == 6 and rec.frames_written == expected == len(_decode(path))
+    assert rec.frames_composed == len(poses) < expected

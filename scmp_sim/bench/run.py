@@ -8,11 +8,12 @@ caches an earlier run left (the mesh cache, numba's compiled flight loop):
 * **current** and **previous**: a child process (``python -m scmp_sim.bench.run --child``) that
   does what ``cmd_run`` does, step by step (world, detector, vehicle, the same subscribers, the
   flight, the outputs), with a clock at each step and timers around the parts of every planning
-  step. *previous* is the same code with the video's chase view as commit cf313ce made it:
-  :class:`PreviousChaseCamera` rasterises the whole view (ground included) with depth and
-  segmentation, and :class:`PreviousVideoRecorder` writes 10 frames per simulated second from the
-  5 Hz poses (each picture twice) and redraws the onboard panel for every frame. Both fly the
-  same mission (checked: status, steps, flown cells, PR, frames, detections).
+  step. *previous* is the same code rendering and recording as commit cf313ce did: the
+  renderer rasterises the ground (``Renderer.fill_ground = False``) in the onboard frames and in
+  the chase view, whose ``PreviousChaseCamera`` also computes depth and segmentation it does not
+  use; ``PreviousVideoRecorder`` writes 10 frames per simulated second from the 5 Hz poses
+  (each picture twice) and redraws the onboard panel for every frame. Both fly the same mission
+  (checked: status, steps, flown cells, PR, frames, detections).
 * **command**: the real ``scmp-sim run --no-progress`` in a subprocess, its wall time from
   spawn to exit and its first planning step (the first ``frame`` line of its flight log, which
   is flushed line by line, polled every 10 ms).
@@ -60,8 +61,8 @@ CHILD_TIMEOUT_S = 900
 # --- the previous code path (cf313ce) ---------------------------------------------------------
 
 def _previous_classes():
-    """PreviousChaseCamera and PreviousVideoRecorder (made on first use: they subclass the
-    simulator's and the video's classes, which import pybullet and cv2)."""
+    """PreviousChaseCamera and PreviousVideoRecorder (see the module doc; made on first use:
+    they subclass the simulator's and the video's classes, which import pybullet and cv2)."""
     # pybullet, cv2, imageio-ffmpeg: heavy; `scmp-sim` imports this module to build its parser
     import numpy as np
 
@@ -81,7 +82,8 @@ def _previous_classes():
             eye, rot = self.pose(sample)
             pos = np.asarray(sample.position, dtype=float).reshape(3)
             att = np.asarray(sample.attitude, dtype=float).reshape(4)
-            rgb, _, _ = self.renderer.render(self.scene, eye, rot, self.intrinsics, uav_pose=(pos, att))
+            rgb, _, _ = self.renderer.render(self.scene, eye, rot, self.intrinsics, uav_pose=(pos, att),
+                                             fill_ground=False)
             self.last_render_s = self.renderer.last_render_s
             self.frames += 1
             img = np.ascontiguousarray(rgb)
@@ -152,37 +154,13 @@ class _FirstStep:
             self.marks("first_step")
 
 
-class _TimedVehicle:
-    """The vehicle with its ``capture`` calls timed, the first one apart (it starts the renderer)."""
-
-    def __init__(self, inner) -> None:
-        self._inner = inner
-        self.capture_s = 0.0
-        self.captures = 0
-        self.first_capture_s = 0.0
-
-    def capture(self):
-        t0 = time.perf_counter()
-        try:
-            return self._inner.capture()
-        finally:
-            dt = time.perf_counter() - t0
-            self.capture_s += dt
-            if self.captures == 0:
-                self.first_capture_s = dt
-            self.captures += 1
-
-    def __getattr__(self, name):
-        return getattr(self._inner, name)
-
-
 def _child(mode: str, out_dir: Path, t_spawn: float, quick: bool) -> dict:
     marks = _Marks(t_spawn)
     marks("interpreter")
     # the run's modules, as cmd_run imports them when a run starts (pybullet, numba, trimesh, cv2):
     # the import time is part of what is measured
     from scmp_sim.assembly import RunSpec, assemble_run, check_flyable, make_run_perception, make_run_vehicle
-    from scmp_sim.bench.sil import _TimedPerception
+    from scmp_sim.bench.sil import TimedPerception, TimedVehicle
     from scmp_sim.mission.config import MissionConfig
     from scmp_sim.outputs.files import HTML_NAME, LOG_NAME, VIDEO_NAME
     from scmp_sim.outputs.flightlog import FlightLog
@@ -199,16 +177,17 @@ def _child(mode: str, out_dir: Path, t_spawn: float, quick: bool) -> dict:
     sc = load_world(None, None, 0)
     check_flyable(sc)
     marks("world")
-    per = _TimedPerception(make_run_perception(sc, spec))
+    per = TimedPerception(make_run_perception(sc, spec))
     marks("detector")
     out_dir.mkdir(parents=True, exist_ok=True)
     raw = make_run_vehicle(sc, spec)
-    vehicle = _TimedVehicle(raw)
+    vehicle = TimedVehicle(raw)
     marks("vehicle")
     collector = ReportCollector()
     log_t, coll_t = _Timer(FlightLog(out_dir / LOG_NAME)), _Timer(collector)
     html_t = _Timer(HtmlRecorder(out_dir / HTML_NAME))
     if mode == "previous":
+        raw.renderer.fill_ground = False              # the onboard frames too: the ground rasterised
         chase_cls, rec_cls = _previous_classes()
         chase = chase_cls(raw.scene, raw.renderer, size=(320, 360))
     else:
@@ -339,9 +318,15 @@ def _spawn_command(work: Path) -> dict:
     return {"wall_s": wall, "first_step_s": first, "summary": s}
 
 
+#: What must be equal between two runs of the same mission (with the flown cells' hash).
+SAME_KEYS = ("status", "steps", "pr", "frames", "detections", "replans", "regions_detected_in_flight")
+
+
 def _same_mission(a: dict, b: dict) -> bool:
-    keys = ("status", "steps", "pr", "frames", "detections", "replans", "regions_detected_in_flight")
-    return a["cells"] == b["cells"] and all(a["summary"][k] == b["summary"][k] for k in keys)
+    """Whether two runs (child results, or a command's: no cells, its summary) flew the same mission."""
+    if "cells" in a and "cells" in b and a["cells"] != b["cells"]:
+        return False
+    return all(a["summary"][k] == b["summary"][k] for k in SAME_KEYS)
 
 
 def _med(xs) -> float:
@@ -421,7 +406,8 @@ def run(args) -> int:
             cold.append(_spawn_child("current", work, quick, env))
         loads.append(os.getloadavg()[0])
     rows = _rows(runs)
-    same = all(_same_mission(runs["current"][0], r) for rs in runs.values() for r in rs)
+    ref = runs["current"][0]
+    same = all(_same_mission(ref, r) for r in [*[r for rs in runs.values() for r in rs], *commands, *cold])
     lines = section_head(SECTION, TITLE, "scmp-sim bench run", "scmp_sim/bench/run.py")
     lines += _section(rows, commands, cold, same, runs, quick, args.repeats, loads)
     emit_section(args.out, SECTION, TITLE, lines)
@@ -429,7 +415,7 @@ def run(args) -> int:
 
 
 def _section(rows, commands, cold, same, runs, quick, repeats, loads) -> list[str]:
-    cur = rows["current"]
+    """The section's lines after its head: the job, the command's figures, the two tables."""
     prev = rows.get("previous")
     s = runs["current"][0]["summary"]
     what = (f"quick: {QUICK_STEPS} planning steps only" if quick else "the whole flight")
@@ -439,9 +425,11 @@ def _section(rows, commands, cold, same, runs, quick, repeats, loads) -> list[st
              f"each figure the median of {repeats} run(s), each run a fresh process, warm mesh and numba caches; "
              f"1-minute load average {min(loads):.1f} to {max(loads):.1f} during the runs "
              "(the machine is shared: compare the columns, measured side by side)",
-             f"- previous = commit cf313ce's video path (chase view fully rasterised with depth and segmentation, "
-             f"10 fps from 5 Hz poses, onboard panel redrawn per frame); current = this code. Same mission in "
-             f"every run (status, steps, flown cells, PR, frames, detections): **{'yes' if same else 'NO'}**", ""]
+             f"- previous = commit cf313ce's rendering and video (the ground rasterised in every frame, the chase "
+             f"view with depth and segmentation, 10 fps from 5 Hz poses, the onboard panel redrawn per frame); "
+             f"current = this code. Same mission in "
+             f"every run, the command's included (status, steps, flown cells, PR, frames, detections): "
+             f"**{'yes' if same else 'NO'}**", ""]
     if commands:
         w = _med([c["wall_s"] for c in commands])
         f = _med([c["first_step_s"] for c in commands])
@@ -466,13 +454,15 @@ def _section(rows, commands, cold, same, runs, quick, repeats, loads) -> list[st
               line("detector load", "detector", what="torch import + weights"),
               line("vehicle", "vehicle", what="meshes (cached), PyBullet scene, clearance map"),
               line("take-off to the first planning step", "takeoff", what="includes the first frame"),
-              line("renderer start", "renderer_start", fmt="{:.2f} s", what="render client: the city's visuals"),
-              line("first camera frame", "first_capture", fmt="{:.2f} s", what="renderer start included"),
+              line("renderer start", "renderer_start", fmt="{:.2f} s",
+                   what="the render client with the city's visuals, at the first picture"),
+              line("first camera frame", "first_capture", fmt="{:.2f} s"),
               line("closing the outputs", "closing", what="view.html written, flight.mp4 finished"),
               "", "Per step (summed over the flight):", "", head, "|---|" + "---|" * len(cols) + "---|",
               line("mission (take-off to landing)", "mission"),
               line("flying", "flying", what="physics, controller, events: the rest"),
               line("camera frames", "capture", what="`capture`, 416x416"),
+              line("camera frame per capture", "capture_ms", fmt="{:.1f} ms"),
               line("perception", "observe", what="`observe`: detect, localise, fuse"),
               line("planning", "plan", fmt="{:.2f} s"),
               line("video", "video", what="chase view + composing + encoding"),
@@ -485,9 +475,12 @@ def _section(rows, commands, cold, same, runs, quick, repeats, loads) -> list[st
               line("flight log + report", "log")]
     if cold:
         c = cold[0]
+        m = c["marks"]
         lines += ["", f"A fresh clone's first run (empty numba and mesh caches, current code): "
-                      f"{c['wall_s']:.1f} s wall, first planning step {c['marks']['first_step']:.1f} s after start "
-                      "(numba compiles the flight loop once, into `__pycache__`; later runs load it)."]
+                      f"{c['wall_s']:.1f} s wall, first planning step {m['first_step']:.1f} s after start; "
+                      f"the vehicle (meshes built) {m['vehicle'] - m['detector']:.1f} s, take-off to the first "
+                      f"planning step {m['first_step'] - m['mission_start']:.1f} s: numba compiles the flight loop "
+                      "there, once (into `__pycache__`; later runs load it)."]
     return lines
 
 

@@ -31,27 +31,32 @@ DESCRIPTION = __doc__.split("\n\n")[0]
 GOAL_RTF = 10.0
 
 
-class _TimedVehicle:
-    """The vehicle with its ``capture`` calls timed (everything else passes through)."""
+class TimedVehicle:
+    """The vehicle with its ``capture`` calls timed, the first one apart (it starts the renderer);
+    everything else passes through."""
 
     def __init__(self, inner) -> None:
         self._inner = inner
         self.capture_s = 0.0
         self.captures = 0
+        self.first_capture_s = 0.0
 
     def capture(self):
         t0 = time.perf_counter()
         try:
             return self._inner.capture()
         finally:
-            self.capture_s += time.perf_counter() - t0
+            dt = time.perf_counter() - t0
+            self.capture_s += dt
+            if self.captures == 0:
+                self.first_capture_s = dt
             self.captures += 1
 
     def __getattr__(self, name):
         return getattr(self._inner, name)
 
 
-class _TimedPerception:
+class TimedPerception:
     """The perception with its ``observe`` calls timed (everything else passes through)."""
 
     def __init__(self, inner) -> None:
@@ -76,11 +81,11 @@ def bench_sil(sc, spec: "RunSpec") -> dict:
     # the simulator (pybullet, numba, trimesh): heavy; `scmp-sim` imports this module to build its parser
     from scmp_sim.assembly import assemble_run, make_run_perception, make_run_vehicle
 
-    per = _TimedPerception(make_run_perception(sc, spec))
+    per = TimedPerception(make_run_perception(sc, spec))
     t0 = time.perf_counter()
     raw = make_run_vehicle(sc, spec)
     setup = time.perf_counter() - t0
-    v = _TimedVehicle(raw)
+    v = TimedVehicle(raw)
     with tempfile.TemporaryDirectory() as d:
         # closing the run closes the bus (the log flushes), then the vehicle
         with assemble_run(sc, spec, perception=per, vehicle=v,

@@ -88,7 +88,7 @@ def _run(q, m: ModuleType) -> None:
     q.add_argument("--repeats", type=int, default=1,
                    help="runs of each code path (and of the command), medians taken (default 1)")
     q.add_argument("--no-previous", dest="previous", action="store_false",
-                   help="do not measure the previous code path (cf313ce's chase view and video)")
+                   help="do not measure the previous code path (cf313ce's rendering and video recording)")
     q.add_argument("--no-command", dest="command", action="store_false",
                    help="do not time the real `scmp-sim run` command")
     q.add_argument("--cold", action="store_true",

@@ -87,7 +87,7 @@ class VideoRecorder:
         self.started = None
         self.status = ""
         self._onboard = None          # (rgb, detections, t)
-        self._panel = None            # (the onboard panel without its caption, scale, frame id)
+        self._panel = None            # (the onboard panel without its caption, the _onboard it shows)
         self._writer = None
         self._map = None
         self._tracker = None

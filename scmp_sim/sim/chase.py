@@ -2,10 +2,13 @@
 above the UAV, with the UAV in the picture (for the run video, ``scmp_sim.outputs.video``).
 
 It renders through the scene's render client (:class:`~scmp_sim.sim.camera.Renderer`, the
-same TinyRenderer / EGL client as the onboard camera), which already holds the UAV's visual
-body (a centre box and two arm bars, ``CityScene.set_uav_pose``): the chase camera poses it at
-the sample's position and attitude before rendering, so the UAV appears as itself, in the
-simulator's own lighting. Since the M100 is only 0.65 m across, the camera follows close
+same TinyRenderer / EGL client as the onboard camera, not a second copy of the city), which
+already holds the UAV's visual body (a centre box and two arm bars, ``CityScene.set_uav_pose``):
+the chase camera poses it at the sample's position and attitude before rendering, so the UAV
+appears as itself, in the simulator's own lighting. It asks for the RGB alone
+(:meth:`~scmp_sim.sim.camera.Renderer.render_rgb`: no depth, no segmentation, the ground filled
+in rather than rasterised), at the size it is shown (the video recorder calls :meth:`ChaseCamera.resize`
+with its left panel's size). Since the M100 is only 0.65 m across, the camera follows close
 (``distance_m`` 8 m behind, ``height_m`` 3 m above, looking at a point ``lead_m`` 6 m ahead) and
 also draws a thin ring around the UAV's image position, so it stays findable at 320 px.
 

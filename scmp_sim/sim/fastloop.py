@@ -543,7 +543,9 @@ def fly(n: int, dt: float, armed: bool, s, prm, a_inv, out, rb, x, v, q, wb, rot
             status[0] = FLY_NEAR
             break
         if armed and int(s[S_MODE]) != IDLE:
-            control_step(s, prm, a_inv, p, vb, q, wb, False, dt, out)
+            # a runtime bool, not the literal False: numba would compile control_step a second time
+            # for Literal[bool](False) (~3.5 s more at the first take-off)
+            control_step(s, prm, a_inv, p, vb, q, wb, armed and not armed, dt, out)
             for i in range(4):
                 cmd[i] = out[O_SPEEDS + i]
         else:

@@ -13,7 +13,10 @@ the camera.
   visual body (a centre box and two arm bars, posed by :meth:`set_uav_pose`). PyBullet's
   segmentation buffer holds body unique ids; :meth:`segmentation_to_buildings` maps them to
   the :class:`scmp_sim.vehicle.CameraFrame` convention: building index into
-  ``city.buildings``, -1 none / sky, -2 ground, -3 the UAV.
+  ``city.buildings``, -1 none / sky, -2 ground, -3 the UAV. For the renderer's ground fill
+  (:class:`scmp_sim.sim.camera.Renderer`, ``fill_ground``): :meth:`ground_extent`,
+  :meth:`ground_hidden` (the slab out of view for one render) and :meth:`ground_rgb` (its one
+  colour under a light).
 
 Why one OBJ file per building: PyBullet's EGL renderer plugin cannot build visual shapes from
 in-memory vertices (``createVisualShape(vertices=...)``), only from files, and loading files is
@@ -414,7 +417,7 @@ class CityScene:
             if rw.uav_body is not None:
                 p.resetBasePositionAndOrientation(rw.uav_body, pos.tolist(), q.tolist(), physicsClientId=rw.client)
 
-    # --- the ground (what the chase view fills in instead of rasterising it) ----------------
+    # --- the ground (what camera.Renderer fills in rather than rasterises) -------------------
     def ground_extent(self) -> tuple[float, float, float, float]:
         """(x0, y0, x1, y1), ENU m: the top face (z = 0) of the ground slab in the render clients,
         the city's bounds grown by ``ground_margin_m`` on every side."""

@@ -1,0 +1,145 @@
+"""The ground filled in rather than rasterised (scmp_sim.sim.camera: Renderer.fill_ground,
+ground_mask; scmp_sim.sim.scene: ground_hidden, ground_rgb): the same picture as PyBullet's
+TinyRenderer draws with the ground slab in it, over the real synthetic-50 city, at views from
+straight down to across the city, from the onboard camera and the video's chase camera."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pybullet as p
+import pytest
+
+from scmp_sim.sim.camera import Renderer, camera_intrinsics, ground_mask
+from scmp_sim.sim.chase import ChaseCamera, ChaseSettings, look_at
+from scmp_sim.sim.gimbal import gimbal_rotation, quat_to_matrix
+from scmp_sim.sim.scene import GROUND, GROUND_RGBA, CityScene
+from scmp_sim.vehicle import CameraIntrinsics
+from scmp_sim.world.mesh import build_meshes
+from scmp_sim.world.scenario import load_scenario
+
+
+@pytest.fixture(scope="module")
+def world():
+    sc = load_scenario("synthetic-50")
+    client = p.connect(p.DIRECT)
+    scene = CityScene(sc.city, build_meshes(sc.city, None), client)
+    yield sc, scene
+    scene.close()
+    p.disconnect(client)
+
+
+def _quat(roll, pitch, yaw):
+    return np.asarray(p.getQuaternionFromEuler([roll, pitch, yaw]), dtype=float)
+
+
+def test_filled_ground_is_the_rasterised_ground(world):
+    """Onboard views (gimbal from nadir to +30 deg, the body rolled and pitched a little): the
+    filled render's RGB and segmentation equal the full render's but for a few horizon pixels,
+    its ground depth is the full render's to 1%, everything else identical."""
+    sc, scene = world
+    r = Renderer("tiny")
+    k = camera_intrinsics(resolution=(160, 160))
+    rng = np.random.default_rng(7)
+    b = sc.city.bounds()
+    n = rgb_bad = seg_bad = ground = 0
+    for pitch_deg in (-90.0, -60.0, -30.0, 0.0, 30.0) * 3:
+        pos = np.array([rng.uniform(b[0], b[2]), rng.uniform(b[1], b[3]), rng.uniform(8.0, 60.0)])
+        q = _quat(rng.normal(0, 0.1), rng.normal(0, 0.1), rng.uniform(-math.pi, math.pi))
+        rot = quat_to_matrix(q) @ gimbal_rotation(math.radians(pitch_deg), 0.0)
+        rgb, depth, seg = r.render(scene, pos, rot, k, uav_pose=(pos, q))
+        assert r.last_ground == "filled"
+        rgb0, depth0, seg0 = r.render(scene, pos, rot, k, uav_pose=(pos, q), fill_ground=False)
+        assert r.last_ground == "drawn"
+        n += seg.size
+        rgb_bad += int(np.any(rgb != rgb0, axis=2).sum())
+        seg_bad += int((seg != seg0).sum())
+        g = (seg == GROUND) & (seg0 == GROUND)
+        ground += int(g.sum())
+        assert np.allclose(depth[g], depth0[g], rtol=0.01)
+        other = (seg == seg0) & (seg != GROUND)
+        assert np.array_equal(depth[other], depth0[other])
+    assert ground > 0.3 * n                 # the ground is most of what these views see
+    assert rgb_bad <= 1e-4 * n and seg_bad <= 1e-4 * n, (rgb_bad, seg_bad, n)
+
+
+def test_chase_view_fills_the_ground_and_matches_a_full_render(world):
+    sc, scene = world
+    b = sc.city.bounds()
+    rng = np.random.default_rng(3)
+    chase_r, full_r = Renderer("tiny"), Renderer("tiny")
+    bad = n = 0
+    for _ in range(8):
+        pos = np.array([rng.uniform(b[0], b[2]), rng.uniform(b[1], b[3]), rng.uniform(5.0, 40.0)])
+        a = rng.uniform(-math.pi, math.pi)
+        sample = type("S", (), dict(t=0.0, position=pos, velocity=np.array([5 * math.cos(a), 5 * math.sin(a), 0.0]),
+                                    attitude=np.array([0.0, 0.0, 0.0, 1.0])))()
+        chase = ChaseCamera(scene, chase_r, size=(160, 180), settings=ChaseSettings(ring=False))
+        img = chase(sample)
+        assert chase_r.last_ground == "filled" and img.shape == (180, 160, 3)
+        eye, rot = ChaseCamera(scene, full_r, size=(160, 180)).pose(sample)
+        ref, _, _ = full_r.render(scene, eye, rot, chase.intrinsics, uav_pose=(pos, sample.attitude), fill_ground=False)
+        bad += int(np.any(img != ref, axis=2).sum())
+        n += ref.shape[0] * ref.shape[1]
+    assert bad <= 1e-4 * n, (bad, n)
+
+
+def test_ground_is_drawn_with_shadows_below_the_near_plane_and_when_asked(world):
+    sc, scene = world
+    k = camera_intrinsics(resolution=(32, 32))
+    down = np.diag([1.0, -1.0, -1.0])
+    r = Renderer("tiny", shadow=True)
+    r.render(scene, [5.0, 5.0, 30.0], down, k)
+    assert r.last_ground == "drawn" and scene.ground_rgb("tiny", r.light_direction, shadow=True) is None
+    r = Renderer("tiny")
+    r.render(scene, [5.0, 5.0, 0.5 * k.near], down, k)
+    assert r.last_ground == "drawn"
+    r = Renderer("tiny", fill_ground=False)
+    r.render_rgb(scene, [5.0, 5.0, 30.0], down, k)
+    assert r.last_ground == "drawn"
+
+
+def test_ground_colour_follows_set_ground_colour(world):
+    """A new ground colour (the data-set renderer tints it) is sampled again: the filled render
+    still equals the full one."""
+    sc, scene = world
+    r = Renderer("tiny")
+    k = camera_intrinsics(resolution=(48, 48))
+    pos, rot = [20.0, 20.0, 40.0], look_at([20.0, 20.0, 40.0], [60.0, 60.0, 0.0])
+    before = scene.ground_rgb("tiny", r.light_direction)
+    try:
+        scene.set_ground_colour([0.2, 0.3, 0.9], kind="tiny")
+        after = scene.ground_rgb("tiny", r.light_direction)
+        assert not np.array_equal(before, after)
+        filled = r.render_rgb(scene, pos, rot, k)
+        full = r.render_rgb(scene, pos, rot, k, fill_ground=False)
+        assert np.any(np.all(filled == after, axis=2)) and np.array_equal(filled, full)
+    finally:
+        scene.set_ground_colour(GROUND_RGBA, kind="tiny")
+    assert np.array_equal(scene.ground_rgb("tiny", r.light_direction), before)
+
+
+def test_ground_mask_row_path_equals_the_per_pixel_path():
+    """Cameras without roll take the per-row path; a roll of 1e-300 rad (numerically none) forces
+    the per-pixel one: the same pixels and depths, from points inside and outside the slab."""
+    k = CameraIntrinsics.from_fov(96, 72, 60.0, near=0.5, far=600.0)
+    rng = np.random.default_rng(11)
+    extent = (-300.0, -200.0, 400.0, 500.0)
+    empty = rng.random((72, 96)) < 0.8
+    hit = 0
+    for _ in range(100):
+        eye = np.array([rng.uniform(-600, 700), rng.uniform(-500, 800), rng.uniform(1.0, 80.0)])
+        target = eye + np.array([rng.normal(), rng.normal(), rng.uniform(-0.8, 0.2)])
+        rot = look_at(eye, target)
+        assert rot[2, 0] == 0.0
+        m1, d1 = ground_mask(k, eye, rot, extent, empty, with_depth=True)
+        rolled = rot.copy()
+        rolled[2, 0] = 1e-300
+        m2, d2 = ground_mask(k, eye, rolled, extent, empty, with_depth=True)
+        assert int((m1 != m2).sum()) <= 2
+        both = m1 & m2
+        assert np.allclose(d1[both], d2[both], rtol=1e-6) and np.all(np.isinf(d1[~m1]))
+        assert not (m1 & ~empty).any()
+        hit += int(m1.sum())
+    assert hit > 0
