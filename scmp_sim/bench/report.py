@@ -73,6 +73,10 @@ def machine_info() -> dict:
     try:
         commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
                                 text=True, timeout=5, cwd=REPO_ROOT).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", "scmp_sim", "planner",
+                                "perception"], capture_output=True, text=True, timeout=5, cwd=REPO_ROOT).stdout.strip()
+        if commit and dirty:
+            commit += " + uncommitted changes to the code"
     except (OSError, subprocess.SubprocessError):
         commit = ""
     return dict(cpu=cpu, cores=os.cpu_count() or 1, usable=usable, ram=ram,
