@@ -9,25 +9,15 @@ import math
 
 import numpy as np
 import pybullet as p
-import pytest
 
 from scmp_sim.sim.camera import Renderer, camera_intrinsics, ground_mask
 from scmp_sim.sim.chase import ChaseCamera, ChaseSettings, look_at
 from scmp_sim.sim.gimbal import gimbal_rotation, quat_to_matrix
-from scmp_sim.sim.scene import GROUND, GROUND_RGBA, CityScene
+from scmp_sim.sim.scene import GROUND, GROUND_RGBA
 from scmp_sim.vehicle import CameraIntrinsics
-from scmp_sim.world.mesh import build_meshes
-from scmp_sim.world.scenario import load_scenario
 
 
-@pytest.fixture(scope="module")
-def world():
-    sc = load_scenario("synthetic-50")
-    client = p.connect(p.DIRECT)
-    scene = CityScene(sc.city, build_meshes(sc.city, None), client)
-    yield sc, scene
-    scene.close()
-    p.disconnect(client)
+from test_video import world  # noqa: E402,F401  (the synthetic-50 city scene, one per module)
 
 
 def _quat(roll, pitch, yaw):
