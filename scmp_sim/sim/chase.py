@@ -26,7 +26,7 @@ import cv2
 import numpy as np
 
 from ..vehicle import CameraIntrinsics
-from scmp_sim.sim.camera import Renderer
+from .camera import Renderer
 
 
 @dataclass
