@@ -9,7 +9,8 @@ Metrics (all over the flown steps, i.e. the cells entered after the start):
 
 * ``risk``: accumulated PR of eq (2) over the *true* regions with the camera mode actually used.
 * ``steps``: completion time tau_{s,e} in steps (cells moved).
-* ``intrusion_rate``: share of flown steps inside some true region's r_high sphere (d <= r_high).
+* ``intrusion_rate``: share of flown steps inside some true region's r_high sphere (d <= r_high;
+  under a stencil risk model: where some region's nominal stencil is > 0, ``risk.inside_mask``).
 * ``exposure_rate``: share of flown steps inside some r_high sphere with the camera nominal.
 * ``reconfiguration_rate``: share of flown steps with a non-nominal camera mode.
 * ``replanning_rate``: share of planning steps whose trajectory differs from the one planned at
@@ -32,7 +33,7 @@ import numpy as np
 from .exact import Infeasible
 from .model import GridWorld
 from .online import Knowledge, Mission, OnlinePlanner, Trajectory
-from .risk import influence_mask, true_fields
+from .risk import inside_mask, true_fields
 
 
 @dataclass(frozen=True, eq=False)
@@ -85,7 +86,7 @@ class GroundTruth:
     def __init__(self, mission: Mission):
         w = mission.world
         self.fields = true_fields(w, mission.camera)
-        self.inside = influence_mask(w.shape, w.region_centres, w.region_classes, w.risk_classes)
+        self.inside = inside_mask(w, mission.camera)
         self.forbidden = w.obstacles | ~np.isfinite(self.fields[mission.camera.nominal])
 
 

@@ -158,12 +158,116 @@ def _as_cell(value: Sequence[int], what: str) -> Cell:
 
 
 @dataclass(frozen=True, eq=False)
+class RegionStencils:
+    """Risk stencils of a world's regions, one per region and camera mode: a risk model as data.
+
+    The sphere model of eq (1) gives every region of a class the same stencil (the planner
+    builds it from :class:`RiskClass`, see ``planner.risk``); other risk models (the camera
+    model of ``scmp_sim.world.exposure``: what the gimbal camera resolves of the region's
+    private area from each cell) give each region its own, computed outside the planner and
+    handed in as this table. Region m puts ``values[k, ptr[m]:ptr[m + 1]]`` on the cells
+    ``centre_m + offsets[ptr[m]:ptr[m + 1]]`` in camera mode ``modes[k]`` (by name, matched to
+    the mission's :class:`CameraConfig`). Values are the eq (1) risk of that cell: >= 0, inf where
+    presence is denied (r_low).
+
+    ``class_default[c]`` = (offsets (L, 3), values (K, L)): the stencil of a region of class c
+    that has no stencil of its own (a detection the map lacks, see :meth:`GridWorld.with_extra_regions`).
+    """
+
+    modes: tuple[str, ...]
+    ptr: np.ndarray
+    offsets: np.ndarray
+    values: np.ndarray
+    class_default: tuple[tuple[np.ndarray, np.ndarray], ...] = ()
+
+    def __post_init__(self) -> None:
+        modes = tuple(str(m) for m in self.modes)
+        if not modes or len(set(modes)) != len(modes):
+            raise PlannerInputError(f"region stencils: mode names must be distinct and not empty, got {modes}")
+        ptr = np.asarray(self.ptr, dtype=np.int64).reshape(-1)
+        off = np.asarray(self.offsets, dtype=np.int64).reshape(-1, 3)
+        val = np.asarray(self.values, dtype=np.float64)
+        if val.ndim == 1 and len(modes) == 1:
+            val = val[None]
+        if len(ptr) < 1 or ptr[0] != 0 or np.any(np.diff(ptr) < 0) or ptr[-1] != len(off):
+            raise PlannerInputError("region stencils: ptr must start at 0, not decrease and end at len(offsets)")
+        if val.shape != (len(modes), len(off)):
+            raise PlannerInputError(f"region stencils: values must be (modes, offsets) = {(len(modes), len(off))}, "
+                                    f"got {val.shape}")
+        if np.any(np.isnan(val)) or np.any(val < 0):
+            raise PlannerInputError("region stencils: values must be >= 0 (inf allowed), not NaN")
+        defaults = []
+        for c, (o, v) in enumerate(self.class_default):
+            o = np.asarray(o, dtype=np.int64).reshape(-1, 3)
+            v = np.asarray(v, dtype=np.float64).reshape(len(modes), len(o))
+            if np.any(np.isnan(v)) or np.any(v < 0):
+                raise PlannerInputError(f"region stencils: class {c} default values must be >= 0, not NaN")
+            defaults.append((o, v))
+        for a in (ptr, off, val):
+            a.setflags(write=False)
+        object.__setattr__(self, "modes", modes)
+        object.__setattr__(self, "ptr", ptr)
+        object.__setattr__(self, "offsets", off)
+        object.__setattr__(self, "values", val)
+        object.__setattr__(self, "class_default", tuple(defaults))
+
+    @property
+    def n_regions(self) -> int:
+        return len(self.ptr) - 1
+
+    def row(self, mode: str) -> int:
+        """The values row of camera mode ``mode``; a one-line error if the stencils lack it."""
+        try:
+            return self.modes.index(mode)
+        except ValueError:
+            raise PlannerInputError(f"camera mode {mode!r} has no risk stencil (the world's stencils have: "
+                                    f"{', '.join(self.modes)})") from None
+
+    def select(self, ids) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(region of each entry, offsets, values (K, n)) of the entries of regions ``ids``."""
+        ids = np.asarray(ids, dtype=np.int64).reshape(-1)
+        lo, hi = self.ptr[ids], self.ptr[ids + 1]
+        n = hi - lo
+        if n.sum() == 0:
+            return np.zeros(0, np.int64), np.zeros((0, 3), np.int64), np.zeros((len(self.modes), 0))
+        owner = np.repeat(np.arange(len(ids)), n)
+        idx = np.arange(int(n.sum())) - np.repeat(np.cumsum(n) - n, n) + np.repeat(lo, n)
+        return owner, self.offsets[idx], self.values[:, idx]
+
+    def subset(self, mask_or_ids) -> "RegionStencils":
+        """The stencils of the given regions (a bool mask over regions or indices), in that order."""
+        a = np.asarray(mask_or_ids)
+        ids = np.flatnonzero(a) if a.dtype == bool else a.astype(np.int64).reshape(-1)
+        owner, off, val = self.select(ids)
+        ptr = np.concatenate([[0], np.cumsum(self.ptr[ids + 1] - self.ptr[ids])])
+        return RegionStencils(self.modes, ptr, off, val, self.class_default)
+
+    def extended(self, classes) -> "RegionStencils":
+        """These stencils plus one region per entry of ``classes`` with its class default."""
+        classes = [int(c) for c in np.asarray(classes, dtype=np.int64).reshape(-1)]
+        if not classes:
+            return self
+        offs, vals, lens = [self.offsets], [self.values], []
+        for c in classes:
+            if c >= len(self.class_default):
+                raise PlannerInputError(f"region stencils: no default stencil for class index {c}")
+            o, v = self.class_default[c]
+            offs.append(o)
+            vals.append(v)
+            lens.append(len(o))
+        ptr = np.concatenate([self.ptr, self.ptr[-1] + np.cumsum(lens)])
+        return RegionStencils(self.modes, ptr, np.concatenate(offs), np.concatenate(vals, axis=1), self.class_default)
+
+
+@dataclass(frozen=True, eq=False)
 class GridWorld:
     """A 3D grid world: obstacles O, private-region centres C with their classes, p_s and p_e.
 
     obstacles: bool array of shape (X, Y, Z), True where a cell is in O.
     region_centres: int array (N, 3), the cell of each private region's centre c_m.
     region_classes: int array (N,), index into ``risk_classes`` for each region.
+    stencils: the regions' risk stencils when a risk model other than eq (1)'s spheres is used
+    (:class:`RegionStencils`, one per region); None: the sphere model from ``risk_classes``.
     """
 
     obstacles: np.ndarray
@@ -172,6 +276,7 @@ class GridWorld:
     start: Cell
     goal: Cell
     risk_classes: tuple[RiskClass, ...] = DEFAULT_RISK_CLASSES
+    stencils: RegionStencils | None = None
 
     def __post_init__(self) -> None:
         obs = np.asarray(self.obstacles)
@@ -205,6 +310,11 @@ class GridWorld:
         object.__setattr__(self, "start", start)
         object.__setattr__(self, "goal", goal)
         object.__setattr__(self, "risk_classes", tuple(self.risk_classes))
+        if self.stencils is not None:
+            if not isinstance(self.stencils, RegionStencils):
+                raise PlannerInputError("world: stencils must be a RegionStencils table")
+            if self.stencils.n_regions != len(centres):
+                raise PlannerInputError(f"world: {len(centres)} regions but stencils for {self.stencils.n_regions}")
 
     @property
     def shape(self) -> tuple[int, int, int]:
@@ -229,6 +339,18 @@ class GridWorld:
         return GridWorld(
             self.obstacles, self.region_centres[mask], self.region_classes[mask],
             self.start, self.goal, self.risk_classes,
+            None if self.stencils is None else self.stencils.subset(mask),
+        )
+
+    def with_extra_regions(self, centres, classes) -> "GridWorld":
+        """The same world with more regions appended (e.g. detections the map lacks); under a
+        stencil risk model they get their class's default stencil."""
+        c = np.asarray(centres, dtype=np.int64).reshape(-1, 3)
+        k = np.asarray(classes, dtype=np.int64).reshape(-1)
+        return GridWorld(
+            self.obstacles, np.concatenate([self.region_centres, c]), np.concatenate([self.region_classes, k]),
+            self.start, self.goal, self.risk_classes,
+            None if self.stencils is None else self.stencils.extended(k),
         )
 
 

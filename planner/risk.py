@@ -10,6 +10,14 @@ built by scattering a precomputed per-class stencil (the offsets within r_high a
 for all regions of that class at once, so it costs O(N * stencil) and never loops over cells.
 :class:`RiskMap` keeps one field per camera mode and adds regions incrementally as they are
 detected, which is what the online planner needs each step.
+
+Risk models are stencil generators. The sphere model above (eq 1) is one: a stencil per class
+and ws, built here. Any other model reaches the planner as data, a
+:class:`planner.model.RegionStencils` table on the world (one stencil per region and camera mode,
+e.g. the camera model's exposure of each region's private area, computed in
+``scmp_sim.world.exposure``); :class:`RiskMap` scatters those the same way. Everything above
+the fields (eq 5-8, Algorithm 1, PP, SC, the exact solver) is the same for either model.
+:func:`sphere_stencils` writes the sphere model as such a table (tests check both paths agree).
 """
 
 from __future__ import annotations
@@ -19,7 +27,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from .model import CameraConfig, GridWorld, RiskClass
+from .model import CameraConfig, GridWorld, RegionStencils, RiskClass
 
 
 def pr(d: float, risk_class: RiskClass, ws: float) -> float:
@@ -83,9 +91,45 @@ def add_regions(out: np.ndarray, centres: np.ndarray, classes: np.ndarray,
             _scatter(out.shape, sel, off, vals, out)
 
 
+def add_stencils(out: np.ndarray, stencils: RegionStencils, row: int, centres: np.ndarray,
+                 region_ids: np.ndarray) -> None:
+    """Add the stencils (values row ``row``) of regions ``region_ids``; ``centres``: every
+    region's centre cell (indexed by region id)."""
+    ids = np.asarray(region_ids, dtype=np.int64).reshape(-1)
+    owner, off, vals = stencils.select(ids)
+    if len(owner):
+        _scatter_points(out, np.asarray(centres, dtype=np.int64)[ids[owner]] + off, vals[row])
+
+
+def _scatter_points(out: np.ndarray, pts: np.ndarray, v: np.ndarray) -> None:
+    ok = np.all((pts >= 0) & (pts < np.array(out.shape)), axis=1)
+    pts, v = pts[ok], v[ok]
+    flat = np.ravel_multi_index((pts[:, 0], pts[:, 1], pts[:, 2]), out.shape)
+    np.add.at(out.reshape(-1), flat, v)
+
+
+def sphere_stencils(world: GridWorld, camera: CameraConfig) -> RegionStencils:
+    """The sphere model (eq 1) as a per-region stencil table: every region gets its class's
+    stencil under each mode's ws. Same fields as the class path (up to summation order)."""
+    modes = tuple(m.name for m in camera.modes)
+    per_class = []
+    for rc in world.risk_classes:
+        off, _ = stencil(rc, camera.modes[0].ws)
+        per_class.append((off, np.stack([stencil(rc, m.ws)[1] for m in camera.modes])))
+    lens = np.array([len(per_class[int(k)][0]) for k in world.region_classes], dtype=np.int64)
+    ptr = np.concatenate([[0], np.cumsum(lens)])
+    if len(lens):
+        off = np.concatenate([per_class[int(k)][0] for k in world.region_classes])
+        val = np.concatenate([per_class[int(k)][1] for k in world.region_classes], axis=1)
+    else:
+        off, val = np.zeros((0, 3), np.int64), np.zeros((len(modes), 0))
+    return RegionStencils(modes, ptr, off, val, tuple(per_class))
+
+
 def influence_mask(shape: tuple[int, int, int], centres: np.ndarray, classes: np.ndarray,
                    risk_classes: tuple[RiskClass, ...]) -> np.ndarray:
-    """Cells within r_high of some region (d <= r_high): where the UAV is 'inside' a region."""
+    """Cells within r_high of some region (d <= r_high): where the UAV is 'inside' a region
+    (the sphere model's; :func:`inside_mask` covers stencil worlds too)."""
     out = np.zeros(shape, dtype=np.float64)
     centres = np.asarray(centres, dtype=np.int64).reshape(-1, 3)
     for ci, rc in enumerate(risk_classes):
@@ -93,6 +137,21 @@ def influence_mask(shape: tuple[int, int, int], centres: np.ndarray, classes: np
         if len(sel):
             off, _ = stencil(rc, 1.0)
             _scatter(shape, sel, off, np.ones(len(off)), out)
+    return out > 0
+
+
+def inside_mask(world: GridWorld, camera: CameraConfig) -> np.ndarray:
+    """Where the UAV is 'inside' a region: the sphere model's r_high spheres; under a stencil
+    model, the cells where some region's nominal-mode stencil is > 0 (the camera would expose
+    some of its private area there)."""
+    if world.stencils is None:
+        return influence_mask(world.shape, world.region_centres, world.region_classes, world.risk_classes)
+    st = world.stencils
+    row = st.row(camera.modes[camera.nominal].name)
+    out = np.zeros(world.shape, dtype=np.float64)
+    owner, off, vals = st.select(np.arange(world.n_regions))
+    keep = vals[row] > 0
+    _scatter_points(out, world.region_centres[owner[keep]] + off[keep], np.ones(int(keep.sum())))
     return out > 0
 
 
@@ -109,6 +168,16 @@ class RiskMap:
         self.known = np.zeros(world.n_regions, dtype=bool)
         self.fields = np.zeros((len(camera.modes),) + world.shape, dtype=np.float64)
         self.version = 0
+        st = world.stencils
+        self._rows = None if st is None else [st.row(m.name) for m in camera.modes]
+        if st is not None:  # per-region extent of the stencils, for box_of
+            lo = np.zeros((world.n_regions, 3), dtype=np.int64)
+            hi = np.zeros((world.n_regions, 3), dtype=np.int64)
+            owner, off, _ = st.select(np.arange(world.n_regions))
+            if len(owner):
+                np.minimum.at(lo, owner, off)
+                np.maximum.at(hi, owner, off)
+            self._ext = (lo, hi)
         if known is not None:
             self.add(np.flatnonzero(known))
 
@@ -120,8 +189,11 @@ class RiskMap:
         if len(new):
             self.known[new] = True
             for k, mode in enumerate(self.camera.modes):
-                add_regions(self.fields[k], self.world.region_centres[new], self.world.region_classes[new],
-                            self.world.risk_classes, mode.ws)
+                if self._rows is None:
+                    add_regions(self.fields[k], self.world.region_centres[new], self.world.region_classes[new],
+                                self.world.risk_classes, mode.ws)
+                else:
+                    add_stencils(self.fields[k], self.world.stencils, self._rows[k], self.world.region_centres, new)
             self.version += 1
         return new
 
@@ -134,6 +206,10 @@ class RiskMap:
         """The smallest box of cells holding every stencil of the given regions."""
         ids = np.asarray(region_ids, dtype=np.int64)
         c = self.world.region_centres[ids]
+        if self._rows is not None:
+            lo = np.maximum((c + self._ext[0][ids]).min(axis=0), 0)
+            hi = np.minimum((c + self._ext[1][ids]).max(axis=0) + 1, self.world.shape)
+            return tuple(slice(int(a), int(b)) for a, b in zip(lo, hi))  # type: ignore[return-value]
         r = max(int(np.floor(self.world.risk_classes[k].r_high)) for k in np.unique(self.world.region_classes[ids]))
         lo = np.maximum(c.min(axis=0) - r, 0)
         hi = np.minimum(c.max(axis=0) + r + 1, self.world.shape)

@@ -43,3 +43,10 @@ def world_arg(p, default_text: str = "an embedded synthetic city", dest: str = "
     """The optional positional WORLD: a name under worlds/ or a world file."""
     p.add_argument(dest, nargs="?", metavar="WORLD",
                    help=f"a world name under worlds/ or a world file; default (or 'default'): {default_text}")
+
+
+def risk_model(p, default_text: str = "the world file's [risk] model, else sphere") -> None:
+    """``--risk-model sphere|camera``: the risk model the planner plans against."""
+    p.add_argument("--risk-model", choices=("sphere", "camera"), default=None,
+                   help="privacy risk model: 'sphere' (the paper's eq 1) or 'camera' (what the gimbal camera "
+                        f"resolves of each private area, DORI levels); default: {default_text}")

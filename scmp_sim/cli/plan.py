@@ -29,7 +29,7 @@ def _fmt_path(cells: np.ndarray, modes: np.ndarray, nominal: int) -> str:
 
 
 def cmd_plan(args) -> int:
-    sc = load_world(args.mission, args.data_dir, args.seed, flight=False)
+    sc = load_world(args.mission, args.data_dir, args.seed, flight=False, risk_model=args.risk_model)
     mission = sc.mission
     view_radius = sc.view_radius if args.view_radius is None else args.view_radius
     if view_radius < 0:
@@ -83,6 +83,7 @@ def register(sub) -> None:
     p = sub.add_parser("plan", help="fly one grid mission (TOML file or the embedded default)",
                        description=__doc__.splitlines()[0])
     options.world_arg(p, dest="mission")
+    options.risk_model(p)
     options.data_dir(p)
     p.add_argument("--gps", action="store_true", help="also print the reference waypoints as lat/lon/alt")
     p.add_argument("--planner", default="SC-MP",

@@ -83,7 +83,7 @@ def cmd_run(args) -> int:
                    exploration_rate=args.exploration_rate,
                    config=MissionConfig(couple_camera=not args.decouple_camera, pose_hz=args.pose_hz))
     _check_options(args)
-    sc = load_world(args.world, args.data_dir, args.seed if not args.world else 0)
+    sc = load_world(args.world, args.data_dir, args.seed if not args.world else 0, risk_model=args.risk_model)
     check_flyable(sc)
     name = f"{sc.name}-{spec.planner.lower()}-{spec.perception}-seed{args.seed}"
     perception = make_run_perception(sc, spec)
@@ -131,6 +131,7 @@ def register(sub) -> None:
                        description=__doc__.split("\n\n")[0],
                        epilog=__doc__.split("\n\n", 1)[1], formatter_class=argparse.RawDescriptionHelpFormatter)
     options.world_arg(p)
+    options.risk_model(p)
     p.add_argument("--planner", default="scmp", help="scmp | pp | sc | exact | exact-nocam (default scmp)")
     p.add_argument("--perception", default="yolo", help="yolo | oracle (default yolo)")
     p.add_argument("--seed", type=int, default=0, help="seed of the prior-map draw (and of the default world)")

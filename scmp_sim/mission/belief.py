@@ -92,8 +92,8 @@ class Belief:
                 extra_out.append((len(self.centres) - 1, c, self.names[k]))
             if extra_out:
                 w = self.world
-                bw = GridWorld(w.obstacles, np.array(self.centres, dtype=np.int64).reshape(-1, 3),
-                               np.array(self.classes, dtype=np.int64), w.start, w.goal, w.risk_classes)
+                bw = w.with_extra_regions(np.array(self.centres[self.n_true:], dtype=np.int64).reshape(-1, 3),
+                                          np.array(self.classes[self.n_true:], dtype=np.int64))
                 mask = np.zeros(len(self.centres), dtype=bool)
                 mask[:len(known)] = known
                 mask[[e[0] for e in extra_out]] = True

@@ -19,7 +19,7 @@ from pathlib import Path
 
 from ..resources import M100_DIR, M100_PARAMS
 from ..schema import INTEGER, NUMBER, STRING, Table, Value, array_of, check
-from ..vehicle.camera_modes import CAMERA_MODES
+from ..vehicle.camera_modes import CAMERA_MODES, PRIVACY
 from ..world.city import WorldDataError
 
 if sys.version_info >= (3, 11):
@@ -94,6 +94,9 @@ class Camera:
     hfov_tele_deg: float
     resolutions: tuple[tuple[int, int], ...]
     sim_resolution: tuple[int, int]
+    sensor_width_mm: float
+    focal_wide_mm: float
+    focal_tele_mm: float
     near_m: float
     far_m: float
 
@@ -138,7 +141,7 @@ _TABLES = (("body", Body), ("rotor", Rotor), ("aero", Aero), ("controller", Cont
 #: The whole of params.toml: one table per dataclass (its fields, typed), and [camera_modes].
 PARAMS_SCHEMA = Table({**{name: Table({f.name: _TOML_TYPES[str(f.type)] for f in dc_fields(cls)})
                           for name, cls in _TABLES},
-                       "camera_modes": CAMERA_MODES})
+                       "camera_modes": CAMERA_MODES, "privacy": PRIVACY})
 
 
 def load_airframe(path: str | Path = PARAMS_FILE) -> Airframe:

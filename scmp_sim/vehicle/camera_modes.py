@@ -1,12 +1,17 @@
 """The camera-mode table: what each planner camera mode means to the gimbal camera.
 
-A planner camera mode is a name (``nominal``, ``privacy``, ...; the world's ``[camera]`` table
-gives its risk weight ws) and, in ``assets/m100/params.toml [camera_modes]``, gimbal set-points:
-pitch (deg, -90 straight down, +30 the Z3's upper stop), yaw relative to the heading (deg) and the
-horizontal field of view (deg). This module is the one parser of that table; the simulator, the
-MAVLink vehicle, the mission loop and the grid replay read it from here. The table is checked
-against :data:`CAMERA_MODES` (every mode needs ``pitch_deg`` and ``hfov_deg``, ``yaw_deg``
-defaults to 0; any other key is an error naming the nearest known one).
+A planner camera mode is a name (``nominal``, ``reduced``, ``privacy``, ...; the world's
+``[camera]`` table gives its sphere-model weight ws) and, in ``assets/m100/params.toml
+[camera_modes]``, a physical camera configuration: gimbal pitch (deg, -90 straight down, +30 the
+Z3's upper stop), gimbal yaw (deg, ENU: 0 east, 90 north; world-fixed, the Z3 pans independently of
+the airframe, so what a cell exposes does not depend on the path), focal length (mm, the zoom) and
+the recording resolution (px). The horizontal field of view follows from the focal length and the
+sensor width (``[camera] sensor_width_mm``), the vertical one from the recording's aspect ratio.
+This module is the one parser of that table; the simulator, the MAVLink vehicle, the mission loop,
+the grid replay and the camera risk model read it from here. The table is checked against
+:data:`CAMERA_MODES` (every mode needs ``pitch_deg``, ``focal_length_mm`` and ``resolution``;
+``yaw_deg`` defaults to 0, ``ws`` to none; any other key is an error naming the nearest known one;
+a non-positive focal length or resolution is a one-line error).
 
 Imports: the standard library, :mod:`scmp_sim.errors`, :mod:`scmp_sim.resources`,
 :mod:`scmp_sim.schema`.
@@ -22,7 +27,7 @@ from pathlib import Path
 
 from scmp_sim.errors import UserError
 from scmp_sim.resources import M100_PARAMS
-from scmp_sim.schema import NUMBER, Table, check, nearest
+from scmp_sim.schema import INTEGER, NUMBER, STRING as STRING_V, Table, array_of, check, nearest
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -34,22 +39,126 @@ class CameraModeError(UserError):
     """A camera mode that the table does not define, or a malformed table (one line)."""
 
 
-#: ``[camera_modes]``: any mode name -> its gimbal set-points (degrees).
-CAMERA_MODES = Table(values=Table({"pitch_deg": NUMBER, "yaw_deg": NUMBER, "hfov_deg": NUMBER},
-                                  required=("pitch_deg", "hfov_deg")))
+#: ``[camera_modes]``: any mode name -> its physical configuration.
+CAMERA_MODES = Table(values=Table({"pitch_deg": NUMBER, "yaw_deg": NUMBER, "focal_length_mm": NUMBER,
+                                   "resolution": array_of(INTEGER, "[width, height] pixels"), "ws": NUMBER},
+                                  required=("pitch_deg", "focal_length_mm", "resolution")))
+
+#: ``[privacy]``: the camera risk model's constants (DORI levels, weights, yard, r_low).
+PRIVACY = Table({"dori_levels": array_of(STRING_V, "an array of level names"),
+                 "dori_px_per_m": array_of(NUMBER, "an array of pixel densities (px/m)"),
+                 "dori_weights": array_of(NUMBER, "an array of weights"),
+                 "yard_m": NUMBER, "r_low_m": NUMBER})
+
+#: IEC EN 62676-4 (DORI) levels and their pixel densities at the target (px/m).
+DORI_LEVELS = ("detect", "observe", "recognise", "identify")
+DORI_PX_PER_M = (25.0, 62.5, 125.0, 250.0)
+
+
+@dataclass(frozen=True)
+class PrivacyParams:
+    """The camera risk model's constants (params.toml ``[privacy]``, a world's ``[risk]``).
+
+    levels: DORI level names, coarsest first; px_per_m: their pixel densities at the target
+    (px/m, strictly increasing); weights: each level's weight in a region's exposure (>= 0);
+    yard_m: yard width around a footprint (m); r_low_m: presence is denied within this distance
+    (m) of a region's centre cell."""
+
+    levels: tuple[str, ...] = DORI_LEVELS
+    px_per_m: tuple[float, ...] = DORI_PX_PER_M
+    weights: tuple[float, ...] = (0.1, 0.2, 0.3, 0.4)
+    yard_m: float = 10.0
+    r_low_m: float = 5.0
+
+    def __post_init__(self) -> None:
+        n = len(self.levels)
+        if n == 0 or len(self.px_per_m) != n or len(self.weights) != n:
+            raise CameraModeError(f"privacy: dori_levels, dori_px_per_m and dori_weights must have the same length "
+                                  f"(> 0), got {n}, {len(self.px_per_m)}, {len(self.weights)}")
+        if any(not (math.isfinite(x) and x > 0) for x in self.px_per_m):
+            raise CameraModeError(f"privacy: dori_px_per_m must be > 0 px/m, got {list(self.px_per_m)}")
+        if any(b <= a for a, b in zip(self.px_per_m, self.px_per_m[1:])):
+            raise CameraModeError(f"privacy: dori_px_per_m must increase from {self.levels[0]} to "
+                                  f"{self.levels[-1]}, got {list(self.px_per_m)}")
+        if any(not (math.isfinite(w) and w >= 0) for w in self.weights):
+            raise CameraModeError(f"privacy: dori_weights must be >= 0, got {list(self.weights)}")
+        for k in ("yard_m", "r_low_m"):
+            v = getattr(self, k)
+            if not (math.isfinite(v) and v >= 0):
+                raise CameraModeError(f"privacy: {k} must be >= 0 m, got {v:g}")
+
+    def replace(self, table: dict, where: str) -> "PrivacyParams":
+        """These constants with the keys of ``table`` (a ``[privacy]``-like table) overriding them."""
+        kw = {}
+        names = {"dori_levels": "levels", "dori_px_per_m": "px_per_m", "dori_weights": "weights",
+                 "yard_m": "yard_m", "r_low_m": "r_low_m"}
+        for k, attr in names.items():
+            if k in table:
+                v = table[k]
+                kw[attr] = tuple(str(x) if attr == "levels" else float(x) for x in v) if isinstance(v, list) \
+                    else float(v)
+        try:
+            return PrivacyParams(**{**self.__dict__, **kw})
+        except CameraModeError as e:
+            raise CameraModeError(f"{where}: {str(e).removeprefix('privacy: ')}") from None
+
+
+def load_privacy(path: Path = M100_PARAMS) -> PrivacyParams:
+    """``[privacy]`` of params.toml (defaults where it is absent); a bad table is one line."""
+    return _load_privacy(str(Path(path).resolve()))
+
+
+@lru_cache(maxsize=8)
+def _load_privacy(path: str) -> PrivacyParams:
+    try:
+        doc = tomllib.loads(Path(path).read_text())
+    except (OSError, ValueError) as e:
+        raise CameraModeError(f"{path} [privacy]: {e}") from None
+    table = doc.get("privacy", {})
+    check(table, PRIVACY, where="privacy", file=path, error=CameraModeError)
+    return PrivacyParams().replace(table, f"{path} [privacy]")
+
+
+#: The Z3's sensor width (mm) when params.toml's [camera] does not give one: a 1/2.3" type sensor,
+#: 6.17 x 4.55 mm (the type's standard active area).
+DEFAULT_SENSOR_WIDTH_MM = 6.17
 
 
 @dataclass(frozen=True)
 class CameraModeSetting:
-    """A planner camera mode as gimbal set-points (degrees)."""
+    """A planner camera mode as a physical camera configuration.
+
+    pitch_deg, yaw_deg: gimbal set-points (deg; yaw ENU, world-fixed); focal_length_mm: the lens
+    focal length (mm, real, not 35 mm equivalent); resolution: recorded (width, height) px;
+    sensor_width_mm: the sensor's width (mm); ws: the mode's sphere-model weight if the table
+    gives one (else None)."""
 
     pitch_deg: float
     yaw_deg: float
-    hfov_deg: float
+    focal_length_mm: float = 3.9
+    resolution: tuple[int, int] = (3840, 2160)
+    sensor_width_mm: float = DEFAULT_SENSOR_WIDTH_MM
+    ws: float | None = None
 
     @property
     def pitch_rad(self) -> float:
         return math.radians(self.pitch_deg)
+
+    @property
+    def hfov_deg(self) -> float:
+        """Horizontal field of view (deg): 2 atan(sensor width / (2 focal length))."""
+        return math.degrees(2 * math.atan(self.sensor_width_mm / (2 * self.focal_length_mm)))
+
+    @property
+    def vfov_deg(self) -> float:
+        """Vertical field of view (deg) of the recorded frame (its aspect ratio)."""
+        w, h = self.resolution
+        return math.degrees(2 * math.atan(math.tan(math.radians(self.hfov_deg) / 2) * h / w))
+
+    @property
+    def focal_px(self) -> float:
+        """Focal length in pixels of the recorded frame: focal length / pixel pitch."""
+        return self.focal_length_mm * self.resolution[0] / self.sensor_width_mm
 
 
 def load_camera_modes(path: Path = M100_PARAMS) -> dict[str, CameraModeSetting]:
@@ -68,8 +177,25 @@ def _load(path: str) -> tuple[tuple[str, CameraModeSetting], ...]:
             raise CameraModeError(f"{path}: unknown table [{k}]; did you mean [camera_modes]?")
     table = doc.get("camera_modes", {})
     check(table, CAMERA_MODES, where="camera_modes", file=path, error=CameraModeError)
-    return tuple((name, CameraModeSetting(float(t["pitch_deg"]), float(t.get("yaw_deg", 0.0)), float(t["hfov_deg"])))
-                 for name, t in table.items())
+    sensor = doc.get("camera", {}).get("sensor_width_mm", DEFAULT_SENSOR_WIDTH_MM)
+    if not (isinstance(sensor, (int, float)) and math.isfinite(sensor) and sensor > 0):
+        raise CameraModeError(f"{path} camera.sensor_width_mm must be a number > 0 mm, got {sensor!r}")
+    out = []
+    for name, t in table.items():
+        where = f"{path} camera_modes.{name}"
+        f = float(t["focal_length_mm"])
+        if not f > 0:
+            raise CameraModeError(f"{where}.focal_length_mm must be > 0 mm, got {f:g}")
+        res = t["resolution"]
+        if len(res) != 2 or min(res) < 1:
+            raise CameraModeError(f"{where}.resolution must be [width, height] pixels > 0, got {res!r}")
+        ws = t.get("ws")
+        if ws is not None and not 0 < ws <= 1:
+            raise CameraModeError(f"{where}.ws must be in (0, 1], got {ws:g}")
+        out.append((name, CameraModeSetting(float(t["pitch_deg"]), float(t.get("yaw_deg", 0.0)), f,
+                                            (int(res[0]), int(res[1])), float(sensor),
+                                            None if ws is None else float(ws))))
+    return tuple(out)
 
 
 def camera_mode(name: str, path: Path = M100_PARAMS) -> CameraModeSetting:

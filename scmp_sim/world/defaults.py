@@ -40,14 +40,16 @@ def flight_default_data(seed: int = 0) -> dict:
 
 
 def load_world(world: str | None, data_dir: str | None = None, seed: int = 0, *,
-               flight: bool = True) -> Scenario:
+               flight: bool = True, risk_model: str | None = None) -> Scenario:
     """The scenario of ``world`` (a name under worlds/ or a world file), or, for None or
     ``'default'``, the embedded default of seed ``seed``: the flight default (``flight=True``,
     ``scmp-sim run``) or the grid default (``scmp-sim plan``). Bad input raises a one-line
     :class:`~scmp_sim.world.city.WorldDataError`."""
     if world and world != "default":
-        return load_scenario(world, data_dir)
+        return load_scenario(world, data_dir, risk_model=risk_model)
     if flight:
         return scenario_from_dict(flight_default_data(seed), "default",
-                                  f"<embedded synthetic city, seed {seed}, layer {FLIGHT_LAYER}>", None)
-    return scenario_from_dict(grid_default_data(seed), "default", f"<embedded synthetic city, seed {seed}>", None)
+                                  f"<embedded synthetic city, seed {seed}, layer {FLIGHT_LAYER}>", None,
+                                  risk_model=risk_model)
+    return scenario_from_dict(grid_default_data(seed), "default", f"<embedded synthetic city, seed {seed}>", None,
+                              risk_model=risk_model)

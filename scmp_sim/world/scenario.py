@@ -78,7 +78,7 @@ import numpy as np
 import shapely
 
 from planner.generate import prior_mask, random_world
-from planner.model import PlannerInputError, TimeBudget, manhattan
+from planner.model import GridWorld, PlannerInputError, TimeBudget, manhattan
 from planner.online import Mission
 
 from scmp_sim.resources import WORLDS_DIR, data_dir
@@ -89,6 +89,7 @@ from scmp_sim.world.geojson import load_geojson
 from scmp_sim.world.grid import GridMap, GridSpec, discretise
 from scmp_sim.world.gridfile import (CAMERA, GRID_FILE, RISK_CLASSES, GridFileError, camera_from_table,
                                      parse_grid_mission, risk_classes_from_doc)
+from scmp_sim.world.risk_model import RISK_MODELS, CameraRisk
 from scmp_sim.world.mapping import FIELD_MAPPING, TAG_MAPPING, FieldMapping, TagMapping
 
 if sys.version_info >= (3, 11):
@@ -121,11 +122,17 @@ FRAME = Table({"lat": NUMBER, "lon": NUMBER, "alt": NUMBER})
 MISSION = Table({"t_b": NUMBER, "delta": NUMBER, "eta": NUMBER, "view_radius": NUMBER, "exploration_rate": NUMBER,
                  "seed": INTEGER, "cruise_speed": NUMBER,
                  "reference_via": array_of(array_of(INTEGER), "an array of [x, y, z] cells")})
+#: [risk]: which risk model the planner plans against, and the camera model's constants
+#: (defaults: assets/m100/params.toml [privacy]).
+RISK = Table({"model": STRING, "yard_m": NUMBER, "r_low_m": NUMBER,
+              "dori_levels": array_of(STRING, "an array of level names"),
+              "dori_px_per_m": array_of(NUMBER, "an array of pixel densities (px/m)"),
+              "dori_weights": array_of(NUMBER, "an array of weights")})
 _GRIDS = variants({k: (GRID_FILE.keys["grid"] if k == "grid" else CITY_GRID) for k in KINDS}, "kind")
 _WORLDS = variants({
     k: (Table({**GRID_FILE.keys, "source": _SOURCES[k], "grid": _GRIDS[k]}) if k == "grid" else
         Table({"name": STRING, "description": STRING, "source": _SOURCES[k], "frame": FRAME, "grid": _GRIDS[k],
-               "mission": MISSION, "camera": CAMERA, "risk_classes": RISK_CLASSES}))
+               "mission": MISSION, "camera": CAMERA, "risk_classes": RISK_CLASSES, "risk": RISK}))
     for k in KINDS}, "kind")
 
 
@@ -150,10 +157,32 @@ class Scenario:
     city: City | None = None
     grid: GridMap | None = None
     warnings: tuple[str, ...] = field(default_factory=tuple)
+    #: "sphere" (eq 1, the paper's) or "camera" (scmp_sim.world.exposure); camera_risk: that
+    #: model's modes and constants (set for city worlds, whichever model plans).
+    risk_model: str = "sphere"
+    camera_risk: object | None = None
+    #: the camera model's build (stencils, private areas, seconds, cache hit), if it plans
+    camera_build: object | None = None
 
     @property
     def step_seconds(self) -> float:
         return self.cell_size / self.cruise_speed
+
+    def private_areas(self):
+        """The private area of every region (scmp_sim.world.private_areas.PrivateAreas), None for
+        a pure grid world. From the camera model's build when there is one, else computed once."""
+        if self.grid is None:
+            return None
+        if self.camera_build is not None:
+            return self.camera_build.areas
+        cached = self.__dict__.get("_areas")
+        if cached is None:
+            from scmp_sim.world.private_areas import private_areas
+
+            yard = self.camera_risk.privacy.yard_m if self.camera_risk is not None else 10.0
+            cached = private_areas(self.grid, yard)
+            object.__setattr__(self, "_areas", cached)
+        return cached
 
 
 def resolve_world(world: str | Path) -> Path:
@@ -194,7 +223,7 @@ def _cell(t: dict, key: str, default) -> tuple[int, int, int]:
     return tuple(v)  # type: ignore[return-value]
 
 
-def load_scenario(world: str | Path, data: str | Path | None = None) -> Scenario:
+def load_scenario(world: str | Path, data: str | Path | None = None, risk_model: str | None = None) -> Scenario:
     path = resolve_world(world)
     try:
         text = path.read_text()
@@ -205,7 +234,7 @@ def load_scenario(world: str | Path, data: str | Path | None = None) -> Scenario
     except tomllib.TOMLDecodeError as e:
         raise WorldDataError(f"{path}: not valid TOML: {e}") from None
     try:
-        return scenario_from_dict(doc, path.stem, str(path), data_dir(data))
+        return scenario_from_dict(doc, path.stem, str(path), data_dir(data), risk_model=risk_model)
     except (WorldDataError, PlannerInputError, ValueError) as e:
         msg = str(e)
         raise WorldDataError(msg if msg.startswith(str(path)) else f"{path}: {msg}") from None
@@ -264,10 +293,12 @@ def _boxes_city(src: dict, frame: GeoFrame, name: str) -> City:
     return City(name, frame, tuple(out), source="inline boxes")
 
 
-def scenario_from_dict(doc: dict, name: str, source: str, ddir: Path | None) -> Scenario:
+def scenario_from_dict(doc: dict, name: str, source: str, ddir: Path | None,
+                       risk_model: str | None = None) -> Scenario:
     """A world file's parsed TOML (or the same as a dict) -> :class:`Scenario`. ``source`` names
-    the file in messages; ``ddir``: the data directory for osm/geojson files. The document is
-    checked against :func:`world_schema` of its kind first."""
+    the file in messages; ``ddir``: the data directory for osm/geojson files; ``risk_model``
+    overrides the file's ``[risk] model`` (``--risk-model``). The document is checked against
+    :func:`world_schema` of its kind first."""
     src = _table(doc, "source")
     kind = src.get("kind", "grid")
     if kind not in KINDS:
@@ -279,7 +310,16 @@ def scenario_from_dict(doc: dict, name: str, source: str, ddir: Path | None) -> 
     name = str(doc.get("name", name))
     description = str(doc.get("description", ""))
 
+    risk_t = doc.get("risk", {})
+    model_name = risk_model or risk_t.get("model", "sphere")
+    if model_name not in RISK_MODELS:
+        where = "--risk-model" if risk_model else "risk.model"
+        raise WorldDataError(f"{where} {model_name!r} is not one of {', '.join(RISK_MODELS)}")
+
     if kind == "grid":
+        if model_name == "camera":
+            raise WorldDataError("the camera risk model needs a city (buildings and their yards); "
+                                 "a grid world has cells only: use the sphere model")
         try:
             gm = parse_grid_mission(doc, source)
         except GridFileError as e:
@@ -357,7 +397,20 @@ def scenario_from_dict(doc: dict, name: str, source: str, ddir: Path | None) -> 
     d = manhattan(start, goal)
     budget = TimeBudget(_num(m, "t_b", d * 32 / 27, "mission", lo=0.0), _num(m, "delta", 0.125, "mission", lo=0.0),
                         _num(m, "eta", 1.0, "mission"))
-    camera = camera_from_table(doc.get("camera"))
+    camera_t = doc.get("camera")
+    if model_name == "camera" and camera_t is None:
+        camera = camera_model_config()
+    else:
+        camera = camera_from_table(camera_t)
+    camera_risk = camera_risk_of(camera, risk_t, required=model_name == "camera")
+    build = None
+    if model_name == "camera":
+        from scmp_sim.world.exposure import camera_stencils  # numba: heavy, only for the camera model
+
+        h = np.array([rc.h for rc in world.risk_classes], dtype=np.float64)
+        build = camera_stencils(gmap, world.region_centres, world.region_classes, h, camera_risk)
+        world = GridWorld(world.obstacles, world.region_centres, world.region_classes, world.start, world.goal,
+                          world.risk_classes, build.stencils)
     via_v = m.get("reference_via", [])
     if not (isinstance(via_v, list) and all(isinstance(c, list) and len(c) == 3 for c in via_v)):
         raise WorldDataError("mission.reference_via must be a list of [x, y, z] cells")
@@ -368,4 +421,39 @@ def scenario_from_dict(doc: dict, name: str, source: str, ddir: Path | None) -> 
     speed = _num(m, "cruise_speed", 5.0, "mission")
     if speed <= 0:
         raise WorldDataError(f"mission.cruise_speed must be > 0 m/s, got {speed:g}")
-    return Scenario(name, kind, source, description, mission, prior, view_radius, cell, speed, city, gmap, warnings)
+    return Scenario(name, kind, source, description, mission, prior, view_radius, cell, speed, city, gmap, warnings,
+                    model_name, camera_risk, build)
+
+
+def camera_model_config():
+    """The camera model's planner modes: every params.toml [camera_modes] entry with a ws, in file
+    order, nominal first (eq 8 admits modes with ws >= ws of nominal)."""
+    from planner.model import CameraConfig, CameraMode
+
+    from scmp_sim.vehicle.camera_modes import load_camera_modes
+
+    modes = [CameraMode(n, m.ws) for n, m in load_camera_modes().items() if m.ws is not None]
+    names = [m.name for m in modes]
+    if "nominal" not in names:
+        raise WorldDataError("assets/m100/params.toml [camera_modes] has no 'nominal' mode with a ws")
+    return CameraConfig(tuple(modes), names.index("nominal"))
+
+
+def camera_risk_of(camera, risk_t: dict, required: bool = True):
+    """The camera model (physical modes in the planner's order, privacy constants with the
+    world's [risk] overrides); a planner mode without a physical setting is a one-line error."""
+    from scmp_sim.vehicle.camera_modes import CameraModeError, load_camera_modes, load_privacy
+
+    modes = load_camera_modes()
+    names = tuple(m.name for m in camera.modes)
+    missing = [n for n in names if n not in modes]
+    if missing and not required:
+        return None
+    if missing:
+        raise WorldDataError(f"camera mode(s) {', '.join(missing)} have no physical setting in assets/m100/params.toml "
+                             f"[camera_modes] (known: {', '.join(modes)})")
+    try:
+        privacy = load_privacy().replace({k: v for k, v in risk_t.items() if k != "model"}, "risk")
+    except CameraModeError as e:
+        raise WorldDataError(str(e)) from None
+    return CameraRisk(names, tuple(modes[n] for n in names), privacy)
