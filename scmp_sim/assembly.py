@@ -3,7 +3,8 @@
 A run is a world (a :class:`~scmp_sim.world.scenario.Scenario`), a vehicle behind a link
 (``sim``: the PyBullet M100; ``mavlink``: a MAVLink aircraft, real or ``scmp-sim sitl``), a
 perception (``yolo`` or ``oracle``), a planner, an :class:`~scmp_sim.mission.events.EventBus`
-with the chosen outputs subscribed, and the mission loop that flies it
+with the chosen outputs subscribed, the exposure meter that measures every frame's privacy
+exposure (``make_exposure_meter``), and the mission loop that flies it
 (:func:`scmp_sim.mission.loop.run_mission`). ``scmp-sim run``, ``bench sil``, the ``experiment
 --sim`` sweep workers and (for its vehicle) ``scmp-sim sitl`` all come through here::
 
@@ -30,6 +31,7 @@ from scmp_sim.mavlink.vehicle import MavlinkVehicle
 from scmp_sim.mission.config import MissionConfig, MissionResult, planner_name
 from scmp_sim.mission.events import EventBus
 from scmp_sim.mission.loop import check_sensing, run_mission
+from scmp_sim.sensing.exposure_meter import ExposureMeter
 from scmp_sim.sensing.factory import check_perception, kind_needs_images, make_perception
 from scmp_sim.sim.vehicle import sim_vehicle_for
 from scmp_sim.vehicle import VehicleError, has_camera
@@ -153,18 +155,34 @@ def make_run_vehicle(scenario, spec: RunSpec, mesh_set=None):
                         control_hz=spec.control_hz, renderer=spec.renderer, **kw)
 
 
+def make_exposure_meter(scenario) -> ExposureMeter | None:
+    """The exposure meter of ``scenario``'s frames (scmp_sim.sensing.exposure_meter): its private
+    areas (``Scenario.private_areas()``, computed once per scenario for a sphere world) and
+    physical camera modes (``Scenario.camera_risk``). None where the world has either not: a pure
+    grid world, or camera modes without physical settings; such a run measures nothing."""
+    risk = getattr(scenario, "camera_risk", None)
+    if risk is None or getattr(scenario, "grid", None) is None:
+        return None
+    areas = scenario.private_areas()
+    if areas is None:
+        return None
+    return ExposureMeter(areas, risk)
+
+
 class Run:
     """An assembled run: ``vehicle``, ``perception``, ``bus``; :meth:`fly` flies it once.
 
     Use it as a context manager (or call :meth:`close`): closing closes the bus first (the
     subscribers flush: log, HTML view, video) and then the vehicle."""
 
-    def __init__(self, scenario, spec: RunSpec, vehicle, perception, bus: EventBus) -> None:
+    def __init__(self, scenario, spec: RunSpec, vehicle, perception, bus: EventBus, meter=None) -> None:
         self.scenario = scenario
         self.spec = spec
         self.vehicle = vehicle
         self.perception = perception
         self.bus = bus
+        #: measures every frame's privacy exposure (FrameExposed events); None: nothing measured
+        self.meter = meter
         self._closed = False
 
     def subscribe(self, subscriber) -> None:
@@ -175,7 +193,7 @@ class Run:
         s = self.spec
         return run_mission(self.scenario, self.vehicle, self.perception, s.planner, self.bus, seed=s.seed,
                            exploration_rate=s.exploration_rate, config=s.config, perception_name=s.perception,
-                           world_name=self.scenario.name)
+                           world_name=self.scenario.name, meter=self.meter)
 
     def close(self) -> None:
         if self._closed:
@@ -199,16 +217,18 @@ def assemble_run(scenario, spec: RunSpec, *, perception=None, vehicle=None, mesh
     then the vehicle (unless given; ``mesh_set`` reuses built meshes), an event bus with
     ``subscribers``. If building the vehicle fails nothing is left open. A perception that
     needs images and a vehicle without them is a one-line error (MissionError) before the
-    vehicle is opened (or, for a given vehicle, before the run is returned)."""
+    vehicle is opened (or, for a given vehicle, before the run is returned). The run's exposure
+    meter (:func:`make_exposure_meter`) is built once here, before the vehicle."""
     if spec.link == "sim":
         check_flyable(scenario)
     if perception is None:
         perception = make_run_perception(scenario, spec, detector)
     # whether the vehicle will have images is known from the spec: refuse before connecting
     check_sensing(perception, spec.has_camera if vehicle is None else has_camera(vehicle), spec.perception)
+    meter = make_exposure_meter(scenario)
     if vehicle is None:
         vehicle = make_run_vehicle(scenario, spec, mesh_set)
     bus = EventBus()
     for sub in subscribers:
         bus.subscribe(sub)
-    return Run(scenario, spec, vehicle, perception, bus)
+    return Run(scenario, spec, vehicle, perception, bus, meter)

@@ -285,7 +285,7 @@ def _params(tmp_path: Path, name: str, old: str, new: str) -> Path:
     ("key", "mass_kg = 2.355", "mas_kg = 2.355",
      r"body: unknown key 'mas_kg' \(known: arm_length_m, .*\); did you mean mass_kg\?"),
     ("table", "[rotor]", "[rotr]", r"unknown table \[rotr\] \(known: aero, body, camera, camera_modes, controller, "
-                                   r"gimbal, rotor\); did you mean \[rotor\]\?"),
+                                   r"gimbal, privacy, rotor\); did you mean \[rotor\]\?"),
     ("type", "mass_kg = 2.355", 'mass_kg = "2.355"', r"body\.mass_kg must be a finite number, got '2\.355'"),
     ("int", "physics_hz = 240", "physics_hz = 240.5", r"controller\.physics_hz must be an integer, got 240\.5"),
     ("tuple", "mount_offset_m = [0.10, 0.0, -0.10]", "mount_offset_m = [0.10, 0.0]",
@@ -293,7 +293,7 @@ def _params(tmp_path: Path, name: str, old: str, new: str) -> Path:
     ("modes-table", "[camera_modes.privacy]", "[camera_mode.privacy]",
      r"unknown table \[camera_mode\].*did you mean \[camera_modes\]\?"),
     ("modes-key", "pitch_deg = 30.0", "pitch_dg = 30.0",
-     r"camera_modes\.privacy: unknown key 'pitch_dg' \(known: hfov_deg, pitch_deg, yaw_deg\); did you mean pitch_deg\?"),
+     r"camera_modes\.privacy: unknown key 'pitch_dg' \(known: focal_length_mm, pitch_deg, resolution, ws, yaw_deg\); did you mean pitch_deg\?"),
 ])
 def test_params_toml_mutations_through_load_airframe(tmp_path, name, old, new, pattern):
     from scmp_sim.sim.airframe import load_airframe
@@ -308,10 +308,14 @@ def test_params_toml_mutations_through_load_airframe(tmp_path, name, old, new, p
 
 @pytest.mark.parametrize("name, old, new, pattern", [
     ("m-key", "pitch_deg = 30.0", "pitch_dg = 30.0",
-     r"camera_modes\.privacy: unknown key 'pitch_dg' \(known: hfov_deg, pitch_deg, yaw_deg\); did you mean pitch_deg\?"),
+     r"camera_modes\.privacy: unknown key 'pitch_dg' \(known: focal_length_mm, pitch_deg, resolution, ws, yaw_deg\); did you mean pitch_deg\?"),
     ("m-type", "pitch_deg = 30.0", 'pitch_deg = "up"', r"camera_modes\.privacy\.pitch_deg must be a finite number, got 'up'"),
-    ("m-missing", "hfov_deg = 92.0\n\n[camera_modes.privacy]", "\n[camera_modes.privacy]",
-     r"camera_modes\.nominal: missing key 'hfov_deg' \(required: pitch_deg, hfov_deg\)"),
+    ("m-missing", "resolution = [3840, 2160]\nws = 0.5", "ws = 0.5",
+     r"camera_modes\.nominal: missing key 'resolution' \(required: pitch_deg, focal_length_mm, resolution\)"),
+    ("m-focal", "focal_length_mm = 3.9", "focal_length_mm = -3.9",
+     r"camera_modes\.nominal\.focal_length_mm must be > 0 mm, got -3\.9"),
+    ("m-res", "resolution = [416, 234]", "resolution = [416, 0]",
+     r"camera_modes\.reduced\.resolution must be \[width, height\] pixels > 0, got \[416, 0\]"),
     ("m-table", "[camera_modes.privacy]", "[camera_mode.privacy]",
      r"unknown table \[camera_mode\].*did you mean \[camera_modes\]\?"),
 ])
@@ -331,4 +335,51 @@ def test_shipped_params_load():
     from scmp_sim.vehicle.camera_modes import load_camera_modes
 
     assert load_airframe().body.mass_kg == 2.355
-    assert list(load_camera_modes()) == ["nominal", "privacy"]
+    modes = load_camera_modes()
+    assert list(modes) == ["nominal", "reduced", "privacy"]
+    # the Z3 at 3.9 mm on a 6.17 mm wide sensor: 76.7 deg horizontal; 4K UHD: 2427 px focal length,
+    # so observe (62.5 px/m) reaches 38.8 m (the issue's "about 40 m on its wide end")
+    assert abs(modes["nominal"].hfov_deg - 76.70) < 0.05
+    assert abs(modes["nominal"].focal_px / 62.5 - 38.8) < 0.1
+    assert modes["privacy"].pitch_deg - modes["privacy"].vfov_deg / 2 > 0   # no ground in view
+
+
+@pytest.mark.parametrize("name, old, new, pattern", [
+    ("order", "dori_px_per_m = [25.0, 62.5, 125.0, 250.0]", "dori_px_per_m = [25.0, 125.0, 62.5, 250.0]",
+     r"\[privacy\]: dori_px_per_m must increase from detect to identify, got \[25\.0, 125\.0, 62\.5, 250\.0\]"),
+    ("length", "dori_weights = [0.1, 0.2, 0.3, 0.4]", "dori_weights = [0.1, 0.2, 0.3]",
+     r"dori_levels, dori_px_per_m and dori_weights must have the same length \(> 0\), got 4, 4, 3"),
+    ("negative", "dori_weights = [0.1, 0.2, 0.3, 0.4]", "dori_weights = [0.1, -0.2, 0.3, 0.4]",
+     r"dori_weights must be >= 0"),
+    ("key", "yard_m = 10.0", "yard = 10.0", r"privacy: unknown key 'yard' .*did you mean yard_m\?"),
+])
+def test_params_toml_privacy_table_errors(tmp_path, name, old, new, pattern):
+    """The camera risk model's constants: thresholds out of order, lengths that differ, negative
+    weights, misspelt keys: one line naming the file and what is wrong."""
+    from scmp_sim.vehicle.camera_modes import CameraModeError, load_privacy
+
+    p = _params(tmp_path, name, old, new)
+    with pytest.raises(CameraModeError) as ei:
+        load_privacy(p)
+    msg = str(ei.value)
+    assert "\n" not in msg and msg.startswith(f"{p.resolve()}"), msg
+    assert re.search(pattern, msg), msg
+
+
+def test_world_risk_table_errors(tmp_path):
+    """A world's [risk] table: an unknown model, a misspelt key and thresholds out of order are
+    one-line errors through the CLI (exit 2, no traceback)."""
+    import subprocess
+    import sys
+
+    base = (Path(__file__).resolve().parents[1] / "worlds" / "synthetic-50.toml").read_text()
+    cases = [('[risk]\nmodel = "camra"\n', "risk.model 'camra' is not one of sphere, camera"),
+             ('[risk]\nmodel = "camera"\nyard = 5\n', "did you mean yard_m?"),
+             ('[risk]\nmodel = "camera"\ndori_px_per_m = [1.0, 3.0, 2.0, 4.0]\n', "dori_px_per_m must increase")]
+    for i, (table, want) in enumerate(cases):
+        w = tmp_path / f"w{i}.toml"
+        w.write_text(base + "\n" + table)
+        r = subprocess.run([sys.executable, "-m", "scmp_sim", "world", "info", str(w)], capture_output=True, text=True)
+        assert r.returncode == 2, (r.returncode, r.stderr)
+        err = r.stderr.strip()
+        assert "Traceback" not in err and len(err.splitlines()) == 1 and want in err, err

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 import time
 from collections import Counter
 from pathlib import Path
@@ -12,6 +13,7 @@ from planner.online import Knowledge, reference_plan
 
 from scmp_sim.cli import options
 from scmp_sim.errors import UserError
+from scmp_sim.outputs.viewer.areas import AREA_ALPHA_MAP, AREA_LABEL, CLASS_RGB, area_rgb, polygon_parts, scenario_areas
 from scmp_sim.world.city import BuildingClass
 from scmp_sim.world.grid import CODE
 from scmp_sim.world.scenario import Scenario, load_scenario
@@ -66,7 +68,24 @@ def describe(sc: Scenario) -> str:
     lines.append(f"  mission: start {w.start} goal {w.goal}, T_b {b.t_b:g} T_plan {b.t_plan:g} eta {b.eta:g}, "
                  f"R {sc.view_radius:g}, {w.n_regions} regions ({int(sc.prior.sum())} known before flight), "
                  f"cruise {sc.cruise_speed:g} m/s ({sc.step_seconds:g} s a step)")
+    lines.append("  " + risk_line(sc))
     return "\n".join(lines)
+
+
+def risk_line(sc: Scenario) -> str:
+    """One line: the risk model and the private areas (count, total / median area m2 of the
+    non-empty ones, yard width m); a pure grid world has none."""
+    try:
+        pa = sc.private_areas()
+    except Exception as e:   # noqa: BLE001 - a geometry failure (GEOS) must not hide the rest of `info`
+        return f"risk model {sc.risk_model}; private areas: cannot be computed ({type(e).__name__}: {e})"
+    if pa is None:
+        return f"risk model {sc.risk_model}; private areas: none (a pure grid world)"
+    a = pa.area_m2
+    nz = a[a > 0]
+    med = float(np.median(nz)) if len(nz) else 0.0
+    return (f"risk model {sc.risk_model}; private areas: {len(pa)} ({len(nz)} non-empty), "
+            f"total {float(a.sum()):.0f} m2, median {med:.0f} m2, yard_m {pa.yard_m:g}")
 
 
 def cmd_info(args) -> int:
@@ -74,13 +93,10 @@ def cmd_info(args) -> int:
     return 0
 
 
-#: RGB per class code, light (low) to dark (tall) ends: residential reds, obstacles blues.
-_COLOURS = {
-    CODE[BuildingClass.SPARSE]: ((1.0, 0.72, 0.72), (0.62, 0.0, 0.0)),
-    CODE[BuildingClass.MEDIUM]: ((1.0, 0.80, 0.62), (0.70, 0.22, 0.0)),
-    CODE[BuildingClass.DENSE]: ((0.98, 0.70, 0.86), (0.55, 0.0, 0.30)),
-    CODE[BuildingClass.OBSTACLE]: ((0.72, 0.80, 1.0), (0.0, 0.10, 0.55)),
-}
+#: RGB per class code, light (low) to dark (tall) ends: residential reds, obstacles blues
+#: (the table lives in scmp_sim.outputs.viewer.areas: the private areas use the same colours).
+_COLOURS = {CODE[c]: CLASS_RGB[c.value] for c in (BuildingClass.SPARSE, BuildingClass.MEDIUM, BuildingClass.DENSE,
+                                                  BuildingClass.OBSTACLE)}
 
 
 def top_down_image(sc: Scenario) -> np.ndarray:
@@ -109,28 +125,101 @@ def top_down_image(sc: Scenario) -> np.ndarray:
     return img
 
 
-def cmd_map(args) -> int:
+#: Hatching of the private areas on the map: a translucent fill alone is too close to the light
+#: (one-layer) building cells of the same class.
+AREA_HATCH = "////"
+
+
+def _ring_path(poly, to_img):
+    """(vertices, codes) of a matplotlib compound path of a Polygon: its exterior
+    counter-clockwise, its holes clockwise (so holes stay open under either fill rule)."""
+    from matplotlib.path import Path as MPath
+    from shapely.geometry.polygon import orient
+
+    poly = orient(poly, 1.0)
+    vs, cs = [], []
+    for ring in (poly.exterior, *poly.interiors):
+        xy = to_img(np.asarray(ring.coords, dtype=float))
+        vs.append(xy)
+        cs.append(np.r_[MPath.MOVETO, np.full(len(xy) - 2, MPath.LINETO), MPath.CLOSEPOLY])
+    return vs, cs
+
+
+def draw_private_areas(ax, sc: Scenario, zorder: float = 1.0) -> int:
+    """Fill the scenario's private areas on a map axes in grid-cell coordinates (cell i's centre
+    at i), one translucent PathPatch per class in the class's colour; returns the number of
+    polygons drawn (0 for a pure grid world)."""
+    from matplotlib.patches import PathPatch
+    from matplotlib.path import Path as MPath
+
+    groups = scenario_areas(sc) if sc.grid is not None else None
+    if not groups:
+        return 0
+    e0, n0 = sc.grid.spec.origin
+    cs = sc.grid.spec.cell_size
+
+    def to_img(enu: np.ndarray) -> np.ndarray:
+        return np.column_stack([(enu[:, 0] - e0) / cs - 0.5, (enu[:, 1] - n0) / cs - 0.5])
+
+    n = 0
+    for cls, polys in groups.items():
+        vs, codes = [], []
+        for poly in polys:
+            for p in polygon_parts(poly):
+                v, c = _ring_path(p, to_img)
+                vs.extend(v)
+                codes.extend(c)
+                n += 1
+        if not vs:
+            continue
+        rgb = area_rgb(cls)
+        patch = PathPatch(MPath(np.concatenate(vs), np.concatenate(codes).astype(np.uint8)),
+                          facecolor=(*rgb, AREA_ALPHA_MAP), edgecolor=(*rgb, 0.8), lw=0.4, hatch=AREA_HATCH,
+                          zorder=zorder, gid=f"private-areas-{cls}")
+        ax.add_patch(patch)
+    return n
+
+
+def draw_map(sc: Scenario, *, path: bool = False, private_areas: bool = True):
+    """The top-down map of a scenario (a matplotlib Figure, Agg): grid cells by class (darker =
+    taller), the private areas translucent under them (``private_areas``; city worlds only), start,
+    goal and, with ``path``, the reference path. Axes in grid cells (cell i's centre at i)."""
     # matplotlib: heavy, only for the map
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.patches import Patch
 
-    sc = _load(args)
     w = sc.mission.world
     img = top_down_image(sc)
     X, Y, _ = w.shape
     size = min(12.0, max(5.0, X / 8))
     fig, ax = plt.subplots(figsize=(size + 2.5, size * Y / X + 0.8))
-    ax.imshow(img, origin="lower", interpolation="nearest", extent=(-0.5, X - 0.5, -0.5, Y - 0.5))
-    if args.path:
+    ax.set_facecolor("white")
+    # empty columns transparent: the private areas (zorder 1) show under the building cells (zorder 2)
+    empty = np.all(img >= 1.0, axis=2)
+    rgba = np.dstack([img, np.where(empty, 0.0, 1.0)])
+    ax.imshow(rgba, origin="lower", interpolation="nearest", extent=(-0.5, X - 0.5, -0.5, Y - 0.5), zorder=2)
+    n_areas = 0
+    if private_areas:
+        try:
+            n_areas = draw_private_areas(ax, sc, zorder=1)
+        except Exception as e:   # noqa: BLE001 - a geometry failure (GEOS) leaves the rest of the map
+            print(f"scmp-sim: warning: private areas not drawn ({type(e).__name__}: {e})", file=sys.stderr)
+    ax.set_xlim(-0.5, X - 0.5)
+    ax.set_ylim(-0.5, Y - 0.5)
+    if path:
         ref = reference_plan(sc.mission, Knowledge(w, sc.mission.camera, sc.prior))
         if getattr(ref, "feasible", False):
-            ax.plot(ref.path[:, 0], ref.path[:, 1], color="black", lw=1.5, label="reference path")
-    ax.plot(*w.start[:2], marker="o", color="gold", mec="black", ms=10, ls="none", label=f"start {w.start}")
-    ax.plot(*w.goal[:2], marker="*", color="gold", mec="black", ms=14, ls="none", label=f"goal {w.goal}")
+            ax.plot(ref.path[:, 0], ref.path[:, 1], color="black", lw=1.5, label="reference path", zorder=3)
+    ax.plot(*w.start[:2], marker="o", color="gold", mec="black", ms=10, ls="none", label=f"start {w.start}", zorder=4)
+    ax.plot(*w.goal[:2], marker="*", color="gold", mec="black", ms=14, ls="none", label=f"goal {w.goal}", zorder=4)
     handles = [Patch(color=_COLOURS[CODE[c]][1], label=c.value) for c in
                (BuildingClass.SPARSE, BuildingClass.MEDIUM, BuildingClass.DENSE, BuildingClass.OBSTACLE)]
+    if n_areas:
+        rgb = area_rgb(BuildingClass.SPARSE.value)
+        handles.append(Patch(facecolor=(*rgb, AREA_ALPHA_MAP), edgecolor=(*rgb, 0.8), lw=0.4, hatch=AREA_HATCH,
+                             label=f"{AREA_LABEL}, class colour"))
     h2, _ = ax.get_legend_handles_labels()
     ax.legend(handles=handles + h2, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
     cs = sc.cell_size
@@ -138,6 +227,14 @@ def cmd_map(args) -> int:
     ax.set_ylabel("y (cells, north)")
     ax.set_title(f"{sc.name}: {X}x{Y}x{w.shape[2]} grid, darker = taller")
     fig.tight_layout()
+    return fig
+
+
+def cmd_map(args) -> int:
+    import matplotlib.pyplot as plt
+
+    sc = _load(args)
+    fig = draw_map(sc, path=args.path, private_areas=not args.no_private_areas)
     out = Path(args.output)
     try:
         fig.savefig(out, dpi=110)
@@ -178,10 +275,12 @@ def register(sub) -> None:
     q = wsub.add_parser("info", help="counts per class, heights, grid occupancy, lambdas")
     common(q)
     q.set_defaults(func=cmd_info)
-    q = wsub.add_parser("map", help="top-down grid map (PNG) with start, goal and classes")
+    q = wsub.add_parser("map", help="top-down grid map (PNG, or SVG / PDF by the file name) with start, goal, classes and private areas")
     common(q)
-    q.add_argument("-o", "--output", default="map.png", help="PNG file to write (default map.png)")
+    q.add_argument("-o", "--output", default="map.png", help="file to write: .png, .svg or .pdf (default map.png)")
     q.add_argument("--path", action="store_true", help="also draw the reference path")
+    q.add_argument("--no-private-areas", action="store_true",
+                   help="leave out the private areas (yards, translucent under the buildings; city worlds)")
     q.set_defaults(func=cmd_map)
     q = wsub.add_parser("build", help="build the building meshes into the cache")
     common(q)

@@ -64,6 +64,8 @@ class Task:
 RUNNERS: dict[str, str] = {
     "grid-world": "scmp_sim.experiments.tasks:run_grid_task",
     "sim-episode": "scmp_sim.experiments.tasks:run_sim_task",
+    "city-pair": "scmp_sim.experiments.tasks:run_city_task",
+    "city-sim": "scmp_sim.experiments.tasks:run_city_sim_task",
 }
 
 

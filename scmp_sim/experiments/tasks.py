@@ -4,20 +4,28 @@
 delta, shape) group on one seeded random world (:func:`scmp_sim.experiments.grid.run_world`: one
 world draw is shared by its conditions and planners, the paired comparison the tables rely on).
 ``sim-episode`` tasks fly one ``--sim`` mission beside its grid episode
-(:func:`scmp_sim.experiments.simulated.sim_task`). Episode ids say everything that makes the
-episode: ``grid/<group>/w<index>/R<r>/ER<er>/<planner>@<seed>`` and
-``sim/<world>/R<r>/ER<er>/<planner>/<perception>/<coupled|nominal>/s<seed>/<grid|sim>``.
+(:func:`scmp_sim.experiments.simulated.sim_task`). ``city-pair`` tasks fly every planner on one
+start/goal pair and prior map of a real city (:func:`scmp_sim.experiments.city.run_city_pair`),
+``city-sim`` tasks one SIL mission of such a pair beside its grid episode
+(:func:`scmp_sim.experiments.simulated.city_sim_task`). Episode ids say everything that makes the
+episode: ``grid/<group>/w<index>/R<r>/ER<er>/<planner>@<seed>``,
+``sim/<world>/R<r>/ER<er>/<planner>/<perception>/<coupled|nominal>/s<seed>/<grid|sim>``,
+``city/<world>/<risk model>/p<pair>/<planner>@<seed>`` and
+``city-sim/<world>/<risk model>/p<pair>/<planner>/<perception>@<seed>/<grid|sim>``.
 
-The runners (``run_grid_task``, ``run_sim_task``) are what ``scmp_sim.experiments.sweep.RUNNERS``
-names: they take a task's JSON params on any worker and return its records, episode ids first.
+The runners (``run_grid_task``, ``run_sim_task``, ``run_city_task``, ``run_city_sim_task``) are
+what ``scmp_sim.experiments.sweep.RUNNERS`` names: they take a task's JSON params on any worker
+and return its records, episode ids first.
 
-Imports: :mod:`scmp_sim.experiments` (sweep, conditions, grid; simulated and workers inside the sim runner).
+Imports: :mod:`scmp_sim.experiments` (sweep, conditions, grid, city; workers inside the city
+runner, simulated and workers inside the sim runners).
 """
 
 from __future__ import annotations
 
 from dataclasses import asdict
 
+from scmp_sim.experiments.city import Pair, city_episode_id, city_sim_episode_id, run_city_pair
 from scmp_sim.experiments.conditions import Condition
 from scmp_sim.experiments.grid import run_world
 from scmp_sim.experiments.sweep import Task
@@ -94,3 +102,63 @@ def run_sim_task(params: dict) -> list[dict]:
     by_mode = {r["mode"]: r for r in rows}
     return [{"episode": eid + "/grid", **by_mode["grid"]}, {"episode": eid + "/sim", **by_mode["sim"],
                                                             "worker_loads": dict(LOADS)}]
+
+
+def city_tasks(worlds: dict[str, list[Pair]], data_dir: str | None, risk_model: str, seed: int,
+               planners: tuple[str, ...]) -> list[Task]:
+    """One task per (world, pair): every planner on the pair and its prior map. ``worlds`` maps a
+    world name (as --worlds gives it) to its drawn pairs."""
+    tasks = []
+    for w, pairs in worlds.items():
+        for pr in pairs:
+            eps = tuple(city_episode_id(w, risk_model, pr.index, p, seed) for p in planners)
+            tasks.append(Task("city-pair", {"world": w, "data_dir": data_dir, "risk_model": risk_model,
+                                            "seed": int(seed), "pair": pr.as_json(), "planners": list(planners)},
+                              eps))
+    return tasks
+
+
+def run_city_task(params: dict) -> list[dict]:
+    """The ``city-pair`` runner: the world (this worker's cached scenario, truth and level field)
+    and one pair's rows, each keyed by its episode id."""
+    # scmp_sim.world.mesh (trimesh) through the worker caches: only for city tasks
+    from scmp_sim.experiments.workers import cached_levels, cached_truth, cached_world
+
+    sc = cached_world(params["world"], params["data_dir"], params["risk_model"])
+    pair = Pair.from_json(params["pair"])
+    rows = run_city_pair(sc, cached_truth(sc), cached_levels(sc), params["risk_model"], pair, params["seed"],
+                         tuple(params["planners"]))
+    ids = [city_episode_id(params["world"], params["risk_model"], pair.index, p, params["seed"])
+           for p in params["planners"]]
+    return [{"episode": e, **r} for e, r in zip(ids, rows)]
+
+
+def city_sim_tasks(worlds: dict[str, list[Pair]], data_dir: str | None, cache_dir: str | None, risk_model: str,
+                   seed: int, planners: tuple[str, ...], perception: str, control_hz: int) -> list[Task]:
+    """One task per (world, pair, planner) SIL mission (two records: its grid episode and the mission)."""
+    tasks = []
+    for w, pairs in worlds.items():
+        for pr in pairs:
+            for p in planners:
+                eid = city_sim_episode_id(w, risk_model, pr.index, p, perception, seed)
+                tasks.append(Task("city-sim", {"world": w, "data_dir": data_dir, "cache_dir": cache_dir,
+                                               "risk_model": risk_model, "seed": int(seed), "pair": pr.as_json(),
+                                               "planner": p, "perception": perception, "control_hz": control_hz},
+                                  (eid + "/grid", eid + "/sim")))
+    return tasks
+
+
+def run_city_sim_task(params: dict) -> list[dict]:
+    """The ``city-sim`` runner: the pair's grid row and its SIL mission row."""
+    # pybullet + trimesh (through scmp_sim.assembly): heavy, only for city-sim tasks
+    from scmp_sim.experiments.simulated import city_sim_task
+    from scmp_sim.experiments.workers import LOADS
+
+    rows = city_sim_task(params["world"], params["data_dir"], params["cache_dir"], params["risk_model"],
+                         Pair.from_json(params["pair"]), params["seed"], params["planner"], params["perception"],
+                         params["control_hz"])
+    eid = city_sim_episode_id(params["world"], params["risk_model"], params["pair"]["index"], params["planner"],
+                              params["perception"], params["seed"])
+    by_mode = {r["mode"]: r for r in rows}
+    return [{"episode": eid + "/grid", **by_mode["grid-paired"]},
+            {"episode": eid + "/sim", **by_mode["sim"], "worker_loads": dict(LOADS)}]

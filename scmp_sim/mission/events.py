@@ -12,7 +12,8 @@ time step (one grid move per step). Cells are (i, j, k) grid indices.
 
 Every event has ``kind`` (a short name) and ``record()``: a JSON-ready dict (numpy arrays become
 lists, camera images are left out: a :class:`FrameCaptured` record keeps the frame's pose and
-detections, not its pixels).
+detections, not its pixels; a :class:`FrameExposed` record the regions a frame saw, their max
+px/m and DORI level index, not the visible fractions).
 """
 
 from __future__ import annotations
@@ -42,6 +43,11 @@ def _jsonable(x: Any) -> Any:
     if dataclasses.is_dataclass(x) and not isinstance(x, type):
         return {f.name: _jsonable(getattr(x, f.name)) for f in dataclasses.fields(x)}
     return x
+
+
+def _value(x: Any) -> Any:
+    """A property's value, or a method's result where it is one (FrameExposure.level_index)."""
+    return x() if callable(x) else x
 
 
 @dataclass(frozen=True)
@@ -98,6 +104,9 @@ class RunStarted:
     camera_ws: tuple[float, ...] = ()     # the planner's ||ws|| per camera mode (eq 1), same order
     step_seconds: float = float("nan")    # cell size / cruise speed: one planning step's nominal time
     settings: dict = field(default_factory=dict)   # the mission loop's settings (mission.MissionConfig)
+    #: the risk model the planner planned with: "sphere" (eq 1) or "camera" (Scenario.risk_model);
+    #: "" where the publisher does not say (the grid replay)
+    risk_model: str = ""
     kind: str = "run_started"
 
 
@@ -135,6 +144,32 @@ class FrameCaptured:
                 "camera_rotation": _jsonable(getattr(f, "rotation", None)),
                 "size": None if f is None or getattr(f, "rgb", None) is None else list(f.rgb.shape[1::-1]),
                 "detections": _jsonable(list(self.detections))}
+
+
+@dataclass(frozen=True, eq=False)
+class FrameExposed:
+    """The measured privacy exposure of a frame with pixels (published right after its
+    :class:`FrameCaptured`): ``exposure`` is a
+    :class:`scmp_sim.sensing.exposure_meter.FrameExposure` (which private areas the frame saw,
+    their pixel density in px/m at the recorded resolution of the camera mode flown, and the
+    highest DORI level each reached). Its ``record()`` is compact, one short line per frame in
+    the flight log: the mode, the level names, and per region seen its id (the planner's region
+    index), its max px/m (2 decimals) and its highest level index (-1: seen, below the first
+    level). The areas' visible fractions stay on the live event."""
+
+    t: float
+    step: int
+    exposure: Any
+    kind: str = "exposure"
+
+    def record(self) -> dict:
+        x = self.exposure
+        return {"kind": self.kind, "t": _jsonable(self.t), "step": self.step, "mode": str(x.mode),
+                "levels": [str(v) for v in x.levels],
+                "regions": [int(r) for r in np.asarray(x.regions)],
+                "max_px_per_m": [None if not math.isfinite(v) else round(float(v), 2)
+                                 for v in np.asarray(x.max_px_per_m, dtype=np.float64)],
+                "level": [int(v) for v in np.asarray(_value(x.level_index))]}
 
 
 @dataclass(frozen=True)

@@ -85,6 +85,7 @@ from scmp_sim.mission.events import (
     CameraModeChanged,
     EventBus,
     FrameCaptured,
+    FrameExposed,
     MapUpdate,
     PlanChanged,
     PoseSample,
@@ -131,6 +132,20 @@ def _straight_run_end(cells: np.ndarray) -> int:
     return k
 
 
+def flown_mode(pitch: float, mode_pitch: np.ndarray, commanded: int, last: int) -> int:
+    """The planner mode index flown at gimbal pitch ``pitch`` (rad): the mode whose pitch
+    (``mode_pitch``, rad per mode) is nearest. Modes may share a pitch (nominal and reduced are
+    both nadir; they differ in resolution, which no pitch shows), so among the modes tied at the
+    nearest pitch (within 1e-6 rad) the commanded mode wins, then ``last`` (the mode flown into
+    the previous cell), then the first of them."""
+    d = np.abs(np.asarray(mode_pitch, dtype=np.float64) - float(pitch))
+    tied = [int(k) for k in np.flatnonzero(d <= float(d.min()) + 1e-6)]
+    for k in (int(commanded), int(last)):
+        if k in tied:
+            return k
+    return tied[0]
+
+
 def check_sensing(perception, camera: bool, perception_name: str = "") -> None:
     """A one-line :class:`MissionError` where ``perception`` needs images
     (``perception.types.needs_images``) and the vehicle has no camera (``camera`` False:
@@ -153,7 +168,8 @@ class _Run:
     """One mission's state (run_mission's body, split up for readability)."""
 
     def __init__(self, scenario, vehicle, perception, planner: str, bus: EventBus, seed: int,
-                 exploration_rate: float | None, cfg: MissionConfig, perception_name: str, world_name: str):
+                 exploration_rate: float | None, cfg: MissionConfig, perception_name: str, world_name: str,
+                 meter=None):
         self.images = has_camera(vehicle)     # False: pose-only frames (vehicle.pose_frame())
         check_sensing(perception, self.images, perception_name)
         if not self.images and not callable(getattr(vehicle, "pose_frame", None)):
@@ -162,6 +178,8 @@ class _Run:
         self.sc = scenario
         self.v = vehicle
         self.per = perception
+        self.meter = meter                    # None: frames are not measured (no FrameExposed)
+        self.measure_times: list[float] = []  # wall s per measured frame
         self.bus = bus
         self.cfg = cfg
         self.seed = int(seed)
@@ -261,7 +279,8 @@ class _Run:
             self.speed, self.mode_names, reference, tuple(buildings), tuple(regions), tuple(float(x) for x in self.cam.ws),
             self.cs / self.speed, {**asdict(self.cfg), "exploration_rate": self.er,
                                    "prior_known": int(self.prior.sum()), "t_b": self.mission.budget.t_b,
-                                   "t_plan": self.mission.budget.t_plan, "view_radius": self.sc.view_radius}))
+                                   "t_plan": self.mission.budget.t_plan, "view_radius": self.sc.view_radius},
+            risk_model=str(getattr(self.sc, "risk_model", "") or "")))
 
     # --- plan bookkeeping -------------------------------------------------------------------
     def plan_changed(self, step: int, new: Trajectory, old: Trajectory | None, phase: str, detail: str = "") -> None:
@@ -289,9 +308,19 @@ class _Run:
         self.publish(CameraModeChanged(self.now(), step, self.mode_names[self.mode_cmd], prev))
 
     def flown_mode(self, pitch: float) -> int:
+        """The mode counted as flown at gimbal pitch ``pitch`` (:func:`flown_mode`); the
+        commanded one when the camera is decoupled (risk counted with the planned mode)."""
         if not self.cfg.couple_camera:
             return self.mode_cmd
-        return int(np.argmin(np.abs(self.mode_pitch - float(pitch))))
+        return flown_mode(pitch, self.mode_pitch, self.mode_cmd, self.flown_modes[-1])
+
+    def camera_mode_now(self) -> int:
+        """The mode the camera physically has now, for measuring a frame's exposure: the flown
+        mode at the measured gimbal pitch; nominal when the camera is decoupled (the gimbal and
+        the camera's settings stay nominal whatever the planner chose)."""
+        if not self.cfg.couple_camera:
+            return self.nominal
+        return self.flown_mode(self.v.state().gimbal_pitch)
 
     # --- flying -----------------------------------------------------------------------------
     def fly_move(self, cells: np.ndarray) -> tuple[str, str]:
@@ -473,12 +502,24 @@ class _Run:
         dets = tuple(getattr(self.per, "last_detections", ()) or ())
         self.detections += len(dets)
         self.publish(FrameCaptured(self.now(), step, frame, dets))
+        self.measure(step, frame)
         if updates:
             new, extras, dropped, obst = self.belief.apply(updates)
             self.extra_regions += len(extras)
             self.dropped += dropped
             self.publish(MapUpdate(self.now(), step, tuple(updates), tuple(new), tuple(obst),
                                    tuple(extras), dropped))
+
+    def measure(self, step: int, frame) -> None:
+        """Publish the frame's measured privacy exposure (:class:`FrameExposed`) when the run has
+        an exposure meter and the frame has pixels and depth (not a pose-only frame, not a
+        real camera's image without depth), with the camera mode it was taken in."""
+        if self.meter is None or getattr(frame, "rgb", None) is None or getattr(frame, "depth", None) is None:
+            return
+        t0 = time.perf_counter()
+        exposure = self.meter.measure(frame, self.mode_names[self.camera_mode_now()])
+        self.measure_times.append(time.perf_counter() - t0)
+        self.publish(FrameExposed(self.now(), step, exposure))
 
     def plan_step(self, planner: OnlinePlanner, step: int, traj: Trajectory) -> tuple[Trajectory, StepInfo]:
         """The planner's ``step`` on the current belief, timed (wall s, for ``plan_time_mean_s``)."""
@@ -600,6 +641,9 @@ class _Run:
             "replan_attempt_rate": self.attempts / len(self.plan_times) if self.plan_times else 0.0,
             "plan_time_mean_s": float(np.mean(self.plan_times)) if self.plan_times else 0.0,
             "frames": self.frames, "camera_images": self.images, "detections": self.detections,
+            "risk_model": str(getattr(self.sc, "risk_model", "") or ""),
+            "frames_measured": len(self.measure_times),
+            "measure_time_mean_s": float(np.mean(self.measure_times)) if self.measure_times else 0.0,
             "camera_coupled": self.cfg.couple_camera,
             "sim_time_s": sim, "wall_time_s": wall, "realtime_factor": sim / wall if wall > 0 else None,
             "event_errors": list(self.bus.errors),
@@ -610,15 +654,18 @@ class _Run:
 
 def run_mission(scenario, vehicle, perception, planner: str, bus: EventBus | None = None, *, seed: int = 0,
                 exploration_rate: float | None = None, config: MissionConfig | None = None,
-                perception_name: str = "", world_name: str | None = None) -> MissionResult:
+                perception_name: str = "", world_name: str | None = None, meter=None) -> MissionResult:
     """Fly ``scenario``'s mission with ``vehicle`` (a :class:`scmp_sim.vehicle.Vehicle`, on the
     ground at the start column) and ``perception``; every event goes to ``bus``.
 
     planner: scmp | pp | sc | exact | exact-nocam (or the planner/online.py names); seed draws the
     prior map (a share ``exploration_rate`` of the true regions, default the world's share).
+    meter: an exposure meter (``measure(frame, mode_name) -> FrameExposure``,
+    scmp_sim.sensing.exposure_meter.ExposureMeter, built by the composition root) measures
+    every frame with pixels and publishes :class:`FrameExposed`; None measures nothing.
     Returns the :class:`MissionResult`; never raises for a failed flight (the status says what
     happened) except :class:`MissionError` for a mission it cannot start and KeyboardInterrupt.
     """
     run = _Run(scenario, vehicle, perception, planner, bus or EventBus(), seed, exploration_rate,
-               config or MissionConfig(), perception_name, world_name or scenario.name)
+               config or MissionConfig(), perception_name, world_name or scenario.name, meter)
     return run.run()

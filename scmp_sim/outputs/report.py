@@ -13,7 +13,19 @@ true private region of the world it gives:
   (planner.risk.pr, distances in cells, the mode's ||ws||): the per-region split of the run's PR;
   the sum over regions equals ``summary.json``'s ``pr`` (inf inside an r_low zone);
 * ``detected``: 'before flight' (the prior map), the time and step of the first map update that
-  made it known (``as <class>`` when perception gave it another class), or 'never'.
+  made it known (``as <class>`` when perception gave it another class), or 'never';
+* the *measured* exposure, from the frames' ``exposure`` records
+  (:class:`scmp_sim.mission.events.FrameExposed`, whichever risk model planned): ``frames_seen``,
+  ``max_px_per_m`` (the highest pixel density at which any frame saw its private area, px/m at
+  the recorded resolution of the mode flown; null if never seen), ``top_level`` (the highest
+  DORI level reached) and ``seconds_at_level`` ({level: s}, cumulative: a frame at time t counts
+  the time until the next measured frame, for every level up to the highest the region reached
+  in it; the last frame counts until the run ended, at most one planning step).
+
+``totals`` adds ``risk_model`` (the model the planner planned with: 'sphere' or 'camera'),
+``exposure_frames``, ``regions_seen`` and ``seconds_any_region_at_level`` (the time, counted as
+above, during which some region was seen at each level or higher). ``exposure`` says whether
+frames were measured, the level names and the method.
 
 :func:`render_html` writes one self-contained page (inline CSS and SVG, no scripts or links).
 """
@@ -38,7 +50,7 @@ SUMMARY_JSON = "summary.json"
 class ReportCollector:
     """A bus subscriber keeping the records the report needs (not frames' pixels)."""
 
-    KINDS = {"run_started", "pose", "step", "map_update", "run_ended", "camera_mode", "plan", "vehicle"}
+    KINDS = {"run_started", "pose", "step", "map_update", "run_ended", "camera_mode", "plan", "vehicle", "exposure"}
 
     def __init__(self) -> None:
         self.records: list[dict] = []
@@ -137,6 +149,9 @@ def privacy_report(records: list[dict]) -> dict:
             "accrued_risk_infinite": bool(np.isinf(risk[i])),
             "detected": detected[i]["when"], "detected_t_s": detected[i]["t"], "detected_step": detected[i]["step"],
         })
+    exposure = _measured_exposure(records, n, ended, rs)
+    for i, o in enumerate(out_regions):
+        o.update(exposure["regions"][i])
     summary = (ended or {}).get("summary") or {}
     total = float(np.sum(risk)) if n else 0.0
     entered = [o for o in out_regions if o["time_inside_r_high_s"] > 0 or (o["accrued_risk"] or 0) > 0]
@@ -157,9 +172,76 @@ def privacy_report(records: list[dict]) -> dict:
             "summary_pr": summary.get("pr"),
             "time_inside_any_r_high_s": _time_inside_any(poses, centres, r_high_m, dt),
             "flight_time_s": summary.get("sim_time_s"),
+            "risk_model": rs.get("risk_model") or None,
+            "exposure_frames": exposure["frames"],
+            "regions_seen": sum(o["frames_seen"] > 0 for o in out_regions),
+            "seconds_any_region_at_level": exposure["any"],
         },
+        "exposure": {"measured": exposure["frames"] > 0, "levels": exposure["levels"],
+                     "method": EXPOSURE_METHOD},
         "regions": out_regions,
     }
+
+
+EXPOSURE_METHOD = ("every camera frame with pixels measured (scmp_sim.sensing.exposure_meter): the private areas "
+                   "it saw, their pixel density (px/m at the recorded resolution of the camera mode flown) and "
+                   "highest DORI level; a frame at time t counts the time until the next measured frame (the last "
+                   "one until the run ended, at most one planning step) for every level up to the highest reached")
+
+
+def _frame_seconds(frames: list[dict], ended: dict | None, step_s: float) -> list[float]:
+    """The time (s) each measured frame stands for: until the next one; the last until the run
+    ended, at most ``step_s`` (one planning step: the vehicle lands or hovers after it), or
+    ``step_s`` when the run has no end record."""
+    out = []
+    for a, b in zip(frames, frames[1:]):
+        out.append(max(0.0, float(b["t"]) - float(a["t"])))
+    if frames:
+        last = float(frames[-1]["t"])
+        end = float(ended["t"]) - last if ended is not None and ended.get("t") is not None else math.inf
+        cap = step_s if math.isfinite(step_s) and step_s > 0 else math.inf
+        dt = min(end, cap)
+        out.append(max(0.0, dt) if math.isfinite(dt) else 0.0)
+    return out
+
+
+def _measured_exposure(records: list[dict], n: int, ended: dict | None, rs: dict) -> dict:
+    """Per region (n, the true regions) and for the run: frames seen, max px/m, top level and
+    seconds at each level, from the ``exposure`` records (see the module doc)."""
+    frames = [r for r in records if r.get("kind") == "exposure"]
+    levels: list[str] = list(frames[0]["levels"]) if frames else []
+    L = len(levels)
+    step_s = rs.get("step_seconds")
+    step_s = float(step_s) if isinstance(step_s, (int, float)) and step_s is not None else math.nan
+    dts = _frame_seconds(frames, ended, step_s)
+    seen = np.zeros(n, dtype=np.int64)
+    max_px = np.full(n, -np.inf)
+    top = np.full(n, -1, dtype=np.int64)
+    secs = np.zeros((n, L))
+    any_s = np.zeros(L)
+    for fr, dt in zip(frames, dts):
+        ids = np.asarray(fr.get("regions") or [], dtype=np.int64)
+        lev = np.asarray(fr.get("level") or [], dtype=np.int64)
+        px = np.array([math.nan if v is None else float(v) for v in fr.get("max_px_per_m") or []], dtype=np.float64)
+        ok = (ids >= 0) & (ids < n)
+        ids, lev, px = ids[ok], lev[ok], px[ok]
+        seen[ids] += 1
+        np.maximum.at(max_px, ids, np.nan_to_num(px, nan=-np.inf))
+        np.maximum.at(top, ids, lev)
+        for r, lv in zip(ids, lev):
+            secs[r, :lv + 1] += dt
+        if len(lev):
+            any_s[:int(lev.max()) + 1] += dt
+    regions = []
+    for i in range(n):
+        regions.append({
+            "frames_seen": int(seen[i]),
+            "max_px_per_m": round(float(max_px[i]), 2) if np.isfinite(max_px[i]) else None,
+            "top_level": levels[int(top[i])] if top[i] >= 0 else None,
+            "seconds_at_level": {lv: round(float(secs[i, k]), 3) for k, lv in enumerate(levels)},
+        })
+    return {"frames": len(frames), "levels": levels, "regions": regions,
+            "any": {lv: round(float(any_s[k]), 3) for k, lv in enumerate(levels)}}
 
 
 def _time_inside_any(poses: list[dict], centres: np.ndarray, r_high_m: np.ndarray, dt: float) -> float:
@@ -269,8 +351,57 @@ def render_html(report: dict, records: list[dict] | None = None) -> str:
                    f"<td class='n'>{fmt(r['min_distance_m'], 1)}</td><td class='n'>{r['r_high_m']:.0f}</td>"
                    f"<td class='n'>{r['time_inside_r_high_s']:.1f}</td><td>{cam}</td><td class='n'>{risk}</td>"
                    f"<td>{e(r['detected'])}</td></tr>")
-    out.append("</table></body></html>")
+    out.append("</table>")
+    out += _exposure_html(report)
+    out.append("</body></html>")
     return "\n".join(out)
+
+
+#: Rows of the HTML report's table of the most exposed regions.
+TOP_REGIONS = 15
+
+
+def _exposure_html(report: dict) -> list[str]:
+    """The measured-exposure section: run totals and the most exposed regions (highest level,
+    then longest at it, then densest)."""
+    e = html.escape
+    tot = report["totals"]
+    ex = report.get("exposure") or {}
+    levels = list(ex.get("levels") or [])
+    out = ["<h2 id='exposure'>Measured exposure (camera frames)</h2>"]
+    rm = tot.get("risk_model") or "unknown"
+    if not ex.get("measured"):
+        return out + [f"<p class='muted'>No frame was measured (pose-only frames, a world without private areas "
+                      f"or physical camera modes). The planner's risk model: {e(str(rm))}.</p>"]
+    out.append(f"<p class='muted'>{e(ex.get('method', ''))}. Measured whichever risk model planned; this run "
+               f"planned with the <b>{e(str(rm))}</b> model.</p>")
+    items = [("risk model the planner used", e(str(rm))), ("frames measured", tot["exposure_frames"]),
+             ("regions seen in some frame", f"{tot['regions_seen']} of {tot['regions']}")]
+    items += [(f"time with some region at {e(lv)} or higher", f"{tot['seconds_any_region_at_level'][lv]:.1f} s")
+              for lv in levels]
+    out.append("<table>")
+    out += [f"<tr><th style='text-align:left'>{k}</th><td class='n'>{v}</td></tr>" for k, v in items]
+    out.append("</table>")
+    seen = [r for r in report["regions"] if r.get("frames_seen")]
+    lvl = {lv: k for k, lv in enumerate(levels)}
+
+    def key(r):
+        k = lvl.get(r["top_level"], -1)
+        at_top = r["seconds_at_level"].get(r["top_level"], 0.0) if r["top_level"] else 0.0
+        return (-k, -at_top, -(r["max_px_per_m"] or 0.0), r["index"])
+
+    rows = sorted(seen, key=key)[:TOP_REGIONS]
+    out += [f"<h3>Most exposed regions ({len(rows)} of {len(seen)} seen)</h3>",
+            "<table class='exposure'><tr><th>region</th><th>class</th><th>cell</th><th>frames seen</th>"
+            "<th>max px/m</th><th>top level</th>" + "".join(f"<th>s at &ge; {e(lv)}</th>" for lv in levels) + "</tr>"]
+    for r in rows:
+        px = "–" if r["max_px_per_m"] is None else f"{r['max_px_per_m']:.1f}"
+        out.append(f"<tr><td class='n'>{r['index']}</td><td>{e(r['class'])}</td><td>{tuple(r['cell'])}</td>"
+                   f"<td class='n'>{r['frames_seen']}</td><td class='n'>{px}</td>"
+                   f"<td>{e(r['top_level'] or 'below ' + (levels[0] if levels else 'any level'))}</td>"
+                   + "".join(f"<td class='n'>{r['seconds_at_level'][lv]:.1f}</td>" for lv in levels) + "</tr>")
+    out.append("</table>")
+    return out
 
 
 # ----------------------------------------------------------------------------------- files

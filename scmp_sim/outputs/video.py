@@ -21,7 +21,9 @@ the left panel's size (a chase camera with a ``resize`` method is told that size
   blue, with name and score): drawn once per onboard frame, only its caption line (pitch, age)
   per video frame;
 * a HUD (cv2.putText, the Hershey fonts built into OpenCV: nothing to download): simulated
-  time, risk accrued, camera mode, planner phase, and the run's planner and world.
+  time, risk accrued, camera mode, planner phase, the run's planner and world, and the DORI
+  level of the onboard frame shown (FrameExposed: its ``top_level``, ``none`` below every level;
+  absent for a frame not measured), top right over the onboard view.
 
 Encoding: imageio-ffmpeg's bundled ffmpeg with libx264 (OpenCV's wheel cannot write H.264
 here), yuv420p, CRF ``crf`` (default 27: a few hundred kB per minute of this content),
@@ -46,6 +48,10 @@ from scmp_sim.outputs.viewer.scene3d import PlanTracker
 #: Detection names drawn red: the detector's private classes and the generic names.
 RESIDENTIAL = PRIVATE_CLASSES | {"private", "residential"}
 FONT = 0  # cv2.FONT_HERSHEY_SIMPLEX
+#: HUD colour of a frame's DORI level (RGB): green none, yellow to red as the level rises;
+#: another level name is drawn red.
+DORI_COLOURS = {"none": (120, 220, 120), "detect": (250, 220, 90), "observe": (250, 170, 60),
+                "recognise": (250, 110, 50), "identify": (255, 50, 50)}
 
 
 def _cv2():
@@ -87,6 +93,9 @@ class VideoRecorder:
         self.started = None
         self.status = ""
         self._onboard = None          # (rgb, detections, t)
+        #: DORI level of the onboard frame shown (FrameExposed.exposure.top_level, "none" below
+        #: every level; None: the frame was not measured), drawn in the HUD
+        self.dori: str | None = None
         self._panel = None            # (the onboard panel without its caption, the _onboard it shows)
         self._writer = None
         self._map = None
@@ -109,6 +118,11 @@ class VideoRecorder:
             rgb = getattr(ev.frame, "rgb", None)
             if rgb is not None:
                 self._onboard = (np.asarray(rgb), tuple(ev.detections), float(ev.t))
+                self.dori = None       # until this frame's exposure arrives (none without a meter)
+        elif kind == "exposure":
+            top = ev.exposure.top_level
+            top = top() if callable(top) else top
+            self.dori = str(top) if top else "none"
         elif kind == "plan" and self._tracker is not None and ev.phase != "abort":
             self._tracker.change(ev.phase, ev.cells, ev.modes)
         elif kind == "step" and self._tracker is not None:
@@ -274,6 +288,12 @@ class VideoRecorder:
         self._text(img, f"t {float(pose.t):6.1f} s   risk {float(pose.risk):.3f}   camera {pose.camera_mode}",
                    (6, 15), 0.45, (255, 255, 255), box=False)
         self._text(img, f"phase {phase}", (w - 140, 15), 0.45, pcol, box=False)
+        if self.dori is not None:
+            cv2 = _cv2()
+            txt = f"DORI {self.dori}"
+            (tw, _), _ = cv2.getTextSize(txt, FONT, 0.45, 1)
+            col = DORI_COLOURS.get(self.dori, (255, 80, 60))
+            self._text(img, txt, (w - tw - 8, 38), 0.45, col)
         ev = self.started
         if ev is not None:
             label = f"{ev.planner} | {ev.world}" + (f" | {self.status}" if self.status else "")

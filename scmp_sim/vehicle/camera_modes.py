@@ -116,7 +116,7 @@ def _load_privacy(path: str) -> PrivacyParams:
         raise CameraModeError(f"{path} [privacy]: {e}") from None
     table = doc.get("privacy", {})
     check(table, PRIVACY, where="privacy", file=path, error=CameraModeError)
-    return PrivacyParams().replace(table, f"{path} [privacy]")
+    return PrivacyParams().replace(table, f"{path}: [privacy]")
 
 
 #: The Z3's sensor width (mm) when params.toml's [camera] does not give one: a 1/2.3" type sensor,
@@ -179,10 +179,10 @@ def _load(path: str) -> tuple[tuple[str, CameraModeSetting], ...]:
     check(table, CAMERA_MODES, where="camera_modes", file=path, error=CameraModeError)
     sensor = doc.get("camera", {}).get("sensor_width_mm", DEFAULT_SENSOR_WIDTH_MM)
     if not (isinstance(sensor, (int, float)) and math.isfinite(sensor) and sensor > 0):
-        raise CameraModeError(f"{path} camera.sensor_width_mm must be a number > 0 mm, got {sensor!r}")
+        raise CameraModeError(f"{path}: camera.sensor_width_mm must be a number > 0 mm, got {sensor!r}")
     out = []
     for name, t in table.items():
-        where = f"{path} camera_modes.{name}"
+        where = f"{path}: camera_modes.{name}"
         f = float(t["focal_length_mm"])
         if not f > 0:
             raise CameraModeError(f"{where}.focal_length_mm must be > 0 mm, got {f:g}")

@@ -66,7 +66,7 @@ from .private_areas import PrivateAreas, private_areas
 from .risk_model import CameraRisk
 
 #: Bump when the model, the sampling or the cache layout change: old entries go stale.
-STENCIL_FORMAT_VERSION = 1
+STENCIL_FORMAT_VERSION = 2
 #: Height map raster (m).
 HEIGHT_MAP_RES_M = 0.5
 #: Largest lattice spacing (m) of the points sampled on a private area, and the fewest points.

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import shapely
+import shapely.errors
 from shapely.geometry import MultiPoint, Polygon
 from shapely.geometry.base import BaseGeometry
 
@@ -103,11 +104,26 @@ def building_cells(footprints: list[BaseGeometry], extent: tuple[float, float, f
         return [shapely.box(*extent)] * len(footprints)
     env = shapely.box(*extent)
     cells = shapely.voronoi_polygons(MultiPoint(pts_a), extend_to=env, ordered=True)
-    polys = list(cells.geoms)
+    # GEOS returns a few Voronoi cells of nearly collinear points as invalid (self-touching
+    # slivers); buffer(0) repairs them without moving valid edges
+    polys = [g if g.is_valid else g.buffer(0) for g in cells.geoms]
     groups: list[list] = [[] for _ in footprints]
     for k, poly in enumerate(polys):
         groups[int(owner_a[k])].append(poly)
-    return [shapely.union_all(g).intersection(env) if g else Polygon() for g in groups]
+    # fixed-precision union (1 mm): Voronoi cells of nearly collinear points can meet at slivers
+    # that a floating union rejects as a topology conflict
+    return [_union(g).intersection(env) if g else Polygon() for g in groups]
+
+
+def _union(parts):
+    """Union of one building's Voronoi cells: exact when GEOS manages it; Voronoi cells of nearly
+    collinear points can meet in slivers a floating union rejects, then each cell is repaired and
+    the union done at 1 cm precision."""
+    try:
+        return shapely.union_all(parts)
+    except shapely.errors.GEOSException:
+        fixed = [shapely.make_valid(shapely.set_precision(p, 1e-2)) for p in parts]
+        return shapely.union_all([f for f in fixed if not f.is_empty], grid_size=1e-2)
 
 
 def private_areas(gmap: GridMap, yard_m: float = DEFAULT_YARD_M) -> PrivateAreas:

@@ -4,6 +4,9 @@ Scene tree (under meshcat's /meshcat root)::
 
     world/ground                      flat slab under the grid
     world/buildings                   every building, one vertex-coloured mesh
+    world/private_areas/<class>       the regions' private areas (yards) of a class: one flat
+                                      translucent mesh, 0.05 m above the ground (given to RunDrawing:
+                                      RunStarted carries no polygons)
     world/endpoints/{start,goal}      yellow spheres (the paper marks the target in yellow)
     world/regions/unknown             r_high shells of the regions not known before flight (grey)
     world/regions/known/<n>/{low,high}  r_low / r_high spheres of regions known at step n
@@ -22,15 +25,23 @@ from __future__ import annotations
 import meshcat.geometry as g
 import numpy as np
 
+from scmp_sim.outputs.viewer import areas as pa
 from scmp_sim.outputs.viewer import scene3d as s3
 
 
 class RunDrawing:
     """Draws what the events say into ``vis`` (a meshcat.Visualizer). Keeps the run's state:
-    ``frame`` (grid), ``tracker`` (the trajectory), ``regions`` (RegionInfo by index)."""
+    ``frame`` (grid), ``tracker`` (the trajectory), ``regions`` (RegionInfo by index).
 
-    def __init__(self, vis) -> None:
+    private_areas: the run's private areas, one shapely geometry per planner region in region
+    order (``Scenario.private_areas()``, a PrivateAreas, or its ``.polygons``), or None (not
+    drawn); each is drawn in its region's class (``RegionInfo.cls``). ``area_classes``: the
+    classes drawn, with their triangle counts."""
+
+    def __init__(self, vis, private_areas=None) -> None:
         self.vis = vis
+        self.private_areas = private_areas
+        self.area_classes: dict[str, int] = {}
         self.frame: s3.GridFrame | None = None
         self.tracker = s3.PlanTracker()
         self.regions: dict[int, object] = {}
@@ -54,6 +65,7 @@ class RunDrawing:
         s3.setup_viewer(vis, f, bounds)
         if b is not None:
             vis["world/buildings"].set_object(s3.mc_mesh(b[0], b[1], vertex_colours=b[2]))
+        self.draw_private_areas(ev.regions)
         for name, cell in (("start", ev.start_cell), ("goal", ev.goal_cell)):
             vis[f"world/endpoints/{name}"].set_object(g.Sphere(0.35 * cs), g.MeshLambertMaterial(color=0xFFD000))
             vis[f"world/endpoints/{name}"].set_transform(s3.transform(translation=f.centre(cell)))
@@ -74,6 +86,29 @@ class RunDrawing:
         self.frustum_length_m = 2.5 * cs
         self._draw_uav()
         self.pose_uav(f.centre(ev.start_cell), np.array([0.0, 0.0, 0.0, 1.0]), -np.pi / 2, 0.0)
+
+    def draw_private_areas(self, regions) -> dict[str, int]:
+        """Draw ``self.private_areas`` as one mesh per class under world/private_areas/<class>
+        (``regions``: RunStarted's RegionInfo, for each region's class); returns class ->
+        triangles drawn."""
+        self.area_classes = {}
+        polys = getattr(self.private_areas, "polygons", self.private_areas)
+        if polys is None:
+            return self.area_classes
+        cls_of = {int(r.index): str(r.cls) for r in regions}
+        groups: dict[str, list] = {}
+        for i, geom in enumerate(polys):
+            if i in cls_of:
+                groups.setdefault(cls_of[i], []).append(geom)
+        for cls, geoms in sorted(groups.items()):
+            m = pa.ground_mesh(geoms, pa.AREA_Z_M)
+            if m is None:
+                continue
+            colour = s3.hex_colour(np.asarray(pa.area_rgb(cls)) * 255)
+            self.vis[f"world/private_areas/{cls}"].set_object(
+                s3.mc_mesh(m[0], m[1], colour=colour, opacity=pa.AREA_OPACITY_3D, basic=True))
+            self.area_classes[cls] = int(len(m[1]))
+        return self.area_classes
 
     def _draw_uav(self) -> None:
 

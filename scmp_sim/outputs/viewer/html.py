@@ -10,7 +10,8 @@ fetches nothing from the network (checked by tests/test_viewer_html.py with a br
 every network request would go through a recording proxy).
 
 What it shows: the scene of :class:`scmp_sim.outputs.viewer.meshcat_view.MeshcatView` (buildings,
-risk spheres, reference black, phase-1 blue, phase-2 green, the M100 and its frustum), and
+risk spheres, reference black, phase-1 blue, phase-2 green, the M100 and its frustum; the
+regions' private areas, one flat translucent mesh per class, when ``private_areas`` is given), and
 an animation played at ``speed`` x (default: fast enough that the flight lasts about a minute):
 the M100 and its gimbal follow the recorded poses (keyframes at ``keyframe_hz`` simulated Hz),
 each plan version of the trajectory shows from the time it was made until the next replaces
@@ -32,6 +33,7 @@ from pathlib import Path
 import meshcat.animation as ma
 import numpy as np
 
+from scmp_sim.outputs.viewer import areas as pa
 from scmp_sim.outputs.viewer import scene3d as s3
 from scmp_sim.outputs.viewer.drawing import RunDrawing
 from scmp_sim.outputs.viewer.server import MeshcatServer
@@ -53,10 +55,14 @@ class HtmlRecorder:
 
     keyframe_hz: pose keyframes per simulated second (5 keeps a 10-minute flight ~3,000 keys);
     speed: playback speed-up (None: the flight plays in about ``target_s`` seconds, never slower
-    than real time)."""
+    than real time); private_areas: one geometry per planner region (``Scenario.private_areas()``),
+    drawn by region class (:class:`~scmp_sim.outputs.viewer.drawing.RunDrawing`), or None."""
 
-    def __init__(self, path, *, keyframe_hz: float = 5.0, speed: float | None = None, target_s: float = 60.0) -> None:
+    def __init__(self, path, *, keyframe_hz: float = 5.0, speed: float | None = None, target_s: float = 60.0,
+                 private_areas=None) -> None:
         self.path = Path(path)
+        self.private_areas = private_areas
+        self.area_classes: dict[str, int] = {}
         self.keyframe_hz = float(keyframe_hz)
         self.speed = speed
         self.target_s = float(target_s)
@@ -134,8 +140,9 @@ class HtmlRecorder:
 
 
         r = self.rec
-        d = RunDrawing(vis)
+        d = RunDrawing(vis, self.private_areas)
         d.start(r.started)
+        self.area_classes = dict(d.area_classes)
         duration = self._duration()
         speed = self.speed if self.speed else max(1.0, duration / max(self.target_s, 1.0))
         fps = 30.0
@@ -206,6 +213,11 @@ class HtmlRecorder:
         vis.set_animation(anim, play=True, repetitions=1)
         return speed
 
+    @staticmethod
+    def _area_swatch(cls: str) -> str:
+        r, g, b = (int(round(255 * x)) for x in pa.area_rgb(cls))
+        return f"rgba({r},{g},{b},{pa.AREA_OPACITY_3D})"
+
     def _decorate(self, page: str, speed: float) -> str:
         """Add the title, the legend, the caption (time, risk, mode, phase) and the #t= handling."""
         r = self.rec
@@ -223,7 +235,8 @@ class HtmlRecorder:
                 ("#9090a0", "region not yet known"),
                 ("rgb(205,60,50)", "residential (red, darker = taller)"),
                 ("rgb(46,100,170)", "commercial / obstacle (blue)"),
-                ("#ffd700", "camera frustum; M100 drawn ~1 cell wide")])
+                ("#ffd700", "camera frustum; M100 drawn ~1 cell wide")]
+            + [(self._area_swatch(c), f"{pa.AREA_LABEL}: {c}") for c in self.area_classes])
         timeline = json.dumps(r.timeline, separators=(",", ":"))
         box = (f'<div id="scmp-caption"><b>{html_lib.escape(title)}{html_lib.escape(status)}</b>'
                f'<div id="scmp-state">t = 0 s</div><div class="legend">{legend}</div>'

@@ -7,7 +7,9 @@ What it draws (see :mod:`scmp_sim.outputs.viewer.drawing` for the scene tree and
 :mod:`scmp_sim.outputs.viewer.scene3d` for the colours, after the paper's Fig. 2): buildings by class
 and height, the private regions' r_low / r_high spheres (grey shells until a region is known,
 then red / orange), the reference path black, phase-1 detours blue, phase-2 (camera
-reconfigured) segments green, the M100 and its camera frustum following the PoseSample events.
+reconfigured) segments green, the M100 and its camera frustum following the PoseSample events;
+with ``private_areas`` (``Scenario.private_areas()``: RunStarted carries no polygons) the regions'
+yards, one flat translucent mesh per class on the ground.
 
 Binding: the web server listens on ``host`` only (default 127.0.0.1; meshcat's own server
 would listen on every interface, see :mod:`scmp_sim.outputs.viewer.server`); give host="0.0.0.0" to
@@ -36,14 +38,15 @@ class MeshcatView:
     the first free one from 7000). ``url``: what to open in a browser."""
 
     def __init__(self, host: str = LOOPBACK, port: int | None = None, *, max_pose_hz: float = 30.0,
-                 pace: float | None = None) -> None:
+                 pace: float | None = None, private_areas=None) -> None:
         if pace is not None and not pace > 0:
             raise ValueError(f"pace must be > 0 (simulated seconds per wall second), got {pace!r}")
         self.server = MeshcatServer(host=host, port=port)
         self.pace = pace
         self._pace_origin: tuple[float, float] | None = None     # (simulated t, wall time)
         self.vis = self.server.visualizer()
-        self.drawing = RunDrawing(self.vis)
+        self.private_areas = private_areas
+        self.drawing = RunDrawing(self.vis, private_areas)
         self.max_pose_hz = float(max_pose_hz)
         self._last_pose_wall = -1e9
         self._pending_pose = None
@@ -62,7 +65,7 @@ class MeshcatView:
         d = self.drawing
         if kind == "run_started":
             self.vis["world"].delete()
-            self.drawing = d = RunDrawing(self.vis)
+            self.drawing = d = RunDrawing(self.vis, self.private_areas)
             d.start(ev)
             self.started = True
             self._redraw()

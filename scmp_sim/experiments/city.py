@@ -1,0 +1,326 @@
+"""``scmp-sim experiment city``: the planners on real cities, measured in DORI seconds.
+
+The paper's grid experiments draw random voxel worlds; this one flies real city worlds (by
+default Portland's Gateway district, 100x100 and 50x50 cells of 10 m) under the camera risk model
+(or the sphere model, ``--risk-model sphere``), with many start/goal pairs and prior maps per
+world, and reports what a resident would care about: for how many seconds the camera saw some
+private area at each DORI level (IEC EN 62676-4: detect, observe, recognise, identify).
+
+Episodes. Run ``i`` of a world flies start/goal pair ``i`` (:func:`draw_pairs`; pair 0 is the
+world file's own) with the prior map ``prior_mask(default_rng(seed * 1000 + i), N, ER)`` (ER the
+world's: the share of regions its own prior map knows), every planner on the same pair and prior
+(a paired comparison). Pairs ``i >= 1`` come from ``SeedSequence([seed, world_key(world), i])``:
+a start and a goal drawn uniformly among the *eligible* cells of the world's flight layer (the
+layer of its own start): not an obstacle, not within r_low of a region centre under either risk
+model (so both models fly the same pairs), at least half the layer's diagonal apart (Manhattan, in
+cells), and joined by a free path that fits the pair's budget. The budget keeps the world's slack:
+``T_b(pair) = T_b(world) * manhattan(pair) / manhattan(world's own pair)``, with the world's delta
+and eta. The prior-map seed is the ``--sim`` convention (``default_rng(seed * 1000 + i)``), so a
+SIL mission (``run_mission(seed=...)``) flies the very prior of its grid episode.
+
+Seconds at each DORI level (:func:`seconds_at_levels`): ``levels`` is the camera model's level
+field (``CameraStencils.levels``, (K, X, Y, Z) int8, the highest DORI level index at which some
+private area is seen from a cell in a mode, -1 none); a flown step into cell c with mode k adds
+``step_seconds`` (cell size / cruise speed) to every level <= ``levels[k, c]``. Under the sphere
+model the same field is built for the sphere world's own modes (``camera_stencils`` on the same
+scenario), so both models are measured in the same physical units; only ``risk`` is in the
+planning model's own units (eq 2 under the sphere model, the camera model's exposure otherwise).
+
+Imports: numpy, :mod:`planner`, :mod:`scmp_sim.world` (scenario types), :mod:`scmp_sim.experiments`
+(grid's ci95, workers' caches).
+"""
+
+from __future__ import annotations
+
+import math
+import zlib
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from planner.episode import run_episode
+from planner.exact import shortest_free_distance
+from planner.generate import prior_mask
+from planner.model import GridWorld, TimeBudget, manhattan
+from planner.online import Mission, make_planner
+from scmp_sim.errors import UserError
+from scmp_sim.experiments.grid import ci95
+
+#: The worlds flown by default (real Portland, needs the data directory) and the fallback.
+CITY_DEFAULT_WORLDS = ("portland-gateway-100", "portland-gateway-50")
+CITY_FALLBACK_WORLD = "default"
+#: Runs (start/goal pairs, each with its own prior map) per world: the default command takes
+#: about CITY_DEFAULT_MINUTES minutes on 2 cores (measured, docs/results.md).
+CITY_DEFAULT_RUNS = 12
+CITY_DEFAULT_MINUTES = 3
+#: Planners compared; --sim flies these of them in the SIL loop.
+CITY_PLANNERS = ("SC", "PP", "SC-MP", "EXACT")
+CITY_SIM_PLANNERS = ("SC-MP", "PP")
+#: Draws tried per pair before giving up (a world whose flight layer is walled off).
+PAIR_TRIES = 400
+#: Metrics summarised over the reached episodes (``reached`` over all), besides the seconds at
+#: each DORI level (``seconds_<level>``, added per world from its level names).
+CITY_METRICS = ("risk", "reconfiguration_rate", "replanning_rate", "replan_attempt_rate", "steps", "completion_s",
+                "intrusion_rate", "exposure_rate", "plan_time_mean_s")
+
+
+@dataclass(frozen=True)
+class Pair:
+    """A start/goal pair (cells) and its time budget T_b (steps); ``index`` 0 is the world's own."""
+
+    index: int
+    start: tuple[int, int, int]
+    goal: tuple[int, int, int]
+    t_b: float
+
+    def as_json(self) -> dict:
+        return {"index": self.index, "start": list(self.start), "goal": list(self.goal), "t_b": self.t_b}
+
+    @staticmethod
+    def from_json(d: dict) -> "Pair":
+        return Pair(int(d["index"]), tuple(int(v) for v in d["start"]), tuple(int(v) for v in d["goal"]),
+                    float(d["t_b"]))
+
+
+def world_key(name: str) -> int:
+    """A stable integer for a world name (seeds must not depend on Python's hash salt)."""
+    return zlib.crc32(name.encode("utf-8")) & 0x7FFFFFFF
+
+
+def prior_seed(seed: int, index: int) -> int:
+    """The prior-map seed of run ``index``: ``default_rng(seed * 1000 + index)``, the --sim rule."""
+    return int(seed) * 1000 + int(index)
+
+
+def exploration_rate(scenario) -> float:
+    """The world's ER: the share of its regions that its own prior map knows."""
+    n = scenario.mission.world.n_regions
+    return float(scenario.prior.sum()) / n if n else 0.0
+
+
+def r_low_cells(scenario) -> float:
+    """The largest r_low (cells) of either risk model on this world: the sphere classes' r_low
+    and the camera model's ``r_low_m`` over the cell size."""
+    r = max((float(rc.r_low) for rc in scenario.mission.world.risk_classes), default=0.0)
+    cr = scenario.camera_risk
+    if cr is not None:
+        r = max(r, float(cr.privacy.r_low_m) / float(scenario.cell_size))
+    return r
+
+
+def blocked_mask(world: GridWorld, r_low: float) -> np.ndarray:
+    """Obstacles and every cell within ``r_low`` cells (Euclidean) of a region centre: where no
+    flight may go under either model."""
+    out = world.obstacles.copy()
+    if world.n_regions == 0:
+        return out
+    rr = int(math.floor(r_low))
+    ax = np.arange(-rr, rr + 1)
+    g = np.stack(np.meshgrid(ax, ax, ax, indexing="ij"), axis=-1).reshape(-1, 3)
+    g = g[np.sqrt(np.sum(g * g, axis=1)) <= r_low]
+    shape = np.array(world.shape)
+    for off in g:
+        c = world.region_centres + off
+        ok = np.all((c >= 0) & (c < shape), axis=1)
+        c = c[ok]
+        out[c[:, 0], c[:, 1], c[:, 2]] = True
+    return out
+
+
+def draw_pairs(scenario, seed: int, n: int) -> list[Pair]:
+    """``n`` start/goal pairs of the scenario's world (see the module docstring); pair 0 is the
+    world's own, pair ``i`` depends on ``(seed, world, i)`` only. A world with no eligible pair is
+    a one-line UserError."""
+    m = scenario.mission
+    w = m.world
+    blocked = blocked_mask(w, r_low_cells(scenario))
+    cost = np.where(blocked, np.inf, 0.0)
+    own_d = manhattan(w.start, w.goal)
+    pairs = [Pair(0, tuple(w.start), tuple(w.goal), float(m.budget.t_b))]
+    layer = int(w.start[2])
+    X, Y = w.shape[0], w.shape[1]
+    min_d = int(math.ceil(0.5 * math.hypot(X - 1, Y - 1)))
+    free = np.argwhere(~blocked[:, :, layer])
+    if n > 1 and len(free) < 2:
+        raise UserError(f"world {scenario.name}: no free cells on flight layer {layer} to draw start/goal pairs on")
+    for i in range(1, n):
+        rng = np.random.default_rng(np.random.SeedSequence([int(seed), world_key(scenario.name), i]))
+        for _ in range(PAIR_TRIES):
+            a, b = free[rng.integers(len(free))], free[rng.integers(len(free))]
+            s, g = (int(a[0]), int(a[1]), layer), (int(b[0]), int(b[1]), layer)
+            d = manhattan(s, g)
+            if d < min_d:
+                continue
+            t_b = float(m.budget.t_b) * d / own_d if own_d else float(m.budget.t_b)
+            budget = TimeBudget(t_b, m.budget.delta, m.budget.eta)
+            sd = shortest_free_distance(cost, s, g)
+            if sd is None or sd > math.floor(budget.t_plan + 1e-9):
+                continue
+            pairs.append(Pair(i, s, g, t_b))
+            break
+        else:
+            raise UserError(f"world {scenario.name}: no start/goal pair at least {min_d} cells apart with a free path "
+                            f"in the budget on layer {layer} after {PAIR_TRIES} draws (pair {i})")
+    return pairs
+
+
+def pair_mission(scenario, pair: Pair) -> Mission:
+    """The scenario's mission flown between ``pair``'s cells with its budget (pair 0: the world's own)."""
+    m = scenario.mission
+    if pair.index == 0:
+        return m
+    w = m.world
+    gw = GridWorld(w.obstacles, w.region_centres, w.region_classes, pair.start, pair.goal, w.risk_classes, w.stencils)
+    return Mission(gw, TimeBudget(pair.t_b, m.budget.delta, m.budget.eta), m.camera)
+
+
+def seconds_at_levels(levels: np.ndarray, cells: np.ndarray, modes: np.ndarray, step_seconds: float,
+                  n_levels: int) -> np.ndarray:
+    """Seconds at each of ``n_levels`` DORI levels of a flown path (see the module docstring):
+    ``cells`` (n+1, 3) start first and ``modes`` (n+1,) the camera mode index per cell, as
+    :func:`planner.episode.run_episode` records them (the start cell is not a flown step); step
+    j >= 1 adds ``step_seconds`` (s) to every level l <= ``levels[modes[j], *cells[j]]``."""
+    cells = np.asarray(cells, dtype=np.int64).reshape(-1, 3)
+    modes = np.asarray(modes, dtype=np.int64).reshape(-1)
+    fc, fm = cells[1:], modes[1:]
+    if len(fc) == 0:
+        return np.zeros(n_levels)
+    seen = levels[fm, fc[:, 0], fc[:, 1], fc[:, 2]].astype(np.int64)
+    return np.array([step_seconds * float(np.count_nonzero(seen >= lv)) for lv in range(n_levels)])
+
+
+def level_names(scenario) -> tuple[str, ...]:
+    """The DORI level names of the scenario's camera model (coarsest first)."""
+    if scenario.camera_risk is None:
+        raise UserError(f"world {scenario.name}: its camera modes have no physical setting, so seconds at each "
+                        "DORI level cannot be measured (use the camera model's modes: nominal, reduced, privacy)")
+    return tuple(scenario.camera_risk.privacy.levels)
+
+
+def city_episode_id(world: str, risk_model: str, index: int, planner: str, seed: int) -> str:
+    return f"city/{world}/{risk_model}/p{index}/{planner}@{seed}"
+
+
+def city_sim_episode_id(world: str, risk_model: str, index: int, planner: str, perception: str, seed: int) -> str:
+    return f"city-sim/{world}/{risk_model}/p{index}/{planner}/{perception}@{seed}"
+
+
+def _base(sc, risk_model: str, pair: Pair, pseed: int, er: float) -> dict:
+    return {"world": sc.name, "risk_model": risk_model, "pair": pair.index,
+            "start": ",".join(str(v) for v in pair.start), "goal": ",".join(str(v) for v in pair.goal),
+            "distance": manhattan(pair.start, pair.goal), "t_b": pair.t_b, "prior_seed": pseed,
+            "exploration_rate": er, "view_radius": float(sc.view_radius), "step_seconds": float(sc.step_seconds)}
+
+
+def run_city_pair(sc, truth, levels: np.ndarray, risk_model: str, pair: Pair, seed: int,
+                  planners: tuple[str, ...]) -> list[dict]:
+    """Every planner on one pair and prior of a loaded world (one row each, planner order).
+    ``truth``: the world's :class:`planner.episode.GroundTruth` (start/goal independent);
+    ``levels``: its DORI level field."""
+    names = level_names(sc)
+    mission = pair_mission(sc, pair)
+    er = exploration_rate(sc)
+    pseed = prior_seed(seed, pair.index)
+    prior = prior_mask(np.random.default_rng(pseed), mission.world.n_regions, er)
+    rows = []
+    for name in planners:
+        r = run_episode(mission, make_planner(name), prior, sc.view_radius, truth, record=True)
+        row = {**_base(sc, risk_model, pair, pseed, er), **r.metrics(),
+               "completion_s": r.steps * float(sc.step_seconds)}
+        for s in ("reached", "infeasible", "collision", "timeout"):
+            row[s] = float(r.status == s)
+        secs = seconds_at_levels(levels, r.path, r.modes, float(sc.step_seconds), len(names))
+        for lv, v in zip(names, secs):
+            row[f"seconds_{lv}"] = float(v)
+        row["detail"] = r.detail
+        rows.append(row)
+    return rows
+
+
+def summarise_city(rows: list[dict]) -> list[dict]:
+    """Per (world, risk model, planner[, mode]): n, the mean, 95% CI half-width (``<m>_ci95``) of
+    every metric over the reached episodes, ``reached`` over all."""
+    keys = ("world", "risk_model", "planner", "mode")
+    groups: dict[tuple, list[dict]] = {}
+    for r in rows:
+        groups.setdefault(tuple(r.get(k, "grid") for k in keys), []).append(r)
+    out = []
+    for k, rs in groups.items():
+        s = dict(zip(keys, k))
+        s["n"] = len(rs)
+        secs = [c for c in rs[0] if c.startswith("seconds_")]
+        s["levels"] = [c[len("seconds_"):] for c in secs if not c.startswith("seconds_model_")]
+        for m in ("reached",) + CITY_METRICS + tuple(secs):
+            if m not in rs[0]:
+                continue
+            vals = np.array([float(r[m]) for r in rs if (r["reached"] or m == "reached")], dtype=np.float64)
+            mean, half, n = ci95(vals) if len(vals) else (math.nan, math.nan, 0)
+            s[m], s[m + "_ci95"], s[m + "_n"] = mean, half, n
+        out.append(s)
+    return out
+
+
+def _pm(mean: float, half: float, scale: float = 1.0, nd: int = 1) -> str:
+    if not math.isfinite(mean):
+        return "n/a"
+    m = f"{scale * mean:.{nd}f}"
+    return f"{m}±{scale * half:.{nd}f}" if math.isfinite(half) else m
+
+
+def format_city(summary: list[dict], planners: tuple[str, ...], notes: dict[str, str] | None = None) -> str:
+    """The city table: one block per (world, risk model), one line per planner."""
+    notes = notes or {}
+    lines = ["Real cities: mean ± 95% CI over the reached episodes (reach over all); seconds = flight time during "
+             "which some private area was seen at >= that DORI level (camera-model level field, same units under "
+             "either model); PR in the planning model's own units"]
+    blocks: dict[tuple, dict] = {}
+    for s in summary:
+        if s.get("mode", "grid") != "grid":
+            continue
+        blocks.setdefault((s["world"], s["risk_model"]), {})[s["planner"]] = s
+    for (world, rm), by in blocks.items():
+        any_s = next(iter(by.values()))
+        lv = any_s["levels"]
+        lines.append("")
+        lines.append(f"{world}, {rm} model{notes.get(world, '')}")
+        head = ["planner", "n", "reach %", "PR"] + [f"{v} s" for v in lv] + ["reconf %", "replan %", "steps",
+                                                                              "time s"]
+        rows = []
+        for p in planners:
+            s = by.get(p)
+            if s is None:
+                continue
+            rows.append([p, str(s["n"]), _pm(s["reached"], s["reached_ci95"], 100), _pm(s["risk"], s["risk_ci95"], 1, 2)]
+                        + [_pm(s[f"seconds_{v}"], s[f"seconds_{v}_ci95"]) for v in lv]
+                        + [_pm(s["reconfiguration_rate"], s["reconfiguration_rate_ci95"], 100),
+                           _pm(s["replanning_rate"], s["replanning_rate_ci95"], 100),
+                           _pm(s["steps"], s["steps_ci95"]), _pm(s["completion_s"], s["completion_s_ci95"], 1, 0)])
+        widths = [max(len(h), *(len(r[i]) for r in rows)) if rows else len(h) for i, h in enumerate(head)]
+        fmt = "  ".join("{:>%d}" % w if i else "{:<%d}" % w for i, w in enumerate(widths))
+        lines += [fmt.format(*head)] + [fmt.format(*r) for r in rows]
+    return "\n".join(lines)
+
+
+def format_city_sim(summary: list[dict], planners: tuple[str, ...]) -> str:
+    """The --sim table: per (world, risk model, planner), the SIL missions' measured seconds at each
+    DORI level beside the modelled seconds of the same flown path, and the grid episodes'."""
+    by: dict[tuple, dict] = {}
+    for s in summary:
+        by.setdefault((s["world"], s["risk_model"], s["planner"]), {})[s.get("mode", "grid")] = s
+    lines = ["SIL missions (YOLO in the loop) beside their grid episodes: seconds at each DORI level, modelled "
+             "(level field on the flown cells and modes) and measured (rendered frames: segmentation + depth)"]
+    for (world, rm, p), d in by.items():
+        sim = d.get("sim")
+        if sim is None:
+            continue
+        grid = d.get("grid-paired", {})
+        lv = sim["levels"]
+        lines.append(f"  {world} {rm} {p}: n {sim['n']}, reach {_pm(sim['reached'], sim['reached_ci95'], 100)} %, "
+                     f"steps {_pm(sim['steps'], sim['steps_ci95'])}")
+        for v in lv:
+            g = grid.get(f"seconds_{v}", math.nan)
+            mod = sim.get(f"seconds_model_{v}", math.nan)
+            mea = sim.get(f"seconds_measured_{v}", math.nan)
+            lines.append(f"    {v:<10} grid episode {g:7.1f} s   SIL modelled {mod:7.1f} s   SIL measured "
+                         + (f"{mea:7.1f} s" if math.isfinite(mea) else "    n/a"))
+    return "\n".join(lines)
