@@ -185,7 +185,7 @@ def _child(mode: str, out_dir: Path, t_spawn: float, quick: bool) -> dict:
     marks("vehicle")
     collector = ReportCollector()
     log_t, coll_t = _Timer(FlightLog(out_dir / LOG_NAME)), _Timer(collector)
-    html_t = _Timer(HtmlRecorder(out_dir / HTML_NAME))
+    html_t = _Timer(HtmlRecorder(out_dir / HTML_NAME, private_areas=sc.private_areas()))
     if mode == "previous":
         raw.renderer.fill_ground = False              # the onboard frames too: the ground rasterised
         chase_cls, rec_cls = _previous_classes()

@@ -101,14 +101,14 @@ def cmd_run(args) -> int:
         run.subscribe(FlightLog(out / LOG_NAME))
         run.subscribe(collector)
         if html_path is not None:
-            run.subscribe(HtmlRecorder(html_path))
+            run.subscribe(HtmlRecorder(html_path, private_areas=sc.private_areas()))
             files.append(html_path)
         if video_path is not None:
             run.subscribe(VideoRecorder(video_path, chase=chase_camera(run.vehicle), fps=10))
             files.append(video_path)
         view = None
         if args.meshcat:
-            view = MeshcatView(host=args.host, port=args.port, pace=args.pace or None)
+            view = MeshcatView(host=args.host, port=args.port, pace=args.pace or None, private_areas=sc.private_areas())
             run.subscribe(view)
             print(f"meshcat view: {getattr(view, 'url', '?')}", file=sys.stderr, flush=True)
         run.subscribe(Progress(int(sc.mission.budget.t_plan), f"{sc.name} {spec.planner}",

@@ -8,6 +8,7 @@ from collections import Counter
 from pathlib import Path
 
 import numpy as np
+from shapely.errors import GEOSException
 
 from planner.online import Knowledge, reference_plan
 
@@ -77,7 +78,7 @@ def risk_line(sc: Scenario) -> str:
     non-empty ones, yard width m); a pure grid world has none."""
     try:
         pa = sc.private_areas()
-    except Exception as e:   # noqa: BLE001 - a geometry failure (GEOS) must not hide the rest of `info`
+    except GEOSException as e:   # a geometry failure must not hide the rest of `info`
         return f"risk model {sc.risk_model}; private areas: cannot be computed ({type(e).__name__}: {e})"
     if pa is None:
         return f"risk model {sc.risk_model}; private areas: none (a pure grid world)"
@@ -204,7 +205,7 @@ def draw_map(sc: Scenario, *, path: bool = False, private_areas: bool = True):
     if private_areas:
         try:
             n_areas = draw_private_areas(ax, sc, zorder=1)
-        except Exception as e:   # noqa: BLE001 - a geometry failure (GEOS) leaves the rest of the map
+        except GEOSException as e:   # a geometry failure leaves the rest of the map
             print(f"scmp-sim: warning: private areas not drawn ({type(e).__name__}: {e})", file=sys.stderr)
     ax.set_xlim(-0.5, X - 0.5)
     ax.set_ylim(-0.5, Y - 0.5)
@@ -219,7 +220,7 @@ def draw_map(sc: Scenario, *, path: bool = False, private_areas: bool = True):
     if n_areas:
         rgb = area_rgb(BuildingClass.SPARSE.value)
         handles.append(Patch(facecolor=(*rgb, AREA_ALPHA_MAP), edgecolor=(*rgb, 0.8), lw=0.4, hatch=AREA_HATCH,
-                             label=f"{AREA_LABEL}, class colour"))
+                             label=AREA_LABEL))
     h2, _ = ax.get_legend_handles_labels()
     ax.legend(handles=handles + h2, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
     cs = sc.cell_size

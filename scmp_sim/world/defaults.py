@@ -4,9 +4,10 @@ file, and :func:`load_world`, the one loader of "a world name, a world file or t
 Both defaults are the same seeded synthetic 500 m x 500 m city on a 50x50x10 grid of 10 m cells
 (:mod:`scmp_sim.world.synthetic`, no data directory needed), crossed corner to corner:
 - ``plan``'s grid default: layer 0, R 3, ER 0.5;
-- ``run``'s flight default: 15 m up (grid layer 1, where the houses' risk spheres reach and the
-  nadir camera sees them), ER 0.3 (the paper's Table I low exploration rate: a third of the
-  regions found online).
+- ``run``'s flight default: 15 m up (grid layer 1), ER 0.3 (the paper's Table I low exploration
+  rate: a third of the regions found online), planned against the camera risk model
+  (``[risk] model = "camera"``: what the 4K nadir camera resolves of the yards, about 160 px/m
+  at 15 m, "recognise"), so SC-MP both detours and reconfigures the camera on the way.
 
 Imports: :mod:`scmp_sim.world.scenario`.
 """
@@ -36,6 +37,7 @@ def flight_default_data(seed: int = 0) -> dict:
     d["grid"]["start"] = [0, 0, FLIGHT_LAYER]
     d["grid"]["goal"] = [49, 49, FLIGHT_LAYER]
     d["mission"]["exploration_rate"] = FLIGHT_ER
+    d["risk"] = {"model": "camera"}
     return d
 
 

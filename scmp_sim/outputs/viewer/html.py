@@ -214,8 +214,8 @@ class HtmlRecorder:
         return speed
 
     @staticmethod
-    def _area_swatch(cls: str) -> str:
-        r, g, b = (int(round(255 * x)) for x in pa.area_rgb(cls))
+    def _area_swatch(name: str) -> str:
+        r, g, b = (round(255 * x) for x in pa.area_rgb(name))
         return f"rgba({r},{g},{b},{pa.AREA_OPACITY_3D})"
 
     def _decorate(self, page: str, speed: float) -> str:
