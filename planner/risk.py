@@ -155,6 +155,34 @@ def inside_mask(world: GridWorld, camera: CameraConfig) -> np.ndarray:
     return out > 0
 
 
+class CellContributions:
+    """Which true regions put how much risk on each cell, per camera mode: the per-region split
+    of eq (2)'s inner sum (stencil worlds; a sphere world goes through :func:`sphere_stencils`).
+
+    Built once per world (sorted by cell), so :meth:`at` is two binary searches."""
+
+    def __init__(self, world: GridWorld, camera: CameraConfig):
+        st = world.stencils if world.stencils is not None else sphere_stencils(world, camera)
+        rows = [st.row(m.name) for m in camera.modes]
+        owner, off, vals = st.select(np.arange(world.n_regions))
+        pts = world.region_centres[owner] + off if len(owner) else np.zeros((0, 3), dtype=np.int64)
+        ok = np.all((pts >= 0) & (pts < np.array(world.shape)), axis=1)
+        flat = np.ravel_multi_index(tuple(pts[ok].T), world.shape) if ok.any() else np.zeros(0, dtype=np.int64)
+        order = np.argsort(flat, kind="stable")
+        self.shape = world.shape
+        self._flat = flat[order]
+        self._owner = owner[ok][order]
+        self._vals = vals[rows][:, ok][:, order]
+
+    def at(self, cell, mode: int) -> tuple[np.ndarray, np.ndarray]:
+        """(region ids, risk values) of the regions with a non-zero term at ``cell`` in ``mode``."""
+        f = int(np.ravel_multi_index(tuple(int(v) for v in cell), self.shape))
+        lo, hi = np.searchsorted(self._flat, f, "left"), np.searchsorted(self._flat, f, "right")
+        v = self._vals[mode, lo:hi]
+        keep = v != 0
+        return self._owner[lo:hi][keep], v[keep]
+
+
 class RiskMap:
     """The planner's knowledge of private regions: one eq (2) field per camera mode.
 

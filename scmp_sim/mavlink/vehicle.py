@@ -61,7 +61,7 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mav2
 
 from ..vehicle import VehicleError, VehicleState
-from ..vehicle.camera_modes import CameraModeError, camera_mode
+from ..vehicle.camera_modes import CameraModeError, body_relative_yaw_deg, camera_mode
 from .link import LinkError, open_connection, parse_connection
 from .signing import load_key, setup_signing
 from .vehicle_camera import VehicleCamera, m100_airframe
@@ -300,7 +300,8 @@ class MavlinkVehicle(VehicleTelemetry, VehicleCommands, VehicleCamera):
         except CameraModeError as e:
             raise VehicleError(str(e)) from None
         self._hfov = m.hfov_deg
-        self.set_gimbal(m.pitch_deg, m.yaw_deg, wait=False)
+        # the mode's yaw is world-fixed (ENU): the gimbal pans against the airframe's heading
+        self.set_gimbal(m.pitch_deg, body_relative_yaw_deg(m.yaw_deg, self.state().yaw), wait=False)
 
     def land(self, timeout_s: float | None = None) -> bool:
         """Land where the vehicle is; True once it is on the ground (and disarmed)."""

@@ -231,6 +231,8 @@ class StepArrived:
     risk_total: float
     mode_index: int = 0          # planner camera-mode index flown into this cell (0 = nominal)
     inside: bool = False         # within some true region's r_high sphere (intrusion)
+    #: stencil (camera-model) worlds: the per-region split of risk_step, ((region, risk), ...)
+    region_risk: tuple = ()
     kind: str = "step"
 
 

@@ -11,6 +11,11 @@ MAVLink. At every planning step (the vehicle arrives at a grid cell):
    telemetry, ``rgb`` None), which serves a perception that reads only the pose (the oracle,
    ``needs_images`` False); a perception that needs images on such a vehicle is refused before
    anything flies (:func:`check_sensing`, a one-line MissionError);
+   with an exposure meter (``run_mission(meter=...)``, built by :mod:`scmp_sim.assembly` from
+   the world's private areas and physical camera modes), a frame with pixels and depth is also
+   measured, in the camera mode it was taken in (the flown mode at the gimbal's pitch; nominal
+   with the camera decoupled), and published as :class:`FrameExposed` after its
+   :class:`FrameCaptured` (``summary['frames_measured']``, ``measure_time_mean_s``);
 2. turn the region updates into the planner's knowledge (:class:`Belief`, below);
 3. run the planner's ``step`` (planner/online.py: SC-MP, PP, SC, EXACT, EXACT-NOCAM);
 4. command the camera mode of the next cell and fly to it.
@@ -45,7 +50,9 @@ whether it did.
 assets/m100/params.toml [camera_modes]) is commanded as the vehicle leaves a cell; the gimbal
 turns at 120 deg/s, so the 120 deg from nominal (-90) to privacy (+30) take ~1 s: about when the
 vehicle crosses into the next cell at 5 m/s. The mode counted as *flown* in a cell is the one
-whose gimbal pitch is nearest the measured pitch on arrival. Camera modes are physical: in
+whose gimbal pitch is nearest the measured pitch on arrival; modes tied at that pitch (nominal
+and reduced are both nadir, differing only in resolution) go to the commanded mode, then the
+mode flown into the previous cell, then the first (:func:`flown_mode`). Camera modes are physical: in
 privacy mode the camera looks up and perception sees little. ``couple_camera=False`` leaves the
 gimbal nominal (perception always sees through the nominal camera) while the risk is still
 counted with the planned mode: the grid model's assumption, for measuring the coupling.
@@ -77,6 +84,7 @@ from planner.exact import Infeasible
 from planner.generate import prior_mask
 from planner.model import GridWorld, PlannerInputError
 from planner.online import OnlinePlanner, StepInfo, Trajectory, make_planner
+from planner.risk import CellContributions
 
 from perception.types import needs_images
 
@@ -201,6 +209,7 @@ class _Run:
         self.er = er
         self.prior = prior_mask(np.random.default_rng(self.seed), n, er) if n else np.zeros(0, dtype=bool)
         self.truth = GroundTruth(self.mission)
+        self._contrib = None   # planner.risk.CellContributions, built on the first arrival of a stencil world
         self.belief = Belief(self.world, self.cam, self.prior)
         self.cs = float(scenario.cell_size)
         self.speed = float(scenario.cruise_speed)
@@ -573,12 +582,18 @@ class _Run:
         mode = self.flown_mode(st.gimbal_pitch)
         risk_step = float(self.truth.fields[mode][nxt])
         self.risk_total += risk_step
+        split: tuple = ()
+        if self.world.stencils is not None:   # the log cannot rebuild a stencil model's split: say it here
+            if self._contrib is None:
+                self._contrib = CellContributions(self.world, self.cam)
+            ids, vals = self._contrib.at(nxt, mode)
+            split = tuple((int(i), float(v)) for i, v in zip(ids, vals))
         inside = bool(self.truth.inside[nxt])
         self.flown_cells.append(nxt)
         self.flown_modes.append(mode)
         self.arrive_t.append(self.now())
         self.publish(StepArrived(self.now(), step, nxt, np.asarray(st.position, dtype=float),
-                                 self.mode_names[mode], risk_step, self.risk_total, mode, inside))
+                                 self.mode_names[mode], risk_step, self.risk_total, mode, inside, split))
         return nxt
 
     def land_at_goal(self) -> None:

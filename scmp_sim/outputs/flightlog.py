@@ -7,6 +7,12 @@ line, so a run killed with SIGKILL leaves a log whose lines all parse, up to the
 published before the kill. Python's own buffering is turned off for the same reason: a line is
 written with one ``write`` call of the whole line.
 
+A frame's measured privacy exposure (:class:`scmp_sim.mission.events.FrameExposed`) is one
+short line, ``kind`` ``exposure``: ``t``, ``step``, ``mode``, ``levels`` (the DORI level names),
+and per region seen ``regions`` (planner region ids), ``max_px_per_m`` (px/m, 2 decimals) and
+``level`` (the highest level index reached, -1 below the first): what the privacy report's
+exposure tables are rebuilt from; the visible fractions are not logged.
+
 :func:`read_log` reads a log back (a truncated last line, which only a crash of the OS or a
 full disk could leave, is skipped and counted).
 """

@@ -11,7 +11,9 @@ true private region of the world it gives:
   (``1 / pose_hz``), and ``camera_inside_s``: that time split by the camera mode commanded then;
 * ``accrued_risk``: the region's own eq (1) term summed over the flown cells with the flown mode
   (planner.risk.pr, distances in cells, the mode's ||ws||): the per-region split of the run's PR;
-  the sum over regions equals ``summary.json``'s ``pr`` (inf inside an r_low zone);
+  the sum over regions equals ``summary.json``'s ``pr`` (inf inside an r_low zone) for a run
+  planned with the sphere model; a camera-model run's split is the one the mission loop logs per
+  step (``region_risk`` of the step records, from the stencils), so it sums to ``pr`` too;
 * ``detected``: 'before flight' (the prior map), the time and step of the first map update that
   made it known (``as <class>`` when perception gave it another class), or 'never';
 * the *measured* exposure, from the frames' ``exposure`` records
@@ -120,6 +122,14 @@ def privacy_report(records: list[dict]) -> dict:
         d = np.linalg.norm(cells - np.array(s["cell"], dtype=float)[None, :], axis=1)
         risk = risk + _pr(d, h, r_low, r_high, ws[k] if k < len(ws) else ws[0])
 
+    split_logged = rs.get("risk_model") == "camera" and any("region_risk" in st for st in steps)
+    if split_logged:   # a stencil model's split, as the loop logged it per step
+        risk = np.zeros(n)
+        for st in steps:
+            for i, v in st.get("region_risk") or []:
+                if 0 <= int(i) < n:
+                    risk[int(i)] += float(v)
+
     detected: list[dict] = [{"when": "before flight", "t": None, "step": None} if r.get("known_before_flight")
                             else {"when": "never", "t": None, "step": None} for r in regions]
     by_cell: dict[tuple, list[int]] = {}
@@ -161,7 +171,13 @@ def privacy_report(records: list[dict]) -> dict:
                   "detail": (ended or {}).get("detail", "")},
         "method": ("distances from pose samples at %g Hz and cell arrivals to each region's cell centre; "
                    "time inside = samples within r_high x %.3g s; risk = eq (1) per flown cell with the flown "
-                   "camera mode (distances in cells)" % (pose_hz, dt)),
+                   "camera mode (distances in cells)" % (pose_hz, dt))
+                  + ("; this run planned with the camera model: the per-region risk is the camera model's split "
+                     "as the mission loop logged it per step (step records' region_risk), so it sums to summary_pr"
+                     if split_logged else
+                     "; this run planned with the camera model but its log has no per-step split: the per-region "
+                     "risk above is the sphere model's (eq 1), summary_pr the camera model's PR"
+                     if rs.get("risk_model") == "camera" else ""),
         "camera_modes": {m: (ws[k] if k < len(ws) else None) for k, m in enumerate(mode_names)},
         "totals": {
             "regions": n, "regions_entered": len(entered),

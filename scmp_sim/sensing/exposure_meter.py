@@ -13,8 +13,10 @@ pixel hidden by a building is a building pixel, not ground, so occlusion comes f
 Per frame (:meth:`ExposureMeter.measure`), only the rows of the mode's *recorded* frame count: the
 simulator renders a square frame at the mode's horizontal FOV, and the recorded 16:9 frame is
 its central band with the same focal length, the rows whose centre satisfies
-``|v + 0.5 - cy| <= fy tan(vfov / 2)`` (vfov from the mode's recorded aspect). For each ground
-pixel in that band:
+``|v + 0.5 - cy| <= fy tan(vfov / 2)`` (vfov from the mode's recorded aspect). The code writes
+that half-height as ``(W / 2) (fy / fx) (H_rec / W_rec)``: the same at the mode's hfov, and the
+recording's band of the frame's own zoom where a frame was taken at another (a zoom still
+moving), as the density below also takes the frame's own fx. For each ground pixel in that band:
 
 * density ``rho = fx * (W_rec / W_render) / depth`` px/m: the pinhole density across the line of
   sight at the recorded resolution, the camera model's definition (:mod:`scmp_sim.world.exposure`);
@@ -31,13 +33,14 @@ pixel in that band:
 ``fraction[r, l]`` = sum of ``a`` over region r's pixels with ``rho >= px_per_m[l]`` / r's area:
 the camera model's F_l measured on the frame (up to the raster's 0.25 m and the pixel grid).
 
-Cost: about 2-4 ms per 416 x 416 nadir frame of portland-gateway-100 on one core of the
-development machine (2-core x86 VM; numpy only; measured by tests/test_exposure_meter.py, which
-asserts < 10 ms); the raster is built once per meter (portland-gateway-100: 1483 regions,
-4200 x 4100 cells of 0.25 m, int32, ~70 MB, ~2 s).
+Cost: 4.5-5 ms CPU per 416 x 416 nominal (nadir) frame over portland-gateway-100 (median of 60
+random views; ~4.5 ms for a frame from 45 m with 97 k ground pixels in its band), numpy only, one
+thread of a 2-core Intel Xeon VM; tests/test_exposure_meter.py measures it and asserts < 10 ms. The
+raster is built once per meter (portland-gateway-100: 1483 regions, 4204 x 4119 cells of 0.25 m,
+int32, 69 MB, ~1-2 s).
 
 Imports: numpy, shapely, :mod:`scmp_sim.world.private_areas` / :mod:`scmp_sim.world.risk_model`
-(types), :mod:`scmp_sim.vehicle` (CameraFrame), :mod:`scmp_sim.sim.segmentation` (labels).
+(types), :mod:`scmp_sim.vehicle` (CameraFrame, CameraModeError), :mod:`scmp_sim.sim.segmentation` (labels).
 """
 
 from __future__ import annotations
@@ -50,6 +53,7 @@ import shapely
 
 from scmp_sim.sim.segmentation import GROUND
 from scmp_sim.vehicle import CameraFrame
+from scmp_sim.vehicle.camera_modes import CameraModeError
 from scmp_sim.world.private_areas import PrivateAreas
 from scmp_sim.world.risk_model import CameraRisk
 
@@ -136,6 +140,7 @@ class ExposureMeter:
         return out
 
     def empty(self, t: float, mode: str) -> FrameExposure:
+        """A frame that exposed nothing (no region in its band): what a pose-only frame gives."""
         L = len(self.levels)
         return FrameExposure(float(t), mode, self.levels, np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64),
                              np.zeros(0), np.zeros((0, L)))
@@ -143,13 +148,17 @@ class ExposureMeter:
     def measure(self, frame: CameraFrame, mode: str) -> FrameExposure:
         """What ``frame``, taken in planner mode ``mode``, exposes (see the module docstring). A
         pose-only frame (no rgb or no depth) exposes nothing measurable: an empty result."""
+        if mode not in self.camera_risk.mode_names:
+            raise CameraModeError(f"exposure meter: unknown camera mode {mode!r}; known: "
+                                  f"{', '.join(self.camera_risk.mode_names)}")
         setting = self.camera_risk.mode(mode)
         if frame.rgb is None or frame.depth is None or self.raster.size == 0:
             return self.empty(frame.t, mode)
         k = frame.intrinsics
         depth = frame.depth
-        H, W = depth.shape
-        half = k.fy * math.tan(math.radians(setting.vfov_deg) / 2)
+        H = depth.shape[0]
+        w_rec, h_rec = setting.resolution
+        half = (k.width / 2) * (k.fy / k.fx) * (h_rec / w_rec)       # = fy tan(vfov / 2) at the mode's hfov
         vc = np.arange(H) + 0.5 - k.cy
         rows = np.flatnonzero(np.abs(vc) <= half + 1e-9)
         if len(rows) == 0:
@@ -179,7 +188,7 @@ class ExposureMeter:
         if not sel.any():
             return self.empty(frame.t, mode)
         rid, z, qz = rid[sel], z[sel], qz[sel]
-        rho = (k.fx * setting.resolution[0] / k.width) / z
+        rho = (k.fx * w_rec / k.width) / z
         area = z * z / (k.fx * k.fy * np.abs(qz))
         nreg = len(self.area_m2)
         pixels = np.bincount(rid, minlength=nreg)

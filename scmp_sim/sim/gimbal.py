@@ -196,7 +196,12 @@ class Gimbal:
 
     def camera_pose(self, body_position, body_quaternion) -> tuple[np.ndarray, np.ndarray]:
         """(camera centre ENU m, rotation optical -> ENU) for a body at ``body_position`` (ENU)
-        with attitude ``body_quaternion`` (x, y, z, w; FLU -> ENU)."""
+        with attitude ``body_quaternion`` (x, y, z, w; FLU -> ENU).
+
+        The Z3 is a stabilised 3-axis gimbal: its pitch is relative to the horizon and its pan to
+        the airframe's heading, so the body's roll and pitch (up to 35 deg in a hard turn) do not
+        tilt the camera; only the heading turns it. The mount point moves with the body."""
         rb = quat_to_matrix(body_quaternion)
         pos = np.asarray(body_position, dtype=float).reshape(3) + rb @ self.mount_offset
-        return pos, rb @ self.rotation_body()
+        heading = math.atan2(rb[1, 0], rb[0, 0])
+        return pos, rot_z(heading) @ self.rotation_body()

@@ -30,7 +30,7 @@ import numpy as np
 import pybullet as p
 
 from ..vehicle import CameraFrame, VehicleError, VehicleEvent, VehicleState
-from ..vehicle.camera_modes import load_camera_modes
+from ..vehicle.camera_modes import body_relative_yaw_deg, load_camera_modes
 from ..world.city import City
 from ..world.grid import GridMap
 from ..world.mesh import build_meshes
@@ -435,7 +435,8 @@ class SimVehicle:
         except KeyError:
             raise VehicleError(f"unknown camera mode {mode!r}; known: {', '.join(self.camera_modes)}") from None
         self._hfov = m.hfov_deg
-        self.set_gimbal(m.pitch_deg, m.yaw_deg, wait=False)
+        # the mode's yaw is world-fixed (ENU): the gimbal pans against the airframe's heading
+        self.set_gimbal(m.pitch_deg, body_relative_yaw_deg(m.yaw_deg, self.state().yaw), wait=False)
 
     def state(self) -> VehicleState:
         st = read_state(self.client, self.body, inertial=self._inertial)

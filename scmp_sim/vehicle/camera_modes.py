@@ -161,6 +161,14 @@ class CameraModeSetting:
         return self.focal_length_mm * self.resolution[0] / self.sensor_width_mm
 
 
+def body_relative_yaw_deg(world_yaw_deg: float, heading_rad: float) -> float:
+    """The gimbal yaw set-point (deg, relative to the airframe's heading, in (-180, 180]) that
+    points the camera at world yaw ``world_yaw_deg`` (ENU, 0 east) from heading ``heading_rad``
+    (ENU yaw of the body, 0 east): how a vehicle holds a mode's world-fixed yaw."""
+    d = (world_yaw_deg - math.degrees(heading_rad)) % 360.0
+    return d - 360.0 if d > 180.0 else d
+
+
 def load_camera_modes(path: Path = M100_PARAMS) -> dict[str, CameraModeSetting]:
     """Every mode of ``[camera_modes]`` in ``path`` (default the M100's params.toml), in file order."""
     return dict(_load(str(Path(path).resolve())))
