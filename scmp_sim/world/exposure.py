@@ -62,7 +62,7 @@ from ..resources import cache_dir
 from ..vehicle.camera_modes import CameraModeSetting
 from .city import BuildingClass, City, WorldDataError
 from .grid import GridMap
-from .private_areas import PrivateAreas, private_areas
+from .private_areas import PrivateAreas, cached_private_areas
 from .risk_model import CameraRisk
 
 #: Bump when the model, the sampling or the cache layout change: old entries go stale.
@@ -462,7 +462,7 @@ def camera_stencils(gmap: GridMap, centres: np.ndarray, classes: np.ndarray, h_o
                 return CameraStencils(st, areas, levels, time.perf_counter() - t0, True, key)
         except (OSError, ValueError, KeyError):
             pass  # a broken entry is rebuilt below
-    areas = private_areas(gmap, model.privacy.yard_m)
+    areas = cached_private_areas(gmap, model.privacy.yard_m, None if cache is None else Path(cache).parent / "areas")
     st, levels = compute_stencils(gmap, centres, classes, h_arr, areas, model, with_levels=True)
     defaults = _class_defaults(gmap, h_arr, areas, classes, model)
     st = RegionStencils(st.modes, st.ptr, st.offsets, st.values, defaults)

@@ -63,6 +63,66 @@ class PrivateAreas:
         return [shapely.to_wkb(p, output_dimension=2, byte_order=1) for p in self.polygons]
 
 
+#: Bump when the areas' construction or the cache layout changes.
+AREAS_FORMAT_VERSION = 1
+
+
+def areas_key(gmap: GridMap, yard_m: float) -> str:
+    """sha256 over the buildings (source id, class, height, base, footprint WKB), the grid and
+    the yard width: what the areas depend on."""
+    import hashlib
+    import struct
+
+    h = hashlib.sha256()
+    h.update(f"scmp-sim private areas v{AREAS_FORMAT_VERSION}\n".encode())
+    h.update(repr((gmap.spec.origin, gmap.spec.cell_size, gmap.spec.shape, float(yard_m))).encode())
+    bs = gmap.city.buildings
+    wkbs = shapely.to_wkb(np.array([b.footprint for b in bs], dtype=object), output_dimension=2,
+                          byte_order=1) if bs else []
+    for b, w in zip(bs, wkbs):
+        sid = b.source_id.encode()
+        h.update(struct.pack("<I", len(sid)) + sid + b.cls.value.encode() + b"\0")
+        h.update(struct.pack("<dd", float(b.height), float(b.base)) + struct.pack("<I", len(w)) + w)
+    return h.hexdigest()
+
+
+def cached_private_areas(gmap: GridMap, yard_m: float = DEFAULT_YARD_M, cache=None) -> PrivateAreas:
+    """:func:`private_areas`, from ``<cache>/areas/<key>.npz`` when the same city, grid and yard
+    were seen before (written otherwise); a broken entry is rebuilt."""
+    import io
+    import os
+    from pathlib import Path
+
+    from ..resources import cache_dir
+
+    root = Path(cache) if cache is not None else cache_dir() / "areas"
+    path = root / f"{areas_key(gmap, yard_m)[:24]}.npz"
+    if path.exists():
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                blob, ptr = z["wkb"], z["ptr"]
+                polys = tuple(shapely.from_wkb(blob[ptr[i]:ptr[i + 1]].tobytes()) for i in range(len(ptr) - 1))
+                out = PrivateAreas(polys, z["building"], float(z["yard_m"]))
+            if len(out) == len(region_cells(gmap)):
+                return out
+        except (OSError, ValueError, KeyError, shapely.errors.GEOSException):
+            pass
+    out = private_areas(gmap, yard_m)
+    wkb = out.wkb()
+    ptr = np.concatenate([[0], np.cumsum([len(w) for w in wkb])]).astype(np.int64)
+    buf = io.BytesIO()
+    np.savez(buf, wkb=np.frombuffer(b"".join(wkb), dtype=np.uint8), ptr=ptr, building=out.building,
+             yard_m=np.array(out.yard_m))
+    try:
+        root.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".{os.getpid()}.tmp")
+        tmp.write_bytes(buf.getvalue())
+        os.replace(tmp, path)
+    except OSError:
+        pass   # a read-only cache only costs the rebuild next time
+    return out
+
+
 def region_cells(gmap: GridMap) -> np.ndarray:
     """The grid world's region cells (N, 3) in its order (as ``GridMap.grid_world`` lists them)."""
     out = [np.argwhere(gmap.cell_class == CODE[c]) for c in (BuildingClass.SPARSE, BuildingClass.MEDIUM,

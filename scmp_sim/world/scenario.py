@@ -177,10 +177,10 @@ class Scenario:
             return self.camera_build.areas
         cached = self.__dict__.get("_areas")
         if cached is None:
-            from scmp_sim.world.private_areas import private_areas
+            from scmp_sim.world.private_areas import cached_private_areas
 
             yard = self.camera_risk.privacy.yard_m if self.camera_risk is not None else 10.0
-            cached = private_areas(self.grid, yard)
+            cached = cached_private_areas(self.grid, yard)
             object.__setattr__(self, "_areas", cached)
         return cached
 
