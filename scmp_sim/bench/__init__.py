@@ -36,4 +36,6 @@ BENCHES: dict[str, Bench] = {
     "sweep": Bench("scmp_sim.bench.sweep", "experiment sweep throughput, local vs Dask (episodes/min, per core)"),
     "mavlink": Bench("scmp_sim.bench.mavlink",
                      "MAVLink command round-trip latency and telemetry rates over loopback"),
+    "stencils": Bench("scmp_sim.bench.stencils",
+                      "camera risk model: stencil build (cold, cached), planner on its stencils, ray test"),
 }

@@ -111,10 +111,33 @@ def _mavlink(q, m: ModuleType) -> None:
     options.bench_out(q, m.TITLE)
 
 
+def _stencils(q, m: ModuleType) -> None:
+    _sim_world(q)
+    options.data_dir(q)
+    q.add_argument("--cache-dir", default=None,
+                   help="stencil cache root to build into and load from (default a fresh temporary folder; "
+                        "must not already hold this world's stencils)")
+    full, quick = m.FULL, m.QUICK
+    q.add_argument("--cold", type=int, default=None, help=f"cold stencil builds, median taken (default {full.cold})")
+    q.add_argument("--loads", type=int, default=None, help=f"loads from the cache, median taken (default {full.loads})")
+    q.add_argument("--scenario-loads", type=int, default=None,
+                   help=f"scenario loads per risk model, median taken (default {full.scenario})")
+    q.add_argument("--pairs", type=int, default=None,
+                   help=f"(ground point, camera) pairs for the ray test (default {full.pairs:,}; 0 skips)")
+    q.add_argument("--ray-regions", type=int, default=None,
+                   help=f"regions the ray pairs come from (default {full.regions})")
+    q.add_argument("--no-compile", action="store_true",
+                   help="do not measure the numba compile (a child process with an empty numba cache)")
+    q.add_argument("--quick", action="store_true",
+                   help=f"tiny settings for tests ({quick.cold} cold build, {quick.loads} cache loads, "
+                        f"{quick.pairs:,} ray pairs, no compile child)")
+    options.bench_out(q, m.TITLE)
+
+
 #: Each registry entry's options (name -> adds them to its parser, given the bench module).
 OPTIONS: dict[str, Callable[[argparse.ArgumentParser, ModuleType], None]] = {
     "planner": _planner, "world": _world, "sim": _sim, "perception": _perception, "sil": _sil, "run": _run,
-    "sweep": _sweep, "mavlink": _mavlink,
+    "sweep": _sweep, "mavlink": _mavlink, "stencils": _stencils,
 }
 
 

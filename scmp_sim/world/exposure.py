@@ -32,9 +32,11 @@ dense enough, one ray march through a 0.5 m height map of the city decides occlu
 once per point and cell, shared by the modes). numba, parallel over regions. Why numba on a
 height map rather than trimesh/embreex or Open3D ray casts against the meshes: the city is
 extruded footprints on flat ground, so a height map is exact up to its 0.5 m raster; the march
-needs no new dependency (numba is one), and measured on portland-gateway-100 it does the whole
-world in the time the Embree path needs just to build its scene and cast the same rays in
-batches (BENCHMARKS.md, "stencils").
+needs no new dependency (numba is one) and runs inside the kernel, only for the points that are
+in view and dense enough, where Embree would need the pairs collected and cast in batches from
+Python. Measured on the same 1e6 (ground point, camera) pairs of portland-gateway-100
+(BENCHMARKS.md, "stencils"): the march 4.5-5.2 M rays/s, embreex direct 6.9 M rays/s (1.3-1.5x
+faster per ray), trimesh's ray API on Embree 2.0 M rays/s; they agree on 99.05 % of the pairs.
 
 Results are cached by content hash (:func:`stencil_key`) under ``<cache>/stencils/``, with the
 private areas, like the meshes.
@@ -454,8 +456,8 @@ def camera_stencils(gmap: GridMap, centres: np.ndarray, classes: np.ndarray, h_o
                 ncls = int(z["n_classes"])
                 defaults = tuple((z[f"def_off_{c}"], z[f"def_val_{c}"]) for c in range(ncls))
                 st = RegionStencils(tuple(str(m) for m in z["modes"]), z["ptr"], z["offsets"], z["values"], defaults)
-                polys = tuple(shapely.from_wkb(z["areas_wkb"][z["areas_ptr"][i]:z["areas_ptr"][i + 1]].tobytes())
-                              for i in range(len(z["areas_ptr"]) - 1))
+                blob, aptr = z["areas_wkb"], z["areas_ptr"]     # each z[...] re-reads the array: once
+                polys = tuple(shapely.from_wkb([blob[aptr[i]:aptr[i + 1]].tobytes() for i in range(len(aptr) - 1)]))
                 areas = PrivateAreas(polys, z["areas_building"], float(z["yard_m"]))
                 levels = z["levels"]
             if st.n_regions == len(centres):
