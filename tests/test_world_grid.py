@@ -173,3 +173,20 @@ def test_portland_grids_lie_inside_the_section_and_are_built_up(name, n):
     assert len(sc.city.of_class(BuildingClass.MEDIUM)) + len(sc.city.of_class(BuildingClass.DENSE)) == apartments
     assert len(sc.city.of_class(BuildingClass.MEDIUM)) > 0
     assert sc.mission.world.n_regions == sum(st["cells_per_class"][c] for c in ("sparse", "medium", "dense"))
+
+
+def test_cells_a_building_reaches_into_are_not_free_to_fly():
+    """A wall 2 m into a cell (its centre uncovered) blocks that cell for flight but makes no
+    region of it; a footprint that only touches a cell's edge blocks nothing (box worlds)."""
+    from shapely.geometry import box as sbox
+
+    house = Building(sbox(10.0, 10.0, 22.0, 20.0), 6.0, BuildingClass.SPARSE, "h")   # covers (1,1); 2 m into (2,1)
+    shed_free = Building(sbox(40.0, 40.0, 50.0, 50.0), 4.0, BuildingClass.OBSTACLE, "o")  # exactly cell (4,4)
+    c = City("t", GeoFrame(45.5, -122.5, 0.0), (house, shed_free))
+    g = discretise(c, GridSpec((0.0, 0.0), 10.0, (6, 6, 2)))
+    assert g.cell_class[1, 1, 0] == CODE[BuildingClass.SPARSE] and g.cell_class[2, 1, 0] == 0
+    assert g.partial[2, 1, 0] and not g.partial[2, 1, 1]          # 6 m high: layer 0 only
+    assert not g.partial[3, 4, 0] and not g.partial[4, 3, 0] and not g.partial[5, 4, 0]   # touching is free
+    w = g.grid_world((0, 0, 0), (5, 5, 0))
+    assert w.obstacles[2, 1, 0] and w.n_regions == 1
+    assert g.stats()["cells_partly_covered"] == 1

@@ -63,7 +63,8 @@ def describe(sc: Scenario) -> str:
                      f"({g.shape[0] - 1},{g.shape[1] - 1},0) lat {ne[0]:.6f} lon {ne[1]:.6f}")
         occ = st["cells_per_class"]
         lines.append("  occupied cells: " + ", ".join(f"{k} {v}" for k, v in occ.items())
-                     + f"; lambda_o {st['lambda_o']:.4f}, lambda_p {st['lambda_p']:.4f}")
+                     + f"; lambda_o {st['lambda_o']:.4f}, lambda_p {st['lambda_p']:.4f}; "
+                     f"{st['cells_partly_covered']} more cells a building reaches into (not free to fly)")
     else:
         lines.append(f"  grid {w.shape}: {int(w.obstacles.sum())} obstacle cells, {w.n_regions} private regions")
     lines.append(f"  mission: start {w.start} goal {w.goal}, T_b {b.t_b:g} T_plan {b.t_plan:g} eta {b.eta:g}, "

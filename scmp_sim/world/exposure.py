@@ -68,12 +68,14 @@ from .private_areas import PrivateAreas, cached_private_areas
 from .risk_model import CameraRisk
 
 #: Bump when the model, the sampling or the cache layout change: old entries go stale.
-STENCIL_FORMAT_VERSION = 2
+STENCIL_FORMAT_VERSION = 3
 #: Height map raster (m).
 HEIGHT_MAP_RES_M = 0.5
 #: Largest lattice spacing (m) of the points sampled on a private area, and the fewest points.
 MAX_SPACING_M = 1.0
 MIN_POINTS = 100
+#: The sampling lattice's turn against east-north (rad), see :func:`sample_area`.
+LATTICE_TURN_RAD = 0.3
 #: The camera's near plane (m): ground closer to it along the axis is not in view.
 NEAR_M = 0.1
 
@@ -142,22 +144,37 @@ def height_map(city: City, extent: tuple[float, float, float, float], res: float
 
 
 def sample_area(poly, max_spacing: float = MAX_SPACING_M, min_points: int = MIN_POINTS) -> np.ndarray:
-    """Lattice points (n, 2) inside ``poly`` (m): spacing <= max_spacing, about >= min_points."""
+    """Lattice points (n, 2) inside ``poly`` (m): spacing <= max_spacing, about >= min_points.
+
+    The lattice is turned by ``LATTICE_TURN_RAD`` (17.2 deg) about the area's centroid, so that
+    no frame edge of a camera at a round yaw (0, 90 deg: the frustum's edges run east / north)
+    can run between two lattice rows: a thin strip of an area at a frame's edge then holds
+    points in proportion to its area instead of none (measured: recall of the regions the frames
+    saw at observe level 0.940 with an east-north lattice)."""
     if poly.is_empty or poly.area <= 0:
         return np.zeros((0, 2))
     s = min(max_spacing, math.sqrt(poly.area / min_points))
-    x0, y0, x1, y1 = poly.bounds
-    xs = np.arange(x0 + s / 2, x1, s)
-    ys = np.arange(y0 + s / 2, y1, s)
-    if len(xs) == 0 or len(ys) == 0:
-        c = poly.representative_point()
-        return np.array([[c.x, c.y]])
-    gx, gy = np.meshgrid(xs, ys, indexing="ij")
-    gx, gy = gx.ravel(), gy.ravel()
+    c = poly.centroid
+    cx, cy = c.x, c.y
+    ct, st = math.cos(LATTICE_TURN_RAD), math.sin(LATTICE_TURN_RAD)
+    coords = shapely.get_coordinates(poly.exterior if poly.geom_type == "Polygon" else poly.envelope.exterior)
+    if poly.geom_type != "Polygon":
+        coords = shapely.get_coordinates(poly)
+    u = (coords[:, 0] - cx) * ct + (coords[:, 1] - cy) * st      # lattice frame: u along the turned x
+    v = -(coords[:, 0] - cx) * st + (coords[:, 1] - cy) * ct
+    us = np.arange(u.min() + s / 2, u.max(), s)
+    vs = np.arange(v.min() + s / 2, v.max(), s)
+    if len(us) == 0 or len(vs) == 0:
+        r = poly.representative_point()
+        return np.array([[r.x, r.y]])
+    gu, gv = np.meshgrid(us, vs, indexing="ij")
+    gu, gv = gu.ravel(), gv.ravel()
+    gx = cx + gu * ct - gv * st
+    gy = cy + gu * st + gv * ct
     inside = shapely.contains_xy(poly, gx, gy)
     if not inside.any():
-        c = poly.representative_point()
-        return np.array([[c.x, c.y]])
+        r = poly.representative_point()
+        return np.array([[r.x, r.y]])
     return np.stack([gx[inside], gy[inside]], axis=1)
 
 

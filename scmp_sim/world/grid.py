@@ -14,6 +14,13 @@ Rules (the paper's abstraction of the Portland data, made exact):
   obstacle and the higher impact class wins.
 * lambda_o and lambda_p are reported as in planner.generate: the fraction of all grid cells that
   are obstacle-only cells and private-region cells respectively.
+* Flight clearance: a cell that a building reaches into without covering its centre (it overlaps
+  the cell's square by more than ``PARTIAL_OVERLAP_M2``, in a layer the building's height spans)
+  is no building cell and no region, but it is not free to fly either (``GridMap.partial``, part of
+  ``obstacles``). The vehicle flies straight between the centres of free cells, so a flown
+  segment then never comes nearer than half a cell to a building. Without this rule a path low
+  between houses (the camera risk model makes such paths cheap) flew into walls that reach into a
+  "free" cell: two of three demo flights on portland-gateway-100 did.
 """
 
 from __future__ import annotations
@@ -33,6 +40,9 @@ from .geo import GeoFrame
 CODE = {None: 0, BuildingClass.OBSTACLE: 1, BuildingClass.DENSE: 2, BuildingClass.MEDIUM: 3,
         BuildingClass.SPARSE: 4}
 CLASS_OF_CODE = {v: k for k, v in CODE.items()}
+#: A building overlapping a cell's square by more than this (m^2) blocks the cell for flight;
+#: footprints that only touch a cell's edge (box worlds aligned with the grid) do not.
+PARTIAL_OVERLAP_M2 = 0.01
 
 
 @dataclass(frozen=True)
@@ -70,6 +80,8 @@ class GridMap:
     cell_class: np.ndarray      # uint8 (X, Y, Z), CODE values
     cell_building: np.ndarray   # int32 (X, Y, Z), index into city.buildings, -1 for none
     city: City
+    #: bool (X, Y, Z): cells a building reaches into without covering the centre (flight clearance)
+    partial: np.ndarray | None = None
 
     @property
     def shape(self) -> tuple[int, int, int]:
@@ -77,7 +89,9 @@ class GridMap:
 
     @property
     def obstacles(self) -> np.ndarray:
-        return self.cell_class > 0
+        """Cells not free to fly: building cells and the cells buildings reach into."""
+        occ = self.cell_class > 0
+        return occ if self.partial is None else occ | self.partial
 
     def stats(self) -> dict:
         total = self.cell_class.size
@@ -89,6 +103,7 @@ class GridMap:
             "lambda_o": occ["obstacle"] / total,
             "lambda_p": (occ["sparse"] + occ["medium"] + occ["dense"]) / total,
             "buildings_in_grid": int(len(buildings)),
+            "cells_partly_covered": int(self.partial.sum()) if self.partial is not None else 0,
             "columns_occupied": int(np.sum(self.cell_class.max(axis=2) > 0)),
         }
 
@@ -154,6 +169,7 @@ def discretise(city: City, spec: GridSpec) -> GridMap:
     e0, n0 = spec.origin
     cell_class = np.zeros(spec.shape, dtype=np.uint8)
     cell_building = np.full(spec.shape, -1, dtype=np.int32)
+    partial = np.zeros(spec.shape, dtype=bool)
     grid_box = shapely.box(e0, n0, e0 + X * cs, n0 + Y * cs)
     for bi, b in enumerate(city.buildings):
         if b.cls is BuildingClass.IGNORED:
@@ -173,11 +189,21 @@ def discretise(city: City, spec: GridSpec) -> GridMap:
         xs = e0 + (ii + 0.5) * cs
         ys = n0 + (jj + 0.5) * cs
         inside = shapely.contains_xy(b.footprint, xs, ys)
-        if not inside.any():
-            continue
         k0 = max(int(math.floor(b.base / cs)), 0)
         k1 = min(int(math.ceil((b.base + b.height) / cs)) - 1, Z - 1)
         if k1 < k0:
+            continue
+        # cells it reaches into (any cell of the bbox, one more ring for the rounding above)
+        pi0, pi1 = max(int(math.floor((minx - e0) / cs)), 0), min(int(math.floor((maxx - e0) / cs)), X - 1)
+        pj0, pj1 = max(int(math.floor((miny - n0) / cs)), 0), min(int(math.floor((maxy - n0) / cs)), Y - 1)
+        if pi1 >= pi0 and pj1 >= pj0:
+            pii, pjj = np.meshgrid(np.arange(pi0, pi1 + 1), np.arange(pj0, pj1 + 1), indexing="ij")
+            sq = shapely.box(e0 + pii.ravel() * cs, n0 + pjj.ravel() * cs, e0 + (pii.ravel() + 1) * cs,
+                             n0 + (pjj.ravel() + 1) * cs)
+            over = shapely.area(shapely.intersection(b.footprint, sq)) > PARTIAL_OVERLAP_M2
+            if over.any():
+                partial[pii.ravel()[over], pjj.ravel()[over], k0:k1 + 1] = True
+        if not inside.any():
             continue
         code = CODE[b.cls]
         ci, cj = ii[inside], jj[inside]
@@ -186,4 +212,5 @@ def discretise(city: City, spec: GridSpec) -> GridMap:
             win = code > cur
             cell_class[ci[win], cj[win], k] = code
             cell_building[ci[win], cj[win], k] = bi
-    return GridMap(spec, city.frame, cell_class, cell_building, city)
+    partial &= cell_class == 0
+    return GridMap(spec, city.frame, cell_class, cell_building, city, partial)
