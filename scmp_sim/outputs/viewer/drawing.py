@@ -8,8 +8,10 @@ Scene tree (under meshcat's /meshcat root)::
                                       translucent mesh, 0.05 m above the ground (given to RunDrawing:
                                       RunStarted carries no polygons)
     world/endpoints/{start,goal}      yellow spheres (the paper marks the target in yellow)
-    world/regions/unknown             r_high shells of the regions not known before flight (grey)
-    world/regions/known/<n>/{low,high}  r_low / r_high spheres of regions known at step n
+    world/regions/unknown             r_high shells of the regions not known before flight (grey;
+                                      sphere model only)
+    world/regions/known/<n>/{low,high}  r_low / r_high spheres of regions known at step n (the
+                                      camera model: r_low only, its risk lives on the yards)
                                       (prior = known before flight; then one group per MapUpdate)
     world/paths/reference             the offline reference path, black
     world/paths/trajectory/<v>/<label>  flown + planned trajectory, version v, by label
@@ -70,7 +72,10 @@ class RunDrawing:
             vis[f"world/endpoints/{name}"].set_object(g.Sphere(0.35 * cs), g.MeshLambertMaterial(color=0xFFD000))
             vis[f"world/endpoints/{name}"].set_transform(s3.transform(translation=f.centre(cell)))
         self.regions = {int(r.index): r for r in ev.regions}
-        unknown = [r for r in ev.regions if not r.known_before_flight]
+        # the camera risk model has no r_high sphere: a region's risk is what the camera resolves
+        # of its yard (drawn above), so only the r_low zones (presence denied) are drawn
+        self.spheres_high = getattr(ev, "risk_model", "") != "camera"
+        unknown = [r for r in ev.regions if not r.known_before_flight] if self.spheres_high else []
         if unknown:
             m = s3.spheres_mesh([r.centre for r in unknown], [r.r_high_m for r in unknown], subdivisions=1)
             if m is not None:
@@ -155,7 +160,8 @@ class RunDrawing:
         self.known_groups += 1
         path = f"world/regions/known/{name}"
         lo = s3.spheres_mesh([r.centre for r in rs], [r.r_low_m for r in rs], subdivisions=1)
-        hi = s3.spheres_mesh([r.centre for r in rs], [r.r_high_m for r in rs], subdivisions=1)
+        hi = s3.spheres_mesh([r.centre for r in rs], [r.r_high_m for r in rs], subdivisions=1) \
+            if getattr(self, "spheres_high", True) else None
         if lo is not None:
             self.vis[f"{path}/low"].set_object(s3.mc_mesh(*lo, colour=s3.SPHERE_LOW, opacity=0.35))
         if hi is not None:
