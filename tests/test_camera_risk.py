@@ -25,7 +25,7 @@ from scmp_sim.world.private_areas import PrivateAreas, private_areas
 from scmp_sim.world.risk_model import CameraRisk
 
 FRAME = GeoFrame(45.5263, -122.5479, 0.0)
-PRIV = PrivacyParams()
+PRIV = PrivacyParams(r_low_m=0.0)     # the closed forms below are about seeing, not presence
 
 
 def _gmap(buildings=(), shape=(11, 11, 10)):
@@ -144,3 +144,20 @@ def test_world_files_choose_the_model_and_the_stencils_come_from_the_cache(tmp_p
     st = a
     reach = np.abs(st.offsets[:, :2]).max() * 10.0
     assert reach >= 50.0
+
+
+def test_presence_is_denied_within_r_low_of_the_yard_itself():
+    """r_low (5 m) is measured from the private area too: the layer-0 cell centre 5 m straight
+    over a yard is denied, the one beside it (farther than 5 m from the yard) is not, nor are
+    the cells above (15 m)."""
+    nominal = load_camera_modes()["nominal"]
+    gm = _gmap()
+    c = gm.cell_centre_local((5, 5, 0))
+    yard = box(c[0] - 4, c[1] - 4, c[0] + 4, c[1] + 4)           # inside cell (5, 5)
+    model = CameraRisk(("m",), (nominal,), PrivacyParams())      # r_low_m = 5 m
+    pa = PrivateAreas((yard,), np.array([-1]), 10.0)
+    st = compute_stencils(gm, np.array([[0, 0, 0]]), np.array([0]), np.array([8.0]), pa, model)
+    val = {tuple(int(v) for v in o): float(x) for o, x in zip(st.offsets, st.values[0])}
+    assert math.isinf(val[(5, 5, 0)])
+    assert not math.isinf(val.get((6, 5, 0), 0.0)) and not math.isinf(val.get((5, 5, 1), 0.0))
+    assert math.isinf(val[(0, 0, 0)])                            # the centre cell itself, as before

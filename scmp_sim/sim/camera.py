@@ -134,6 +134,24 @@ def _projection_general(k: CameraIntrinsics) -> np.ndarray:
     ])
 
 
+#: Tilt (rad) given to an exactly vertical optical axis before TinyRenderer renders it (see
+#: :func:`_off_vertical`): 0.006 deg, 1/30 of a pixel of a 416 px frame at 77 deg.
+NADIR_NUDGE_RAD = 1e-4
+
+
+def _off_vertical(rotation) -> np.ndarray:
+    """``rotation`` turned by NADIR_NUDGE_RAD about the image x axis when its optical axis is
+    exactly vertical. PyBullet's TinyRenderer never returns from some exactly nadir views (inside
+    its triangle rasteriser; found on portland-gateway-100 once the stabilised gimbal made exact
+    nadir the usual pose: the same pose tilted 0.001 deg renders in 0.6 s). The frame keeps the
+    pose it was asked for: the difference is far below a pixel."""
+    r = np.asarray(rotation, dtype=float)
+    if abs(r[2, 2]) < 1.0 - 1e-12:
+        return r
+    c, s = math.cos(NADIR_NUDGE_RAD), math.sin(NADIR_NUDGE_RAD)
+    return r @ np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
 def linearise_depth(zbuffer: np.ndarray, near: float, far: float) -> np.ndarray:
     """PyBullet / OpenGL z-buffer values in [0, 1] -> metres along the optical axis; 1 -> inf."""
     d = np.asarray(zbuffer, dtype=np.float64)
@@ -377,6 +395,8 @@ class Renderer:
         k = intrinsics
         if uav_pose is not None:
             scene.set_uav_pose(*uav_pose)
+        if rw.kind != "egl":
+            rotation = _off_vertical(rotation)
         t0 = time.perf_counter()
         with quiet_native_output(rw.kind == "egl" and rw.frames < 3):     # early EGL frames print a banner
             w, h, rgba, zbuf, seg = p.getCameraImage(
