@@ -1,10 +1,17 @@
-"""``scmp-sim experiment table1|table2|fig3 [--sim]``: the paper's Section V.B evaluation.
+"""``scmp-sim experiment table1|table2|fig3 [--sim]`` (the paper's Section V.B evaluation) and
+``scmp-sim experiment city [--sim K]`` (real cities under the camera risk model).
 
 Grid mode flies PP, SC, SC-MP and EXACT on the same seeded random worlds under every condition
 of the table or figure; ``--sim`` flies the experiment's (R, ER) conditions in the full
-simulation on listed worlds, each mission beside its grid episode. Both run as a resumable
-sweep (``OUT/results.jsonl``) on a local process pool or Dask. This module checks the options
-and calls :mod:`scmp_sim.experiments.driver`, then prints what it returns.
+simulation on listed worlds, each mission beside its grid episode. ``city`` flies them on real
+city worlds, many start/goal pairs and prior maps each, and reports seconds at each DORI level;
+``--sim K`` flies K pairs per world (SC-MP, PP) in the SIL loop with YOLO beside them. All run as
+a resumable sweep (``OUT/results.jsonl``) on a local process pool or Dask. This module checks the
+options and calls :mod:`scmp_sim.experiments.driver`, then prints what it returns.
+
+``--risk-model``: table1/table2/fig3 draw random voxel worlds and keep the paper's sphere model
+(``camera`` is refused there: a voxel world has no yards); with ``--sim`` it applies to the listed
+worlds; ``city`` defaults to ``camera``.
 
 Imports: :mod:`scmp_sim.cli.options`, :mod:`scmp_sim.experiments`, :mod:`scmp_sim.sensing.factory`,
 :mod:`scmp_sim.world.defaults`, :mod:`scmp_sim.errors`.
@@ -12,18 +19,25 @@ Imports: :mod:`scmp_sim.cli.options`, :mod:`scmp_sim.experiments`, :mod:`scmp_si
 
 from __future__ import annotations
 
+import argparse
 import os
 import sys
 from pathlib import Path
 
 from scmp_sim.cli import options
 from scmp_sim.errors import UserError
+from scmp_sim.experiments.city import (CITY_DEFAULT_MINUTES, CITY_DEFAULT_RUNS, CITY_DEFAULT_WORLDS,
+                                       CITY_FALLBACK_WORLD, CITY_PLANNERS, CITY_SIM_PLANNERS)
 from scmp_sim.experiments.conditions import (COUPLINGS, DEFAULT_PLANNERS, EXPERIMENTS, GRID_DEFAULT_RUNS,
                                              SIM_DEFAULT_RUNS, SIM_DEFAULT_WORLDS, parse_planners, sim_conditions)
-from scmp_sim.experiments.driver import (RESULTS_FILE, ExperimentOutput, SweepOptions, grid_experiment,
-                                         sim_experiment)
+from scmp_sim.experiments.driver import (RESULTS_FILE, ExperimentOutput, SweepOptions, city_experiment,
+                                         grid_experiment, sim_experiment)
+from scmp_sim.resources import data_dir as resolve_data_dir
 from scmp_sim.sensing.factory import PERCEPTIONS
 from scmp_sim.world.defaults import load_world
+
+#: The experiment names: the paper's (EXPERIMENTS) and the city experiment.
+NAMES = (*sorted(EXPERIMENTS), "city")
 
 
 def _sweep_options(args, jobs: int) -> SweepOptions:
@@ -50,12 +64,36 @@ def _check_runs(runs: int) -> int:
     return runs
 
 
+def _sim_arg(text: str):
+    """``--sim [K]``: a bare flag ("on", argparse's const) or, for ``city``, K >= 0 pairs per world."""
+    if text == "on":
+        return text
+    try:
+        k = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"takes no value or a number of runs K >= 0 (experiment city), "
+                                         f"got {text!r}") from None
+    if k < 0:
+        raise argparse.ArgumentTypeError(f"K must be >= 0, got {k}")
+    return k
+
+
 def cmd_experiment(args) -> int:
-    """``scmp-sim experiment NAME``: the grid experiment (``--sim``: :func:`cmd_experiment_sim`)."""
+    """``scmp-sim experiment NAME``: the grid experiment (``--sim``: :func:`cmd_experiment_sim`;
+    ``city``: :func:`cmd_experiment_city`)."""
+    if args.name == "city":
+        return cmd_experiment_city(args)
+    if args.sim not in (None, "on"):
+        raise UserError(f"--sim K is for experiment city; {args.name} takes --sim with no value")
     if args.sim:
         return cmd_experiment_sim(args)
+    if args.risk_model == "camera":
+        raise UserError(f"--risk-model camera needs a city (buildings and their yards); {args.name} draws random "
+                        "voxel worlds with none: use it with --sim --worlds CITY, or run `scmp-sim experiment city`")
     if args.worlds:
         raise UserError("--worlds needs --sim (the grid experiment draws random worlds)")
+    if args.layer is not None:
+        raise UserError("--layer is for experiment city")
     runs = _check_runs(args.runs if args.runs is not None else GRID_DEFAULT_RUNS)
     jobs = args.jobs if args.jobs and args.jobs > 0 else (os.cpu_count() or 1)
     planners = parse_planners(args.planners)
@@ -84,7 +122,7 @@ def cmd_experiment_sim(args) -> int:
     worlds = [w.strip() for w in (args.worlds or SIM_DEFAULT_WORLDS).split(",") if w.strip()]
     if not worlds:
         raise UserError("--worlds: no world given")
-    perceptions = [p.strip().lower() for p in args.perception.split(",") if p.strip()]
+    perceptions = [p.strip().lower() for p in (args.perception or "oracle").split(",") if p.strip()]
     for p in perceptions:
         if p not in PERCEPTIONS:
             raise UserError(f"--perception: {p!r} is not one of {', '.join(PERCEPTIONS)}")
@@ -92,7 +130,7 @@ def cmd_experiment_sim(args) -> int:
         raise UserError(f"--coupling must be on, off or both, got {args.coupling!r}")
     planners = parse_planners(args.planners)
     for w in worlds:
-        sc = load_world(w, args.data_dir)        # fails fast, one line, before anything flies
+        sc = load_world(w, args.data_dir, risk_model=args.risk_model)   # fails fast, one line, before anything flies
         if sc.city is None:
             raise UserError(f"--worlds: {w} is a pure grid world with no city to fly in")
     out = Path(args.out) if args.out else Path("out") / f"{args.name}-sim"
@@ -100,33 +138,95 @@ def cmd_experiment_sim(args) -> int:
     jobs = args.jobs if args.jobs and args.jobs > 0 else 1
     opts = _sweep_options(args, jobs)
     return _print(sim_experiment(args.name, worlds, runs, args.seed, planners, perceptions, args.coupling, conds,
-                                 args.data_dir, args.cache_dir, out, opts))
+                                 args.data_dir, args.cache_dir, out, opts, risk_model=args.risk_model))
+
+
+def _city_worlds(args) -> tuple[list[str], dict[str, str]]:
+    """--worlds, else portland-gateway-100 and -50 where their data directory is there, else the
+    embedded default city (with a note saying so)."""
+    if args.worlds:
+        worlds = [w.strip() for w in args.worlds.split(",") if w.strip()]
+        if not worlds:
+            raise UserError("--worlds: no world given")
+        return worlds, {}
+    ddir = resolve_data_dir(args.data_dir)
+    # the Portland worlds read portland/1n2e34[a-d].osm from the data directory
+    if ddir is not None and all((Path(ddir) / "portland" / f"1n2e34{q}.osm").exists() for q in "abcd"):
+        return list(CITY_DEFAULT_WORLDS), {}
+    note = (f" [stand-in: the embedded synthetic city; no Portland data in {ddir or 'the data directory'} "
+            "(--data-dir or $SCMP_DATA_DIR)]")
+    return [CITY_FALLBACK_WORLD], {CITY_FALLBACK_WORLD: note}
+
+
+def cmd_experiment_city(args) -> int:
+    """``scmp-sim experiment city``: the planners on real city worlds (see the module docstring)."""
+    runs = _check_runs(args.runs if args.runs is not None else CITY_DEFAULT_RUNS)
+    if args.layer is not None and args.layer < 0:
+        raise UserError(f"--layer must be >= 0, got {args.layer}")
+    if args.conditions or args.coupling != "on":
+        raise UserError("--conditions and --coupling are for the table experiments' --sim; experiment city flies "
+                        "the worlds' own view radius and exploration rate, camera coupled")
+    sim = 0 if args.sim is None else (1 if args.sim == "on" else args.sim)
+    perception = (args.perception or "yolo").strip().lower()
+    if perception not in PERCEPTIONS:
+        raise UserError(f"--perception: {perception!r} is not one of {', '.join(PERCEPTIONS)} (experiment city "
+                        "flies one)")
+    planners = parse_planners(args.planners) if args.planners else CITY_PLANNERS
+    risk_model = args.risk_model or "camera"
+    worlds, notes = _city_worlds(args)
+    for w in worlds:
+        from scmp_sim.experiments.workers import cached_world  # trimesh via world.mesh: keep `--help` fast
+
+        sc = cached_world(w, args.data_dir, risk_model)   # one line, before anything runs; the driver reuses it
+        if sc.city is None or sc.grid is None:
+            raise UserError(f"--worlds: {w} is a pure grid world with no city (experiment city needs buildings)")
+    jobs = args.jobs if args.jobs and args.jobs > 0 else (os.cpu_count() or 1)
+    opts = _sweep_options(args, jobs)
+    out = Path(args.out) if args.out else Path("out") / ("city" if risk_model == "camera" else f"city-{risk_model}")
+    return _print(city_experiment(worlds, runs, args.seed, planners, risk_model, args.data_dir, args.cache_dir, out,
+                                  opts, sim_runs=sim, perception=perception, notes=notes, layer=args.layer))
 
 
 def register(sub) -> None:
-    p = sub.add_parser("experiment", help="grid-level evaluation of Section V.B (Tables I, II, Fig. 3)",
-                       description="Run PP, SC, SC-MP and EXACT on the same seeded random worlds.")
-    p.add_argument("name", choices=sorted(EXPERIMENTS), help="which table or figure to reproduce")
+    p = sub.add_parser("experiment", help="grid-level evaluation of Section V.B (Tables I, II, Fig. 3) and on "
+                                          "real cities (city)",
+                       description="Run PP, SC, SC-MP and EXACT on the same seeded random worlds (table1, table2, "
+                                   "fig3), or on real city worlds under the camera risk model (city: start/goal "
+                                   "pairs and prior maps per world, seconds at each DORI level).")
+    p.add_argument("name", choices=NAMES, help="which table or figure to reproduce, or city")
     p.add_argument("--runs", type=int, default=None,
                    help=f"worlds per condition (default {GRID_DEFAULT_RUNS}; with --sim: prior-map seeds per world "
-                        f"and condition, default {SIM_DEFAULT_RUNS})")
+                        f"and condition, default {SIM_DEFAULT_RUNS}; city: start/goal pairs per world, each with its "
+                        f"own prior map, default {CITY_DEFAULT_RUNS}: the default city command takes about "
+                        f"{CITY_DEFAULT_MINUTES} minutes on 2 cores)")
     p.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
     p.add_argument("--jobs", type=int, default=0, help="worker processes (default: all cores)")
     p.add_argument("--planners", default=",".join(DEFAULT_PLANNERS),
                    help=f"comma-separated planners (default {','.join(DEFAULT_PLANNERS)}; also EXACT-NOCAM)")
-    p.add_argument("--out", default=None, help="output folder (default out/<name>)")
+    options.risk_model(p, "sphere for table1/table2/fig3 (camera needs a city: with --sim only), camera for city")
+    p.add_argument("--out", default=None,
+                   help="output folder (default out/<name>; --sim: out/<name>-sim; city --risk-model sphere: "
+                        "out/city-sphere)")
     options.no_progress(p)
-    p.add_argument("--sim", action="store_true",
+    p.add_argument("--sim", nargs="?", const="on", default=None, type=_sim_arg, metavar="K",
                    help="fly the conditions in the full simulation (physics + camera + perception) on --worlds, "
-                        "each mission beside its grid episode")
-    p.add_argument("--worlds", default=None, help=f"--sim: comma-separated worlds (default {SIM_DEFAULT_WORLDS})")
-    p.add_argument("--perception", default="oracle", help="--sim: oracle and/or yolo, comma-separated (default oracle)")
+                        "each mission beside its grid episode; city: --sim K flies K of the runs per world "
+                        f"({', '.join(CITY_SIM_PLANNERS)}, YOLO) in the SIL loop and reports the measured seconds at "
+                        "each DORI level beside the modelled ones (bare --sim: K = 1)")
+    p.add_argument("--worlds", default=None,
+                   help=f"--sim: comma-separated worlds (default {SIM_DEFAULT_WORLDS}); city: default "
+                        f"{','.join(CITY_DEFAULT_WORLDS)} (needs the data directory; else the embedded city, flagged)")
+    p.add_argument("--perception", default=None,
+                   help="--sim: oracle and/or yolo, comma-separated (default oracle; city: one, default yolo)")
     p.add_argument("--coupling", default="on",
                    help="--sim: camera coupling on (the gimbal really moves), off (perception through the nominal "
                         "camera) or both (default on)")
+    p.add_argument("--layer", type=int, default=None,
+                   help="city: the grid layer the start/goal pairs are flown on (default: the layer of each world's "
+                        "own start; the Portland worlds' is 0, 5 m up, the embedded city's 1, 15 m up)")
     p.add_argument("--conditions", default=None,
                    help="--sim: R:ER pairs instead of the experiment's, e.g. 3:0.3,3:0.7")
-    options.data_dir(p, "--sim: ")
+    options.data_dir(p, "--sim and city: ")
     options.cache_dir(p, "--sim: ")
     p.add_argument("--executor", default="local",
                    help="local (a process pool of --jobs workers, the default) or dask (dask.distributed)")

@@ -10,8 +10,9 @@ Episodes. Run ``i`` of a world flies start/goal pair ``i`` (:func:`draw_pairs`; 
 world file's own) with the prior map ``prior_mask(default_rng(seed * 1000 + i), N, ER)`` (ER the
 world's: the share of regions its own prior map knows), every planner on the same pair and prior
 (a paired comparison). Pairs ``i >= 1`` come from ``SeedSequence([seed, world_key(world), i])``:
-a start and a goal drawn uniformly among the *eligible* cells of the world's flight layer (the
-layer of its own start): not an obstacle, not within r_low of a region centre under either risk
+a start and a goal drawn uniformly among the *eligible* cells of the flight layer (``--layer``,
+default the layer of the world's own start; with another layer, pair 0 is the world's own start
+and goal columns on that layer): not an obstacle, not within r_low of a region centre under either risk
 model (so both models fly the same pairs), at least half the layer's diagonal apart (Manhattan, in
 cells), and joined by a free path that fits the pair's budget. The budget keeps the world's slack:
 ``T_b(pair) = T_b(world) * manhattan(pair) / manhattan(world's own pair)``, with the world's delta
@@ -34,7 +35,7 @@ from __future__ import annotations
 
 import math
 import zlib
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -51,8 +52,8 @@ CITY_DEFAULT_WORLDS = ("portland-gateway-100", "portland-gateway-50")
 CITY_FALLBACK_WORLD = "default"
 #: Runs (start/goal pairs, each with its own prior map) per world: the default command takes
 #: about CITY_DEFAULT_MINUTES minutes on 2 cores (measured, docs/results.md).
-CITY_DEFAULT_RUNS = 12
-CITY_DEFAULT_MINUTES = 3
+CITY_DEFAULT_RUNS = 40
+CITY_DEFAULT_MINUTES = 2
 #: Planners compared; --sim flies these of them in the SIL loop.
 CITY_PLANNERS = ("SC", "PP", "SC-MP", "EXACT")
 CITY_SIM_PLANNERS = ("SC-MP", "PP")
@@ -127,24 +128,37 @@ def blocked_mask(world: GridWorld, r_low: float) -> np.ndarray:
     return out
 
 
-def draw_pairs(scenario, seed: int, n: int) -> list[Pair]:
-    """``n`` start/goal pairs of the scenario's world (see the module docstring); pair 0 is the
-    world's own, pair ``i`` depends on ``(seed, world, i)`` only. A world with no eligible pair is
-    a one-line UserError."""
+def draw_pairs(scenario, seed: int, n: int, layer: int | None = None) -> list[Pair]:
+    """``n`` start/goal pairs of the scenario's world on grid layer ``layer`` (default: its own
+    start's; see the module docstring); pair 0 is the world's own (its columns on ``layer``), pair
+    ``i`` depends on ``(seed, world, layer, i)`` only. A world with no eligible pair is a one-line
+    UserError."""
     m = scenario.mission
     w = m.world
     blocked = blocked_mask(w, r_low_cells(scenario))
     cost = np.where(blocked, np.inf, 0.0)
     own_d = manhattan(w.start, w.goal)
-    pairs = [Pair(0, tuple(w.start), tuple(w.goal), float(m.budget.t_b))]
-    layer = int(w.start[2])
+    own_layer = int(w.start[2])
+    layer = own_layer if layer is None else int(layer)
+    if not 0 <= layer < w.shape[2]:
+        raise UserError(f"--layer must be in 0..{w.shape[2] - 1} for world {scenario.name}, got {layer}")
+    if layer == own_layer:
+        pairs = [Pair(0, tuple(w.start), tuple(w.goal), float(m.budget.t_b))]
+    else:
+        s0, g0 = (w.start[0], w.start[1], layer), (w.goal[0], w.goal[1], layer)
+        for name, c in (("start", s0), ("goal", g0)):
+            if blocked[c]:
+                raise UserError(f"world {scenario.name}: its {name} column is blocked on layer {layer} {c}")
+        t0 = float(m.budget.t_b) * manhattan(s0, g0) / own_d if own_d else float(m.budget.t_b)
+        pairs = [Pair(0, s0, g0, t0)]
     X, Y = w.shape[0], w.shape[1]
     min_d = int(math.ceil(0.5 * math.hypot(X - 1, Y - 1)))
     free = np.argwhere(~blocked[:, :, layer])
     if n > 1 and len(free) < 2:
         raise UserError(f"world {scenario.name}: no free cells on flight layer {layer} to draw start/goal pairs on")
     for i in range(1, n):
-        rng = np.random.default_rng(np.random.SeedSequence([int(seed), world_key(scenario.name), i]))
+        key = [int(seed), world_key(scenario.name), i] + ([] if layer == own_layer else [1000 + layer])
+        rng = np.random.default_rng(np.random.SeedSequence(key))
         for _ in range(PAIR_TRIES):
             a, b = free[rng.integers(len(free))], free[rng.integers(len(free))]
             s, g = (int(a[0]), int(a[1]), layer), (int(b[0]), int(b[1]), layer)
@@ -165,9 +179,10 @@ def draw_pairs(scenario, seed: int, n: int) -> list[Pair]:
 
 
 def pair_mission(scenario, pair: Pair) -> Mission:
-    """The scenario's mission flown between ``pair``'s cells with its budget (pair 0: the world's own)."""
+    """The scenario's mission flown between ``pair``'s cells with its budget (the world's own
+    mission, via cells included, where the pair is its own start and goal)."""
     m = scenario.mission
-    if pair.index == 0:
+    if (pair.start, pair.goal) == (tuple(m.world.start), tuple(m.world.goal)):
         return m
     w = m.world
     gw = GridWorld(w.obstacles, w.region_centres, w.region_classes, pair.start, pair.goal, w.risk_classes, w.stencils)
@@ -175,7 +190,7 @@ def pair_mission(scenario, pair: Pair) -> Mission:
 
 
 def seconds_at_levels(levels: np.ndarray, cells: np.ndarray, modes: np.ndarray, step_seconds: float,
-                  n_levels: int) -> np.ndarray:
+                      n_levels: int) -> np.ndarray:
     """Seconds at each of ``n_levels`` DORI levels of a flown path (see the module docstring):
     ``cells`` (n+1, 3) start first and ``modes`` (n+1,) the camera mode index per cell, as
     :func:`planner.episode.run_episode` records them (the start cell is not a flown step); step
@@ -197,12 +212,19 @@ def level_names(scenario) -> tuple[str, ...]:
     return tuple(scenario.camera_risk.privacy.levels)
 
 
-def city_episode_id(world: str, risk_model: str, index: int, planner: str, seed: int) -> str:
-    return f"city/{world}/{risk_model}/p{index}/{planner}@{seed}"
+def _pair_tag(index: int, layer: int | None) -> str:
+    """``p<index>``, with ``L<layer>`` where --layer chose the layer (its pairs differ)."""
+    return f"p{index}" + ("" if layer is None else f"L{int(layer)}")
 
 
-def city_sim_episode_id(world: str, risk_model: str, index: int, planner: str, perception: str, seed: int) -> str:
-    return f"city-sim/{world}/{risk_model}/p{index}/{planner}/{perception}@{seed}"
+def city_episode_id(world: str, risk_model: str, index: int, planner: str, seed: int,
+                    layer: int | None = None) -> str:
+    return f"city/{world}/{risk_model}/{_pair_tag(index, layer)}/{planner}@{seed}"
+
+
+def city_sim_episode_id(world: str, risk_model: str, index: int, planner: str, perception: str, seed: int,
+                        layer: int | None = None) -> str:
+    return f"city-sim/{world}/{risk_model}/{_pair_tag(index, layer)}/{planner}/{perception}@{seed}"
 
 
 def _base(sc, risk_model: str, pair: Pair, pseed: int, er: float) -> dict:
@@ -226,7 +248,7 @@ def run_city_pair(sc, truth, levels: np.ndarray, risk_model: str, pair: Pair, se
     for name in planners:
         r = run_episode(mission, make_planner(name), prior, sc.view_radius, truth, record=True)
         row = {**_base(sc, risk_model, pair, pseed, er), **r.metrics(),
-               "completion_s": r.steps * float(sc.step_seconds)}
+               "completion_s": r.steps * float(sc.step_seconds), "levels": ",".join(names)}
         for s in ("reached", "infeasible", "collision", "timeout"):
             row[s] = float(r.status == s)
         secs = seconds_at_levels(levels, r.path, r.modes, float(sc.step_seconds), len(names))
@@ -239,7 +261,8 @@ def run_city_pair(sc, truth, levels: np.ndarray, risk_model: str, pair: Pair, se
 
 def summarise_city(rows: list[dict]) -> list[dict]:
     """Per (world, risk model, planner[, mode]): n, the mean, 95% CI half-width (``<m>_ci95``) of
-    every metric over the reached episodes, ``reached`` over all."""
+    every metric over the reached episodes, ``reached`` and a SIL mission's modelled and measured
+    seconds (the same flown path, whether it reached the goal or not) over all."""
     keys = ("world", "risk_model", "planner", "mode")
     groups: dict[tuple, list[dict]] = {}
     for r in rows:
@@ -248,12 +271,16 @@ def summarise_city(rows: list[dict]) -> list[dict]:
     for k, rs in groups.items():
         s = dict(zip(keys, k))
         s["n"] = len(rs)
+        s["statuses"] = {st: sum(1 for r in rs if r["status"] == st) for st in sorted({r["status"] for r in rs})}
+        # the level names in their order (records come back from results.jsonl with sorted keys)
+        s["levels"] = str(rs[0]["levels"]).split(",")
         secs = [c for c in rs[0] if c.startswith("seconds_")]
-        s["levels"] = [c[len("seconds_"):] for c in secs if not c.startswith("seconds_model_")]
         for m in ("reached",) + CITY_METRICS + tuple(secs):
             if m not in rs[0]:
                 continue
-            vals = np.array([float(r[m]) for r in rs if (r["reached"] or m == "reached")], dtype=np.float64)
+            # measured vs modelled seconds compare on the path really flown: every mission counts
+            every = m == "reached" or m.startswith(("seconds_model_", "seconds_measured_"))
+            vals = np.array([float(r[m]) for r in rs if (r["reached"] or every)], dtype=np.float64)
             mean, half, n = ci95(vals) if len(vals) else (math.nan, math.nan, 0)
             s[m], s[m + "_ci95"], s[m + "_n"] = mean, half, n
         out.append(s)
@@ -290,7 +317,8 @@ def format_city(summary: list[dict], planners: tuple[str, ...], notes: dict[str,
             s = by.get(p)
             if s is None:
                 continue
-            rows.append([p, str(s["n"]), _pm(s["reached"], s["reached_ci95"], 100), _pm(s["risk"], s["risk_ci95"], 1, 2)]
+            rows.append([p, str(s["n"]), _pm(s["reached"], s["reached_ci95"], 100),
+                         _pm(s["risk"], s["risk_ci95"], 1, 2)]
                         + [_pm(s[f"seconds_{v}"], s[f"seconds_{v}_ci95"]) for v in lv]
                         + [_pm(s["reconfiguration_rate"], s["reconfiguration_rate_ci95"], 100),
                            _pm(s["replanning_rate"], s["replanning_rate_ci95"], 100),
@@ -315,12 +343,15 @@ def format_city_sim(summary: list[dict], planners: tuple[str, ...]) -> str:
             continue
         grid = d.get("grid-paired", {})
         lv = sim["levels"]
-        lines.append(f"  {world} {rm} {p}: n {sim['n']}, reach {_pm(sim['reached'], sim['reached_ci95'], 100)} %, "
-                     f"steps {_pm(sim['steps'], sim['steps_ci95'])}")
+        lines.append("")
+        st = ", ".join(f"{k} {v}" for k, v in sim["statuses"].items())
+        lines.append(f"  {world} {rm} {p}: {sim['n']} mission(s) ({st}); steps of the reached ones "
+                     f"{_pm(sim['steps'], sim['steps_ci95'])}; grid episodes of the same pairs reached "
+                     f"{_pm(grid.get('reached', math.nan), grid.get('reached_ci95', math.nan), 100)} %")
         for v in lv:
             g = grid.get(f"seconds_{v}", math.nan)
             mod = sim.get(f"seconds_model_{v}", math.nan)
             mea = sim.get(f"seconds_measured_{v}", math.nan)
-            lines.append(f"    {v:<10} grid episode {g:7.1f} s   SIL modelled {mod:7.1f} s   SIL measured "
-                         + (f"{mea:7.1f} s" if math.isfinite(mea) else "    n/a"))
+            lines.append(f"    {v:<10} grid episode (reached) {g:7.1f} s   SIL path, modelled {mod:7.1f} s   "
+                         "measured " + (f"{mea:7.1f} s" if math.isfinite(mea) else "    n/a"))
     return "\n".join(lines)

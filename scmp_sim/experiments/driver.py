@@ -11,11 +11,12 @@ flight"). For both experiments it does the same four things, here once:
 4. count the failures (:func:`failure_lines`: the tables leave failed episodes out).
 
 :func:`grid_experiment` is ``scmp-sim experiment table1|table2|fig3``, :func:`sim_experiment`
-the same with ``--sim``. They return what to print (:class:`ExperimentOutput`); printing is the
+the same with ``--sim``, :func:`city_experiment` ``scmp-sim experiment city [--sim K]``. They
+return what to print (:class:`ExperimentOutput`); printing is the
 command line's.
 
-Imports: :mod:`scmp_sim.errors`, :mod:`scmp_sim.experiments` (sweep, conditions, grid,
-simulated, tables, tasks).
+Imports: :mod:`scmp_sim.errors`, :mod:`scmp_sim.experiments` (sweep, conditions, grid, city,
+workers, simulated, tables, tasks).
 """
 
 from __future__ import annotations
@@ -27,11 +28,13 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from scmp_sim.errors import UserError
+from scmp_sim.experiments.city import (CITY_SIM_PLANNERS, draw_pairs, exploration_rate, format_city,
+                                       format_city_sim, level_names, summarise_city)
 from scmp_sim.experiments.conditions import COUPLINGS, EXPERIMENTS, SIM_CONTROL_HZ
 from scmp_sim.experiments.grid import summarise
 from scmp_sim.experiments.sweep import ResultsFile, SweepReport, Task, make_executor, run_sweep
 from scmp_sim.experiments.tables import FORMATTERS, format_sim, plot_fig3
-from scmp_sim.experiments.tasks import grid_tasks, sim_tasks
+from scmp_sim.experiments.tasks import city_sim_tasks, city_tasks, grid_tasks, sim_tasks
 
 #: The append-only results of a sweep, in the output folder; tables are computed from it alone.
 RESULTS_FILE = "results.jsonl"
@@ -161,14 +164,16 @@ def grid_experiment(name: str, runs: int, seed: int, planners: tuple[str, ...], 
 
 def sim_experiment(name: str, worlds: list[str], runs: int, seed: int, planners: tuple[str, ...],
                    perceptions: list[str], coupling: str, conditions: list[tuple[float, float]],
-                   data_dir: str | None, cache_dir: str | None, out: Path, opts: SweepOptions) -> ExperimentOutput:
+                   data_dir: str | None, cache_dir: str | None, out: Path, opts: SweepOptions,
+                   risk_model: str | None = None) -> ExperimentOutput:
     """``experiment NAME --sim``: each (R, ER) of ``conditions`` flown ``runs`` times (prior-map
     seeds ``seed * 1000 + i``) on each of ``worlds`` in the full simulation, per planner,
     perception and camera coupling (``coupling``: a key of COUPLINGS), each mission beside its
-    grid episode. The oracle ignores the camera, so with both couplings it flies coupled only."""
+    grid episode. The oracle ignores the camera, so with both couplings it flies coupled only.
+    ``risk_model``: sphere | camera for every world (None: each world file's own)."""
     prepare_out(out)
     couplings = COUPLINGS[coupling]
-    tasks = sim_tasks([(w, data_dir, cache_dir, seed * 1000 + i, r, er, p, per, cp, SIM_CONTROL_HZ)
+    tasks = sim_tasks([(w, data_dir, cache_dir, seed * 1000 + i, r, er, p, per, cp, SIM_CONTROL_HZ, risk_model)
                        for w in worlds for (r, er) in conditions for i in range(runs) for per in perceptions
                        for cp in couplings for p in planners
                        if not (per == "oracle" and cp is False and True in couplings)])
@@ -181,6 +186,7 @@ def sim_experiment(name: str, worlds: list[str], runs: int, seed: int, planners:
 
     summary = summarise_sim(rows)
     meta = {"experiment": name, "mode": "sim", "worlds": worlds, "runs": runs, "seed": seed,
+            "risk_model": risk_model,
             "planners": list(planners), "perception": perceptions, "coupling": coupling,
             "missions": len(tasks), "failed": rep.failed_episodes, "executor": sw.where, "wall_s": sw.wall_s,
             "conditions": [{"view_radius": r, "exploration_rate": e} for r, e in conditions]}
@@ -190,3 +196,59 @@ def sim_experiment(name: str, worlds: list[str], runs: int, seed: int, planners:
         f"\n{len(tasks)} SIL missions, each with its grid episode ({rep.ran_tasks} run now in {sw.wall_s:.1f} s on "
         f"{sw.where}, {rep.skipped_tasks} already in {out / RESULTS_FILE}); results in {out}/ (PR, intrusion, "
         "exposure and steps are means over reached runs)"], failure_lines(rep))
+
+
+def city_experiment(worlds: list[str], runs: int, seed: int, planners: tuple[str, ...], risk_model: str,
+                    data_dir: str | None, cache_dir: str | None, out: Path, opts: SweepOptions, sim_runs: int = 0,
+                    perception: str = "yolo", notes: dict[str, str] | None = None,
+                    layer: int | None = None) -> ExperimentOutput:
+    """``experiment city``: on each world, ``runs`` start/goal pairs each with its own prior map
+    (:mod:`scmp_sim.experiments.city`), every planner on each under ``risk_model``; with
+    ``sim_runs`` K > 0 the first K pairs of each world are also flown in the SIL loop (SC-MP and
+    PP, ``perception``) beside their grid episodes. ``notes``: per world name, text appended to
+    its table title (e.g. the embedded city standing in for missing data); ``layer``: the grid
+    layer the pairs are flown on (None: each world's own start layer). The worlds are loaded
+    here first (a one-line error before anything runs), which also builds and disk-caches their
+    stencils and DORI level fields once, so that pool workers only read the cache."""
+    # the worker caches import trimesh (scmp_sim.world.mesh): only for the city experiment
+    from scmp_sim.experiments.workers import cached_levels, cached_world
+
+    prepare_out(out)
+    pairs: dict[str, list] = {}
+    info = []
+    name_notes: dict[str, str] = {}
+    for w in worlds:
+        sc = cached_world(w, data_dir, risk_model)
+        level_names(sc)
+        cached_levels(sc)
+        pairs[w] = draw_pairs(sc, seed, runs, layer)
+        if notes and w in notes:
+            name_notes[sc.name] = notes[w]
+        info.append({"world": w, "name": sc.name, "shape": list(sc.mission.world.shape),
+                     "regions": int(sc.mission.world.n_regions), "exploration_rate": exploration_rate(sc),
+                     "view_radius": float(sc.view_radius), "step_seconds": float(sc.step_seconds),
+                     "pairs": [p.as_json() for p in pairs[w]]})
+    tasks = city_tasks(pairs, data_dir, risk_model, seed, planners, layer)
+    sim_planners = tuple(p for p in CITY_SIM_PLANNERS)
+    if sim_runs > 0:
+        tasks += city_sim_tasks({w: ps[:sim_runs] for w, ps in pairs.items()}, data_dir, cache_dir, risk_model, seed,
+                                sim_planners, perception, SIM_CONTROL_HZ, layer)
+    sw = run_tasks(tasks, out, opts)
+    rows, rep = sw.rows, sw.report
+    summary = summarise_city(rows)
+    meta = {"experiment": "city", "risk_model": risk_model, "worlds": info, "runs": runs, "seed": seed,
+            "layer": layer,
+            "planners": list(planners), "sim_runs": sim_runs, "sim_planners": list(sim_planners) if sim_runs else [],
+            "perception": perception if sim_runs else None, "episodes": len(rows), "failed": rep.failed_episodes,
+            "executor": sw.where, "wall_s": sw.wall_s, "notes": notes or {}}
+    write_results(out, rows, summary, meta)
+    res = ExperimentOutput(out, [format_city(summary, planners, name_notes)], failure_lines(rep))
+    if sim_runs > 0:
+        res.blocks.append("\n" + format_city_sim(summary, sim_planners))
+    n_grid = sum(1 for r in rows if r.get("mode", "grid") == "grid")
+    res.blocks.append(
+        f"\n{n_grid} grid episodes on {len(worlds)} world(s), {runs} start/goal pairs x prior maps each"
+        + (f", {sim_runs} pair(s) per world also flown in the SIL loop" if sim_runs else "")
+        + f" ({rep.ran_tasks} of {rep.total_tasks} tasks run now in {sw.wall_s:.1f} s on {sw.where}; "
+        f"{rep.skipped_tasks} already in {out / RESULTS_FILE}); results in {out}/")
+    return res

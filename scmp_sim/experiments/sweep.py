@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import importlib
 import json
+import multiprocessing
 import os
 import sys
 import time
@@ -161,7 +162,13 @@ class ResultsFile:
 
 
 class LocalExecutor:
-    """A process pool of ``jobs`` workers (``jobs`` <= 1: in this process)."""
+    """A process pool of ``jobs`` workers (``jobs`` <= 1: in this process).
+
+    Workers are *spawned*, not forked: the driver may have started thread pools before the sweep
+    (numba's parallel stencil kernel when a world's camera-model stencils were not cached), and a
+    forked child that then uses OpenMP (torch, in a SIL mission's detector) can hang on a lock a
+    parent thread held; measured: a city --sim sweep after a cold stencil build stalled with its
+    workers idle. Tasks are plain JSON, so nothing relies on inherited state."""
 
     name = "local"
 
@@ -175,7 +182,7 @@ class LocalExecutor:
             for it in items:
                 yield it, fn(it)
             return
-        self._pool = ProcessPoolExecutor(max_workers=self.jobs)
+        self._pool = ProcessPoolExecutor(max_workers=self.jobs, mp_context=multiprocessing.get_context("spawn"))
         futs = {self._pool.submit(fn, it): it for it in items}
         for f in as_completed(futs):
             yield futs[f], f.result()

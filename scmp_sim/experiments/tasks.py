@@ -10,8 +10,9 @@ start/goal pair and prior map of a real city (:func:`scmp_sim.experiments.city.r
 (:func:`scmp_sim.experiments.simulated.city_sim_task`). Episode ids say everything that makes the
 episode: ``grid/<group>/w<index>/R<r>/ER<er>/<planner>@<seed>``,
 ``sim/<world>/R<r>/ER<er>/<planner>/<perception>/<coupled|nominal>/s<seed>/<grid|sim>``,
-``city/<world>/<risk model>/p<pair>/<planner>@<seed>`` and
-``city-sim/<world>/<risk model>/p<pair>/<planner>/<perception>@<seed>/<grid|sim>``.
+``city/<world>/<risk model>/p<pair>[L<layer>]/<planner>@<seed>`` and
+``city-sim/<world>/<risk model>/p<pair>[L<layer>]/<planner>/<perception>@<seed>/<grid|sim>``
+(``L<layer>`` where --layer chose the flight layer).
 
 The runners (``run_grid_task``, ``run_sim_task``, ``run_city_task``, ``run_city_sim_task``) are
 what ``scmp_sim.experiments.sweep.RUNNERS`` names: they take a task's JSON params on any worker
@@ -69,14 +70,18 @@ def run_grid_task(params: dict) -> list[dict]:
     return [{"episode": e, **r} for e, r in zip(ids, rows)]
 
 
-#: The parameters of a sim-episode task: :func:`sim_task`'s arguments, in order.
+#: The parameters of a sim-episode task: :func:`sim_task`'s arguments, in order (the last,
+#: ``risk_model``, may be left out: the world file's model).
 SIM_ARGS = ("world", "data_dir", "cache_dir", "run_seed", "view_radius", "er", "planner", "perception", "coupled",
-            "control_hz")
+            "control_hz", "risk_model")
 
 
 def sim_episode_id(a: dict) -> str:
+    """The id; ``/<risk model>`` is appended only where --risk-model chose one (so results of
+    the world files' own models keep their ids)."""
+    rm = a.get("risk_model")
     return (f"sim/{a['world']}/R{_num(a['view_radius'])}/ER{_num(a['er'])}/{a['planner']}/{a['perception']}/"
-            f"{'coupled' if a['coupled'] else 'nominal'}/s{a['run_seed']}")
+            f"{'coupled' if a['coupled'] else 'nominal'}/s{a['run_seed']}" + (f"/{rm}" if rm else ""))
 
 
 def sim_tasks(arg_tuples) -> list[Task]:
@@ -84,6 +89,7 @@ def sim_tasks(arg_tuples) -> list[Task]:
     tasks = []
     for t in arg_tuples:
         a = dict(zip(SIM_ARGS, t))
+        a.setdefault("risk_model", None)
         a["coupled"] = bool(a["coupled"])
         eid = sim_episode_id(a)
         tasks.append(Task("sim-episode", a, (eid + "/grid", eid + "/sim")))
@@ -97,7 +103,7 @@ def run_sim_task(params: dict) -> list[dict]:
     from scmp_sim.experiments.simulated import sim_task
     from scmp_sim.experiments.workers import LOADS
 
-    rows = sim_task(*(params[k] for k in SIM_ARGS))
+    rows = sim_task(*(params.get(k) for k in SIM_ARGS))
     eid = sim_episode_id(params)
     by_mode = {r["mode"]: r for r in rows}
     return [{"episode": eid + "/grid", **by_mode["grid"]}, {"episode": eid + "/sim", **by_mode["sim"],
@@ -105,16 +111,16 @@ def run_sim_task(params: dict) -> list[dict]:
 
 
 def city_tasks(worlds: dict[str, list[Pair]], data_dir: str | None, risk_model: str, seed: int,
-               planners: tuple[str, ...]) -> list[Task]:
+               planners: tuple[str, ...], layer: int | None = None) -> list[Task]:
     """One task per (world, pair): every planner on the pair and its prior map. ``worlds`` maps a
-    world name (as --worlds gives it) to its drawn pairs."""
+    world name (as --worlds gives it) to its drawn pairs; ``layer``: --layer (None: the worlds' own)."""
     tasks = []
     for w, pairs in worlds.items():
         for pr in pairs:
-            eps = tuple(city_episode_id(w, risk_model, pr.index, p, seed) for p in planners)
+            eps = tuple(city_episode_id(w, risk_model, pr.index, p, seed, layer) for p in planners)
             tasks.append(Task("city-pair", {"world": w, "data_dir": data_dir, "risk_model": risk_model,
-                                            "seed": int(seed), "pair": pr.as_json(), "planners": list(planners)},
-                              eps))
+                                            "seed": int(seed), "pair": pr.as_json(), "planners": list(planners),
+                                            "layer": layer}, eps))
     return tasks
 
 
@@ -128,22 +134,24 @@ def run_city_task(params: dict) -> list[dict]:
     pair = Pair.from_json(params["pair"])
     rows = run_city_pair(sc, cached_truth(sc), cached_levels(sc), params["risk_model"], pair, params["seed"],
                          tuple(params["planners"]))
-    ids = [city_episode_id(params["world"], params["risk_model"], pair.index, p, params["seed"])
+    ids = [city_episode_id(params["world"], params["risk_model"], pair.index, p, params["seed"], params.get("layer"))
            for p in params["planners"]]
     return [{"episode": e, **r} for e, r in zip(ids, rows)]
 
 
 def city_sim_tasks(worlds: dict[str, list[Pair]], data_dir: str | None, cache_dir: str | None, risk_model: str,
-                   seed: int, planners: tuple[str, ...], perception: str, control_hz: int) -> list[Task]:
+                   seed: int, planners: tuple[str, ...], perception: str, control_hz: int,
+                   layer: int | None = None) -> list[Task]:
     """One task per (world, pair, planner) SIL mission (two records: its grid episode and the mission)."""
     tasks = []
     for w, pairs in worlds.items():
         for pr in pairs:
             for p in planners:
-                eid = city_sim_episode_id(w, risk_model, pr.index, p, perception, seed)
+                eid = city_sim_episode_id(w, risk_model, pr.index, p, perception, seed, layer)
                 tasks.append(Task("city-sim", {"world": w, "data_dir": data_dir, "cache_dir": cache_dir,
                                                "risk_model": risk_model, "seed": int(seed), "pair": pr.as_json(),
-                                               "planner": p, "perception": perception, "control_hz": control_hz},
+                                               "planner": p, "perception": perception, "control_hz": control_hz,
+                                               "layer": layer},
                                   (eid + "/grid", eid + "/sim")))
     return tasks
 
@@ -158,7 +166,7 @@ def run_city_sim_task(params: dict) -> list[dict]:
                          Pair.from_json(params["pair"]), params["seed"], params["planner"], params["perception"],
                          params["control_hz"])
     eid = city_sim_episode_id(params["world"], params["risk_model"], params["pair"]["index"], params["planner"],
-                              params["perception"], params["seed"])
+                              params["perception"], params["seed"], params.get("layer"))
     by_mode = {r["mode"]: r for r in rows}
     return [{"episode": eid + "/grid", **by_mode["grid-paired"]},
             {"episode": eid + "/sim", **by_mode["sim"], "worker_loads": dict(LOADS)}]
