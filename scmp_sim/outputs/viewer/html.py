@@ -231,8 +231,10 @@ class HtmlRecorder:
                 (sw(s3.PATH_COLOURS["phase1"]), "phase 1: risk-free detour (7)"),
                 (sw(s3.PATH_COLOURS["phase2"]), "phase 2: camera reconfigured (8)"),
                 (sw(s3.PATH_COLOURS["full"]), "full re-solve (EXACT)"),
-                ("#c00000", "r_low sphere (denied)"), ("#ff8c00", "r_high sphere (risk)"),
-                ("#9090a0", "region not yet known"),
+                ("#c00000", "r_low sphere (denied)")]
+            + ([] if getattr(st, "risk_model", "") == "camera" else
+               [("#ff8c00", "r_high sphere (risk)"), ("#9090a0", "region not yet known")])
+            + [
                 ("rgb(205,60,50)", "residential (red, darker = taller)"),
                 ("rgb(46,100,170)", "commercial / obstacle (blue)"),
                 ("#ffd700", "camera frustum; M100 drawn ~1 cell wide")]
