@@ -147,15 +147,18 @@ def test_world_files_choose_the_model_and_the_stencils_come_from_the_cache(tmp_p
 
 
 def test_presence_is_denied_within_r_low_of_the_yard_itself():
-    """r_low (5 m) is measured from the private area too: the layer-0 cell centre 5 m straight
-    over a yard is denied, the one beside it (farther than 5 m from the yard) is not, nor are
-    the cells above (15 m)."""
+    """With presence = "yard", r_low (5 m) is measured from the private area too: the layer-0
+    cell centre 5 m straight over a yard is denied, the one beside it (farther than 5 m from the
+    yard) is not, nor are the cells above (15 m); the default ("centre") denies the centre cell only."""
     nominal = load_camera_modes()["nominal"]
     gm = _gmap()
     c = gm.cell_centre_local((5, 5, 0))
     yard = box(c[0] - 4, c[1] - 4, c[0] + 4, c[1] + 4)           # inside cell (5, 5)
-    model = CameraRisk(("m",), (nominal,), PrivacyParams())      # r_low_m = 5 m
+    centre_only = CameraRisk(("m",), (nominal,), PrivacyParams())
     pa = PrivateAreas((yard,), np.array([-1]), 10.0)
+    st0 = compute_stencils(gm, np.array([[0, 0, 0]]), np.array([0]), np.array([8.0]), pa, centre_only)
+    assert int(np.isinf(st0.values[0]).sum()) == 1                 # r_low 5 m < one 10 m cell: the centre cell
+    model = CameraRisk(("m",), (nominal,), PrivacyParams(presence="yard"))      # r_low_m = 5 m
     st = compute_stencils(gm, np.array([[0, 0, 0]]), np.array([0]), np.array([8.0]), pa, model)
     val = {tuple(int(v) for v in o): float(x) for o, x in zip(st.offsets, st.values[0])}
     assert math.isinf(val[(5, 5, 0)])

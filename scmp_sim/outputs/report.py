@@ -127,8 +127,8 @@ def privacy_report(records: list[dict]) -> dict:
         risk = np.zeros(n)
         for st in steps:
             for i, v in st.get("region_risk") or []:
-                if 0 <= int(i) < n:
-                    risk[int(i)] += float(v)
+                if 0 <= int(i) < n:   # the log writes an r_low zone's inf as null
+                    risk[int(i)] += math.inf if v is None else float(v)
 
     detected: list[dict] = [{"when": "before flight", "t": None, "step": None} if r.get("known_before_flight")
                             else {"when": "never", "t": None, "step": None} for r in regions]

@@ -48,7 +48,11 @@ CAMERA_MODES = Table(values=Table({"pitch_deg": NUMBER, "yaw_deg": NUMBER, "foca
 PRIVACY = Table({"dori_levels": array_of(STRING_V, "an array of level names"),
                  "dori_px_per_m": array_of(NUMBER, "an array of pixel densities (px/m)"),
                  "dori_weights": array_of(NUMBER, "an array of weights"),
-                 "yard_m": NUMBER, "r_low_m": NUMBER})
+                 "yard_m": NUMBER, "r_low_m": NUMBER, "presence": STRING_V})
+
+#: Where r_low is measured from: the region's centre cell (eq 1's d, the paper's meaning) or,
+#: as an option, the private area (yard) itself too.
+PRESENCE = ("centre", "yard")
 
 #: IEC EN 62676-4 (DORI) levels and their pixel densities at the target (px/m).
 DORI_LEVELS = ("detect", "observe", "recognise", "identify")
@@ -62,15 +66,19 @@ class PrivacyParams:
     levels: DORI level names, coarsest first; px_per_m: their pixel densities at the target
     (px/m, strictly increasing); weights: each level's weight in a region's exposure (>= 0);
     yard_m: yard width around a footprint (m); r_low_m: presence is denied within this distance
-    (m) of a region's centre cell."""
+    (m) of a region's centre cell; presence: "centre" (r_low from the centre cell, eq 1's
+    distance) or "yard" (also from the private area: a cell 5 m over a garden is denied)."""
 
     levels: tuple[str, ...] = DORI_LEVELS
     px_per_m: tuple[float, ...] = DORI_PX_PER_M
     weights: tuple[float, ...] = (0.1, 0.2, 0.3, 0.4)
     yard_m: float = 10.0
     r_low_m: float = 5.0
+    presence: str = "centre"
 
     def __post_init__(self) -> None:
+        if self.presence not in PRESENCE:
+            raise CameraModeError(f"privacy: presence must be one of {', '.join(PRESENCE)}, got {self.presence!r}")
         n = len(self.levels)
         if n == 0 or len(self.px_per_m) != n or len(self.weights) != n:
             raise CameraModeError(f"privacy: dori_levels, dori_px_per_m and dori_weights must have the same length "
@@ -91,12 +99,12 @@ class PrivacyParams:
         """These constants with the keys of ``table`` (a ``[privacy]``-like table) overriding them."""
         kw = {}
         names = {"dori_levels": "levels", "dori_px_per_m": "px_per_m", "dori_weights": "weights",
-                 "yard_m": "yard_m", "r_low_m": "r_low_m"}
+                 "yard_m": "yard_m", "r_low_m": "r_low_m", "presence": "presence"}
         for k, attr in names.items():
             if k in table:
                 v = table[k]
                 kw[attr] = tuple(str(x) if attr == "levels" else float(x) for x in v) if isinstance(v, list) \
-                    else float(v)
+                    else (str(v) if attr == "presence" else float(v))
         try:
             return PrivacyParams(**{**self.__dict__, **kw})
         except CameraModeError as e:

@@ -6,7 +6,8 @@ takes. For region m (a residential cell, with its private area A_m, see :mod:`.p
 camera cell c and camera mode k (:class:`~scmp_sim.vehicle.camera_modes.CameraModeSetting`: gimbal
 pitch and world-fixed yaw, focal length, recording resolution):
 
-    pr(c, k, m) = h_m * sum_l w_l * F_l(c, k, m)        (inf where c is within r_low of c_m or of A_m)
+    pr(c, k, m) = h_m * sum_l w_l * F_l(c, k, m)        (inf where |c - c_m| <= r_low; with
+                                                          [privacy] presence = "yard" also within r_low of A_m)
 
 F_l: the fraction of A_m's area that is inside the recorded frame's frustum, not occluded by a
 building (a ray from the ground point to the camera clears the city's height map) and seen at
@@ -68,7 +69,7 @@ from .private_areas import PrivateAreas, cached_private_areas
 from .risk_model import CameraRisk
 
 #: Bump when the model, the sampling or the cache layout change: old entries go stale.
-STENCIL_FORMAT_VERSION = 4
+STENCIL_FORMAT_VERSION = 5
 #: Height map raster (m).
 HEIGHT_MAP_RES_M = 0.5
 #: Largest lattice spacing (m) of the points sampled on a private area, and the fewest points.
@@ -391,7 +392,8 @@ def compute_stencils(gmap: GridMap, centres: np.ndarray, classes: np.ndarray, h_
         ax = np.arange(-rr, rr + 1)
         g = np.stack(np.meshgrid(ax, ax, ax, indexing="ij"), axis=-1).reshape(-1, 3)
         g = g[np.sqrt(np.sum(g * g, axis=1)) <= rl]
-        near = _near_area(areas.polygons[r], gmap, pv.r_low_m) - c if pv.r_low_m > 0 else np.zeros((0, 3), int)
+        near = _near_area(areas.polygons[r], gmap, pv.r_low_m) - c if pv.r_low_m > 0 and pv.presence == "yard" \
+            else np.zeros((0, 3), int)
         if len(near):
             g = np.unique(np.concatenate([g.reshape(-1, 3), near]), axis=0)
         if len(g):

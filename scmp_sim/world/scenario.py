@@ -124,7 +124,7 @@ MISSION = Table({"t_b": NUMBER, "delta": NUMBER, "eta": NUMBER, "view_radius": N
                  "reference_via": array_of(array_of(INTEGER), "an array of [x, y, z] cells")})
 #: [risk]: which risk model the planner plans against, and the camera model's constants
 #: (defaults: assets/m100/params.toml [privacy]).
-RISK = Table({"model": STRING, "yard_m": NUMBER, "r_low_m": NUMBER,
+RISK = Table({"model": STRING, "yard_m": NUMBER, "r_low_m": NUMBER, "presence": STRING,
               "dori_levels": array_of(STRING, "an array of level names"),
               "dori_px_per_m": array_of(NUMBER, "an array of pixel densities (px/m)"),
               "dori_weights": array_of(NUMBER, "an array of weights")})
