@@ -36,8 +36,10 @@ extruded footprints on flat ground, so a height map is exact up to its 0.5 m ras
 needs no new dependency (numba is one) and runs inside the kernel, only for the points that are
 in view and dense enough, where Embree would need the pairs collected and cast in batches from
 Python. Measured on the same 1e6 (ground point, camera) pairs of portland-gateway-100
-(BENCHMARKS.md, "stencils"): the march 4.5-5.2 M rays/s, embreex direct 6.9 M rays/s (1.3-1.5x
-faster per ray), trimesh's ray API on Embree 2.0 M rays/s; they agree on 99.05 % of the pairs.
+(BENCHMARKS.md, "stencils", quiet 2-core Xeon): the march 7.1 M rays/s on one thread (13.9 M on
+two), embreex direct 10.9 M rays/s on one (1.55x the march per thread), trimesh's ray API on
+Embree 1.7 M rays/s; the height map and the meshes agree on 99.04 % of the pairs. The whole cold
+build of portland-gateway-100 takes 18 s, 16 s of it in the marches.
 
 Results are cached by content hash (:func:`stencil_key`) under ``<cache>/stencils/``, with the
 private areas, like the meshes.
