@@ -164,3 +164,23 @@ def test_presence_is_denied_within_r_low_of_the_yard_itself():
     assert math.isinf(val[(5, 5, 0)])
     assert not math.isinf(val.get((6, 5, 0), 0.0)) and not math.isinf(val.get((5, 5, 1), 0.0))
     assert math.isinf(val[(0, 0, 0)])                            # the centre cell itself, as before
+
+
+def test_plan_under_the_camera_model_reports_seconds_at_each_level(tmp_path):
+    """`scmp-sim plan --risk-model camera` prints, per planner, the seconds a yard was in view at
+    each DORI level; PP (camera always nominal) is in view at least as long as SC-MP."""
+    import re
+    import subprocess
+    import sys
+
+    env = {**os.environ, "SCMP_CACHE_DIR": str(tmp_path)}
+    r = subprocess.run([sys.executable, "-m", "scmp_sim", "plan", "--risk-model", "camera", "--planner", "SC-MP,PP"],
+                       capture_output=True, text=True, env=env, timeout=300)
+    assert r.returncode == 0, r.stderr
+    rows = re.findall(r"seconds with a yard in view at each DORI level \(camera model; flight (\d+) s\): "
+                      r"detect (\d+), observe (\d+), recognise (\d+), identify (\d+)", r.stdout)
+    assert len(rows) == 2, r.stdout
+    for flight, *secs in rows:
+        secs = [int(x) for x in secs]
+        assert secs == sorted(secs, reverse=True) and secs[0] <= int(flight)
+    assert int(rows[1][1]) >= int(rows[0][1])

@@ -59,6 +59,11 @@ def cmd_plan(args) -> int:
         print("reference waypoints (lat, lon, alt m): "
               + " ".join(f"({la:.7f},{lo:.7f},{al:.1f})" for la, lo, al in gps))
     truth = GroundTruth(mission)
+    build = sc.camera_build                  # the camera model's level field: seconds at each DORI level
+    if build is not None:
+        from scmp_sim.experiments.city import seconds_at_levels
+
+        levels = tuple(sc.camera_risk.privacy.levels)
     results = []
     for p in planners:
         r = run_episode(mission, p, sc.prior, view_radius, truth, record=True)
@@ -69,6 +74,10 @@ def cmd_plan(args) -> int:
         print(f"  PR {r.risk:.3f}  intrusion {100 * r.intrusion_rate:.1f}%  exposure {100 * r.exposure_rate:.1f}%"
               f"  reconfigured {100 * r.reconfiguration_rate:.1f}%  replanned {100 * r.replanning_rate:.1f}%"
               f"  planning {1000 * r.plan_time_mean_s:.3f} ms/step")
+        if build is not None:
+            secs = seconds_at_levels(build.levels, r.path, r.modes, sc.step_seconds, len(levels))
+            print(f"  seconds with a yard in view at each DORI level (camera model; flight {r.steps * sc.step_seconds:.0f} s): "
+                  + ", ".join(f"{n} {v:.0f}" for n, v in zip(levels, secs)))
     if args.json:
         doc = {"mission": sc.source, "reference": ref.path.tolist(),
                "results": [{**r.metrics(), "path": r.path.tolist(), "modes": r.modes.tolist()} for r in results]}
