@@ -15,7 +15,10 @@ true private region of the world it gives:
   planned with the sphere model; a camera-model run's split is the one the mission loop logs per
   step (``region_risk`` of the step records, from the stencils), so it sums to ``pr`` too;
 * ``detected``: 'before flight' (the prior map), the time and step of the first map update that
-  made it known (``as <class>`` when perception gave it another class), or 'never';
+  made it known (``as <class>`` when perception gave it another class), or 'never'; so the
+  totals' ``regions_detected_in_flight`` counts the regions perception found under another class
+  too, where ``summary.json``'s counts only those the planner knows with their own class (the
+  others are among its ``extra_regions``);
 * the *measured* exposure, from the frames' ``exposure`` records
   (:class:`scmp_sim.mission.events.FrameExposed`, whichever risk model planned): ``frames_seen``,
   ``max_px_per_m`` (the highest pixel density at which any frame saw its private area, px/m at
