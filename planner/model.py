@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Mapping, Sequence
 
 import numpy as np
@@ -214,6 +215,20 @@ class RegionStencils:
     @property
     def n_regions(self) -> int:
         return len(self.ptr) - 1
+
+    @cached_property
+    def extent(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per region, the (N, 3) least and greatest offsets of its stencil (the centre cell
+        included): the box a detection of it can change. Computed once per table."""
+        n = self.n_regions
+        lo = np.zeros((n, 3), dtype=np.int64)
+        hi = np.zeros((n, 3), dtype=np.int64)
+        full = np.diff(self.ptr) > 0
+        if full.any():
+            starts = self.ptr[:-1][full]
+            lo[full] = np.minimum(np.minimum.reduceat(self.offsets, starts, axis=0), 0)
+            hi[full] = np.maximum(np.maximum.reduceat(self.offsets, starts, axis=0), 0)
+        return lo, hi
 
     def row(self, mode: str) -> int:
         """The values row of camera mode ``mode``; a one-line error if the stencils lack it."""

@@ -199,13 +199,7 @@ class RiskMap:
         st = world.stencils
         self._rows = None if st is None else [st.row(m.name) for m in camera.modes]
         if st is not None:  # per-region extent of the stencils, for box_of
-            lo = np.zeros((world.n_regions, 3), dtype=np.int64)
-            hi = np.zeros((world.n_regions, 3), dtype=np.int64)
-            owner, off, _ = st.select(np.arange(world.n_regions))
-            if len(owner):
-                np.minimum.at(lo, owner, off)
-                np.maximum.at(hi, owner, off)
-            self._ext = (lo, hi)
+            self._ext = st.extent
         if known is not None:
             self.add(np.flatnonzero(known))
 

@@ -29,7 +29,7 @@ def test_only_an_exactly_vertical_axis_is_nudged():
     n = _off_vertical(r)
     assert not np.array_equal(n, r) and abs(n[2, 2]) < 1.0
     assert np.degrees(np.arccos(-n[2, 2])) == pytest.approx(np.degrees(NADIR_NUDGE_RAD), rel=1e-6)
-    tilted = r @ _off_vertical(np.eye(3) * [1, 1, 1])  # any rotation with |r22| < 1 is left alone
+    tilted = n.copy()                                   # any rotation with |r22| < 1 is left alone
     assert np.array_equal(_off_vertical(tilted), tilted)
 
 

@@ -329,7 +329,7 @@ def ray_pairs(sc, n_pairs: int, n_regions: int, seed: int = 0) -> np.ndarray:
     model's lattice) and a free camera cell centre in that region's candidate box, kept where
     some planner mode has the point in its recorded frame at >= the detect density (the tests
     the kernel makes). ``n_regions`` regions, spread evenly over the ones with an area."""
-    from scmp_sim.world.exposure import footprint_offsets, mode_arrays, sample_area
+    from scmp_sim.world.exposure import layer_boxes, candidate_cells, mode_arrays, reach_of, sample_area
 
     model = sc.camera_risk
     areas = sc.private_areas()
@@ -339,13 +339,9 @@ def ray_pairs(sc, n_pairs: int, n_regions: int, seed: int = 0) -> np.ndarray:
     X, Y, Z = g.shape
     axes, tans, focal = mode_arrays(model.modes)
     thr0 = float(model.privacy.px_per_m[0])
-    boxes = [footprint_offsets(axes[m], tans[m], (k + 0.5) * cs, focal[m] / thr0)
-             for m in range(len(focal)) for k in range(Z)]
-    boxes = [b for b in boxes if b is not None]
-    if not boxes:
+    reach = reach_of(layer_boxes(g, axes, tans, focal, thr0))   # the kernel's candidate boxes
+    if reach is None:
         return np.zeros((0, 5))
-    dx0, dy0 = min(b[0] for b in boxes) - 1, min(b[1] for b in boxes) - 1
-    dx1, dy1 = max(b[2] for b in boxes) + 1, max(b[3] for b in boxes) + 1
     cand = [i for i, a in enumerate(areas.area_m2) if a > 0]
     if not cand:
         return np.zeros((0, 5))
@@ -357,12 +353,7 @@ def ray_pairs(sc, n_pairs: int, n_regions: int, seed: int = 0) -> np.ndarray:
     free = ~g.obstacles
     for r in regions:
         pts = sample_area(areas.polygons[r])
-        ax0, ay0 = pts.min(axis=0)
-        ax1, ay1 = pts.max(axis=0)
-        i0 = max(int(math.floor((ax0 - dx1 - e0) / cs - 0.5)), 0)
-        i1 = min(int(math.ceil((ax1 - dx0 - e0) / cs - 0.5)), X - 1)
-        j0 = max(int(math.floor((ay0 - dy1 - n0) / cs - 0.5)), 0)
-        j1 = min(int(math.ceil((ay1 - dy0 - n0) / cs - 0.5)), Y - 1)
+        i0, j0, i1, j1 = candidate_cells(g, reach, (*pts.min(axis=0), *pts.max(axis=0)))
         cells = np.argwhere(free[i0:i1 + 1, j0:j1 + 1, :]) + np.array([i0, j0, 0])
         if not len(cells):
             continue

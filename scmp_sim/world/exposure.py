@@ -65,7 +65,7 @@ from planner.model import RegionStencils
 
 from ..resources import cache_dir
 from ..vehicle.camera_modes import CameraModeSetting
-from .city import BuildingClass, City, WorldDataError
+from .city import BuildingClass, City
 from .grid import GridMap
 from .private_areas import PrivateAreas, cached_private_areas
 from .risk_model import CameraRisk
@@ -160,9 +160,7 @@ def sample_area(poly, max_spacing: float = MAX_SPACING_M, min_points: int = MIN_
     c = poly.centroid
     cx, cy = c.x, c.y
     ct, st = math.cos(LATTICE_TURN_RAD), math.sin(LATTICE_TURN_RAD)
-    coords = shapely.get_coordinates(poly.exterior if poly.geom_type == "Polygon" else poly.envelope.exterior)
-    if poly.geom_type != "Polygon":
-        coords = shapely.get_coordinates(poly)
+    coords = shapely.get_coordinates(poly)
     u = (coords[:, 0] - cx) * ct + (coords[:, 1] - cy) * st      # lattice frame: u along the turned x
     v = -(coords[:, 0] - cx) * st + (coords[:, 1] - cy) * ct
     us = np.arange(u.min() + s / 2, u.max(), s)
@@ -223,7 +221,6 @@ def _kernel(pts, pptr, ibox, abox, out_ptr, obstacles, origin, cs, axes, tans, f
         if npt == 0:
             continue
         i0, j0, i1, j1 = ibox[r, 0], ibox[r, 1], ibox[r, 2], ibox[r, 3]
-        bx = i1 - i0 + 1
         by = j1 - j0 + 1
         cnt = np.zeros((K, L), dtype=np.int64)
         vis = np.empty(npt, dtype=np.int8)
@@ -301,7 +298,7 @@ class CameraStencils:
     key: str
 
 
-def _layer_boxes(gmap: GridMap, axes, tans, focal, thr0) -> np.ndarray:
+def layer_boxes(gmap: GridMap, axes, tans, focal, thr0) -> np.ndarray:
     """(K, Z, 4) ground-footprint offset boxes (m) per mode and layer; empty = (1, 1, 0, 0)."""
     K, Z = len(focal), gmap.shape[2]
     out = np.tile(np.array([1.0, 1.0, 0.0, 0.0]), (K, Z, 1))
@@ -312,6 +309,29 @@ def _layer_boxes(gmap: GridMap, axes, tans, focal, thr0) -> np.ndarray:
                 margin = 1.0
                 out[m, k] = (b[0] - margin, b[1] - margin, b[2] + margin, b[3] + margin)
     return out
+
+
+def reach_of(lboxes: np.ndarray) -> tuple[float, float, float, float] | None:
+    """The union (dx0, dy0, dx1, dy1) of :func:`layer_boxes`' footprint boxes (m, relative to
+    the camera's xy) over modes and layers; None if no mode sees ground from any layer."""
+    ok = lboxes[..., 0] <= lboxes[..., 2]
+    if not ok.any():
+        return None
+    return (float(lboxes[..., 0][ok].min()), float(lboxes[..., 1][ok].min()),
+            float(lboxes[..., 2][ok].max()), float(lboxes[..., 3][ok].max()))
+
+
+def candidate_cells(gmap: GridMap, reach, bbox) -> tuple[int, int, int, int]:
+    """(i0, j0, i1, j1): the grid columns from which some mode's footprint (``reach``, see
+    :func:`reach_of`) can reach an area with bounding box ``bbox`` (x0, y0, x1, y1, m): a camera
+    x in [x0 - dx1, x1 - dx0], likewise y; clipped to the grid (i1 < i0 when none)."""
+    cs = gmap.spec.cell_size
+    e0, n0 = gmap.spec.origin
+    X, Y, _ = gmap.shape
+    dx0, dy0, dx1, dy1 = reach
+    x0, y0, x1, y1 = bbox
+    return (max(int(math.floor((x0 - dx1 - e0) / cs - 0.5)), 0), max(int(math.floor((y0 - dy1 - n0) / cs - 0.5)), 0),
+            min(int(math.ceil((x1 - dx0 - e0) / cs - 0.5)), X - 1), min(int(math.ceil((y1 - dy0 - n0) / cs - 0.5)), Y - 1))
 
 
 def compute_stencils(gmap: GridMap, centres: np.ndarray, classes: np.ndarray, h_of_class: np.ndarray,
@@ -329,7 +349,7 @@ def compute_stencils(gmap: GridMap, centres: np.ndarray, classes: np.ndarray, h_
     cs = gmap.spec.cell_size
     X, Y, Z = gmap.shape
     e0, n0 = gmap.spec.origin
-    lboxes = _layer_boxes(gmap, axes, tans, focal, float(thr[0]))
+    lboxes = layer_boxes(gmap, axes, tans, focal, float(thr[0]))
     # points
     pts_l, lens = [], []
     for poly in areas.polygons:
@@ -341,27 +361,16 @@ def compute_stencils(gmap: GridMap, centres: np.ndarray, classes: np.ndarray, h_
     n = len(areas.polygons)
     # per region: cell box (i0, j0, i1, j1) and the area's bbox (x0, y0, x1, y1)
     abox = np.zeros((n, 4), dtype=np.float64)
-    ok_l = lboxes[..., 0] <= lboxes[..., 2]
-    if ok_l.any():
-        dx0, dy0 = lboxes[..., 0][ok_l].min(), lboxes[..., 1][ok_l].min()
-        dx1, dy1 = lboxes[..., 2][ok_l].max(), lboxes[..., 3][ok_l].max()
-    else:
-        dx0 = dy0 = 1.0
-        dx1 = dy1 = 0.0
+    reach = reach_of(lboxes)
     ibox = np.zeros((n, 4), dtype=np.int64)
     for r in range(n):
-        if lens[r] == 0 or not ok_l.any():
+        if lens[r] == 0 or reach is None:
             ibox[r] = (0, 0, -1, -1)
             continue
         p = pts[pptr[r]:pptr[r + 1]]
         ax0, ay0 = p.min(axis=0)
         ax1, ay1 = p.max(axis=0)
-        # camera x in [ax0 - dx1, ax1 - dx0]
-        i0 = max(int(math.floor((ax0 - dx1 - e0) / cs - 0.5)), 0)
-        i1 = min(int(math.ceil((ax1 - dx0 - e0) / cs - 0.5)), X - 1)
-        j0 = max(int(math.floor((ay0 - dy1 - n0) / cs - 0.5)), 0)
-        j1 = min(int(math.ceil((ay1 - dy0 - n0) / cs - 0.5)), Y - 1)
-        ibox[r] = (i0, j0, i1, j1)
+        ibox[r] = candidate_cells(gmap, reach, (ax0, ay0, ax1, ay1))
         abox[r] = (ax0, ay0, ax1, ay1)
     K = len(model.modes)
     sizes = np.where(ibox[:, 2] >= ibox[:, 0], (ibox[:, 2] - ibox[:, 0] + 1) * (ibox[:, 3] - ibox[:, 1] + 1), 0) * Z * K
@@ -451,17 +460,13 @@ def _class_defaults(gmap: GridMap, h_of_class: np.ndarray, areas: PrivateAreas, 
     nothing to occlude it (what a detection the map lacks is given)."""
     from shapely.geometry import box
 
-    from .city import City as _City
-    from .grid import GridMap as _GridMap
-
-    cs = gmap.spec.cell_size
     a = areas.area_m2
     out = []
     X, Y, Z = gmap.shape
     ci, cj = X // 2, Y // 2
     cx, cy = gmap.cell_centre_local((ci, cj, 0))[:2]
-    empty = _City("empty", gmap.city.frame, ())
-    flat = _GridMap(gmap.spec, gmap.frame, np.zeros_like(gmap.cell_class), np.full_like(gmap.cell_building, -1), empty)
+    empty = City("empty", gmap.city.frame, ())
+    flat = GridMap(gmap.spec, gmap.frame, np.zeros_like(gmap.cell_class), np.full_like(gmap.cell_building, -1), empty)
     for c in range(len(h_of_class)):
         sel = a[(np.asarray(classes) == c) & (a > 0)]
         med = float(np.median(sel)) if len(sel) else 200.0
