@@ -140,6 +140,16 @@ def test_world_files_choose_the_model_and_the_stencils_come_from_the_cache(tmp_p
     a, b = cam.mission.world.stencils, again.mission.world.stencils
     assert np.array_equal(a.ptr, b.ptr) and np.array_equal(a.offsets, b.offsets) and np.array_equal(a.values, b.values)
     assert np.array_equal(cam.camera_build.levels, again.camera_build.levels)
+    # a truncated or foreign cache entry is rebuilt, not a traceback
+    for f in list((tmp_path / "stencils").glob("*.npz")) + list((tmp_path / "areas").glob("*.npz")):
+        f.write_bytes(f.read_bytes()[:500])
+    rebuilt = load_world(None, flight=False, risk_model="camera")
+    assert not rebuilt.camera_build.from_cache
+    assert np.array_equal(rebuilt.mission.world.stencils.values, a.values)
+    sphere_again = load_world(None, flight=False)
+    for f in (tmp_path / "areas").glob("*.npz"):
+        f.write_text("not a zip")
+    assert [p.wkb for p in sphere_again.private_areas().polygons] == [p.wkb for p in rebuilt.camera_build.areas.polygons]
     # the camera model sees houses from far beyond the sphere model's 20 m
     st = a
     reach = np.abs(st.offsets[:, :2]).max() * 10.0

@@ -54,12 +54,14 @@ import io
 import math
 import os
 import time
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numba
 import numpy as np
 import shapely
+import shapely.errors
 
 from planner.model import RegionStencils
 
@@ -519,8 +521,8 @@ def camera_stencils(gmap: GridMap, centres: np.ndarray, classes: np.ndarray, h_o
                 levels = z["levels"]
             if st.n_regions == len(centres):
                 return CameraStencils(st, areas, levels, time.perf_counter() - t0, True, key)
-        except (OSError, ValueError, KeyError):
-            pass  # a broken entry is rebuilt below
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, shapely.errors.GEOSException):
+            pass  # a broken (truncated, foreign) entry is rebuilt below and overwritten
     areas = cached_private_areas(gmap, model.privacy.yard_m, None if cache is None else Path(cache).parent / "areas")
     st, levels = compute_stencils(gmap, centres, classes, h_arr, areas, model, with_levels=True)
     defaults = _class_defaults(gmap, h_arr, areas, classes, model)

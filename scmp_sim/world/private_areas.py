@@ -91,6 +91,7 @@ def cached_private_areas(gmap: GridMap, yard_m: float = DEFAULT_YARD_M, cache=No
     were seen before (written otherwise); a broken entry is rebuilt."""
     import io
     import os
+    import zipfile
     from pathlib import Path
 
     from ..resources import cache_dir
@@ -105,8 +106,8 @@ def cached_private_areas(gmap: GridMap, yard_m: float = DEFAULT_YARD_M, cache=No
                 out = PrivateAreas(polys, z["building"], float(z["yard_m"]))
             if len(out) == len(region_cells(gmap)):
                 return out
-        except (OSError, ValueError, KeyError, shapely.errors.GEOSException):
-            pass
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, shapely.errors.GEOSException):
+            pass   # a broken entry is rebuilt and overwritten
     out = private_areas(gmap, yard_m)
     wkb = out.wkb()
     ptr = np.concatenate([[0], np.cumsum([len(w) for w in wkb])]).astype(np.int64)
