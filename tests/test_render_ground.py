@@ -1,7 +1,12 @@
 """The ground filled in rather than rasterised (scmp_sim.sim.camera: Renderer.fill_ground,
 ground_mask; scmp_sim.sim.scene: ground_hidden, ground_rgb): the same picture as PyBullet's
 TinyRenderer draws with the ground slab in it, over the real synthetic-50 city, at views from
-straight down to across the city, from the onboard camera and the video's chase camera."""
+straight down to across the city, from the onboard camera and the video's chase camera.
+
+The one-colour ground fill is the 'plain' look's mechanism (a slab that can be rasterised, one
+colour per light, :meth:`CityScene.set_ground_colour`), so those tests build the scene with
+``look="plain"``; the 'city' look computes every ground pixel from its ground cover (see
+tests/test_city_look.py) and only the chase view's equality with a full render is checked in both."""
 
 from __future__ import annotations
 
@@ -9,26 +14,38 @@ import math
 
 import numpy as np
 import pybullet as p
+import pytest
+from test_video import world  # noqa: F401  (the synthetic-50 city scene, city look, one per module)
 
 from scmp_sim.sim.camera import Renderer, camera_intrinsics, ground_mask
 from scmp_sim.sim.chase import ChaseCamera, ChaseSettings, look_at
 from scmp_sim.sim.gimbal import gimbal_rotation, quat_to_matrix
-from scmp_sim.sim.scene import GROUND, GROUND_RGBA
+from scmp_sim.sim.scene import GROUND, GROUND_RGBA, CityScene
 from scmp_sim.vehicle import CameraIntrinsics
+from scmp_sim.world.mesh import build_meshes
+from scmp_sim.world.scenario import load_scenario
 
 
-from test_video import world  # noqa: E402,F401  (the synthetic-50 city scene, one per module)
+@pytest.fixture(scope="module")
+def plain_world():
+    """The synthetic-50 city in the 'plain' look (ground slab, class colours)."""
+    sc = load_scenario("synthetic-50")
+    client = p.connect(p.DIRECT)
+    scene = CityScene(sc.city, build_meshes(sc.city, None), client, look="plain")
+    yield sc, scene
+    scene.close()
+    p.disconnect(client)
 
 
 def _quat(roll, pitch, yaw):
     return np.asarray(p.getQuaternionFromEuler([roll, pitch, yaw]), dtype=float)
 
 
-def test_filled_ground_is_the_rasterised_ground(world):
+def test_filled_ground_is_the_rasterised_ground(plain_world):
     """Onboard views (gimbal from nadir to +30 deg, the body rolled and pitched a little): the
     filled render's RGB and segmentation equal the full render's but for a few horizon pixels,
     its ground depth is the full render's to 1%, everything else identical."""
-    sc, scene = world
+    sc, scene = plain_world
     r = Renderer("tiny")
     k = camera_intrinsics(resolution=(160, 160))
     rng = np.random.default_rng(7)
@@ -54,8 +71,13 @@ def test_filled_ground_is_the_rasterised_ground(world):
     assert rgb_bad <= 1e-4 * n and seg_bad <= 1e-4 * n, (rgb_bad, seg_bad, n)
 
 
-def test_chase_view_fills_the_ground_and_matches_a_full_render(world):
-    sc, scene = world
+@pytest.mark.parametrize("look", ["plain", "city"])
+def test_chase_view_fills_the_ground_and_matches_a_full_render(request, look):
+    """The chase view (render_rgb, no segmentation) is a full render's RGB: in the plain look
+    with the ground filled against the rasterised slab; in the city look (ground always
+    computed) against render()'s frame with segmentation."""
+    sc, scene = request.getfixturevalue("plain_world" if look == "plain" else "world")
+    assert scene.look == look
     b = sc.city.bounds()
     rng = np.random.default_rng(3)
     chase_r, full_r = Renderer("tiny"), Renderer("tiny")
@@ -75,8 +97,8 @@ def test_chase_view_fills_the_ground_and_matches_a_full_render(world):
     assert bad <= 1e-4 * n, (bad, n)
 
 
-def test_ground_is_drawn_with_shadows_below_the_near_plane_and_when_asked(world):
-    sc, scene = world
+def test_ground_is_drawn_with_shadows_below_the_near_plane_and_when_asked(plain_world):
+    sc, scene = plain_world
     k = camera_intrinsics(resolution=(32, 32))
     down = np.diag([1.0, -1.0, -1.0])
     r = Renderer("tiny", shadow=True)
@@ -90,10 +112,10 @@ def test_ground_is_drawn_with_shadows_below_the_near_plane_and_when_asked(world)
     assert r.last_ground == "drawn"
 
 
-def test_ground_colour_follows_set_ground_colour(world):
+def test_ground_colour_follows_set_ground_colour(plain_world):
     """A new ground colour (the data-set renderer tints it) is sampled again: the filled render
     still equals the full one."""
-    sc, scene = world
+    sc, scene = plain_world
     r = Renderer("tiny")
     k = camera_intrinsics(resolution=(48, 48))
     pos, rot = [20.0, 20.0, 40.0], look_at([20.0, 20.0, 40.0], [60.0, 60.0, 0.0])

@@ -2,7 +2,9 @@
 PyBullet clients and real world files: segmentation masks name the right buildings, pixels
 unproject onto them, the horizon splits sky from ground, the gimbal keeps the Z3's limits and
 rate, TinyRenderer and EGL agree, and the merged collision meshes hold a dropped sphere and a
-ray on the building they were built from."""
+ray on the building they were built from. Frames over the city are checked in both scene looks:
+'city' (the default: roofs by type, trees, computed ground) and 'plain' (class-coloured flat-topped
+boxes on a ground slab)."""
 
 from __future__ import annotations
 
@@ -26,10 +28,11 @@ from scmp_sim.sim.camera import (
     zoom_range,
 )
 from scmp_sim.sim.gimbal import Gimbal, quat_to_matrix
-from scmp_sim.sim.scene import GROUND, SKY, UAV, CityScene
+from scmp_sim.sim.scene import CLUTTER, GROUND, SKY, UAV, CityScene
 from scmp_sim.vehicle import CameraIntrinsics
 from scmp_sim.world.city import BuildingClass
 from scmp_sim.world.mesh import build_meshes
+from scmp_sim.world.roofs import render_geometry, surface_height
 from scmp_sim.world.scenario import load_scenario
 
 REPO = Path(__file__).resolve().parents[1]
@@ -44,16 +47,40 @@ def airframe():
 
 
 @pytest.fixture(scope="module")
-def city_scene(tmp_path_factory):
-    """The Portland (or synthetic) city in a physics client, visuals for TinyRenderer."""
+def city_meshes(tmp_path_factory):
     world = city_world()
     sc = load_scenario(world, data_dir())
-    meshes = build_meshes(sc.city, tmp_path_factory.mktemp("meshes"))
+    return world, sc, build_meshes(sc.city, tmp_path_factory.mktemp("meshes"))
+
+
+@pytest.fixture(scope="module")
+def city_scene(city_meshes):
+    """The Portland (or synthetic) city in a physics client, visuals for TinyRenderer (the
+    default 'city' look)."""
+    world, sc, meshes = city_meshes
     client = p.connect(p.DIRECT)
     scene = CityScene(sc.city, meshes, client, render_kind="tiny")
+    assert scene.look == "city"
     yield world, scene
     scene.close()
     p.disconnect(client)
+
+
+@pytest.fixture(scope="module")
+def plain_scene(city_meshes):
+    """The same city in the 'plain' look (class-coloured boxes on a ground slab)."""
+    world, sc, meshes = city_meshes
+    client = p.connect(p.DIRECT)
+    scene = CityScene(sc.city, meshes, client, render_kind="tiny", look="plain")
+    yield world, scene
+    scene.close()
+    p.disconnect(client)
+
+
+@pytest.fixture(scope="module", params=["city", "plain"])
+def any_scene(request):
+    """(world, scene) in each look."""
+    return request.getfixturevalue("city_scene" if request.param == "city" else "plain_scene")
 
 
 def densest_spot(city, half: float = 55.0, step: float = 50.0) -> tuple[float, float]:
@@ -85,13 +112,36 @@ def down_pose(airframe, xy, altitude=60.0):
 
 
 @pytest.fixture(scope="module")
-def down_frame(city_scene, airframe):
-    world, scene = city_scene
+def down_frame(any_scene, airframe):
+    world, scene = any_scene
     xy = densest_spot(scene.city)
     pos, rot = down_pose(airframe, xy)
     k = camera_intrinsics(airframe)                  # 416 x 416, wide end (92 deg)
     frame = Renderer("tiny").capture(scene, pos, rot, k, t=1.5)
     return world, scene, frame
+
+
+def rendered_top(scene, i: int) -> float:
+    """Highest z (ENU m) of building i's rendered body: base + height in the plain look; in the
+    city look the top of its roof geometry (pitched roofs stay under base + height, a flat roof's
+    parapet and rooftop equipment rise above it)."""
+    b = scene.city.buildings[i]
+    if scene.look == "plain":
+        return b.base + b.height
+    return float(np.asarray(render_geometry(b, scene.city_look.specs[i]).vertices)[:, 2].max())
+
+
+def rendered_outline(scene, i: int):
+    """Building i's rendered outline seen from above: the footprint (plain look), or the footprint
+    grown by its roof's eave overhang (city look: pitched roofs overhang the walls by 0.1-0.6 m,
+    mitred, as scmp_sim.world.roofs builds them)."""
+    b = scene.city.buildings[i]
+    if scene.look == "plain":
+        return b.footprint
+    spec = scene.city_look.specs[i]
+    if spec.shape == "flat" or spec.overhang_m <= 0:
+        return b.footprint
+    return b.footprint.buffer(spec.overhang_m, join_style="mitre", mitre_limit=spec.mitre_limit)
 
 
 # --- frames over the city ---------------------------------------------------------------------
@@ -119,12 +169,23 @@ def test_downward_frame_contains_the_buildings_below(down_frame):
             seen.append(i)
     assert len(expected) >= 10, f"{world}: only {len(expected)} buildings below the camera"
     assert len(seen) >= 0.8 * len(expected), f"{world}: {len(seen)} of {len(expected)} found at their centroid pixel"
-    # nothing but buildings and ground straight down from 60 m (no sky, no UAV)
+    # nothing but buildings and ground straight down from 60 m (no sky, no UAV); the city look
+    # adds trees, garages and sheds as CLUTTER (the plain look has none)
     labels = set(np.unique(seg).tolist())
     assert SKY not in labels and UAV not in labels and GROUND in labels
-    assert labels - {GROUND} <= meshed
+    if scene.look == "city":
+        assert CLUTTER in labels, "the city look shows trees below 60 m"
+        assert labels - {GROUND, CLUTTER} <= meshed
+    else:
+        assert labels - {GROUND} <= meshed
     assert np.isfinite(frame.depth).all()
-    assert frame.depth.max() < 60.0 / math.cos(math.radians(60)) and frame.depth.min() > 60.0 - 18.0 - 1
+    # nearest surface: the tallest roof in view (the city look's rooftop equipment, sheds and
+    # trees included)
+    top = max(rendered_top(scene, i) for i in labels if i >= 0)
+    if CLUTTER in labels:
+        top = max(top, float(scene.city_look.ground.trees.top_m.max()), *(rendered_top(scene, i)
+                  for i, b in enumerate(city.buildings) if b.cls is BuildingClass.IGNORED and i in scene.city_look.specs))
+    assert frame.depth.max() < 60.0 / math.cos(math.radians(60)) and frame.depth.min() > 60.0 - top - 1
 
 
 def test_pixels_unproject_onto_their_building(down_frame):
@@ -139,14 +200,28 @@ def test_pixels_unproject_onto_their_building(down_frame):
         i = int(seg[v, u])
         b = city.buildings[i]
         x, y, z = frame.unproject(int(u), int(v))
-        d = b.footprint.distance(shapely.Point(x, y))
-        if d > 0.5 or z > b.base + b.height + 0.5 or z < b.base - 0.5:
-            bad.append((int(u), int(v), i, round(d, 2), round(z, 2), b.base + b.height))
+        d = rendered_outline(scene, i).distance(shapely.Point(x, y))
+        if d > 0.5 or z > rendered_top(scene, i) + 0.5 or z < b.base - 0.5:
+            bad.append((int(u), int(v), i, round(d, 2), round(z, 2), rendered_top(scene, i)))
     assert not bad, f"{world}: {len(bad)} of {len(pick)} pixels off their building, e.g. {bad[:3]}"
     # TinyRenderer's float depth and the half-pixel fix put them on the surface to millimetres
-    dist = [city.buildings[int(seg[v, u])].footprint.distance(shapely.Point(*frame.unproject(int(u), int(v))[:2]))
+    # (the footprint, or in the city look the roof's outline, eaves included)
+    dist = [rendered_outline(scene, int(seg[v, u])).distance(shapely.Point(*frame.unproject(int(u), int(v))[:2]))
             for u, v in zip(us[pick], vs[pick])]
     assert np.max(dist) < 0.02
+    if scene.look == "city":
+        # ... and never above the rendered roof: z at most the roof surface's top
+        # (scmp_sim.world.roofs.surface_height, parapets and equipment included) within 5 cm
+        # sideways (a wall or an equipment box's side lies on the edge of its top)
+        off = np.array([(a, c) for a in (-0.05, 0.0, 0.05) for c in (-0.05, 0.0, 0.05)])
+        above = []
+        for u, v in zip(us[pick], vs[pick]):
+            i = int(seg[v, u])
+            x, y, z = frame.unproject(int(u), int(v))
+            sh = surface_height(city.buildings[i], scene.city_look.specs[i], x + off[:, 0], y + off[:, 1])
+            if not (np.isfinite(sh).any() and z <= np.nanmax(sh) + 0.02):
+                above.append((int(u), int(v), i, round(float(z), 3), np.nanmax(sh) if np.isfinite(sh).any() else None))
+        assert not above, f"{world}: {len(above)} pixels above their roof, e.g. {above[:3]}"
     # ground pixels unproject to z = 0
     gv, gu = np.nonzero(seg == GROUND)
     pts = np.array([frame.unproject(int(u), int(v)) for u, v in zip(gu[::997], gv[::997])])
@@ -185,8 +260,10 @@ def test_uav_is_minus_three(city_scene, airframe):
         scene.set_uav_pose([0.0, 0.0, -1000.0], [0, 0, 0, 1])
 
 
-def test_segmentation_mapping(city_scene):
-    _, scene = city_scene
+def test_segmentation_mapping(plain_scene):
+    """The plain look: PyBullet body ids (with the link bits) -> building index, the ground slab
+    -> GROUND, the UAV -> UAV, unknown ids -> SKY."""
+    _, scene = plain_scene
     rw = scene.render_world("tiny")
     uid_of = {int(v): u for u, v in enumerate(rw.lut) if v >= 0}
     i = scene.mesh_set.records[5].index
@@ -194,6 +271,22 @@ def test_segmentation_mapping(city_scene):
                     int(np.nonzero(rw.lut == UAV)[0][0]), 10 ** 7]])
     out = scene.segmentation_to_buildings(raw)
     assert out.dtype == np.int32 and out.tolist() == [[SKY, i, i], [GROUND, UAV, SKY]]
+
+
+def test_segmentation_mapping_city_look(city_scene):
+    """The city look: building bodies -> their index, tree tiles and ignored buildings (garages,
+    sheds) -> CLUTTER, the UAV -> UAV; no body is the ground (it is computed, not rasterised)."""
+    _, scene = city_scene
+    rw = scene.render_world("tiny")
+    assert rw.ground_body is None and not (rw.lut == GROUND).any()
+    bodies = rw.look_bodies
+    i = scene.mesh_set.records[5].index
+    ign = [j for j in bodies if scene.city.buildings[j].cls is BuildingClass.IGNORED]
+    assert ign and rw.tree_bodies, "Portland's look has sheds and trees"
+    raw = np.array([[-1, bodies[i], bodies[i] + (1 << 24)], [bodies[ign[0]], rw.tree_bodies[0], rw.uav_body], [10 ** 7] * 3])
+    out = scene.segmentation_to_buildings(raw)
+    assert out.dtype == np.int32 and out.tolist() == [[SKY, i, i], [CLUTTER, CLUTTER, UAV], [SKY] * 3]
+    assert scene.building_bodies("tiny") == {j: u for j, u in bodies.items() if j not in set(ign)}
 
 
 # --- gimbal -----------------------------------------------------------------------------------
@@ -431,7 +524,8 @@ def test_grid_world_scene_and_rays(tmp_path):
         p.disconnect(c)
 
 
-def test_building_at_stacked_and_walls(tmp_path):
+@pytest.mark.parametrize("look", ["plain", "city"])
+def test_building_at_stacked_and_walls(tmp_path, look):
     from shapely.geometry import box
 
     from scmp_sim.world.city import Building, City
@@ -444,11 +538,28 @@ def test_building_at_stacked_and_walls(tmp_path):
     c = p.connect(p.DIRECT)
     try:
         rc = p.connect(p.DIRECT)                                   # a render client of the caller's
-        scene = CityScene(city, build_meshes(city, tmp_path), c, rc, uav_visual=False)
-        _, depth, seg = Renderer("tiny").render(scene, [10.0, 5.0, 50.0], [[1, 0, 0], [0, -1, 0], [0, 0, -1]],
-                                                camera_intrinsics(resolution=(64, 48), hfov_deg=20.0))
-        assert set(np.unique(seg).tolist()) == {GROUND, 1, 2}      # 0 is under 1; 3 is ignored
-        assert abs(depth[24, 16] - 30.0) < 0.01 and abs(depth[24, 48] - 46.0) < 0.01
+        scene = CityScene(city, build_meshes(city, tmp_path), c, rc, uav_visual=False, look=look)
+        pos, rot = np.array([10.0, 5.0, 50.0]), np.array([[1.0, 0, 0], [0, -1, 0], [0, 0, -1]])
+        k = camera_intrinsics(resolution=(64, 48), hfov_deg=20.0)
+        _, depth, seg = Renderer("tiny").render(scene, pos, rot, k)
+        if look == "plain":
+            assert set(np.unique(seg).tolist()) == {GROUND, 1, 2}      # 0 is under 1; 3 is ignored
+            assert abs(depth[24, 16] - 30.0) < 0.01 and abs(depth[24, 48] - 46.0) < 0.01
+        else:
+            # the roofs of 1 and 2 below; 0 is under 1 but for its eaves, which may overhang 1's
+            # walls; 3 (the shed, 40 m away) is out of view; trees would be CLUTTER
+            labels = set(np.unique(seg).tolist())
+            assert {GROUND, 1, 2} <= labels <= {GROUND, CLUTTER, 0, 1, 2}
+            assert seg[24, 16] == 1 and seg[24, 48] == 2
+            for u, v, i in ((16, 24, 1), (48, 24, 2)):                # on the roof surface to 1 cm
+                ray = rot @ np.array([(u + 0.5 - k.cx) / k.fx, (v + 0.5 - k.cy) / k.fy, 1.0])
+                x, y, z = pos + depth[v, u] * ray
+                assert abs(z - surface_height(bs[i], scene.city_look.specs[i], x, y)) < 0.01, (i, z)
+            vs, us = np.nonzero(seg == 0)
+            for u, v in zip(us, vs):                                   # 0's pixels: its eaves only
+                ray = rot @ np.array([(u + 0.5 - k.cx) / k.fx, (v + 0.5 - k.cy) / k.fy, 1.0])
+                x, y, z = pos + depth[v, u] * ray
+                assert not bs[1].footprint.contains(shapely.Point(x, y)) and z <= 10.0 + 1e-3
         assert scene.building_at(5, 5) == 1                       # tallest when no z
         assert scene.building_at(5, 5, 3.0) == 0 and scene.building_at(5, 5, 15.0) == 1
         assert scene.building_at(15, 5) == 2 and scene.building_at(10.2, 5, 2.0) == 2

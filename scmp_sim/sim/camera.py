@@ -42,7 +42,7 @@ import pybullet as p
 
 from ..vehicle import CameraFrame, CameraIntrinsics
 from .airframe import load_airframe
-from .segmentation import GROUND, SKY
+from .segmentation import GROUND, SKY, UAV
 
 if TYPE_CHECKING:  # annotations only: scene imports this module (the EGL helpers), not the reverse
     from .scene import CityScene
@@ -417,7 +417,11 @@ class Renderer:
         """(rgb uint8 HxWx3, depth float32 HxW metres along the optical axis (inf: nothing hit),
         segmentation int32 HxW: building index into city.buildings, -1 sky, -2 ground, -3 UAV).
         fill_ground: compute the ground rather than rasterise it (default ``self.fill_ground``;
-        see the class doc): the same RGB and segmentation, the ground's exact depth."""
+        see the class doc): the same RGB and segmentation, the ground's exact depth. A scene of
+        the 'city' look always has its ground computed (materials, grain, shadows:
+        :meth:`_render_city`)."""
+        if getattr(scene, "look", "plain") == "city":
+            return self._render_city(scene, position, rotation, intrinsics, uav_pose, True)
         colour = self._ground_colour(scene, position, intrinsics, fill_ground)
         if colour is None:
             rgba, zbuf, seg_raw = self.render_raw(scene, position, rotation, intrinsics, uav_pose)
@@ -440,6 +444,8 @@ class Renderer:
                    uav_pose=None, fill_ground: bool | None = None) -> np.ndarray:
         """The RGB image alone (uint8 HxWx3, :meth:`render`'s pixels), for views that need no
         depth or segmentation (the run video's chase view): PyBullet computes no segmentation."""
+        if getattr(scene, "look", "plain") == "city":
+            return self._render_city(scene, position, rotation, intrinsics, uav_pose, False)[0]
         colour = self._ground_colour(scene, position, intrinsics, fill_ground)
         if colour is None:
             rgba, _, _ = self.render_raw(scene, position, rotation, intrinsics, uav_pose, segmentation=False)
@@ -448,6 +454,43 @@ class Renderer:
             rgba, zbuf, _ = self.render_raw(scene, position, rotation, intrinsics, uav_pose, segmentation=False)
         fill = ground_mask(intrinsics, position, rotation, scene.ground_extent(), zbuf >= 1.0)
         return self._paint(rgba, fill, colour)
+
+    def _render_city(self, scene: CityScene, position, rotation, k: CameraIntrinsics, uav_pose, segmentation: bool):
+        """A frame of a 'city' look scene: buildings, trees and the UAV rasterised (the bodies
+        out of view hidden first, :meth:`CityScene.cull`; the city look has no ground slab); each empty pixel whose ray meets the ground (:func:`ground_mask`)
+        coloured from the ground cover under this light (material colour with a fixed grain,
+        times what TinyRenderer gives a white level surface, :meth:`CityScene.ground_rgb`); then every pixel
+        with a depth (the UAV's own excepted) marched toward the light through the look's
+        height raster (:func:`~scmp_sim.sim.city_look.shadow_mask`) and darkened by
+        ``shadow_strength`` where something stands in the way. Returns (rgb, depth, seg); seg is
+        None when ``segmentation`` is False (then the UAV's own pixels cannot be told and take
+        shadows too: the chase view's M100 may darken under a roof's shadow, as it would)."""
+        from .city_look import compose
+        look = scene.city_look
+        rw = self._world(scene)
+        light = scene.ground_rgb(rw.kind, self.light_direction, False)
+        if light is None:
+            light = np.array([200, 200, 200], dtype=np.uint8)
+        eye = np.asarray(position, dtype=float).reshape(3)
+        rot = _off_vertical(rotation) if rw.kind != "egl" else np.asarray(rotation, dtype=float).reshape(3, 3)
+        scene.cull(rw.kind, eye, rot, k)
+        rgba, zbuf, seg_raw = self.render_raw(scene, eye, rot, k, uav_pose, segmentation=segmentation)
+        seg = scene.segmentation_to_buildings(seg_raw, rw.kind) if segmentation else None
+        depth = linearise_depth(zbuf, k.near, k.far)
+        empty = zbuf >= 1.0
+        depth[empty] = np.inf
+        fill = np.zeros(empty.shape, dtype=bool)
+        if eye[2] > k.near:
+            fill, gdepth = ground_mask(k, eye, rot, scene.ground_extent(), empty, with_depth=True)
+            depth[fill] = gdepth[fill]
+            if seg is not None:
+                seg[fill] = GROUND
+        rgb = np.ascontiguousarray(rgba[..., :3])
+        skip = (seg == UAV) if seg is not None else np.zeros(depth.shape, dtype=bool)
+        compose(look, rgb, depth, fill, skip, eye, rot, k, light, self.light_direction)
+        out = rgb
+        self.last_ground = "filled"
+        return out, depth, seg
 
     def _ground_colour(self, scene: CityScene, position, k: CameraIntrinsics, fill_ground: bool | None):
         """The ground's one colour if this render fills the ground in, else None (and

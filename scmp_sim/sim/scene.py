@@ -49,7 +49,7 @@ from ..world.city import BuildingClass, City
 from ..world.mesh import MESHED_CLASSES, MeshSet, building_colour
 from .airframe import load_airframe
 from .camera import RendererError, egl_status, load_egl_plugin, quiet_native_output, resolve_renderer
-from .segmentation import GROUND, SKY, UAV
+from .segmentation import CLUTTER, GROUND, SKY, UAV
 
 #: PyBullet's per-shape limits for createCollisionShape(GEOM_MESH, vertices=..., indices=...).
 MAX_MESH_VERTICES = 131072
@@ -57,6 +57,10 @@ MAX_MESH_INDICES = 524288
 
 RENDER_FORMAT_VERSION = 1
 GROUND_RGBA = (0.55, 0.60, 0.50, 1.0)
+#: Scene looks: "city" (roofs by type, one colour distribution, streets, trees, shadows:
+#: :mod:`scmp_sim.sim.city_look`) and "plain" (flat-topped boxes coloured by class and height on a
+#: grey-green plane, the look before issue 16; kept for comparison and for the class-coloured views).
+LOOKS = ("city", "plain")
 UAV_RGBA = (0.15, 0.15, 0.17, 1.0)
 
 
@@ -89,6 +93,10 @@ class RenderWorld:
     load_s: float
     frames: int = 0          # frames rendered so far
     ground_body: int | None = None   # the ground slab's visual body
+    look_bodies: dict[int, int] | None = None    # city look: building index -> body (ignored ones too)
+    tree_bodies: tuple[int, ...] = ()            # city look: tree tile bodies
+    textures: dict[int, tuple[int, int]] | None = None   # city look: atlas number -> (building, tree) texture ids
+    cull: tuple | None = None     # city look: (body uids, sphere centres, radii, shown now)
 
 
 def _flat_normals(v: np.ndarray, f: np.ndarray) -> np.ndarray:
@@ -121,11 +129,21 @@ class CityScene:
     kind, at the first render or now if ``render_kind`` is given ('tiny', 'egl' or 'auto').
     ground_margin_m: how far the ground extends beyond the buildings (default 1000 m, beyond
     the camera's 500 m far plane). ``load_times`` records seconds per stage.
+    look: 'city' (default: :mod:`scmp_sim.sim.city_look`, built on the first render client;
+    ``look_seed`` seeds its roofs, colours, ground and trees; ``streets``: a synthetic city's
+    street grid, else the streets are the ground no yard covers) or 'plain' (class colours).
     """
 
     def __init__(self, city: City, mesh_set: MeshSet, physics_client: int, render_client: int | None = None, *,
                  render_kind: str | None = None, uav_visual: bool = True, ground_margin_m: float = 1000.0,
-                 render_dir: str | Path | None = None) -> None:
+                 render_dir: str | Path | None = None, look: str = "city", look_seed: int = 0,
+                 streets=None) -> None:
+        if look not in LOOKS:
+            raise ValueError(f"scene look must be one of {', '.join(LOOKS)}, got {look!r}")
+        self.look = look
+        self.look_seed = int(look_seed)
+        self._streets = streets
+        self._city_look = None
         self.city = city
         self.mesh_set = mesh_set
         self.physics_client = int(physics_client)
@@ -355,8 +373,190 @@ class CityScene:
                 (folder / f"{r.index}.obj").write_text(_obj_text(v, f))
         (folder / "key.txt").write_text(stamp)
 
+    # --- the city look ------------------------------------------------------------------------
+    @property
+    def city_look(self):
+        """The :class:`~scmp_sim.sim.city_look.CityLook` of a 'city' scene (built on first use:
+        roof specs, ground cover (cached beside the mesh cache), height raster); None for 'plain'."""
+        if self.look != "city":
+            return None
+        if self._city_look is None:
+            from .city_look import build_look
+            t0 = time.perf_counter()
+            cache = self.mesh_set.paths.directory.parent if self.mesh_set.paths is not None else None
+            self._city_look = build_look(self.city, self.look_seed, cache_dir=cache, streets=self._streets)
+            self.load_times["look"] = time.perf_counter() - t0
+        return self._city_look
+
+    def _look_dir(self) -> Path:
+        if self._render_dir_arg is not None:
+            return self._render_dir_arg
+        entry = self.mesh_set.paths.directory
+        from .city_look import LOOK_FORMAT_VERSION
+        return entry.parent / f"{entry.name}.look-v{LOOK_FORMAT_VERSION}-{self.city_look.key[:16]}"
+
+    def _look_files(self):
+        """(building objs, tree objs, atlas rows, folder) of the city look, written once per city
+        and look (temp folder + rename, as the plain look's files)."""
+        if getattr(self, "_look_file_cache", None) is not None:
+            return self._look_file_cache
+        from .city_look import write_look_files
+        look = self.city_look
+        final = self._look_dir()
+        stamp = f"{self.mesh_set.key}\n{look.key}\n"
+        manifest = final / "files.json"
+        if not ((final / "key.txt").is_file() and (final / "key.txt").read_text() == stamp and manifest.is_file()):
+            import json
+            try:
+                final.parent.mkdir(parents=True, exist_ok=True)
+                tmp = final.parent / f".tmp-look-{final.name}-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+                b, t, h, sph = write_look_files(look, tmp)
+                (tmp / "files.json").write_text(json.dumps({"buildings": {str(i): p.name for i, p in b.items()},
+                                                            "trees": [p.name for p in t], "rows": h, "spheres": sph}))
+                (tmp / "key.txt").write_text(stamp)
+                try:
+                    os.rename(tmp, final)
+                except OSError:
+                    shutil.rmtree(final, ignore_errors=True)
+                    os.rename(tmp, final)
+            except OSError:
+                final = Path(tempfile.mkdtemp(prefix="scmp-look-"))
+                self._tmp_dirs.append(final)
+                b, t, h, sph = write_look_files(look, final)
+                (final / "files.json").write_text(json.dumps({"buildings": {str(i): p.name for i, p in b.items()},
+                                                              "trees": [p.name for p in t], "rows": h, "spheres": sph}))
+        import json
+        m = json.loads(manifest.read_text())
+        self._look_file_cache = ({int(i): final / n for i, n in m["buildings"].items()},
+                                 [final / n for n in m["trees"]], int(m["rows"]), final)
+        self._look_spheres = m.get("spheres", {})
+        return self._look_file_cache
+
+    def look_texture(self, kind: str, k: int) -> tuple[int, int]:
+        """(building atlas, tree atlas) texture ids of the look's colour draw number ``k`` in the
+        render client of ``kind`` (0: the scene's own colours; others are drawn on first use from
+        (look_seed, k), so a data generator can give each image its own colours)."""
+        from .city_look import atlas_seed, building_atlas, tree_atlas, write_png
+        rw = self.render_world(kind)
+        if rw.textures is None:
+            rw.textures = {}
+        if k not in rw.textures:
+            _, _, rows, folder = self._look_files()
+            bp, tp = folder / f"atlas{k}.png", folder / f"trees{k}.png"
+            if not (bp.is_file() and tp.is_file()):
+                rng = atlas_seed(self.look_seed, k)
+                write_png(bp, building_atlas(rows, rng))
+                write_png(tp, tree_atlas(rng))
+            bt = p.loadTexture(str(bp), physicsClientId=rw.client)
+            tt = p.loadTexture(str(tp), physicsClientId=rw.client)
+            if bt < 0 or tt < 0:
+                raise RuntimeError(f"cannot load the look's atlas {bp}")
+            rw.textures[k] = (bt, tt)
+        return rw.textures[k]
+
+    def look_rows(self) -> dict[int, int]:
+        """Building index -> its row in the look's colour atlases."""
+        return {i: r for r, i in enumerate(sorted(self.city_look.specs))}
+
+    def look_atlas_image(self, k: int) -> np.ndarray:
+        """The building atlas of colour draw ``k`` as an array (uint8 (H, 8, 3) RGB), as
+        :meth:`look_texture` writes it."""
+        from .city_look import atlas_seed, building_atlas
+        cache = self.__dict__.setdefault("_atlas_images", {})
+        if k not in cache:
+            _, _, rows, _ = self._look_files()
+            cache[k] = building_atlas(rows, atlas_seed(self.look_seed, k))
+        return cache[k]
+
+    def use_look_image(self, kind: str, image: np.ndarray, buildings=None) -> int:
+        """Bind a building atlas given as an image (uint8 (H, 8, 3) RGB, rows as
+        :meth:`look_rows`) to ``buildings`` (default all) in the render client of ``kind``; a
+        new texture each call (for checks that re-colour per image, e.g. the colour-shortcut
+        test). Returns the texture id."""
+        from .city_look import write_png
+        rw = self.render_world(kind)
+        folder = Path(tempfile.mkdtemp(prefix="scmp-atlas-"))
+        self._tmp_dirs.append(folder)
+        path = folder / "atlas.png"
+        write_png(path, np.asarray(image, dtype=np.uint8))
+        tex = p.loadTexture(str(path), physicsClientId=rw.client)
+        if tex < 0:
+            raise RuntimeError(f"cannot load the atlas {path}")
+        bodies = rw.look_bodies or {}
+        for i in (list(bodies) if buildings is None else [int(x) for x in buildings]):
+            if i in bodies:
+                p.changeVisualShape(bodies[i], -1, textureUniqueId=tex, physicsClientId=rw.client)
+        return tex
+
+    def use_look_colours(self, kind: str, k, buildings=None, trees: bool = True) -> None:
+        """Bind colour draw ``k`` (one number, or one per building in ``buildings``) to the
+        building bodies ``buildings`` (indices into city.buildings; default all) and, with
+        ``trees``, the tree tiles (the first number's), in the render client of ``kind``."""
+        rw = self.render_world(kind)
+        bodies = rw.look_bodies or {}
+        idx = list(bodies) if buildings is None else [int(i) for i in buildings]
+        ks = [int(k)] * len(idx) if np.ndim(k) == 0 else [int(x) for x in k]
+        for i, kk in zip(idx, ks):
+            if i in bodies:
+                p.changeVisualShape(bodies[i], -1, textureUniqueId=self.look_texture(kind, kk)[0], physicsClientId=rw.client)
+        if trees and rw.tree_bodies:
+            tt = self.look_texture(kind, ks[0] if ks else int(np.ravel(k)[0]))[1]
+            for u in rw.tree_bodies:
+                p.changeVisualShape(u, -1, textureUniqueId=tt, physicsClientId=rw.client)
+
+    def _load_city_look(self, client: int, values: dict[int, int]) -> tuple[dict[int, int], tuple[int, ...]]:
+        files, trees, _, _ = self._look_files()
+        cull: list[tuple[int, list[float]]] = []
+        bodies: dict[int, int] = {}
+        for i, f in sorted(files.items()):
+            vs = p.createVisualShape(p.GEOM_MESH, fileName=str(f), physicsClientId=client)
+            if vs < 0:
+                raise RuntimeError(f"cannot load the visual of building {i} from {f}")
+            uid = p.createMultiBody(0, -1, vs, [0.0, 0.0, 0.0], physicsClientId=client)
+            p.changeVisualShape(uid, -1, specularColor=[0.0, 0.0, 0.0], physicsClientId=client)
+            bodies[i] = uid
+            cull.append((uid, self._look_spheres.get(f.name)))
+            values[uid] = i if self.city.buildings[i].cls is not BuildingClass.IGNORED else CLUTTER
+        tree_bodies = []
+        for f in trees:
+            vs = p.createVisualShape(p.GEOM_MESH, fileName=str(f), physicsClientId=client)
+            if vs < 0:
+                raise RuntimeError(f"cannot load the trees from {f}")
+            uid = p.createMultiBody(0, -1, vs, [0.0, 0.0, 0.0], physicsClientId=client)
+            p.changeVisualShape(uid, -1, specularColor=[0.0, 0.0, 0.0], physicsClientId=client)
+            tree_bodies.append(uid)
+            values[uid] = CLUTTER
+            cull.append((uid, self._look_spheres.get(f.name)))
+        cull = [(u, sp) for u, sp in cull if sp is not None]
+        self._cull_pending = (np.array([u for u, _ in cull], dtype=np.int64),
+                              np.array([sp[:3] for _, sp in cull], dtype=float).reshape(-1, 3),
+                              np.array([sp[3] for _, sp in cull], dtype=float))
+        return bodies, tuple(tree_bodies)
+
+    def cull(self, kind: str, eye, rotation, intrinsics) -> int:
+        """City look: hide (alpha 0, which TinyRenderer skips outright) every building and tree
+        body whose bounding sphere lies wholly outside the view frustum, and show the others;
+        only bodies whose state changes are touched. Why: TinyRenderer transforms every
+        triangle of every body in every frame, in view or not (over portland-gateway-100 a
+        view of the sky costs 38 ms); a view sees a small part of a city. Returns the number
+        of bodies in view."""
+        from .city_look import in_frustum
+        rw = self.render_world(kind)
+        c = rw.cull
+        if c is None:
+            return -1
+        uids, centres, radii, shown = c
+        vis = in_frustum(centres, radii, eye, rotation, intrinsics)
+        for j in np.flatnonzero(vis != shown).tolist():
+            p.changeVisualShape(int(uids[j]), -1, rgbaColor=[1.0, 1.0, 1.0, 1.0 if vis[j] else 0.0],
+                                physicsClientId=rw.client)
+        shown[:] = vis
+        return int(vis.sum())
+
     def _load_render(self, client: int, kind: str, owned: bool, egl_plugin: int | None) -> RenderWorld:
         t0 = time.perf_counter()
+        if self.look == "city":
+            return self._load_render_city(client, kind, owned, egl_plugin, t0)
         files = self._obj_paths()
         t_files = time.perf_counter() - t0
         values: dict[int, int] = {}
@@ -382,6 +582,32 @@ class CityScene:
         for uid, val in values.items():
             lut[uid] = val
         rw = RenderWorld(client, kind, lut, uav, owned, egl_plugin, time.perf_counter() - t0, ground_body=g)
+        self.load_times[f"render:{kind}"] = rw.load_s
+        self.load_times[f"render:{kind}:files"] = t_files
+        if uav is not None:
+            pos, q = self._uav_pose
+            p.resetBasePositionAndOrientation(uav, pos.tolist(), q.tolist(), physicsClientId=client)
+        return rw
+
+    def _load_render_city(self, client: int, kind: str, owned: bool, egl_plugin: int | None, t0: float) -> RenderWorld:
+        values: dict[int, int] = {}
+        bodies, trees = self._load_city_look(client, values)
+        t_files = time.perf_counter() - t0
+        g = None                                    # no slab: the ground is computed (camera.Renderer)
+        uav = None
+        if self.uav_visual:
+            uav = self._uav_body(client)
+            values[uav] = UAV
+        lut = np.full(max(values) + 2, SKY, dtype=np.int32)
+        for uid, val in values.items():
+            lut[uid] = val
+        uids, centres, radii = self._cull_pending
+        rw = RenderWorld(client, kind, lut, uav, owned, egl_plugin, 0.0, ground_body=g,
+                         look_bodies=bodies, tree_bodies=trees,
+                         cull=(uids, centres, radii, np.ones(len(uids), dtype=bool)))
+        self._render[kind] = rw
+        self.use_look_colours(kind, 0)
+        rw.load_s = time.perf_counter() - t0
         self.load_times[f"render:{kind}"] = rw.load_s
         self.load_times[f"render:{kind}:files"] = t_files
         if uav is not None:
@@ -459,6 +685,8 @@ class CityScene:
         key = (kind, tuple(float(x) for x in light_direction))
         if key in self._ground_rgb:
             return self._ground_rgb[key]
+        if self.look == "city":
+            return self._probe_light(key)
         rw = self.render_world(kind)
         x0, y0, _, _ = self.ground_extent()
         eye = [x0 + self.ground_margin_m / 2, y0 + self.ground_margin_m / 2, 10.0]   # 500 m out of the city
@@ -471,6 +699,27 @@ class CityScene:
                 flags=p.ER_NO_SEGMENTATION_MASK, physicsClientId=rw.client)
         px = np.asarray(rgba, dtype=np.uint8).reshape(-1, 4)[:, :3]
         colour = px[0].copy() if (px == px[0]).all() else None
+        self._ground_rgb[key] = colour
+        return colour
+
+    def _probe_light(self, key) -> np.ndarray:
+        """City look: what TinyRenderer makes of a white level surface under light ``key[1]``
+        (RGB uint8), from a 4 x 4 render of a white slab in a probe client of its own (the city's
+        render clients hold no slab: the ground is computed)."""
+        if getattr(self, "_probe", None) is None:
+            c = p.connect(p.DIRECT)
+            vs = p.createVisualShape(p.GEOM_BOX, halfExtents=[100.0, 100.0, 0.05], rgbaColor=[1, 1, 1, 1], physicsClientId=c)
+            b = p.createMultiBody(0, -1, vs, [0.0, 0.0, -0.05], physicsClientId=c)
+            p.changeVisualShape(b, -1, specularColor=[0.0, 0.0, 0.0], physicsClientId=c)
+            self._probe = c
+        view = p.computeViewMatrix([0.0, 0.0, 10.0], [0.0, 0.0, 0.0], [0.0, 1.0, 0.0])
+        proj = p.computeProjectionMatrixFOV(10.0, 1.0, 1.0, 100.0)
+        _, _, rgba, _, _ = p.getCameraImage(4, 4, view, proj, lightDirection=key[1], shadow=0,
+                                            renderer=p.ER_TINY_RENDERER, flags=p.ER_NO_SEGMENTATION_MASK,
+                                            physicsClientId=self._probe)
+        colour = np.asarray(rgba, dtype=np.uint8).reshape(-1, 4)[0, :3].copy()
+        if len(self._ground_rgb) > 4096:
+            self._ground_rgb.clear()
         self._ground_rgb[key] = colour
         return colour
 
@@ -536,6 +785,12 @@ class CityScene:
                 except p.error:
                     pass
         self._render.clear()
+        if getattr(self, "_probe", None) is not None:
+            try:
+                p.disconnect(self._probe)
+            except p.error:
+                pass
+            self._probe = None
         for d in self._tmp_dirs:
             shutil.rmtree(d, ignore_errors=True)
         self.closed = True

@@ -9,3 +9,4 @@ them, where they were first defined).
 SKY = -1      # nothing hit (sky / none)
 GROUND = -2   # the ground slab
 UAV = -3      # the UAV's own visual body
+CLUTTER = -4  # trees, garages and sheds of the city look: seen, never a labelled building
