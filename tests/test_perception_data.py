@@ -3,7 +3,8 @@ agree with an independent pinhole projection of the buildings' corners on a hand
 the label rule drops small / sparse / hidden buildings and never labels ignored ones, the YOLO
 files, dataset.yaml and JSON sidecar parse back and agree, output is deterministic per seed,
 domain randomisation changes pixels but not boxes, and a small run over synthetic and random
-worlds covers several classes."""
+worlds covers several classes. The hand-made scene is rendered in both scene looks ('city', the
+default, and 'plain', ``Appearance(look="plain")``)."""
 
 from __future__ import annotations
 
@@ -24,11 +25,22 @@ from scmp_sim.datagen.settings import CLASSES, Appearance, LabelRule
 from scmp_sim.datagen.source_scene import SourceScene
 from scmp_sim.datagen.sources import Source
 from scmp_sim.datagen.yolo_files import read_dataset_yaml
+from scmp_sim.sim.segmentation import CLUTTER, SKY
 from scmp_sim.world.city import Building, BuildingClass, City
+from scmp_sim.world.roofs import load_roof_table, render_geometry
 from scmp_sim.world.synthetic import PORTLAND_GATEWAY
 
 SIZE = 256
-NO_CLUTTER = Appearance(trees_per_ha=0.0, patches_per_ha=0.0)
+#: Per look: the plain look's random clutter (trees, patches) off; the city look's trees and
+#: garages come from its ground cover (no knob).
+NO_CLUTTER = {"plain": Appearance(look="plain", trees_per_ha=0.0, patches_per_ha=0.0), "city": Appearance(look="city")}
+#: The city look's roofs beyond the collision prism (scmp_sim/world/roof_types.toml): the largest
+#: eave overhang (0.6 m, pitched roofs only, corners mitred up to ``mitre_limit``) and the most a
+#: flat roof's parapet or rooftop equipment (stair box, HVAC unit) rises above the deck, which is
+#: at the building's height (3 m, the tallest stair box).
+_ROOFS = load_roof_table()
+EAVE_MAX_M = max(_ROOFS.of(c).overhang_m[1] for c in BuildingClass)
+RISE_MAX_M = max(_ROOFS.stair_height_m[1], _ROOFS.hvac_height_m[1], *(_ROOFS.of(c).parapet_m[1] for c in BuildingClass))
 
 
 def _b(fp, h, cls, sid, reason=""):
@@ -59,10 +71,11 @@ def cache(tmp_path_factory):
     return tmp_path_factory.mktemp("meshes")
 
 
-@pytest.fixture(scope="module")
-def hand_scene(cache):
+@pytest.fixture(scope="module", params=["city", "plain"])
+def hand_scene(cache, request):
     city = City("hand", PORTLAND_GATEWAY, tuple(HAND), source="test")
-    with SourceScene(Source("city:hand", city), cache, NO_CLUTTER) as ss:
+    with SourceScene(Source("city:hand", city), cache, NO_CLUTTER[request.param]) as ss:
+        assert ss.scene.look == request.param
         yield ss
 
 
@@ -70,13 +83,18 @@ def down_pose(heading_deg=0.0):
     return camera_pose((0.0, 0.0, 150.0), -90.0, heading_deg, SIZE, 80.0)
 
 
-def projected_bbox(b: Building, pose) -> tuple[int, int, int, int]:
+def projected_bbox(b: Building, pose, spec=None) -> tuple[int, int, int, int]:
     """Pixel box (inclusive indices) of a prism projected with the pinhole: pixel (u, v) is
     covered when its centre (u + 0.5, v + 0.5) lies inside the projection; the silhouette's
-    box is the box of its 8 (or more) projected corners, roof and base."""
+    box is the box of its 8 (or more) projected corners, roof and base. With ``spec`` (the city
+    look's roof of the building): the corners of its rendered body instead (pitched roofs with
+    eaves beyond the footprint, parapets and equipment above the height)."""
     k = pose.intrinsics
-    xy = np.asarray(b.footprint.exterior.coords)[:-1]
-    pts = np.vstack([np.c_[xy, np.full(len(xy), b.base)], np.c_[xy, np.full(len(xy), b.base + b.height)]])
+    if spec is not None:
+        pts = np.asarray(render_geometry(b, spec).vertices, dtype=float)
+    else:
+        xy = np.asarray(b.footprint.exterior.coords)[:-1]
+        pts = np.vstack([np.c_[xy, np.full(len(xy), b.base)], np.c_[xy, np.full(len(xy), b.base + b.height)]])
     cam = (pts - pose.position) @ pose.rotation          # rows: R^T (p - c)
     assert np.all(cam[:, 2] > 0)
     u = k.fx * cam[:, 0] / cam[:, 2] + k.cx
@@ -93,7 +111,8 @@ def test_boxes_match_projected_corners(hand_scene, heading):
     for i, cls in LABELLED.items():
         b = got[i]
         assert b.cls == cls and b.source_id == HAND[i].source_id
-        want = projected_bbox(HAND[i], pose)
+        look = hand_scene.scene.city_look
+        want = projected_bbox(HAND[i], pose, look.specs[i] if look is not None else None)
         assert all(0 <= x < SIZE for x in want), "test building must lie fully in view"
         assert np.max(np.abs(np.subtract((b.x0, b.y0, b.x1, b.y1), want))) <= 2, (i, (b.x0, b.y0, b.x1, b.y1), want)
         assert b.fill > 0.3 and b.pixels >= 64
@@ -102,11 +121,12 @@ def test_boxes_match_projected_corners(hand_scene, heading):
     assert np.any(seg == 4) and np.sum(seg == 4) < 64, "the tiny building is visible but too small"
     strip = np.sum(seg == 6)
     assert strip >= 64, "the strip has enough pixels: it is the fill rule that drops it"
-    # the ignored shed is drawn (as clutter) but reported as nothing and never labelled
+    # the ignored shed is drawn (as clutter) but never labelled: the plain look's clutter bodies
+    # are reported as nothing (SKY), the city look's garages, sheds and trees as CLUTTER
     k = pose.intrinsics
     c = (np.array([2.0, -10.0, 2.5]) - pose.position) @ pose.rotation
     u, v = int(k.fx * c[0] / c[2] + k.cx), int(k.fy * c[1] / c[2] + k.cy)
-    assert seg[v, u] == -1
+    assert seg[v, u] == (CLUTTER if hand_scene.scene.look == "city" else SKY)
     ground = s.rgb[seg == -2].astype(float).mean(axis=0)
     assert np.abs(s.rgb[v, u].astype(float) - ground).max() > 20
 
@@ -202,7 +222,10 @@ def test_small_run_writes_a_yolo_dataset(tmp_path, cache):
             n_ign += 1
     assert n_ign > 0 and n_ign == st.ignore_regions == meta["stats"]["ignore_regions"]
     # the sidecar's pose and intrinsics reproduce the boxes: each lies inside its building's
-    # projected silhouette box (a synthetic building: footprint corners, base and roof)
+    # projected silhouette box (a synthetic building: footprint corners, base and roof; the
+    # default city look's roofs may overhang the footprint by an eave and rise above the
+    # height by a parapet or rooftop equipment: the footprint grown by EAVE_MAX_M, mitred as
+    # the roofs are, up to RISE_MAX_M above)
     from scmp_sim.datagen.sources import load_source
     city = load_source("synthetic:0").city
     checked = 0
@@ -215,8 +238,10 @@ def test_small_run_writes_a_yolo_dataset(tmp_path, cache):
         for bx in rec["boxes"]:
             bld = city.buildings[bx["building"]]
             assert bld.source_id == bx["source_id"]
-            xy = np.vstack([np.asarray(g.exterior.coords) for g in bld.polygons()])
-            pts = np.vstack([np.c_[xy, np.full(len(xy), bld.base)], np.c_[xy, np.full(len(xy), bld.base + bld.height)]])
+            grown = bld.footprint.buffer(EAVE_MAX_M, join_style="mitre", mitre_limit=_ROOFS.mitre_limit)
+            xy = np.vstack([np.asarray(g.exterior.coords) for g in getattr(grown, "geoms", [grown])])
+            pts = np.vstack([np.c_[xy, np.full(len(xy), bld.base)],
+                             np.c_[xy, np.full(len(xy), bld.base + bld.height + RISE_MAX_M)]])
             q = (pts - c) @ R
             if np.any(q[:, 2] <= 0.5):
                 continue
@@ -292,7 +317,7 @@ def test_default_label_rule_and_class_mixing():
     assert [b.pixels for b in boxes_from_segmentation(seg, city)] == [400]
     seg[0, 0] = -2
     assert boxes_from_segmentation(seg, city) == []
-    assert all(s.startswith(("mixed:", "random:")) for s in DEFAULT_TRAIN_SOURCES)
+    assert all(s.startswith("mixed:") for s in DEFAULT_TRAIN_SOURCES) and len(DEFAULT_TRAIN_SOURCES) == 40
     plain, mixed = load_source("synthetic:3").city, load_source("mixed:3").city
     assert len(plain.buildings) == len(mixed.buildings)
     changed = {}

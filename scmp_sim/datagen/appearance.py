@@ -32,6 +32,7 @@ from scmp_sim.datagen.poses import CameraPose
 from scmp_sim.datagen.settings import Appearance
 from scmp_sim.datagen.source_scene import SourceScene
 from scmp_sim.sim.scene import GROUND_RGBA
+from scmp_sim.world.city import BuildingClass
 from scmp_sim.world.mesh import building_colour
 
 
@@ -42,6 +43,8 @@ def randomise_appearance(src: SourceScene, rng: np.random.Generator, app: Appear
     simulator's default colours and light. ``pose``: re-colour only what may be seen from it
     (:meth:`SourceScene.in_view`; the draws are made for every body all the same, so the image
     is the same as with all re-coloured, at a fraction of the PyBullet calls)."""
+    if getattr(src, "look", "plain") == "city":
+        return _randomise_city(src, rng, app, pose)
     c_id = src.render_client
     seen_b, seen_c = src.in_view(pose) if pose is not None else (
         np.ones(len(src.indices), bool), np.ones(len(src.clutter), bool))
@@ -75,6 +78,84 @@ def randomise_appearance(src: SourceScene, rng: np.random.Generator, app: Appear
     el = math.radians(rng.uniform(*app.light_elevation_deg))
     light = [math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)]
     return {"light_direction": [round(x, 6) for x in light], "shadow": bool(rng.random() < app.shadow_prob)}
+
+
+def _randomise_city(src: SourceScene, rng: np.random.Generator, app: Appearance, pose: CameraPose | None) -> dict:
+    """The city look's draws: per building one of ``app.look_pool`` colour draws of the scene
+    (each a full draw of :mod:`scmp_sim.sim.materials`, the same distribution for every class),
+    the ground's material colours, the shadow strength, the ground grain and the light."""
+    from scmp_sim.sim import materials
+    from scmp_sim.world.ground_cover import MATERIALS
+    look = src.scene.city_look
+    if not app.randomise:
+        src.scene.use_look_colours("tiny", 0)
+        look.ground_colours = materials.ground_palette(np.random.default_rng([look.seed, 0x6C00]), MATERIALS)
+        look.shadow_strength, look.grain = 0.45, 0.07
+        return {"light_direction": [0.4, -0.5, 1.0], "shadow": True}
+    bodies = src.scene.render_world("tiny").look_bodies
+    idx = np.array(sorted(bodies), dtype=np.int64)
+    pick = rng.integers(0, max(1, app.look_pool), len(idx))
+    if pose is not None:                       # re-bind only what may be seen (draws made for all)
+        seen_b, _ = src.in_view(pose)
+        seen = set(src.indices[seen_b].tolist())
+        keep = np.array([(int(i) in seen) or src.city.buildings[int(i)].cls is BuildingClass.IGNORED for i in idx], bool)
+    else:
+        keep = np.ones(len(idx), bool)
+    tk = int(rng.integers(0, max(1, app.look_pool)))
+    sub = int(rng.integers(0, 2 ** 62))     # drawn in every mode, so that the modes share every other draw
+    if app.colours == "drawn":
+        src.scene.use_look_colours("tiny", pick[keep], idx[keep], trees=False)
+    else:                                   # the colour-shortcut check: one texture for this image
+        image = _shortcut_atlas(src, np.random.default_rng(sub), app.colours, idx, pick)
+        src.scene.use_look_image("tiny", image, idx[keep])
+    rw = src.scene.render_world("tiny")
+    tt = src.scene.look_texture("tiny", tk)[1]
+    for u in rw.tree_bodies:
+        p.changeVisualShape(u, -1, textureUniqueId=tt, physicsClientId=rw.client)
+    tint = rng.normal(1.0, 0.02, 3)
+    look.ground_colours = np.clip(materials.ground_palette(rng, MATERIALS) * tint, 0, 1)
+    look.shadow_strength = float(rng.uniform(*app.shadow_strength))
+    look.grain = float(rng.uniform(*app.grain))
+    az = rng.uniform(0.0, 2 * math.pi)
+    el = math.radians(rng.uniform(*app.light_elevation_deg))
+    light = [math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)]
+    return {"light_direction": [round(x, 6) for x in light], "shadow": True,
+            "shadow_strength": round(look.shadow_strength, 4), "grain": round(look.grain, 4), "tree_colours": tk}
+
+
+COLOUR_MODES = ("drawn", "permuted", "single")
+
+
+def _shortcut_atlas(src: SourceScene, rng: np.random.Generator, mode: str, idx: np.ndarray, pick: np.ndarray) -> np.ndarray:
+    """The atlas of one image of the colour-shortcut check. 'permuted': building i gets the row a
+    building of another class drew (its pool draw ``pick``), chosen at random; 'single': every
+    building's surfaces drawn from one palette each (the first of :mod:`scmp_sim.sim.materials`'
+    per surface), lightness varying as usual. Either way no colour can tell a class."""
+    from scmp_sim.sim import materials
+    from scmp_sim.world.roofs import SURFACES
+    if mode not in COLOUR_MODES:
+        raise ValueError(f"colours must be one of {', '.join(COLOUR_MODES)}, got {mode!r}")
+    scene = src.scene
+    rows = scene.look_rows()
+    base = scene.look_atlas_image(0)
+    out = base.copy()
+    if mode == "single":
+        n = out.shape[0]
+        for j, sname in enumerate(SURFACES):
+            pal, _ = materials.SURFACE_PALETTES[sname]
+            first = next(iter(pal))
+            cols = materials.draw_colours(rng, {first: pal[first]}, None, n)
+            out[:, j] = np.round(cols * 255).astype(np.uint8)
+        return out
+    cls = np.array([src.city.buildings[int(i)].cls.value for i in idx])
+    for a, i in enumerate(idx.tolist()):
+        other = np.flatnonzero(cls != cls[a])
+        if not len(other):
+            continue
+        b = int(other[rng.integers(0, len(other))])
+        donor = scene.look_atlas_image(int(pick[b]))
+        out[rows[i]] = donor[rows[int(idx[b])]]
+    return out
 
 
 def _smooth_field(rng: np.random.Generator, h: int, w: int, cells: int = 6) -> np.ndarray:

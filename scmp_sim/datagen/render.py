@@ -47,12 +47,18 @@ def render_sample(src: SourceScene, pose: CameraPose, rng: np.random.Generator |
     draws = randomise_appearance(src, rng, app, pose)
     r = renderer or Renderer("tiny")
     r.light_direction = list(draws["light_direction"])
-    r.shadow = bool(draws["shadow"])
-    rgba, zbuf, seg_raw = r.render_raw(src.scene, pose.position, pose.rotation, pose.intrinsics)
-    seg = src.scene.segmentation_to_buildings(seg_raw, "tiny")
-    sky = zbuf >= 1.0
-    depth = linearise_depth(zbuf, pose.intrinsics.near, pose.intrinsics.far)
-    rgb, post = postprocess(np.ascontiguousarray(rgba[..., :3]), sky, depth, rng, app)
+    if src.scene.look == "city":           # the simulator's own frame: ground, trees, shadows
+        r.shadow = False
+        rgb0, depth, seg = r.render(src.scene, pose.position, pose.rotation, pose.intrinsics)
+        sky = ~np.isfinite(depth)
+    else:
+        r.shadow = bool(draws["shadow"])
+        rgba, zbuf, seg_raw = r.render_raw(src.scene, pose.position, pose.rotation, pose.intrinsics)
+        seg = src.scene.segmentation_to_buildings(seg_raw, "tiny")
+        sky = zbuf >= 1.0
+        depth = linearise_depth(zbuf, pose.intrinsics.near, pose.intrinsics.far)
+        rgb0 = np.ascontiguousarray(rgba[..., :3])
+    rgb, post = postprocess(rgb0, sky, depth, rng, app)
     draws.update(post)
     boxes, ignored = label_segmentation(seg, src.city, rule)
     return Sample(rgb, boxes, pose, seg, draws, ignored)

@@ -69,9 +69,17 @@ class PoseRanges:
 class Appearance:
     """Domain-randomisation knobs. ``randomise=False``: the simulator's default colours (clutter
     in fixed greens and greys), fixed light, no post-processing but the JPEG encoding (quality
-    ``jpeg_quality[1]``)."""
+    ``jpeg_quality[1]``). The city look (default) draws every building's colours from one
+    distribution whatever its class (:mod:`scmp_sim.sim.materials`); ``cross_class``, the class
+    palettes and the clutter densities apply to the plain look only."""
 
     randomise: bool = True
+    look: str = "city"                 # the scene's look (scmp_sim.sim.scene.LOOKS); "plain": class colours
+    look_pool: int = 32                # city look: colour draws per scene, one picked per building per image
+    colours: str = "drawn"             # city look: "drawn"; "permuted": each building takes the colours a building
+                                       # of another class drew; "single": every building's from one palette per surface
+    shadow_strength: tuple[float, float] = (0.30, 0.60)   # city look: share of light a shadow takes
+    grain: tuple[float, float] = (0.04, 0.10)              # city look: ground grain amplitude
     cross_class: float = 0.0           # share of buildings coloured from all palettes (class not inferable)
     shadow_prob: float = 0.0           # TinyRenderer shadow maps only add a straight-edged band artefact
     light_elevation_deg: tuple[float, float] = (25.0, 85.0)

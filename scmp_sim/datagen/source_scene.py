@@ -51,6 +51,20 @@ def _flat_mesh(v: np.ndarray, f: np.ndarray):
     return (tri.reshape(-1, 3).tolist(), list(range(3 * len(f))), np.repeat(n, 3, axis=0).tolist())
 
 
+def source_streets(spec: str):
+    """The street grid of a synthetic source ('synthetic:<seed>', 'mixed:<seed>'), else None (the
+    city look then takes the ground no yard covers for streets)."""
+    from scmp_sim.datagen.sources import SYNTHETIC_SIZE_M
+    from scmp_sim.world.synthetic import synthetic_layout
+    kind, sep, arg = str(spec).partition(":")
+    if sep and kind in ("synthetic", "mixed"):
+        try:
+            return synthetic_layout(int(arg), SYNTHETIC_SIZE_M).streets
+        except ValueError:
+            return None
+    return None
+
+
 class SourceScene:
     """One source's city in PyBullet: a :class:`CityScene` (own physics client, TinyRenderer
     render client) plus clutter bodies in the render client (sheds = the city's ignored
@@ -64,7 +78,10 @@ class SourceScene:
         self.client = p.connect(p.DIRECT)
         try:
             meshes = build_meshes(city, Path(cache_dir) if cache_dir is not None else None)
-            self.scene = CityScene(city, meshes, self.client, render_kind="tiny", uav_visual=False)
+            self.look = appearance.look
+            self.scene = CityScene(city, meshes, self.client, render_kind="tiny", uav_visual=False,
+                                   look=appearance.look, look_seed=zlib.crc32(source.spec.encode()),
+                                   streets=source_streets(source.spec))
             self.render_client = self.scene.render_world("tiny").client
             bodies = self.scene.building_bodies("tiny")
             self.indices = np.array(sorted(bodies), dtype=np.int64)
@@ -80,7 +97,8 @@ class SourceScene:
             self.bounds = city.bounds()
             self.clutter: list[tuple[int, str]] = []      # (body uid, kind)
             self._clutter_spheres: list[tuple[tuple[float, float, float], float]] = []
-            self._add_clutter(appearance)
+            if appearance.look == "plain":        # the city look has its own garages, sheds and trees
+                self._add_clutter(appearance)
             self.clutter_spheres = (np.array([c for c, _ in self._clutter_spheres], dtype=float).reshape(-1, 3),
                                     np.array([r for _, r in self._clutter_spheres], dtype=float))
         except BaseException:

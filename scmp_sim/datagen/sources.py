@@ -15,8 +15,7 @@ Source specs (``sources`` of :func:`scmp_sim.datagen.dataset.generate_dataset`; 
 * a :class:`~scmp_sim.world.city.City` object (tests, hand-made scenes).
 
 Default sources keep training and held-out evaluation worlds apart (:func:`default_sources`):
-train :data:`DEFAULT_TRAIN_SOURCES` (``mixed:0..19``, the class-mixed synthetic cities, and
-``random:0..1``), any other split :data:`DEFAULT_VAL_WORLD` (``portland-gateway-100``, real OSM
+train :data:`DEFAULT_TRAIN_SOURCES` (``mixed:0..39``, the class-mixed synthetic cities), any other split :data:`DEFAULT_VAL_WORLD` (``portland-gateway-100``, real OSM
 buildings) when its data files are there, else :data:`FALLBACK_VAL_SOURCES`
 (``synthetic:100..104``), with a warning and a note saying so.
 """
@@ -44,16 +43,19 @@ RANDOM_CELL_M = 10.0
 RANDOM_OBSTACLE_DENSITY = 0.3
 RANDOM_PRIVATE_DENSITY = 0.1
 
-#: Training worlds: class-mixed synthetic cities 0..19 (see :data:`MIXED_SHARES`) and two random
-#: voxel worlds (every class there is the same 10 m cube: only the roof tells the class).
-DEFAULT_TRAIN_SOURCES: tuple[str, ...] = (tuple(f"mixed:{i}" for i in range(20))
-                                          + tuple(f"random:{i}" for i in range(2)))
+#: Training worlds: the class-mixed synthetic cities 0..39 (see :data:`MIXED_SHARES`). The random
+#: voxel worlds (10 m cubes of every class) are no longer among them: under the city look a class
+#: is told by roof form, size and surroundings, which a cube world does not have.
+DEFAULT_TRAIN_SOURCES: tuple[str, ...] = tuple(f"mixed:{i}" for i in range(40))
 #: "mixed:<seed>": the synthetic city of that seed with these shares of its houses (sparse)
 #: re-classed, drawn per building from a seeded generator: medium 20 %, dense 10 %, commercial
 #: 15 %. Class balancing, and every class at every size: in the synthetic generator the class
 #: follows from size (houses ~120 m2, apartments and shops 400-900 m2), in real cities it does
 #: not (Portland's building=yes 'commercial' and small 'apartments' are house-sized), so a
-#: detector trained on the plain synthetic cities learns size, not the class's roof.
+#: detector trained on the plain synthetic cities learns size alone. A re-classed building takes
+#: its new class's look whole (the city look draws roof form, parking and yard from the class):
+#: a house re-classed commercial is a house-sized flat-roofed building on a parking lot, as
+#: Portland's small building=yes shops and offices are.
 MIXED_SHARES: dict[BuildingClass, float] = {BuildingClass.MEDIUM: 0.20, BuildingClass.DENSE: 0.10,
                                             BuildingClass.OBSTACLE: 0.15}
 #: Held-out evaluation world: real OSM buildings of Portland (needs the data directory).
