@@ -12,7 +12,10 @@ Layout (the usual one)::
 split name under ``images/``), ``names`` (a list, or a mapping index -> name) and ``nc``. It is
 read with PyYAML when that is installed, else by :func:`parse_simple_yaml` (the flat subset
 above). A label line with more than 5 numbers is a YOLO segment (polygon) and becomes its box; a
-missing label file is an image without objects.
+missing label file is an image without objects, but a split none of whose images has a label
+file is refused (:class:`YoloDataset`): that is labels in the wrong place (say ``x.txt`` beside
+``images/train/x.jpg``, a common export), which would otherwise train as all background. An
+image without objects in a labelled split has an empty ``.txt`` (as the simulator writes).
 
 Ignore regions ("don't care" boxes: objects that are there but too small or too hidden to be
 labelled; :class:`scmp_sim.datagen.settings.LabelRule`) live in ``DATA/ignore/<split>/*.txt`` in
@@ -449,12 +452,25 @@ class YoloDataset(Dataset):
         self.files = image_files(self.spec.splits[split])
         if not self.files:
             raise DatasetError(f"{data}: split {split!r} has no images")
+        self._check_labels_found(data, split)
         self.labels = [read_labels(label_path(f), nc) for f in self.files]
         # ignore regions as class -1 rows (None: the data set has none)
         self.ignores = [read_labels(ignore_path(f), nc) for f in self.files] if ignore_regions else None
         if self.ignores is not None:
             for a in self.ignores:
                 a[:, 0] = -1.0
+
+    def _check_labels_found(self, data, split: str) -> None:
+        """One-line DatasetError when not one image of the split has a label file: the labels
+        are elsewhere (every frame would be read as background), not a split of empty frames."""
+        expected = [label_path(f) for f in self.files]
+        if any(p.is_file() for p in expected):
+            return
+        beside = next((f.with_suffix(".txt") for f in self.files if f.with_suffix(".txt").is_file()), None)
+        hint = (f"; {beside.name} lies beside its image: move the .txt files to {expected[0].parent}"
+                if beside is not None and beside != expected[0] else "")
+        raise DatasetError(f"{data}: split {split!r}: none of its {len(self.files)} images has a label file "
+                           f"(expected e.g. {expected[0]}; a frame without buildings needs an empty .txt){hint}")
 
     @property
     def names(self) -> tuple[str, ...] | None:

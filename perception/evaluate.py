@@ -37,7 +37,7 @@ import torch
 from torch.utils.data import DataLoader
 from tqdm import tqdm
 
-from perception.data import collate_fn
+from perception.data import DatasetError, collate_fn
 from perception.model import DetectorConfig
 from perception.nms import decode, xywh_to_xyxy
 from perception.types import PRIVATE_CLASSES
@@ -61,6 +61,7 @@ class EvalResult:
     private_recall: float = float("nan")        # private GT found by a private-class detection (see below)
     private_recall_exact: float = float("nan")  # private GT found by a detection of its own class
     private_targets: int = 0
+    confusion: list = field(default_factory=list)   # (C+1) x (C+1): rows true class + background, columns predicted + missed
 
     def to_dict(self) -> dict:
         def clean(v):
@@ -235,6 +236,54 @@ def precision_recall(detections: Sequence[np.ndarray], targets: Sequence[np.ndar
     return {"tp": tp, "fp": fp, "targets": nt, "ignored": ig}
 
 
+def confusion_matrix(detections: Sequence[np.ndarray], targets: Sequence[np.ndarray], num_classes: int,
+                     conf: float = 0.25, iou: float = 0.5, ignore: Sequence[np.ndarray] | None = None) -> np.ndarray:
+    """Class confusion at an operating point, int (C+1, C+1): entry [t, p] counts ground-truth
+    boxes of class t matched by a detection of class p (any class: detections scoring >= ``conf``,
+    greedily by score, to the unmatched box of highest IoU >= ``iou``, class-agnostic); column C
+    the boxes of class t that no detection matched (missed); row C the detections of class p that
+    matched no box and lie in no ignore region (false alarms on background). The diagonal is
+    each class found as itself; a private box in another private class's column is a private
+    region found at the wrong density."""
+    c = int(num_classes)
+    out = np.zeros((c + 1, c + 1), dtype=np.int64)
+    for d, t, g in zip(detections, targets, _ignore_boxes(ignore, len(targets))):
+        dk = d[d[:, 4] >= conf]
+        dk = dk[np.argsort(-dk[:, 4], kind="stable")]
+        used = np.zeros(len(t), bool)
+        hit = np.zeros(len(dk), bool)
+        if len(dk) and len(t):
+            m = _iou(dk[:, :4], t[:, 1:5])
+            for j, row in enumerate(m):
+                cand = np.where(~used & (row >= iou))[0]
+                if len(cand):
+                    b = cand[np.argmax(row[cand])]
+                    used[b] = True
+                    hit[j] = True
+                    out[int(t[b, 0]), int(dk[j, 5])] += 1
+        for b in np.where(~used)[0]:
+            out[int(t[b, 0]), c] += 1
+        if len(dk):
+            stray = ~hit & ~_in_ignore(dk, g, iou)
+            for j in np.where(stray)[0]:
+                out[c, int(dk[j, 5])] += 1
+    return out
+
+
+def confusion_text(matrix, names: Sequence[str]) -> str:
+    """The confusion matrix as aligned text (rows: true class, then 'background'; columns:
+    predicted class, then 'missed')."""
+    m = np.asarray(matrix)
+    cols = list(names) + ["missed"]
+    rows = list(names) + ["background"]
+    w = max(11, max(len(x) for x in cols + rows) + 1)
+    out = ["true \\ predicted".ljust(w) + "".join(c.rjust(w) for c in cols)]
+    for i, r in enumerate(rows):
+        out.append(r.ljust(w) + "".join((str(int(v)) if not (i == len(rows) - 1 and j == len(cols) - 1) else "-").rjust(w)
+                                        for j, v in enumerate(m[i])))
+    return "\n".join(out)
+
+
 def private_recall(detections: Sequence[np.ndarray], targets: Sequence[np.ndarray], names: Sequence[str],
                    conf: float = 0.25, iou: float = 0.5, private: Collection[str] = PRIVATE_CLASSES) -> tuple[float, float, int]:
     """(recall as any private class, recall as the own class, private targets) at an operating
@@ -299,7 +348,8 @@ def evaluate(detections: Sequence, targets: Sequence, names: Sequence[str] | int
     map50, map_, ap50, ap = coco_map(dets, tgts, nc, max_det, ign)
     precision, recall, f1, per_class, nt = _operating_point(dets, tgts, names, conf, iou, ign)
     pr_any, pr_own, pn = private_recall(dets, tgts, names, conf, iou)
-    return EvalResult(map50=map50, map=map_, ap50=dict(zip(names, map(float, ap50))), ap=dict(zip(names, map(float, ap))),
+    cm = confusion_matrix(dets, tgts, nc, conf, iou, ign)
+    return EvalResult(confusion=cm.tolist(), map50=map50, map=map_, ap50=dict(zip(names, map(float, ap50))), ap=dict(zip(names, map(float, ap))),
                       precision=precision, recall=recall, f1=f1, conf=conf, iou=iou,
                       n_images=len(dets), n_targets=nt, n_detections=int(sum(len(d) for d in dets)),
                       per_class=per_class, private_recall=pr_any, private_recall_exact=pr_own, private_targets=pn)
@@ -342,6 +392,15 @@ def predict_dataset(model: torch.nn.Module, config: DetectorConfig, dataset, bat
     return out + (igns,) if return_ignore else out
 
 
+def check_class_names(config: DetectorConfig, dataset) -> None:
+    """One-line DatasetError when ``dataset`` names its classes (``.names``, not None) other than
+    ``config`` does: class ids are positions in the names list, so a data set listing the same
+    classes in another order would be scored (or a threshold chosen) with each class read as another."""
+    names = getattr(dataset, "names", None)
+    if names is not None and tuple(names) != tuple(config.names):
+        raise DatasetError(f"data set classes {list(names)} differ from the weights' {list(config.names)}")
+
+
 def evaluate_model(model: torch.nn.Module, config: DetectorConfig, dataset, batch: int = 8,
                    conf_thres: float = 0.001, iou_thres: float | None = None, conf: float = 0.25, iou: float = 0.5,
                    nms_iou: float = 0.5, max_det: int = 300, progress: bool = False,
@@ -349,7 +408,9 @@ def evaluate_model(model: torch.nn.Module, config: DetectorConfig, dataset, batc
     """mAP over detections down to ``conf_thres`` (NMS at ``iou_thres``; default ``nms_iou``,
     the deployed detector's NMS), and precision / recall of the detections a deployed detector
     gives (score >= ``conf``, NMS at ``nms_iou``), matched at IoU ``iou``; the data set's ignore
-    regions count (see the module docstring) unless ``use_ignore`` is False."""
+    regions count (see the module docstring) unless ``use_ignore`` is False. A data set whose
+    class names differ from ``config.names`` is refused (:func:`check_class_names`)."""
+    check_class_names(config, dataset)
     iou_thres = nms_iou if iou_thres is None else iou_thres
     dets, tgts, ops, igns = predict_dataset(model, config, dataset, batch, conf_thres, iou_thres, max_det, progress,
                                             device, operating=(conf, nms_iou), return_ignore=True)
@@ -398,9 +459,11 @@ def choose_operating_conf(model: torch.nn.Module, config: DetectorConfig, datase
     than miss a real one, so the threshold is set by the recall it must reach, on a split
     that is not the one the figures are reported on. Filtering after NMS at ``lowest`` equals
     running NMS at each threshold (a box is only suppressed by higher-scoring ones). When the
-    target is out of reach the lowest threshold is returned with ``met`` False."""
+    target is out of reach the lowest threshold is returned with ``met`` False. A data set whose
+    class names differ from ``config.names`` is refused (:func:`check_class_names`)."""
     if not 0.0 < target_recall <= 1.0:
         raise ValueError(f"target recall must be in (0, 1], got {target_recall}")
+    check_class_names(config, dataset)
     ops, tgts, igns = predict_dataset(model, config, dataset, batch, lowest, nms_iou, 300, progress, device,
                                       return_ignore=True)
     ops = [_as_np(d, 6) for d in ops]

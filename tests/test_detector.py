@@ -365,6 +365,28 @@ def test_private_recall_known_cases():
     assert "private regions" in r.summary()
 
 
+def test_confusion_matrix_known_cases():
+    from perception.evaluate import confusion_matrix, confusion_text
+    gt = [np.array([[0, 0, 0, 10, 10.0], [1, 20, 20, 30, 30], [2, 40, 40, 50, 50], [3, 60, 60, 70, 70]])]
+    dets = [np.array([[0, 0, 10, 10, 0.9, 0],       # sparse as sparse
+                      [20, 20, 30, 30, 0.8, 0],     # medium found as sparse
+                      [40, 40, 50, 50, 0.1, 2],     # dense below the threshold: missed
+                      [60, 60, 70, 70, 0.9, 1],     # commercial called medium
+                      [90, 90, 99, 99, 0.9, 3],     # a commercial box on background
+                      [200, 200, 210, 210, 0.9, 0]])]   # inside an ignore region: not counted
+    ign = [np.array([[195, 195, 215, 215.0]])]
+    m = confusion_matrix(dets, gt, 4, conf=0.25, ignore=ign)
+    want = np.zeros((5, 5), int)
+    want[0, 0] = want[1, 0] = want[2, 4] = want[3, 1] = want[4, 3] = 1
+    assert (m == want).all()
+    # every box lands in exactly one cell of its row; the conf threshold moves the dense box
+    assert m[:4].sum() == 4 and confusion_matrix(dets, gt, 4, conf=0.05, ignore=ign)[2, 2] == 1
+    r = evaluate(dets, gt, NAMES, ignore=ign)
+    assert (np.array(r.confusion) == want).all()
+    txt = confusion_text(m, NAMES)
+    assert txt.splitlines()[0].split()[-1] == "missed" and txt.splitlines()[-1].startswith("background")
+
+
 # ---------------------------------------------------------------------------------------------
 # data
 
@@ -582,7 +604,7 @@ def test_train_smoke_and_outputs(data, small_config, tmp_path):
     from scmp_sim.cli import main
     out = tmp_path / "cal.pt"
     rc = main(["perception", "calibrate", str(data), "--weights", str(res.best), "--recall", "0.5", "--out", str(out),
-               "--no-progress"])
+               "--no-progress", "--force"])
     assert rc == (0 if op.met else 1)
     cal = load_weights(out)
     assert cal.metadata["operating"]["conf"] == op.conf and cal.metadata["operating"]["target_private_recall"] == 0.5
@@ -591,7 +613,7 @@ def test_train_smoke_and_outputs(data, small_config, tmp_path):
     import shutil
     last = tmp_path / "last_copy.pt"
     shutil.copy(res.last, last)
-    main(["perception", "calibrate", str(data), "--weights", str(last), "--recall", "0.5", "--no-progress"])
+    main(["perception", "calibrate", str(data), "--weights", str(last), "--recall", "0.5", "--no-progress", "--force"])
     kept = load_weights(last, train_state=True)
     assert 0.0 < kept.metadata["operating"]["conf"] <= 0.5
     assert kept.train_state is not None and kept.train_state["epoch"] == 6 and kept.sha256 == wf_last_sha

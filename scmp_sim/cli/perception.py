@@ -5,7 +5,10 @@
   directory is given, else held-out synthetic cities.
 - train: the plain-torch YOLO detector (perception/) on such a data set; resumable.
 - eval: mAP@0.5 and mAP@0.5:0.95 (pycocotools) and precision/recall at the operating threshold.
-- detect: boxes on an image, drawn into a copy.
+- calibrate: the operating threshold for a private-region recall target, written into the weights
+  file only when the target is reached (or with --force).
+- detect: boxes on an image, drawn into a copy (default in the current directory, so that a data
+  set's image folder never gains files the next training run would read as frames).
 """
 
 from __future__ import annotations
@@ -29,9 +32,11 @@ def cmd_dataset(args) -> int:
     sources = [s.strip() for s in args.sources.split(",")] if args.sources else None
     if args.images < 1:
         raise UserError(f"--images must be >= 1, got {args.images}")
+    from scmp_sim.datagen.settings import Appearance
     st = generate_dataset(args.out, sources, args.images, seed=args.seed, image_size=args.size,
                           split_name=args.split, cache_dir=args.cache_dir, progress=not args.no_progress,
-                          jobs=args.jobs, data_dir=args.data_dir)
+                          jobs=args.jobs, data_dir=args.data_dir,
+                          appearance=Appearance(look=args.look, colours=args.colours))
     print(st.summary())
     return 0
 
@@ -42,18 +47,25 @@ def cmd_train(args) -> int:
     res = train(args.data, args.out, epochs=args.epochs, batch=args.batch, img_size=args.size, lr=args.lr,
                 seed=args.seed, resume=args.resume, progress=not args.no_progress, threads=args.threads,
                 init=args.init, val_every=args.val_every)
+    best = "n/a" if res.best_map50 is None else f"{res.best_map50:.3f}"
     print(f"trained {res.epochs} epochs in {res.seconds:.0f} s ({res.images_per_s:.1f} images/s); "
-          f"last {res.last}; best {res.best} (mAP@0.5 {res.best_map50})")
+          f"last {res.last}; best {res.best} (mAP@0.5 {best})")
     return 0
 
 
 def _model_and_split(args, train_state: bool = False):
-    """(model, weights file, data set split) from --weights, DATA and --split; one-line errors."""
+    """(model, weights file, data set split) from --weights, DATA and --split; one-line errors,
+    among them a data set whose class names differ from the weights' (class ids are positions in
+    the names list: scoring it would read every class as another)."""
     from perception.data import YoloDataset
     from perception.weights import load_model
 
     model, wf = load_model(args.weights, train_state=train_state)
-    return model, wf, YoloDataset(args.data, args.split, wf.config.img_size, augment=False)
+    ds = YoloDataset(args.data, args.split, wf.config.img_size, augment=False)
+    if ds.names is not None and tuple(ds.names) != tuple(wf.config.names):
+        raise UserError(f"{args.data}: data set classes {list(ds.names)} differ from {args.weights}'s "
+                        f"{list(wf.config.names)}")
+    return model, wf, ds
 
 
 def cmd_eval(args) -> int:
@@ -77,13 +89,19 @@ def cmd_eval(args) -> int:
         print(f"  {name:<11} AP@0.5 {ap if ap == ap else float('nan'):.3f}  AP@0.5:0.95 {r.ap.get(name, float('nan')):.3f}"
               f"  targets {pc.get('targets', 0)}"
               f"  recall {pc.get('recall', float('nan')):.3f}")
+    if r.confusion:
+        from perception.evaluate import confusion_text
+        print(f"confusion at conf {r.conf:g}, IoU {r.iou:g} (boxes; rows true, columns detected):")
+        print(confusion_text(r.confusion, list(r.ap50)))
     if args.json:
         Path(args.json).write_text(json.dumps(r.to_dict(), indent=1))
     return 0
 
 
 def cmd_calibrate(args) -> int:
-    """Set a weights file's operating threshold for a private-region recall target on a split."""
+    """Set a weights file's operating threshold for a private-region recall target on a split.
+    When the target is out of reach nothing is written (exit 1) unless --force: the lowest
+    threshold of the grid is no operating point one should deploy without knowing it."""
     from perception.evaluate import choose_operating_conf
     from perception.weights import save_weights
 
@@ -95,6 +113,10 @@ def cmd_calibrate(args) -> int:
           f"{op.private_recall:.3f} (target {op.target_recall:g}{'' if op.met else ', NOT reached'}), "
           f"precision {op.precision:.3f}, recall {op.recall:.3f}")
     out = Path(args.out) if args.out else Path(args.weights)
+    if not op.met and not args.force:
+        print(f"scmp-sim: error: private recall target {op.target_recall:g} not reached: {op.private_recall:.3f} at the "
+              f"lowest threshold {op.conf:g}; nothing written to {out} (--force writes it anyway)", file=sys.stderr)
+        return 1
     meta = dict(wf.metadata or {})
     meta["operating"] = {"conf": op.conf, "nms_iou": args.nms, "target_private_recall": op.target_recall,
                          "met": op.met, "private_recall": round(op.private_recall, 4),
@@ -120,7 +142,7 @@ def cmd_detect(args) -> int:
     found = det.detect(img, channels="bgr")
     for d in found:
         print(f"{d.name:<11} {d.score:.2f}  ({d.x1:.0f}, {d.y1:.0f}, {d.x2:.0f}, {d.y2:.0f})")
-    out = Path(args.output) if args.output else Path(args.image).with_name(Path(args.image).stem + "_boxes.png")
+    out = Path(args.output) if args.output else Path(Path(args.image).stem + "_boxes.png")    # current directory
     if not cv2.imwrite(str(out), det.draw(img, found)):
         raise UserError(f"cannot write {out}")
     print(f"{len(found)} boxes; drawn into {out}", file=sys.stderr)
@@ -148,6 +170,12 @@ def register(sub) -> None:
     q.add_argument("--size", type=int, default=416, help="image size in pixels (default 416)")
     q.add_argument("--seed", type=int, default=0)
     q.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
+    q.add_argument("--look", choices=("city", "plain"), default="city",
+                   help="scene look: city (roofs by type, one colour distribution, streets, trees, shadows; default) "
+                        "or plain (class-coloured boxes, the look before issue 16)")
+    q.add_argument("--colours", choices=("drawn", "permuted", "single"), default="drawn",
+                   help="city look: building colours as drawn (default), permuted among classes, or from a single "
+                        "palette per surface (the colour-shortcut check renders the same poses each way)")
     options.world_dirs(q)
     options.no_progress(q)
     q.set_defaults(func=cmd_dataset)
@@ -181,6 +209,8 @@ def register(sub) -> None:
     _model_and_split_options(q, "data set folder or its dataset.yaml (a held-out selection split, not the test split)")
     q.add_argument("--recall", type=float, default=0.95, help="private-region recall to reach (default 0.95)")
     q.add_argument("--out", default=None, help="weights file to write (default: rewrite --weights in place, atomically)")
+    q.add_argument("--force", action="store_true",
+                   help="write the file even when the target is not reached (at the lowest threshold, 0.01; exit 1)")
     options.no_progress(q)
     q.set_defaults(func=cmd_calibrate)
 
@@ -188,5 +218,5 @@ def register(sub) -> None:
     q.add_argument("image")
     q.add_argument("--weights", default=str(DEFAULT_WEIGHTS))
     q.add_argument("--conf", type=float, default=None, help="score threshold (default the weights file's operating one)")
-    q.add_argument("-o", "--output", default=None, help="image to write (default IMAGE_boxes.png)")
+    q.add_argument("-o", "--output", default=None, help="image to write (default IMAGE-NAME_boxes.png in the current directory)")
     q.set_defaults(func=cmd_detect)
