@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import statistics
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -145,6 +146,63 @@ def frame_times(sc, frames: int, cache_dir) -> dict:
     return out
 
 
+def look_frame_times(sc, frames: int, cache_dir) -> dict:
+    """Median seconds per TinyRenderer ``Renderer.render`` at 416 x 416 for the 'plain' look (the
+    scene before issue 16) and the 'city' look, measured in one process, interleaved per frame:
+    (a) ``frames`` random views as the data generator draws them (30-120 m up, pitch -90..-30,
+    any heading, HFOV 70-92 deg; seeded), (b) a flight leg: nadir frames 10 m apart (one per
+    planning step of a 10 m grid) 45 m up across the grid. Also each look's scene build (the
+    first render client: for the city look its roof specs, ground cover (from the mesh cache's
+    ground folder when there), height raster and render files, written into an empty folder)."""
+    import tempfile
+
+    import pybullet as p
+    from scmp_sim.datagen.poses import camera_pose
+    from scmp_sim.sim.camera import Renderer
+    from scmp_sim.sim.scene import CityScene
+    from scmp_sim.world.mesh import build_meshes
+
+    ms = build_meshes(sc.city, cache_dir)
+    rng = np.random.default_rng(20261217)
+    e0, n0, e1, n1 = sc.grid.spec.extent
+    rand = []
+    for _ in range(frames):
+        alt = rng.uniform(30, 120)
+        rand.append(camera_pose((rng.uniform(e0, e1), rng.uniform(n0, n1), alt), rng.uniform(-90, -30),
+                                rng.uniform(0, 360), 416, rng.uniform(70, 92), alt, None))
+    leg = [camera_pose((e0 + 0.2 * (e1 - e0) + 10.0 * i, (n0 + n1) / 2, 45.0), -90.0, 90.0, 416, 76.7, 45.0, None)
+           for i in range(frames)]
+    out: dict = {}
+    scenes = {}
+    clients = []
+    try:
+        with tempfile.TemporaryDirectory(prefix="scmp-bench-look-") as tmp:
+            for look in ("plain", "city"):
+                c = p.connect(p.DIRECT)
+                clients.append(c)
+                t0 = time.perf_counter()
+                sc_ = CityScene(sc.city, ms, c, look=look, render_dir=Path(tmp) / look)
+                r = Renderer("tiny")
+                r.render(sc_, rand[0].position, rand[0].rotation, rand[0].intrinsics)   # loads, numba warm
+                out[look] = {"build_s": time.perf_counter() - t0, "random": [], "leg": []}
+                scenes[look] = (sc_, r)
+            for name, poses in (("random", rand), ("leg", leg)):
+                for ps in poses:
+                    for look, (sc_, r) in scenes.items():
+                        t0 = time.perf_counter()
+                        r.render(sc_, ps.position, ps.rotation, ps.intrinsics)
+                        out[look][name].append(time.perf_counter() - t0)
+            for sc_, _ in scenes.values():
+                sc_.close()
+    finally:
+        for c in clients:
+            p.disconnect(c)
+    for look in out:
+        for name in ("random", "leg"):
+            out[look][name] = statistics.median(out[look][name])
+    return out
+
+
 def run(args) -> int:
     """``scmp-sim bench sim``: options world, data_dir, cache_dir, seconds, frames, out."""
     if args.frames < 1 or args.seconds <= 0:
@@ -154,6 +212,8 @@ def run(args) -> int:
     rts = realtime_factors(sc, args.seconds, args.cache_dir)
     log("frame times ...")
     fts = frame_times(sc, args.frames, args.cache_dir)
+    log("scene looks ...")
+    lts = look_frame_times(sc, max(args.frames, 20), args.cache_dir)
     lines = section_head(SECTION, TITLE, "scmp-sim bench sim", "scmp_sim/bench/sim.py") + [
              f"- scene: `{sc.name}`{note}, {len(sc.city.modelled())} buildings as merged static meshes; the M100 "
              f"flies a straight leg at {sc.cruise_speed:g} m/s, 45 m up, for {args.seconds:g} simulated seconds; "
@@ -183,6 +243,18 @@ def run(args) -> int:
         else:
             lines.append(f"| {kind} | {1000 * r['416x416']:.0f} ms | {1000 * r['640x480']:.0f} ms |")
     lines += ["", "On this machine EGL runs on Mesa llvmpipe (software), so it is not faster than TinyRenderer; "
-              "`Renderer('auto')` picks EGL only on a hardware GPU."]
+              "`Renderer('auto')` picks EGL only on a hardware GPU.", "",
+              f"Scene looks (TinyRenderer, 416x416, median of {max(args.frames, 20)} frames each, the two looks "
+              "interleaved frame by frame in one process): 'plain' is the scene before issue 16 (class-coloured "
+              "boxes, one-colour ground), 'city' the default (roofs by type, one colour distribution, ground "
+              "cover, trees, shadows; scmp_sim/sim/city_look.py). Random views as the data generator draws them "
+              "(30-120 m, pitch -90..-30 deg); a flight leg of nadir frames 10 m apart, 45 m up.", "",
+              "| look | random views | flight leg | scene build (first render client) |", "|---|---|---|---|"]
+    for look, r in lts.items():
+        lines.append(f"| {look} | {1000 * r['random']:.0f} ms | {1000 * r['leg']:.0f} ms | {r['build_s']:.1f} s |")
+    ratio_r = lts["city"]["random"] / lts["plain"]["random"]
+    ratio_l = lts["city"]["leg"] / lts["plain"]["leg"]
+    lines += ["", f"City / plain: {ratio_r:.2f}x on random views, {ratio_l:.2f}x on the flight leg "
+              f"(goal <= 1.5x: {'PASS' if max(ratio_r, ratio_l) <= 1.5 else 'MISS'})."]
     emit_section(args.out, SECTION, TITLE, lines)
     return 0
