@@ -1,12 +1,18 @@
-"""The shipped detector on frames freshly rendered from the held-out world (the issue's goal).
+"""The shipped detector on frames freshly rendered from the held-out world (the issue's goal),
+and the colour-shortcut check.
 
 Renders a small val split of portland-gateway-100 (real OSM buildings, never trained on; the
-synthetic fallback cities when the Portland data is absent) with a seed no shipped split used,
-and evaluates perception/weights/buildings.pt on it. The issue's goal: mAP@0.5 over the four
-classes >= 0.90 and the recall of private regions (sparse, medium, dense boxes found by a
-private-class detection at the operating threshold, the one the weights file carries) >= 0.95.
-The frames' ignore regions (buildings visible but under the label rule) count as in
-`scmp-sim perception eval` (a detection on one is neither a hit nor a false alarm).
+synthetic fallback cities when the Portland data is absent) in the city look with a seed no
+shipped split used, and evaluates perception/weights/buildings.pt on it. The goal (issue 16):
+mAP@0.5 over the four classes >= 0.85 and the recall of private regions (sparse, medium, dense
+boxes found by a private-class detection at the operating threshold, the one the weights file
+carries) >= 0.95. The frames' ignore regions (buildings visible but under the label rule) count
+as in `scmp-sim perception eval` (a detection on one is neither a hit nor a false alarm).
+
+The colour shortcut: the same frames rendered again with every building's colours taken from a
+building of another class (`Appearance(colours="permuted")`: poses, light, ground and every
+other draw the same), evaluated the same way: mAP@0.5 may differ by at most 0.02. A detector
+that told classes by a palette would lose its classes here.
 """
 
 from __future__ import annotations
@@ -28,34 +34,50 @@ SEED = 20261212          # not a seed of the shipped train (0) or val (1, 2) spl
 FLOOR_MAP50 = 0.88
 FLOOR_PRIVATE_RECALL = 0.93
 FLOOR_CLASS_AP50 = 0.80
+GOAL_MAP50 = 0.85        # issue 16's goal (the city look; issue 10's was 0.90 on the plain look)
 
 
-@pytest.fixture(scope="module")
-def fresh_eval(tmp_path_factory):
-    torch = pytest.importorskip("torch")
-    pytest.importorskip("pybullet")
+def _eval(tmp, colours: str):
+    import torch
     from perception.data import YoloDataset
     from perception.evaluate import evaluate_model
     from perception.weights import load_model, operating_conf
     from scmp_sim.datagen.dataset import generate_dataset
+    from scmp_sim.datagen.settings import Appearance
 
-    tmp = tmp_path_factory.mktemp("fresh")
-    st = generate_dataset(tmp / "ds", None, FRAMES, seed=SEED, split_name="val", progress=False, cache_dir=tmp / "meshes")
+    st = generate_dataset(tmp / colours, None, FRAMES, seed=SEED, split_name="val", progress=False,
+                          cache_dir=tmp / "meshes", appearance=Appearance(colours=colours))
     assert st.total_boxes >= 8 * FRAMES, st.summary()
     prev = torch.get_num_threads()
     torch.set_num_threads(min(2, prev))
     try:
         model, wf = load_model(WEIGHTS)
-        r = evaluate_model(model, wf.config, YoloDataset(tmp / "ds", "val", wf.config.img_size), conf=operating_conf(wf))
+        r = evaluate_model(model, wf.config, YoloDataset(tmp / colours, "val", wf.config.img_size),
+                           conf=operating_conf(wf))
     finally:
         torch.set_num_threads(prev)
-    print(f"\n{st.sources}: {st.images} frames, {st.total_boxes} boxes\n{r.summary()}")
-    return r
+    print(f"\n[{colours}] {st.sources}: {st.images} frames, {st.total_boxes} boxes\n{r.summary()}")
+    return st, r
+
+
+@pytest.fixture(scope="module")
+def permuted_eval(tmp_path_factory, fresh_eval):
+    pytest.importorskip("pybullet")
+    return _eval(fresh_eval[2], "permuted")
+
+
+@pytest.fixture(scope="module")
+def fresh_eval(tmp_path_factory):
+    pytest.importorskip("torch")
+    pytest.importorskip("pybullet")
+    tmp = tmp_path_factory.mktemp("fresh")
+    st, r = _eval(tmp, "drawn")
+    return r, st, tmp
 
 
 @pytest.mark.slow
 def test_shipped_weights_on_fresh_held_out_frames(fresh_eval):
-    r = fresh_eval
+    r = fresh_eval[0]
     assert r.map50 >= FLOOR_MAP50, r.summary()
     assert r.private_recall >= FLOOR_PRIVATE_RECALL, r.summary()
     assert all(ap >= FLOOR_CLASS_AP50 for ap in r.ap50.values()), r.summary()       # every class is detected
@@ -63,7 +85,31 @@ def test_shipped_weights_on_fresh_held_out_frames(fresh_eval):
 
 @pytest.mark.slow
 def test_shipped_weights_reach_the_issue_goal(fresh_eval):
-    """mAP@0.5 >= 0.90 over the four classes; private regions found >= 95 % at the operating
+    """mAP@0.5 >= 0.85 over the four classes; private regions found >= 95 % at the operating
     threshold (the one the weights file carries, chosen on another split)."""
-    assert fresh_eval.map50 >= 0.90, fresh_eval.summary()
-    assert fresh_eval.private_recall >= 0.95, fresh_eval.summary()
+    r = fresh_eval[0]
+    assert r.map50 >= GOAL_MAP50, r.summary()
+    assert r.private_recall >= 0.95, r.summary()
+
+
+@pytest.mark.slow
+def test_classes_are_not_told_by_colour(fresh_eval, permuted_eval):
+    """The same frames with colours permuted among classes: the same boxes, other pixels, and
+    mAP@0.5 within 0.02 (the issue's bound)."""
+    import json
+
+    import cv2
+    import numpy as np
+    r, st, tmp = fresh_eval
+    st2, r2 = permuted_eval
+    a = json.loads((tmp / "drawn" / "val.json").read_text())["images"]
+    b = json.loads((tmp / "permuted" / "val.json").read_text())["images"]
+    assert [x["boxes"] for x in a] == [x["boxes"] for x in b]            # same poses, same labels
+    diff = []
+    for x in a[:20]:
+        ia = cv2.imread(str(tmp / "drawn" / x["image"]))
+        ib = cv2.imread(str(tmp / "permuted" / x["image"]))
+        diff.append(float(np.abs(ia.astype(int) - ib.astype(int)).mean()))
+    assert np.median(diff) > 2.0, diff                                    # the buildings were re-coloured
+    assert abs(r.map50 - r2.map50) <= 0.02, (r.summary(), r2.summary())
+    assert abs(r.private_recall - r2.private_recall) <= 0.03, (r.summary(), r2.summary())

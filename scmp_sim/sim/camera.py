@@ -48,6 +48,9 @@ if TYPE_CHECKING:  # annotations only: scene imports this module (the EGL helper
     from .scene import CityScene
 
 RENDERERS = ("tiny", "egl")
+#: The city look's sky (RGB 0..255), top of the frame and horizon.
+SKY_TOP = np.array([120.0, 165.0, 220.0], dtype=np.float32)
+SKY_HORIZON = np.array([205.0, 218.0, 230.0], dtype=np.float32)
 
 
 class RendererError(RuntimeError):
@@ -488,6 +491,14 @@ class Renderer:
         rgb = np.ascontiguousarray(rgba[..., :3])
         skip = (seg == UAV) if seg is not None else np.zeros(depth.shape, dtype=bool)
         compose(look, rgb, depth, fill, skip, eye, rot, k, light, self.light_direction)
+        sky = ~np.isfinite(depth)
+        if seg is not None:
+            sky &= seg != UAV
+        if sky.any():                   # a clear sky: blue overhead, paler toward the horizon
+            t = np.clip((np.arange(rgb.shape[0], dtype=np.float32) + 0.5) / rgb.shape[0], 0.0, 1.0)[:, None]
+            grad = (SKY_TOP[None, :] * (1 - t) + SKY_HORIZON[None, :] * t).astype(np.uint8)
+            rows = np.nonzero(sky)[0]
+            rgb[sky] = grad[rows]
         out = rgb
         self.last_ground = "filled"
         return out, depth, seg
