@@ -106,6 +106,13 @@ def _split_code(split: str) -> int:
     return zlib.crc32(split.encode())
 
 
+def _one_numba_thread() -> None:
+    """Worker start-up: one numba thread per worker (the city look's pixel pass is parallel; with
+    several workers on as many cores, more threads each only make them wait on one another)."""
+    import numba
+    numba.set_num_threads(1)
+
+
 def _run_job(job: _Job, progress=None) -> tuple[list[dict], float]:
     """Render and write one source's images; returns (per-image records, scene load s)."""
     src = load_source(job.source, job.data_dir)
@@ -180,7 +187,7 @@ def generate_dataset(out_dir: str | Path, sources: Sequence[str | City] | None, 
                 records += r
                 scene_s += ls
         else:
-            with ProcessPoolExecutor(max_workers=int(jobs)) as ex:
+            with ProcessPoolExecutor(max_workers=int(jobs), initializer=_one_numba_thread) as ex:
                 futs = [ex.submit(_run_job, j) for j in jobs_list]
                 for f in as_completed(futs):
                     r, ls = f.result()
