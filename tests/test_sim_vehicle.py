@@ -149,7 +149,7 @@ def test_capture_sees_buildings_from_the_air(tmp_path):
         v.set_gimbal(-90.0)
         f = v.capture()
         assert isinstance(f, CameraFrame) and f.rgb.shape == (160, 160, 3) and f.renderer in ("tiny", "egl")
-        ids = set(np.unique(f.segmentation).tolist()) - {-1, -2, -3}
+        ids = {i for i in np.unique(f.segmentation).tolist() if i >= 0}     # buildings (not sky, ground, UAV, clutter)
         assert len(ids) >= 3
         pos, rot = v.camera_pose()
         np.testing.assert_allclose(f.position, pos, atol=1e-6)

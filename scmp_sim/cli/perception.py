@@ -1,7 +1,7 @@
 """``scmp-sim perception dataset|train|eval|detect``: the building detector's data, training and use.
 
 - dataset: render a YOLO data set from the simulator (scmp_sim.datagen.dataset): train split
-  from synthetic (and a few voxel) worlds, val split from Portland (held out) when the data
+  from the class-mixed synthetic cities, val split from Portland (held out) when the data
   directory is given, else held-out synthetic cities.
 - train: the plain-torch YOLO detector (perception/) on such a data set; resumable.
 - eval: mAP@0.5 and mAP@0.5:0.95 (pycocotools) and precision/recall at the operating threshold.
