@@ -29,8 +29,8 @@ SEED = 20261212          # not a seed of the shipped train (0) or val (1, 2) spl
 
 
 #: Measured on the shipped weights (model card): the 300 held-out Portland test frames (seed 1)
-#: give mAP@0.5 0.508, private-region recall 0.908 at the file's threshold (0.04); per class AP@0.5
-#: sparse 0.830, medium 0.027, dense 0.476, commercial 0.700. Issue 16's goal (mAP@0.5 >= 0.85,
+#: give mAP@0.5 0.502, private-region recall 0.904 at the file's threshold (0.04); per class AP@0.5
+#: sparse 0.821, medium 0.027, dense 0.471, commercial 0.690. Issue 16's goal (mAP@0.5 >= 0.85,
 #: private recall >= 0.95) is NOT met (the model card says why); the floors catch a regression
 #: of this file. Medium (duplexes, house-sized) gets no floor: the detector calls most of them
 #: houses.

@@ -253,12 +253,17 @@ def _compose(rgb, depth, fill, skip, eye, rot, fx, fy, cx, cy, mats, gx0, gy0, g
             pts[v, u, 0], pts[v, u, 1], pts[v, u, 2] = px, py, pz
             ok[v, u] = True
             if fill[v, u]:
-                c = int(math.floor((px - gx0) / gcell))
-                r = int(math.floor((py - gy0) / gcell))
+                # the material at a point moved by up to 0.3 m of smooth noise: edges between
+                # materials wander as real ones do instead of following the raster's 0.5 m steps
+                jx = 0.3 * _smooth01(px, py, 0.8, seed + 3)
+                jy = 0.3 * _smooth01(px, py, 0.8, seed + 4)
+                c = int(math.floor((px + jx - gx0) / gcell))
+                r = int(math.floor((py + jy - gy0) / gcell))
                 m = default_mat
                 if c >= 0 and r >= 0 and c < gnx and r < gny:
                     m = mats[r, c]
-                fine = _hash01(math.floor(px / 0.5), math.floor(py / 0.5), seed + 1)
+                pts[v, u, 0], pts[v, u, 1] = px + jx, py + jy     # shadow edges on the ground wander too
+                fine = _smooth01(px, py, 0.3, seed + 1)
                 patch = _smooth01(px, py, 4.0, seed + 2)
                 g = 1.0 + grain * fine + (1.6 if soft[m] else 0.4) * grain * patch
                 for k in range(3):
@@ -311,7 +316,9 @@ def _compose(rgb, depth, fill, skip, eye, rot, fx, fy, cx, cy, mats, gx0, gy0, g
 def compose(look: "CityLook", rgb: np.ndarray, depth: np.ndarray, fill: np.ndarray, skip: np.ndarray, eye, rot,
             k, light_rgb, sun) -> None:
     """In place on ``rgb`` (uint8 HxWx3): the ground pixels ``fill`` coloured from the ground cover
-    (material colour, fixed grain of its 0.5 m cell and smooth 4 m patches, times ``light_rgb``:
+    (the material a little off the point, by smooth noise of up to 0.3 m, so that edges between
+    materials do not follow the raster's steps; its colour with a fixed grain of smooth 0.3 m and
+    4 m noise, times ``light_rgb``:
     what the renderer gives a white level surface under this light, 0..255), then every pixel
     with a finite depth but ``skip`` darkened by ``look.shadow_strength`` where the ray toward
     ``sun`` meets the height raster (as :func:`shadow_mask`). One numba pass over the frame."""
