@@ -34,7 +34,7 @@ DESCRIPTION = __doc__.splitlines()[0]
 #: Goals: model forward per frame (ms, 1 thread), mAP@0.5, recall of private regions,
 #: localisation error on detectable boxes (median and p95, m).
 GOAL_MODEL_MS = 5.0
-GOAL_MAP50 = 0.90
+GOAL_MAP50 = 0.85          # issue 16 (the city look; issue 10 asked 0.90 of the plain look)
 GOAL_PRIVATE_RECALL = 0.95
 GOAL_LOC_MEDIAN_M = 5.0
 GOAL_LOC_P95_M = 10.0

@@ -39,6 +39,9 @@ class ChaseSettings:
     hfov_deg: float = 60.0
     max_turn_deg_s: float = 90.0
     ring: bool = True
+    far_m: float = 300.0     # draw distance (m): beyond it the sky. The city look culls what lies farther
+                             # and computes no ground there: over the embedded city a 320x360 chase render
+                             # took 18.6 ms with a 2 km far plane, 12.8 ms with 300 m (same machine, one run)
 
 
 def look_at(eye, target, up=(0.0, 0.0, 1.0)) -> np.ndarray:
@@ -84,7 +87,7 @@ class ChaseCamera:
         if w < 16 or h < 16:
             raise ValueError(f"chase view size must be at least 16x16 px, got {size!r}")
         self.size = (w, h)
-        self.intrinsics = CameraIntrinsics.from_fov(w, h, self.settings.hfov_deg, near=0.5, far=2000.0)
+        self.intrinsics = CameraIntrinsics.from_fov(w, h, self.settings.hfov_deg, near=0.5, far=self.settings.far_m)
 
     def heading(self, sample) -> float:
         """The camera's heading (rad, ENU, 0 = east) for this sample, rate-limited."""
