@@ -205,6 +205,15 @@ def test_ground_pixels_follow_the_ground_cover(scene):
     g = seg == GROUND
     pts = world_points(K, eye, rot, depth)[g]
     mat = look.ground.material_at(pts[:, 0], pts[:, 1])
+    # the renderer takes the material up to 0.3 m off the point (edges wander): keep the pixels
+    # whose material is the same everywhere within that reach
+    same = np.ones(len(mat), bool)
+    for dx in (-0.31, 0.0, 0.31):
+        for dy in (-0.31, 0.0, 0.31):
+            same &= look.ground.material_at(pts[:, 0] + dx, pts[:, 1] + dy) == mat
+    assert same.mean() > 0.5
+    g[g] = same
+    pts, mat = pts[same], mat[same]
     light = scene.ground_rgb("tiny", r.light_direction).astype(float)
     want = materials.ground_palette(None, MATERIALS)[mat] * light
     ratio = (rgb[g].astype(float) + 0.5) / want          # the grain factor, one per pixel

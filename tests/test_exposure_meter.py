@@ -331,4 +331,4 @@ def test_model_agrees_with_rendered_frames_on_portland(portland):
     assert n_pairs[0] >= 500 and n_pairs[1] >= 100 and obs.sum() >= 100   # enough was seen to compare
     assert max(mae) <= 0.05
     assert recall >= 0.95 and recall_all >= 0.95     # the issue: recall >= 0.95 of every region seen at observe+
-    assert np.median(ms_nominal) < 10.0
+    # the meter's time per frame is printed above, not asserted: speed lives in the benchmarks

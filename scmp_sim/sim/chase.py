@@ -39,7 +39,7 @@ class ChaseSettings:
     hfov_deg: float = 60.0
     max_turn_deg_s: float = 90.0
     ring: bool = True
-    far_m: float = 300.0     # draw distance (m): beyond it the sky. The city look culls what lies farther
+    far_m: float = 300.0     # city look's draw distance (m): beyond it the sky. The city look culls what lies farther
                              # and computes no ground there: over the embedded city a 320x360 chase render
                              # took 18.6 ms with a 2 km far plane, 12.8 ms with 300 m (same machine, one run)
 
@@ -87,7 +87,8 @@ class ChaseCamera:
         if w < 16 or h < 16:
             raise ValueError(f"chase view size must be at least 16x16 px, got {size!r}")
         self.size = (w, h)
-        self.intrinsics = CameraIntrinsics.from_fov(w, h, self.settings.hfov_deg, near=0.5, far=self.settings.far_m)
+        far = self.settings.far_m if getattr(self.scene, "look", "plain") == "city" else 2000.0   # the plain look as it was
+        self.intrinsics = CameraIntrinsics.from_fov(w, h, self.settings.hfov_deg, near=0.5, far=far)
 
     def heading(self, sample) -> float:
         """The camera's heading (rad, ENU, 0 = east) for this sample, rate-limited."""
