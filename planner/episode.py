@@ -19,8 +19,17 @@ Metrics (all over the flown steps, i.e. the cells entered after the start):
   (SC-MP/PP: U of eq 5 was not empty; EXACT: every step; SC: never). The authors' public code
   counts these attempts.
 * ``plan_time_*``: wall time of the planner's ``step`` calls, seconds.
+* ``intrusions``: the count behind ``intrusion_rate`` (= intrusions / steps).
 * ``status``: ``reached``, ``infeasible`` (no reference path, or the planner aborted),
   ``collision`` (entered an obstacle or a true r_low zone) or ``timeout``.
+* ``loops_cut``: plans whose loop back to the current cell was cut (``loop_check=on``).
+
+``choices`` (:class:`planner.choices.Choices`, default the paper's) switches the loop's choices
+of the authors' code: ``sense_in_privacy=off`` senses nothing while the camera is in a
+non-nominal mode; ``loop_check=on`` cuts a plan's loop back to the current cell and then flies
+the rest of that plan with no more sensing or replanning; ``intrusion_cells=interior`` leaves
+the goal (and, as always, the start) out of the intrusion count. A plan may jump (two cells
+that are not neighbours, ``failed_segment=skip``): the jump is one move.
 """
 
 from __future__ import annotations
@@ -30,9 +39,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .choices import Choices
 from .exact import Infeasible
 from .model import GridWorld
-from .online import Knowledge, Mission, OnlinePlanner, Trajectory
+from .online import Knowledge, Mission, OnlinePlanner, StepInfo, Trajectory
 from .risk import inside_mask, true_fields
 
 
@@ -54,6 +64,8 @@ class EpisodeResult:
     path: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), dtype=np.int64))
     modes: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int8))
     reference: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), dtype=np.int64))
+    intrusions: int = 0  # flown cells counted as intrusions (intrusion_rate = intrusions / steps)
+    loops_cut: int = 0   # loop_check: plans whose loop back to the current cell was cut
 
     @property
     def reached(self) -> bool:
@@ -61,7 +73,7 @@ class EpisodeResult:
 
     def metrics(self) -> dict:
         return {k: getattr(self, k) for k in (
-            "planner", "status", "steps", "risk", "intrusion_rate", "exposure_rate",
+            "planner", "status", "steps", "risk", "intrusion_rate", "intrusions", "loops_cut", "exposure_rate",
             "reconfiguration_rate", "replanning_rate", "replan_attempt_rate", "plan_time_mean_s",
             "plan_time_median_s", "plan_time_max_s")}
 
@@ -92,8 +104,10 @@ class GroundTruth:
 
 def run_episode(mission: Mission, planner: OnlinePlanner, prior: np.ndarray, view_radius: float,
                 truth: GroundTruth | None = None, max_steps: int | None = None,
-                record: bool = False) -> EpisodeResult:
-    """Fly one grid mission with ``planner``; ``prior`` marks the regions known before flight."""
+                record: bool = False, choices: Choices | None = None) -> EpisodeResult:
+    """Fly one grid mission with ``planner``; ``prior`` marks the regions known before flight.
+    ``choices``: the loop's and the metric's choices (module docstring)."""
+    ch = choices or Choices()
     world = mission.world
     truth = truth or GroundTruth(mission)
     knowledge = Knowledge(world, mission.camera, prior)
@@ -116,14 +130,30 @@ def run_episode(mission: Mission, planner: OnlinePlanner, prior: np.ndarray, vie
     attempts = 0
     status, detail = "reached", ""
     t = 0
+    frozen = False  # loop_check: the rest of a cut plan is flown as it is
+    loops_cut = 0
     while pos != tuple(world.goal):
         if t >= cap:
             status, detail = "timeout", f"not at the goal after {cap} steps"
             break
-        knowledge.detect(sensor.sense(pos))
-        t0 = time.perf_counter()
-        new, info = planner.step(t, traj, knowledge)
-        times.append(time.perf_counter() - t0)
+        if frozen:
+            new, info = traj, StepInfo()
+        else:
+            if ch.sense_in_privacy or int(traj.modes[0]) == nominal:
+                knowledge.detect(sensor.sense(pos))
+            else:
+                knowledge.in_view = np.zeros(0, dtype=np.int64)  # the camera is off: nothing in view
+            t0 = time.perf_counter()
+            new, info = planner.step(t, traj, knowledge)
+            times.append(time.perf_counter() - t0)
+            if ch.loop_check and not info.aborted and new.steps >= 1:
+                back = np.flatnonzero(np.all(new.cells[1:] == new.cells[0], axis=1))
+                if len(back):  # the plan returns here: cut the loop, stop replanning
+                    k = int(back[-1]) + 1
+                    new = Trajectory(np.concatenate([new.cells[:1], new.cells[k + 1:]]),
+                                     np.concatenate([new.modes[:1], new.modes[k + 1:]]))
+                    frozen = True
+                    loops_cut += 1
         if info.aborted:
             status, detail = "infeasible", info.detail
             break
@@ -153,11 +183,16 @@ def run_episode(mission: Mission, planner: OnlinePlanner, prior: np.ndarray, vie
     if n:
         risk = float(np.sum(truth.fields[fm, fc[:, 0], fc[:, 1], fc[:, 2]]))
         inside = truth.inside[fc[:, 0], fc[:, 1], fc[:, 2]]
-        intrusion = float(np.mean(inside))
+        counted = inside.copy()
+        if ch.intrusion_cells == "interior" and tuple(fc[-1]) == tuple(world.goal):
+            counted[-1] = False
+        intrusions = int(counted.sum())
+        intrusion = intrusions / n
         exposure = float(np.mean(inside & (fm == nominal)))
         reconf = float(np.mean(fm != nominal))
     else:
         risk = intrusion = exposure = reconf = 0.0
+        intrusions = 0
     tarr = np.array(times) if times else np.zeros(1)
     return EpisodeResult(
         planner.name, status, n, risk, intrusion, exposure, reconf,
@@ -167,4 +202,5 @@ def run_episode(mission: Mission, planner: OnlinePlanner, prior: np.ndarray, vie
         cells if record else np.zeros((0, 3), dtype=np.int64),
         modes if record else np.zeros(0, dtype=np.int8),
         reference if record else np.zeros((0, 3), dtype=np.int64),
+        intrusions=intrusions, loops_cut=loops_cut,
     )

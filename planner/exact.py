@@ -21,6 +21,14 @@ non-decreasing (eta >= 1) and PR >= 0, so nothing later can be better or shorter
 Walks may revisit cells, but an optimal walk with the fewest steps never does: cutting a loop
 keeps PR no larger (costs are >= 0), phi no larger and the walk strictly shorter.
 
+Objectives ``per-step`` and ``per-step-free`` (:class:`Window` ``objective``; the authors' code,
+``planner.choices``): the time penalty is charged per step instead of multiplying the whole PR:
+entering cell c at step t costs cost[c] while t <= T_opt, and afterwards step_penalty(t) *
+cost[c] if cost[c] > 0, else 1 (``per-step``) or 0 (``per-step-free``). The objective is the
+sum over the steps (plus ``incurred``). The cost of a step depends on (c, t) only, so the same
+layered DP is exact for it (the layers are exactly the step index); the code's A* over cells is
+not, and is not reproduced. ``Plan.risk`` is still the PR along the path.
+
 Eq (8) adds a per-step camera mode. The modes have no switching cost, so the best mode of each
 cell is independent of the rest of the path and (8) is (7) on the per-cell minimum over the
 allowed modes; :func:`solve` takes that minimum as its cost and the argmin mode as ``modes``.
@@ -47,6 +55,12 @@ def phi(tau: float, t_opt: float, t_plan: float, eta: float = 1.0) -> float:
     if tau <= t_opt + 1e-9:
         return 1.0
     return eta * math.exp((tau - t_opt) / (t_plan - t_opt))
+
+
+def step_penalty(t: float, t_opt: float, t_plan: float, eta: float = 1.0) -> float:
+    """Objective ``per-step``: the factor on a risky cell entered at step t > T_opt (the eq (3)
+    penalty at that step)."""
+    return phi(t, t_opt, t_plan, eta)
 
 
 class InfeasibleReason(enum.Enum):
@@ -95,6 +109,8 @@ class Window:
     t_opt: float
     t_plan: float
     eta: float = 1.0
+    #: "product" (phi(tau) * PR), "per-step" or "per-step-free" (module docstring)
+    objective: str = "product"
 
     @property
     def max_steps(self) -> int:
@@ -209,6 +225,8 @@ def solve(cost: np.ndarray, start: Cell, goal: Cell, window: Window,
     spans: list[tuple[int, int]] = [(0, 0)]
     vals: list[np.ndarray] = [np.zeros(0)]
     best_obj, best_t, best_risk = math.inf, -1, math.inf
+    per_step = window.objective != "product"
+    free_late = 1.0 if window.objective == "per-step" else 0.0
     S = T - d
     for t in range(1, T + 1):
         par = t & 1
@@ -223,7 +241,11 @@ def solve(cost: np.ndarray, start: Cell, goal: Cell, window: Window,
                 m = cur[p[0]]
                 for k in range(1, 6):
                     np.minimum(m, cur[p[k]], out=m)
-            m += ccost[a:b]
+            if per_step and t > window.t_opt + 1e-9:
+                layer = ccost[a:b]
+                m += np.where(layer == 0.0, free_late, step_penalty(t, window.t_opt, window.t_plan, window.eta) * layer)
+            else:
+                m += ccost[a:b]
             cur[flat[a:b]] = m
             vals.append(m)
         else:
@@ -233,7 +255,8 @@ def solve(cost: np.ndarray, start: Cell, goal: Cell, window: Window,
         if a <= g_rank < b:
             cg = float(vals[t][g_rank - a])
             if math.isfinite(cg):
-                obj = phi(t, window.t_opt, window.t_plan, window.eta) * (incurred + cg)
+                obj = ((incurred + cg) if per_step
+                       else phi(t, window.t_opt, window.t_plan, window.eta) * (incurred + cg))
                 if best_t < 0 or obj < best_obj - 1e-12 * max(1.0, abs(best_obj)):
                     best_obj, best_t, best_risk = obj, t, cg
                 if cg == 0.0:
@@ -261,4 +284,6 @@ def solve(cost: np.ndarray, start: Cell, goal: Cell, window: Window,
     step_modes = (np.zeros(best_t, dtype=np.int8) if modes is None
                   else np.asarray(modes)[path[1:, 0], path[1:, 1], path[1:, 2]].astype(np.int8))
     ph = phi(best_t, window.t_opt, window.t_plan, window.eta)
+    if per_step:  # the objective is not the PR: sum the path's cells
+        best_risk = float(np.sum(cost[path[1:, 0], path[1:, 1], path[1:, 2]]))
     return Plan(path, step_modes, best_risk, ph, best_obj)

@@ -130,6 +130,9 @@ class TimeBudget:
     t_b: float
     delta: float = 0.125
     eta: float = 1.0
+    #: how the penalty is charged: "product" (phi(tau) * PR, eq 3), or step by step,
+    #: "per-step" / "per-step-free" (the authors' code; ``planner.choices``, ``planner.exact``)
+    objective: str = "product"
 
     def __post_init__(self) -> None:
         for attr in ("t_b", "delta", "eta"):
@@ -142,6 +145,9 @@ class TimeBudget:
             raise PlannerInputError(f"time budget: slack delta must be >= 0, got {self.delta}")
         if self.eta < 1:
             raise PlannerInputError(f"time budget: penalty eta must be >= 1 (paper, eq 3), got {self.eta}")
+        if self.objective not in ("product", "per-step", "per-step-free"):
+            raise PlannerInputError(f"time budget: objective must be product, per-step or per-step-free, "
+                                    f"got {self.objective!r}")
 
     @property
     def t_plan(self) -> float:

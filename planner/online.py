@@ -35,6 +35,7 @@ from typing import Protocol
 
 import numpy as np
 
+from .choices import Choices
 from .exact import Infeasible, Plan, Window, phi, solve
 from .model import CameraConfig, GridWorld, PlannerInputError, TimeBudget, manhattan
 from .risk import RiskMap
@@ -73,6 +74,8 @@ class Knowledge:
         self.camera = camera
         self.obstacles = world.obstacles if obstacles is None else np.asarray(obstacles, dtype=bool)
         self.risk = RiskMap(world, camera, prior)
+        #: the regions sensed at the last :meth:`detect` (known before or not): what is in view
+        self.in_view = np.zeros(0, dtype=np.int64)
         self._cache: dict[str, tuple[int, object]] = {}
 
     @property
@@ -86,6 +89,7 @@ class Knowledge:
         costs the size of its stencils, not of the grid.
         """
         before = self.risk.version
+        self.in_view = np.asarray(region_ids, dtype=np.int64).reshape(-1)
         new = self.risk.add(region_ids)
         if len(new) and self._cache:
             box = self.risk.box_of(new)
@@ -161,7 +165,7 @@ class OnlinePlanner(Protocol):
 
 def full_window(budget: TimeBudget, elapsed: int) -> Window:
     """Eq (3) window at step t: T_opt = T_b - tau_{s,t}, T_plan = (1 + delta) T_b - tau_{s,t}."""
-    return Window(budget.t_b - elapsed, budget.t_plan - elapsed, budget.eta)
+    return Window(budget.t_b - elapsed, budget.t_plan - elapsed, budget.eta, budget.objective)
 
 
 def reference_plan(mission: Mission, knowledge: Knowledge) -> Plan | Infeasible:
@@ -180,7 +184,7 @@ def reference_plan(mission: Mission, knowledge: Knowledge) -> Plan | Infeasible:
     for i in range(len(stops) - 1):
         b = mission.budget
         leg = solve(cost, stops[i], stops[i + 1],
-                    Window(b.t_b - used - rest[i], b.t_plan - used - rest[i], b.eta))
+                    Window(b.t_b - used - rest[i], b.t_plan - used - rest[i], b.eta, b.objective))
         if isinstance(leg, Infeasible):
             return Infeasible(leg.reason, f"reference leg {i + 1} to {stops[i + 1]}: {leg.detail}")
         paths.append(leg.path[1:])
@@ -201,6 +205,11 @@ def solve_full(mission: Mission, knowledge: Knowledge, position, elapsed: int,
         cost, modes = knowledge.cost_best()
         return solve(cost, tuple(position), mission.world.goal, w, modes, incurred)
     return solve(knowledge.cost_nominal(), tuple(position), mission.world.goal, w, None, incurred)
+
+
+def _path_cost(cost: np.ndarray, path: np.ndarray) -> float:
+    """The summed cost of the cells a path enters (its PR on that map)."""
+    return float(np.sum(cost[path[1:, 0], path[1:, 1], path[1:, 2]]))
 
 
 def _runs(flags: np.ndarray, begin: int) -> tuple[int, int] | None:
@@ -241,17 +250,39 @@ class _Base:
 
 
 class SCMP(_Base):
-    """Algorithm 1. ``phase2=False`` gives the PP baseline (camera nominal, no (8))."""
+    """Algorithm 1. ``phase2=False`` gives the PP baseline (camera nominal, no (8)).
+
+    ``choices`` (:class:`planner.choices.Choices`; default the paper's) switches the replanning
+    choices of the authors' code one by one: ``trigger``, ``segment_map``, ``late_detour`` and
+    ``failed_segment`` (their meaning is in ``planner.choices``)."""
 
     name = "SC-MP"
 
-    def __init__(self, phase2: bool = True):
+    def __init__(self, phase2: bool = True, choices: Choices | None = None):
         super().__init__()
         self.phase2 = phase2
         if not phase2:
             self.name = "PP"
+        self.choices = choices or Choices()
         self._memo: dict = {}
         self._memo_version = (None, -1)
+        self._true: tuple | None = None
+
+    def start(self, mission: Mission, knowledge: Knowledge) -> Trajectory | Infeasible:
+        self._true = None
+        if self.choices.segment_map == "true":  # the oracle: every region of the true world
+            full = RiskMap(knowledge.world, mission.camera, np.ones(knowledge.world.n_regions, dtype=bool))
+            best, modes = full.best_allowed()
+            self._true = (np.where(knowledge.obstacles, np.inf, full.nominal),
+                          (np.where(knowledge.obstacles, np.inf, best), modes))
+        return super().start(mission, knowledge)
+
+    def _costs(self, knowledge: Knowledge, which: int):
+        """The cost of segment problem (7) (an array) or (8) (cost, modes): on the known map, or
+        on the true one under ``segment_map=true``."""
+        if self._true is not None:
+            return self._true[0] if which == 7 else self._true[1]
+        return knowledge.cost_nominal() if which == 7 else knowledge.cost_best()
 
     def _solve(self, knowledge: Knowledge, which: int, pi, pj, w: Window) -> Plan | Infeasible:
         """(7) (``which`` = 7) or (8) on a segment, memoised while the knowledge is unchanged.
@@ -268,9 +299,9 @@ class SCMP(_Base):
         res = self._memo.get(key)
         if res is None:
             if which == 7:
-                res = solve(knowledge.cost_nominal(), pi, pj, w)
+                res = solve(self._costs(knowledge, 7), pi, pj, w)
             else:
-                cost8, mode8 = knowledge.cost_best()
+                cost8, mode8 = self._costs(knowledge, 8)
                 res = solve(cost8, pi, pj, w, mode8)
             self._memo[key] = res
         return res
@@ -278,14 +309,24 @@ class SCMP(_Base):
     def step(self, t: int, traj: Trajectory, knowledge: Knowledge) -> tuple[Trajectory, StepInfo]:
         assert self.mission is not None, "start() first"
         m = self.mission
+        ch = self.choices
         nominal = m.camera.nominal
         cost7 = knowledge.cost_nominal()
         cells = traj.cells
-        modes = np.full(len(cells), nominal, dtype=np.int8)  # line 1: omega_t = omega_t^0
-        modes[0] = traj.modes[0]
         c7 = cost7[cells[:, 0], cells[:, 1], cells[:, 2]]
         flags = c7 > 0
         flags[0] = False  # the current position is never replanned
+        if ch.trigger == "next":
+            # the code's trigger: a region in view and the next cell risky (a forbidden next
+            # cell always triggers); the camera plan of the cells not replanned is kept
+            modes = traj.modes.copy()
+            fire = len(cells) > 1 and bool(flags[1]) and (len(knowledge.in_view) > 0 or not np.isfinite(c7[1]))
+            if not fire:
+                return traj, StepInfo()
+            flags[1:] = np.cumprod(flags[1:]).astype(bool)  # the first risky run only
+        else:
+            modes = np.full(len(cells), nominal, dtype=np.int8)  # line 1: omega_t = omega_t^0
+            modes[0] = traj.modes[0]
         info = dict(segments=0, solved_by_7=0, solved_by_8=0, kept=0)
         unsafe = False
         scan = 1
@@ -305,11 +346,18 @@ class SCMP(_Base):
             emitted = sum(len(p) for p in pieces_cells) + (i - last)
             tau_si = t + emitted
             tau_je = n - j
-            w = Window(m.budget.t_b - tau_si - tau_je, m.budget.t_plan - tau_si - tau_je, m.budget.eta)
+            w = Window(m.budget.t_b - tau_si - tau_je, m.budget.t_plan - tau_si - tau_je, m.budget.eta,
+                       m.budget.objective)
             pi, pj = tuple(int(v) for v in cells[i]), tuple(int(v) for v in cells[j])
             r7 = self._solve(knowledge, 7, pi, pj, w)
             new_cells = new_modes = None
-            if isinstance(r7, Plan) and r7.objective == 0.0:
+            # a (7) detour with no known risk is taken (known: under segment_map=true it was
+            # searched on the true map, but accepted on what the UAV knows, as in the code);
+            # late_detour=camera: only if it is not late either
+            free7 = (isinstance(r7, Plan)
+                     and (r7.risk if self._true is None else _path_cost(cost7, r7.path)) == 0.0
+                     and (ch.late_detour == "accept" or r7.steps <= w.t_opt + 1e-9))
+            if free7:
                 new_cells, new_modes = r7.path, r7.modes
                 info["solved_by_7"] += 1
             elif self.phase2:
@@ -322,15 +370,20 @@ class SCMP(_Base):
                 info["solved_by_7"] += 1
             if new_cells is None:
                 info["kept"] += 1
-                new_cells = cells[i:j + 1]
-                seg = new_cells[1:]
-                if self.phase2:
-                    _, mode8 = knowledge.cost_best()
-                    new_modes = mode8[seg[:, 0], seg[:, 1], seg[:, 2]]
+                if ch.failed_segment == "skip" and not self.phase2:
+                    # the code deletes the segment: p_i is followed by p_j, one (non-adjacent) move
+                    new_cells = cells[[i, j]]
+                    new_modes = modes[[j]]
                 else:
-                    new_modes = np.full(len(seg), nominal, dtype=np.int8)
-                if not np.all(np.isfinite(c7[i + 1:j + 1])):
-                    unsafe = True
+                    new_cells = cells[i:j + 1]
+                    seg = new_cells[1:]
+                    if self.phase2:
+                        _, mode8 = knowledge.cost_best()
+                        new_modes = mode8[seg[:, 0], seg[:, 1], seg[:, 2]]
+                    else:
+                        new_modes = np.full(len(seg), nominal, dtype=np.int8)
+                    if not np.all(np.isfinite(c7[i + 1:j + 1])):
+                        unsafe = True
             # Emit cells[last..i-1], then the new segment p_i..p_{j-1} (p_j starts what follows).
             pieces_cells.append(cells[last:i])
             pieces_modes.append(modes[last:i])
@@ -354,8 +407,8 @@ class SCMP(_Base):
 class PP(SCMP):
     """Path planning only: Algorithm 1's segment replanning by (7), camera nominal, no phase 2."""
 
-    def __init__(self) -> None:
-        super().__init__(phase2=False)
+    def __init__(self, choices: Choices | None = None) -> None:
+        super().__init__(phase2=False, choices=choices)
 
 
 class SC(_Base):
@@ -413,16 +466,17 @@ class Exact(_Base):
 
 
 PLANNERS = {
-    "SC-MP": lambda: SCMP(),
-    "PP": lambda: PP(),
-    "SC": lambda: SC(),
-    "EXACT": lambda: Exact(camera=True),
-    "EXACT-NOCAM": lambda: Exact(camera=False),
+    "SC-MP": lambda ch=None: SCMP(choices=ch),
+    "PP": lambda ch=None: PP(choices=ch),
+    "SC": lambda ch=None: SC(),
+    "EXACT": lambda ch=None: Exact(camera=True),
+    "EXACT-NOCAM": lambda ch=None: Exact(camera=False),
 }
 
 
-def make_planner(name: str) -> OnlinePlanner:
+def make_planner(name: str, choices: Choices | None = None) -> OnlinePlanner:
+    """A planner by name; ``choices``: the replanning choices (``planner.choices``) for SC-MP and PP."""
     try:
-        return PLANNERS[name.upper()]()
+        return PLANNERS[name.upper()](choices)
     except KeyError:
         raise PlannerInputError(f"unknown planner {name!r}; choose from {', '.join(PLANNERS)}") from None
