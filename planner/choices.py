@@ -34,9 +34,11 @@ replanning (:class:`planner.online.SCMP`)
                    detour longer than T'_opt also goes to phase 2 (8).
   ``failed_segment``  PP's segment with no (7) solution: "keep": flown as it was; "skip":
                    dropped, the UAV moved from p_i straight to p_j (a jump, counted as one move).
-  ``loop_check``   off; on: a plan that returns to the current cell has the loop cut out, and the
-                   UAV then flies the rest of that plan without sensing or replanning (the code
-                   ends its flight loop there and logs the whole plan as flown).
+  ``loop_check``   off; on: where the cells ahead start with a run of known risk that leads
+                   straight back to the current cell (the code: a segment that ends on the
+                   current cell), the loop is cut out and the UAV flies the rest of that plan
+                   without sensing or replanning (the code ends its flight loop there and logs
+                   the whole plan as flown).
 metric (:mod:`planner.episode`, ``scmp_sim.experiments.grid``)
   ``intrusion_cells``  "flown": every cell entered counts (the goal included); "interior": the
                    start and the goal are excluded from the count (the denominator stays the moves).

@@ -26,8 +26,9 @@ Metrics (all over the flown steps, i.e. the cells entered after the start):
 
 ``choices`` (:class:`planner.choices.Choices`, default the paper's) switches the loop's choices
 of the authors' code: ``sense_in_privacy=off`` senses nothing while the camera is in a
-non-nominal mode; ``loop_check=on`` cuts a plan's loop back to the current cell and then flies
-the rest of that plan with no more sensing or replanning; ``intrusion_cells=interior`` leaves
+non-nominal mode; ``loop_check=on``: where the cells ahead start with a run of known risk that
+leads straight back to the current cell, that loop is cut and the rest of the plan is flown with
+no more sensing or replanning; ``intrusion_cells=interior`` leaves
 the goal (and, as always, the start) out of the intrusion count. A plan may jump (two cells
 that are not neighbours, ``failed_segment=skip``): the jump is one move.
 """
@@ -102,6 +103,25 @@ class GroundTruth:
         self.forbidden = w.obstacles | ~np.isfinite(self.fields[mission.camera.nominal])
 
 
+def _loop_back(traj: Trajectory, knowledge: Knowledge) -> Trajectory | None:
+    """``loop_check``: the plan with its loop cut out, if the cells ahead start with a run of
+    known risk that leads straight back to the current cell (the authors' code: a segment
+    ending on the current cell); else None."""
+    cells = traj.cells
+    if len(cells) < 3:
+        return None
+    risky = knowledge.cost_nominal()[cells[1:, 0], cells[1:, 1], cells[1:, 2]] > 0
+    if not risky[0]:
+        return None
+    after = np.flatnonzero(~risky)
+    if len(after) == 0:
+        return None
+    j = int(after[0]) + 1  # the first cell after the risky run
+    if not np.array_equal(cells[j], cells[0]):
+        return None
+    return Trajectory(np.concatenate([cells[:1], cells[j + 1:]]), np.concatenate([traj.modes[:1], traj.modes[j + 1:]]))
+
+
 def run_episode(mission: Mission, planner: OnlinePlanner, prior: np.ndarray, view_radius: float,
                 truth: GroundTruth | None = None, max_steps: int | None = None,
                 record: bool = False, choices: Choices | None = None) -> EpisodeResult:
@@ -136,24 +156,22 @@ def run_episode(mission: Mission, planner: OnlinePlanner, prior: np.ndarray, vie
         if t >= cap:
             status, detail = "timeout", f"not at the goal after {cap} steps"
             break
-        if frozen:
-            new, info = traj, StepInfo()
-        else:
+        if not frozen:
             if ch.sense_in_privacy or int(traj.modes[0]) == nominal:
                 knowledge.detect(sensor.sense(pos))
             else:
                 knowledge.in_view = np.zeros(0, dtype=np.int64)  # the camera is off: nothing in view
+            if ch.loop_check:
+                cut = _loop_back(traj, knowledge)
+                if cut is not None:
+                    traj, frozen = cut, True
+                    loops_cut += 1
+        if frozen:
+            new, info = traj, StepInfo()
+        else:
             t0 = time.perf_counter()
             new, info = planner.step(t, traj, knowledge)
             times.append(time.perf_counter() - t0)
-            if ch.loop_check and not info.aborted and new.steps >= 1:
-                back = np.flatnonzero(np.all(new.cells[1:] == new.cells[0], axis=1))
-                if len(back):  # the plan returns here: cut the loop, stop replanning
-                    k = int(back[-1]) + 1
-                    new = Trajectory(np.concatenate([new.cells[:1], new.cells[k + 1:]]),
-                                     np.concatenate([new.modes[:1], new.modes[k + 1:]]))
-                    frozen = True
-                    loops_cut += 1
         if info.aborted:
             status, detail = "infeasible", info.detail
             break

@@ -24,6 +24,8 @@ M100_PARAMS = M100_DIR / "params.toml"
 DEFAULT_WEIGHTS = REPO_ROOT / "perception" / "weights" / "buildings.pt"
 #: The paper's published numbers that the experiment tables print beside ours.
 PAPER_TABLES = Path(__file__).resolve().parent / "data" / "paper_tables.json"
+#: The evaluation profiles (paper, paper-code: the authors' code's choices, with sources).
+PROFILES = Path(__file__).resolve().parent / "data" / "profiles.toml"
 
 DATA_DIR_ENV = "SCMP_DATA_DIR"
 CACHE_DIR_ENV = "SCMP_CACHE_DIR"

@@ -489,30 +489,23 @@ def _backtrack_world() -> GridWorld:
     return GridWorld(obs, [[3, 2, 0], [1, 4, 0]], [DENSE, DENSE], (2, 0, 0), (2, 4, 0))
 
 
-def test_loop_check_cuts_a_plan_back_to_the_current_cell():
+def test_loop_check_leaves_a_plan_that_revisits_without_a_risky_run_alone():
+    # the spliced SC-MP plan of this world revisits the start ((2,0) (2,1) (2,0) ...), but not
+    # straight after a run of known risk: the code's check (a segment ending on the current
+    # cell) does not fire, and the flight is the same with it on
     mission = Mission(_backtrack_world(), TimeBudget(10, 0.0))
     prior = np.zeros(2, dtype=bool)
     loop = [(2, 0), (2, 1), (2, 0), (1, 0), (0, 0), (0, 1), (0, 2), (1, 2), (1, 3), (2, 3), (2, 4)]
-    # off: the spliced plan revisits the start and is flown; C is seen at (0,2), so SC-MP
-    # enters (1,3) and the goal in privacy mode
     off = run_episode(mission, make_planner("SC-MP"), prior, 2.5, record=True)
     assert off.status == "reached" and off.steps == 10 and off.loops_cut == 0
     assert cells2(off.path) == loop
-    assert off.modes.tolist() == [0, 0, 0, 0, 0, 0, 0, 0, 1, 0, 1]
-    assert off.risk == pytest.approx(2 * E50, rel=1e-12)
-    # on: the loop (2,0) -> (2,1) -> (2,0) is cut at t = 0, the rest flown with no more sensing
-    # or replanning: C is never seen, (1,3) and the goal are entered nominal
     ch = Choices(loop_check=True)
     on = run_episode(mission, make_planner("SC-MP", ch), prior, 2.5, record=True, choices=ch)
-    assert on.status == "reached" and on.steps == 8 and on.loops_cut == 1
-    assert cells2(on.path) == [loop[0]] + loop[3:]
-    assert on.modes.tolist() == [0] * 9
-    assert on.risk == pytest.approx(2 * E25, rel=1e-12)
-    assert on.replanning_rate == 1.0  # one planning step (t = 0), and it changed the plan
+    assert on.loops_cut == 0 and cells2(on.path) == loop and on.modes.tolist() == off.modes.tolist()
 
 
 class _GivenPlan:
-    """A test-local planner whose plan is a given trajectory (the loop-cut's input), never replanned."""
+    """A test-local planner whose plan is a given trajectory (the loop check's input), never replanned."""
 
     name = "GIVEN"
 
@@ -526,18 +519,33 @@ class _GivenPlan:
         return traj, StepInfo()
 
 
-def test_loop_check_cuts_at_the_last_return():
-    """1-D corridor x = 0..3, a plan 0 1 0 1 0 1 2 3: it returns to 0 twice; the cut keeps 0 1 2 3."""
-    world = GridWorld(np.zeros((4, 1, 1), dtype=bool), [], [], (0, 0, 0), (3, 0, 0))
-    mission = Mission(world, TimeBudget(7))
-    plan = [0, 1, 0, 1, 0, 1, 2, 3]
-    off = run_episode(mission, _GivenPlan(plan), np.zeros(0, bool), 1.0, record=True)
-    assert off.status == "reached" and off.steps == 7 and off.loops_cut == 0
-    assert [c[0] for c in cells2(off.path)] == plan
+def _risky_corridor_world():
+    """Corridor y = 0, x = 0..4; a dense region (h 2, r_high 1) centred on the obstacle (1, 1):
+    of the corridor only (1, 0) is within r_high (d = 1); (0, 0) and (2, 0) are at sqrt 2."""
+    obs = np.zeros((5, 2, 1), dtype=bool)
+    obs[1, 1, 0] = True
+    return GridWorld(obs, [(1, 1, 0)], [2], (0, 0, 0), (4, 0, 0))
+
+
+def test_loop_check_cuts_a_risky_run_back_to_the_current_cell():
+    mission = Mission(_risky_corridor_world(), TimeBudget(8))
+    known = np.ones(1, dtype=bool)
     ch = Choices(loop_check=True)
-    on = run_episode(mission, _GivenPlan(plan), np.zeros(0, bool), 1.0, record=True, choices=ch)
-    assert on.status == "reached" and on.steps == 3 and on.loops_cut == 1
-    assert [c[0] for c in cells2(on.path)] == [0, 1, 2, 3]
+    # 0 -> 1 (risky) -> 0: the run of risk ends on the current cell: cut, then flown as it is
+    plan = [0, 1, 0, 1, 2, 3, 4]
+    off = run_episode(mission, _GivenPlan(plan), known, 1.0, record=True)
+    assert off.status == "reached" and off.steps == 6 and off.loops_cut == 0
+    assert [c[0] for c in cells2(off.path)] == plan and off.intrusions == 2
+    on = run_episode(mission, _GivenPlan(plan), known, 1.0, record=True, choices=ch)
+    assert on.status == "reached" and on.steps == 4 and on.loops_cut == 1
+    assert [c[0] for c in cells2(on.path)] == [0, 1, 2, 3, 4] and on.intrusions == 1
+    # 0 -> 1 (risky) -> 2 -> 1 -> 0: the risky run ends on 2, not on the current cell: no cut
+    plan = [0, 1, 2, 1, 0, 1, 2, 3, 4]
+    on = run_episode(mission, _GivenPlan(plan), known, 1.0, record=True, choices=ch)
+    assert on.loops_cut == 0 and [c[0] for c in cells2(on.path)] == plan
+    # the region unknown: nothing ahead is risky, so no cut either
+    on = run_episode(mission, _GivenPlan([0, 1, 0, 1, 2, 3, 4]), np.zeros(1, bool), 0.0, record=True, choices=ch)
+    assert on.loops_cut == 0 and on.steps == 6
 
 
 # ---------------------------------------------------------------- metrics
@@ -663,4 +671,3 @@ def test_paper_code_choices_fly_safely_on_random_worlds():
             statuses.add(r.status)
             cut += r.loops_cut
     assert "reached" in statuses
-    assert cut >= 1  # not vacuous: some plan looped back and was cut (2 at the time of writing)

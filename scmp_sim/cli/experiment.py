@@ -30,14 +30,19 @@ from scmp_sim.experiments.city import (CITY_DEFAULT_MINUTES, CITY_DEFAULT_RUNS, 
                                        CITY_FALLBACK_WORLD, CITY_PLANNERS, CITY_SIM_PLANNERS)
 from scmp_sim.experiments.conditions import (COUPLINGS, DEFAULT_PLANNERS, EXPERIMENTS, GRID_DEFAULT_RUNS,
                                              SIM_DEFAULT_RUNS, SIM_DEFAULT_WORLDS, parse_planners, sim_conditions)
-from scmp_sim.experiments.driver import (RESULTS_FILE, ExperimentOutput, SweepOptions, city_experiment,
-                                         grid_experiment, sim_experiment)
+from scmp_sim.experiments.driver import (RESULTS_FILE, ExperimentOutput, SweepOptions, ablation_experiment,
+                                         city_experiment, grid_experiment, sim_experiment)
+from scmp_sim.experiments.profiles import label as profile_label
+from scmp_sim.experiments.profiles import load_profiles, resolve
 from scmp_sim.resources import data_dir as resolve_data_dir
 from scmp_sim.sensing.factory import PERCEPTIONS
 from scmp_sim.world.defaults import load_world
 
-#: The experiment names: the paper's (EXPERIMENTS) and the city experiment.
-NAMES = (*sorted(EXPERIMENTS), "city")
+#: The experiment names: the paper's (EXPERIMENTS), the Table I ablation and the city experiment.
+NAMES = (*sorted(EXPERIMENTS), "ablation", "city")
+#: ablation: the planners it compares (the paper's three) and the fixed worlds of paper-code.
+ABLATION_PLANNERS = ("SC", "PP", "SC-MP")
+ABLATION_MAPS = 5
 
 
 def _sweep_options(args, jobs: int) -> SweepOptions:
@@ -82,10 +87,16 @@ def cmd_experiment(args) -> int:
     """``scmp-sim experiment NAME``: the grid experiment (``--sim``: :func:`cmd_experiment_sim`;
     ``city``: :func:`cmd_experiment_city`)."""
     if args.name == "city":
+        if args.profile or args.set:
+            raise UserError("--profile and --set are for table1, table2, fig3 and ablation (the paper's grid worlds)")
         return cmd_experiment_city(args)
+    if args.name == "ablation":
+        return cmd_experiment_ablation(args)
     if args.sim not in (None, "on"):
         raise UserError(f"--sim K is for experiment city; {args.name} takes --sim with no value")
     if args.sim:
+        if args.profile or args.set:
+            raise UserError("--profile and --set are for the grid experiment (without --sim)")
         return cmd_experiment_sim(args)
     if args.risk_model == "camera":
         raise UserError(f"--risk-model camera needs a city (buildings and their yards); {args.name} draws random "
@@ -98,8 +109,37 @@ def cmd_experiment(args) -> int:
     jobs = args.jobs if args.jobs and args.jobs > 0 else (os.cpu_count() or 1)
     planners = parse_planners(args.planners)
     opts = _sweep_options(args, jobs)
-    out = Path(args.out) if args.out else Path("out") / args.name
-    return _print(grid_experiment(args.name, runs, args.seed, planners, out, opts))
+    choices = resolve(args.profile, args.set)
+    label = profile_label(args.profile, choices)
+    out = Path(args.out) if args.out else Path("out") / _out_name(args.name, args.profile, choices)
+    return _print(grid_experiment(args.name, runs, args.seed, planners, out, opts, choices,
+                                  None if label == "paper" else label))
+
+
+def _out_name(name: str, profile: str | None, choices) -> str:
+    """out/<name> for the paper, out/<name>-<profile> for another profile, and a short digest of
+    the choices where --set changed some (so runs never overwrite each other's tables)."""
+    import zlib
+
+    base = name if (profile or "paper") == "paper" else f"{name}-{profile}"
+    if choices.changed() == resolve(profile).changed():
+        return base
+    return f"{base}-set{zlib.crc32(','.join(f'{k}={v}' for k, v in sorted(choices.changed().items())).encode()):08x}"
+
+
+def cmd_experiment_ablation(args) -> int:
+    """``scmp-sim experiment ablation``: Table I under the paper, paper-code and each choice alone."""
+    if args.sim or args.worlds or args.layer is not None or args.risk_model == "camera":
+        raise UserError("experiment ablation flies the paper's grid worlds only (no --sim, --worlds, --layer or "
+                        "--risk-model camera)")
+    if args.profile or args.set:
+        raise UserError("experiment ablation runs every profile variant itself (no --profile or --set)")
+    runs = _check_runs(args.runs if args.runs is not None else GRID_DEFAULT_RUNS)
+    jobs = args.jobs if args.jobs and args.jobs > 0 else (os.cpu_count() or 1)
+    planners = parse_planners(args.planners) if args.planners != ",".join(DEFAULT_PLANNERS) else ABLATION_PLANNERS
+    opts = _sweep_options(args, jobs)
+    out = Path(args.out) if args.out else Path("out") / "ablation"
+    return _print(ablation_experiment(runs, args.seed, planners, out, opts, load_profiles(), ABLATION_MAPS))
 
 
 def _parse_conditions(text: str) -> list[tuple[float, float]]:
@@ -193,13 +233,21 @@ def register(sub) -> None:
                        description="Run PP, SC, SC-MP and EXACT on the same seeded random worlds (table1, table2, "
                                    "fig3), or on real city worlds under the camera risk model (city: start/goal "
                                    "pairs and prior maps per world, seconds at each DORI level).")
-    p.add_argument("name", choices=NAMES, help="which table or figure to reproduce, or city")
+    p.add_argument("name", choices=NAMES, help="which table or figure to reproduce; ablation (Table I under the "
+                                               "paper, the authors' code and each of its choices alone); or city")
     p.add_argument("--runs", type=int, default=None,
                    help=f"worlds per condition (default {GRID_DEFAULT_RUNS}; with --sim: prior-map seeds per world "
                         f"and condition, default {SIM_DEFAULT_RUNS}; city: start/goal pairs per world, each with its "
                         f"own prior map, default {CITY_DEFAULT_RUNS}: the default city command takes about "
                         f"{CITY_DEFAULT_MINUTES} minutes on 2 cores)")
     p.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
+    p.add_argument("--profile", default=None,
+                   help="table1/table2/fig3: the evaluation's choices, paper (default: the set-up as the paper "
+                        "states it) or paper-code (as the authors' public code does it); scmp_sim/data/profiles.toml "
+                        "lists each choice with its source")
+    p.add_argument("--set", default=None, metavar="NAME=VALUE,...",
+                   help="change named choices on top of the profile, e.g. objective=per-step,fixed_map=on "
+                        "(the names and values are in planner/choices.py)")
     p.add_argument("--jobs", type=int, default=0, help="worker processes (default: all cores)")
     p.add_argument("--planners", default=",".join(DEFAULT_PLANNERS),
                    help=f"comma-separated planners (default {','.join(DEFAULT_PLANNERS)}; also EXACT-NOCAM)")

@@ -28,7 +28,7 @@ GRID_DEFAULT_RUNS = 200
 #: Metrics aggregated per condition and planner (names as in planner.episode.EpisodeResult).
 METRICS = ("risk", "objective", "steps", "intrusion_rate", "exposure_rate", "reconfiguration_rate",
            "replanning_rate", "replan_attempt_rate", "plan_time_mean_s",
-           "reached", "infeasible", "collision", "timeout")
+           "reached", "infeasible", "collision", "timeout", "loops_cut")
 
 #: --sim: the worlds flown and prior-map seeds per world and condition (--worlds, --runs).
 SIM_DEFAULT_WORLDS = "random-10"

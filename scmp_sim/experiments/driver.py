@@ -24,16 +24,17 @@ from __future__ import annotations
 import csv
 import json
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
+from planner.choices import Choices
 from scmp_sim.errors import UserError
 from scmp_sim.experiments.city import (CITY_SIM_PLANNERS, draw_pairs, exploration_rate, format_city,
                                        format_city_sim, level_names, summarise_city)
 from scmp_sim.experiments.conditions import COUPLINGS, EXPERIMENTS, SIM_CONTROL_HZ
 from scmp_sim.experiments.grid import summarise
 from scmp_sim.experiments.sweep import ResultsFile, SweepReport, Task, make_executor, run_sweep
-from scmp_sim.experiments.tables import FORMATTERS, format_sim, plot_fig3
+from scmp_sim.experiments.tables import FORMATTERS, format_ablation, format_gaps, format_sim, plot_fig3
 from scmp_sim.experiments.tasks import city_sim_tasks, city_tasks, grid_tasks, sim_tasks
 
 #: The append-only results of a sweep, in the output folder; tables are computed from it alone.
@@ -88,9 +89,9 @@ def prepare_out(out: Path) -> Path:
     return out
 
 
-def run_tasks(tasks: list[Task], out: Path, opts: SweepOptions) -> SweepOutcome:
+def run_tasks(tasks: list[Task], out: Path, opts: SweepOptions, keep_ids: bool = False) -> SweepOutcome:
     """Run ``tasks`` on the chosen executor into ``out/results.jsonl`` (resuming it: tasks whose
-    episodes are all there are skipped)."""
+    episodes are all there are skipped); ``keep_ids``: the rows keep their ``episode`` id."""
     path = out / RESULTS_FILE
     if opts.fresh and path.exists():
         path.unlink()
@@ -103,7 +104,8 @@ def run_tasks(tasks: list[Task], out: Path, opts: SweepOptions) -> SweepOutcome:
             recs = rf.records([e for t in tasks for e in t.episodes])
     finally:
         ex.close()
-    rows = [{k: v for k, v in r.items() if k not in _RECORD_KEYS} for r in recs if r.get("status_record") == "ok"]
+    drop = _RECORD_KEYS[1:] if keep_ids else _RECORD_KEYS
+    rows = [{k: v for k, v in r.items() if k not in drop} for r in recs if r.get("status_record") == "ok"]
     return SweepOutcome(rows, rep, where, time.perf_counter() - t0)
 
 
@@ -135,22 +137,26 @@ def failure_lines(rep: SweepReport) -> list[str]:
 
 
 def grid_experiment(name: str, runs: int, seed: int, planners: tuple[str, ...], out: Path,
-                    opts: SweepOptions) -> ExperimentOutput:
+                    opts: SweepOptions, choices: Choices | None = None, label: str | None = None) -> ExperimentOutput:
     """The grid experiment ``name`` (table1, table2, fig3): ``runs`` seeded random worlds per
-    condition group, every planner on each; writes OUT's files and returns the table."""
+    condition group, every planner on each; writes OUT's files and returns the table.
+    ``choices``: the evaluation's (``planner.choices``; default the paper's), ``label`` the
+    profile's name as the table prints it (None: the paper's, printed as it always was)."""
     prepare_out(out)
+    ch = choices or Choices()
     conditions = EXPERIMENTS[name]()
-    tasks = grid_tasks(conditions, runs, seed, planners)
+    tasks = grid_tasks(conditions, runs, seed, planners, ch)
     sw = run_tasks(tasks, out, opts)
     rows, rep = sw.rows, sw.report
     summary = summarise(rows)
     meta = {"experiment": name, "runs": runs, "seed": seed, "jobs": opts.jobs, "executor": sw.where,
             "planners": list(planners), "episodes": len(rows), "failed": rep.failed_episodes, "wall_s": sw.wall_s,
-            "results": str(out / RESULTS_FILE), "conditions": [asdict(c) for c in conditions]}
+            "results": str(out / RESULTS_FILE), "conditions": [asdict(c) for c in conditions],
+            "profile": label or "paper", "choices": ch.changed()}
     write_results(out, rows, summary, meta)
-    res = ExperimentOutput(out, [FORMATTERS[name](summary, planners)], failure_lines(rep))
+    res = ExperimentOutput(out, [FORMATTERS[name](summary, planners, ch, label)], failure_lines(rep))
     if name == "fig3":
-        plot_fig3(summary, planners, out / "fig3.png")
+        plot_fig3(summary, planners, out / "fig3.png", label)
         res.blocks.append(f"\nfigure: {out / 'fig3.png'}")
     ok = [r for r in rows if r["planner"] == planners[0]]
     rejected = sum(r["rejected_draws"] for r in ok) / max(1, len(conditions))
@@ -159,6 +165,68 @@ def grid_experiment(name: str, runs: int, seed: int, planners: tuple[str, ...], 
         f"\n{len(rows)} episodes ({ran:.0f} run now in {sw.wall_s:.1f} s on {sw.where}; {rep.skipped_tasks} of "
         f"{rep.total_tasks} worlds already in {out / RESULTS_FILE}); worlds redrawn for an unreachable goal: "
         f"{rejected:.0f}; results in {out}/")
+    return res
+
+
+def ablation_variants(profiles: dict[str, Choices], maps: int = 5) -> list[tuple[str, Choices]]:
+    """The ablation's variants: the paper, the authors' code (paper-code) on seeded worlds and on
+    one fixed world (worlds 0..maps-1, one per variant), and the paper with each choice of
+    paper-code switched on alone (objective both ways: the code has two per-step versions)."""
+    paper, code = profiles["paper"], profiles["paper-code"]
+    out = [("paper", paper), ("paper-code", code)]
+    out += [(f"paper-code, world {k} only", replace(code, fixed_map=k)) for k in range(maps)]
+    out.append(("paper-code, objective=per-step", replace(code, objective="per-step")))
+    alone = dict(code.changed())
+    alone["fixed_map"] = "0"
+    for k in sorted(alone):
+        if k in ("replanning",):  # Table II's figure: nothing to change in Table I
+            continue
+        out.append((f"paper + {k}={alone[k]}", paper.with_settings({k: alone[k]})))
+        if k == "objective":
+            out.append(("paper + objective=per-step", paper.with_settings({k: "per-step"})))
+    return out
+
+
+def ablation_experiment(runs: int, seed: int, planners: tuple[str, ...], out: Path, opts: SweepOptions,
+                        profiles: dict[str, Choices], maps: int = 5) -> ExperimentOutput:
+    """``experiment ablation``: Table I's conditions under every variant of
+    :func:`ablation_variants`, ``runs`` worlds (or prior maps, on a fixed world) per cell, in one
+    sweep (variants that differ only in summary choices share their episodes); writes
+    ``summary.csv`` with a ``variant`` column and returns the ablation table, and the per-cell
+    gaps of paper-code."""
+    prepare_out(out)
+    conditions = EXPERIMENTS["table1"]()
+    variants = ablation_variants(profiles, maps)
+    per_variant, tasks, seen = [], [], set()
+    for label, ch in variants:
+        ts = grid_tasks(conditions, runs, seed, planners, ch)
+        per_variant.append([e for t in ts for e in t.episodes])
+        for t in ts:
+            if t.episodes[0] not in seen:
+                seen.add(t.episodes[0])
+                tasks.append(t)
+    sw = run_tasks(tasks, out, opts, keep_ids=True)
+    by_id = {r["episode"]: r for r in sw.rows}
+    blocks, summary_rows, all_rows = [], [], []
+    for (label, ch), eps in zip(variants, per_variant):
+        rows = [{k: v for k, v in by_id[e].items() if k != "episode"} for e in eps if e in by_id]
+        summ = summarise(rows)
+        blocks.append((label, ch, summ))
+        summary_rows += [{"variant": label, "choices": ",".join(f"{k}={v}" for k, v in sorted(ch.changed().items())),
+                          **s} for s in summ]
+        all_rows += [{"variant": label, **r} for r in rows]
+    meta = {"experiment": "ablation", "runs": runs, "seed": seed, "planners": list(planners), "maps": maps,
+            "variants": [{"label": lb, "choices": ch.changed()} for lb, ch in variants], "episodes": len(sw.rows),
+            "failed": sw.report.failed_episodes, "executor": sw.where, "wall_s": sw.wall_s,
+            "results": str(out / RESULTS_FILE)}
+    write_results(out, all_rows, summary_rows, meta)
+    res = ExperimentOutput(out, [format_ablation(blocks, planners)], failure_lines(sw.report))
+    for label, ch, summ in blocks:
+        if label.startswith("paper-code") and "objective=" not in label:
+            res.blocks.append("\n" + format_gaps(label, ch, summ, planners))
+    res.blocks.append(
+        f"\n{len(variants)} variants, {len(sw.rows)} distinct episodes ({sw.report.ran_tasks} of "
+        f"{sw.report.total_tasks} worlds run now in {sw.wall_s:.1f} s on {sw.where}); results in {out}/")
     return res
 
 

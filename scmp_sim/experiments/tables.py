@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from planner.choices import Choices
 from scmp_sim.experiments.conditions import FIG3_ER, FIG3_PANELS, FIG3_R
 from scmp_sim.resources import PAPER_TABLES
 
@@ -39,10 +40,38 @@ def _find(summary: list[dict], planner: str, **cond) -> dict | None:
     return None
 
 
-def format_table1(summary: list[dict], planners: tuple[str, ...]) -> str:
+def intrusion_metric(choices: Choices | None) -> str:
+    """The summary key of the intrusion rate: the mean of the episodes' rates, or pooled."""
+    return "intrusion_pooled" if choices is not None and choices.intrusion_mean == "pooled" else "intrusion_rate"
+
+
+def replanning_metric(choices: Choices | None) -> str:
+    """The summary key of Table II's replanning rate: trajectory changed, or segment searched."""
+    return "replan_attempt_rate" if choices is not None and choices.replanning == "attempts" else "replanning_rate"
+
+
+def _profile_line(label: str | None, choices: Choices | None) -> str:
+    if not label:
+        return ""
+    ch = choices or Choices()
+    parts = [f"profile {label}"]
+    if ch.budget == "code":
+        parts.append("budget from the authors' code (T_opt/T_plan in steps: Table I and Fig. 3 36/45, Table II "
+                     "30/45 and 36/45)")
+    if ch.fixed_map is not None:
+        parts.append(f"one world per setting (world {ch.fixed_map}), only the prior redrawn per run")
+    if ch.intrusion_mean == "pooled":
+        parts.append("intrusion pooled over episodes (all intrusions / all moves; delta-method CI)")
+    return "; ".join(parts) + "\n"
+
+
+def format_table1(summary: list[dict], planners: tuple[str, ...], choices: Choices | None = None,
+                  label: str | None = None) -> str:
     paper = paper_tables()["table1"]
     cols = paper["columns"]
+    metric = intrusion_metric(choices)
     head = "Table I: probability of privacy intrusion (%), lambda_o=0.3 lambda_p=0.1 T_b=32 delta=0.125\n"
+    head += _profile_line(label, choices)
     head += "ours: mean ± 95% CI over worlds; paper: Luo et al. Table I\n"
     hdr = f"{'strategy':<12}" + "".join(f"{f'R={r} ER={er}':>22}" for r, er in cols)
     lines = [head, hdr, f"{'':<12}" + "".join(f"{'ours':>13}{'paper':>9}" for _ in cols)]
@@ -50,7 +79,7 @@ def format_table1(summary: list[dict], planners: tuple[str, ...]) -> str:
         cells = []
         for ci, (r, er) in enumerate(cols):
             s = _find(summary, p, view_radius=r, exploration_rate=er)
-            ours = _pct(s["intrusion_rate"], s["intrusion_rate_ci95"]) if s else "n/a"
+            ours = _pct(s[metric], s[metric + "_ci95"]) if s and metric in s else "n/a"
             pv = paper["rows"].get(p)
             cells.append(f"{ours:>13}{(f'{pv[ci]:.1f}' if pv else '/'):>9}")
         lines.append(f"{p:<12}" + "".join(cells))
@@ -59,17 +88,23 @@ def format_table1(summary: list[dict], planners: tuple[str, ...]) -> str:
     return "\n".join(lines)
 
 
-def format_table2(summary: list[dict], planners: tuple[str, ...]) -> str:
+def format_table2(summary: list[dict], planners: tuple[str, ...], choices: Choices | None = None,
+                  label: str | None = None) -> str:
     paper = paper_tables()["table2"]
     tbs = paper["columns"]
+    rmetric = replanning_metric(choices)
     lines = ["Table II: probability of camera configuration / trajectory replanning (%),",
-             "lambda_o=0.2 lambda_p=0.1 R=3 ER=0.5; ours: mean ± 95% CI; paper: Luo et al. Table II", ""]
+             "lambda_o=0.2 lambda_p=0.1 R=3 ER=0.5; ours: mean ± 95% CI; paper: Luo et al. Table II"]
+    if label:
+        lines.append(_profile_line(label, choices).rstrip()
+                     + ("; replanning = steps that searched a segment" if rmetric == "replan_attempt_rate" else ""))
+    lines.append("")
     hdr = f"{'strategy':<12}" + "".join(f"{f'camera T_b={t}':>22}" for t in tbs) + "".join(
         f"{f'replanning T_b={t}':>22}" for t in tbs)
     lines += [hdr, f"{'':<12}" + f"{'ours':>13}{'paper':>9}" * (2 * len(tbs))]
     for p in planners:
         cells = []
-        for metric, key in (("reconfiguration_rate", "reconfiguration_rate"), ("replanning_rate", "replanning_rate")):
+        for metric, key in (("reconfiguration_rate", "reconfiguration_rate"), (rmetric, "replanning_rate")):
             for ti, tb in enumerate(tbs):
                 s = _find(summary, p, t_b=tb)
                 ours = _pct(s[metric], s[metric + "_ci95"]) if s else "n/a"
@@ -99,8 +134,11 @@ def _extra(summary: list[dict], planners: tuple[str, ...], conds: list[dict], la
     return "\n".join(lines)
 
 
-def format_fig3(summary: list[dict], planners: tuple[str, ...]) -> str:
+def format_fig3(summary: list[dict], planners: tuple[str, ...], choices: Choices | None = None,
+                label: str | None = None) -> str:
     lines = ["Fig. 3 data: PR and completion time (mean ± 95% CI), T_b=32 delta=0.125"]
+    if label:
+        lines.append(_profile_line(label, choices).rstrip())
     for lo, lp in FIG3_PANELS:
         lines.append(f"  lambda_o={lo} lambda_p={lp}")
         for er in FIG3_ER:
@@ -114,7 +152,7 @@ def format_fig3(summary: list[dict], planners: tuple[str, ...]) -> str:
     return "\n".join(lines)
 
 
-def plot_fig3(summary: list[dict], planners: tuple[str, ...], path: Path) -> None:
+def plot_fig3(summary: list[dict], planners: tuple[str, ...], path: Path, label: str | None = None) -> None:
     """Fig. 3 layout: one column per (lambda_o, lambda_p); PR on top, completion time below;
     x = view radius R, one colour per method, one line style per ER."""
     # matplotlib: heavy, only for fig3 (the tables need none of it)
@@ -150,7 +188,8 @@ def plot_fig3(summary: list[dict], planners: tuple[str, ...], path: Path) -> Non
             ax.grid(alpha=0.3)
     handles, labels = axes[0][0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 6), fontsize=8, frameon=False)
-    fig.suptitle("Mission completion time and privacy violation risk (10x10x10, T_b=32, δ=0.125)")
+    fig.suptitle("Mission completion time and privacy violation risk (10x10x10, T_b=32, δ=0.125)"
+                 + (f", profile {label}" if label and label != "paper" else ""))
     fig.tight_layout(rect=(0, 0.08, 1, 0.96))
     fig.savefig(path, dpi=100)
     plt.close(fig)
@@ -182,3 +221,76 @@ def format_sim(summary: list[dict]) -> str:
     widths = [max(len(h), *(len(r[i]) for r in lines)) if lines else len(h) for i, h in enumerate(head)]
     fmt = "  ".join("{:<%d}" % w for w in widths)
     return "\n".join([fmt.format(*head), fmt.format(*("-" * w for w in widths))] + [fmt.format(*r) for r in lines])
+
+
+def _gap(s: dict | None, metric: str, paper: float | None) -> float:
+    """(ours - paper) in 95% CI half-widths (nan without either)."""
+    if not s or paper is None or not math.isfinite(s.get(metric + "_ci95", math.nan)) or s[metric + "_ci95"] <= 0:
+        return math.nan
+    return (100 * s[metric] - paper) / (100 * s[metric + "_ci95"])
+
+
+def format_ablation(variants: list[tuple[str, Choices, list[dict]]], planners: tuple[str, ...]) -> str:
+    """The Table I ablation: one block per variant (its label, choices and summary), one line per
+    planner with the intrusion rate of each Table I cell; per variant, in how many cells the
+    paper's ordering SC-MP < PP < SC holds (means) and PP - SC-MP (points, mean over the cells);
+    per SC line, the change from R=1 to R=3 (mean over ER, points); per line, the mean signed gap
+    to the paper in CI half-widths."""
+    paper = paper_tables()["table1"]
+    cols = paper["columns"]
+    w0 = max(12, *(len(v[0]) for v in variants))
+    hdr = (f"{'variant':<{w0}} {'planner':<7}" + "".join(f"{f'R={r} ER={er}':>12}" for r, er in cols)
+           + f"{'order':>7}{'PP-SCMP':>9}{'SC R1->3':>10}{'gap/CI':>8}")
+    lines = ["Table I ablation: probability of privacy intrusion (%), mean ± 95% CI; order = cells (of 6) with "
+             "SC-MP < PP < SC;", "PP-SCMP = PP's rate minus SC-MP's (points, mean over the cells); SC R1->3 = SC's "
+             "change from R=1 to R=3", "(points, mean over ER); gap/CI = mean over the cells of (ours - paper) / CI "
+             "half-width", "", hdr, "-" * len(hdr)]
+    pr = paper["rows"]
+    lines.append(f"{'paper (Luo et al.)':<{w0}} {'':<7}" + " " * (12 * len(cols)) + f"{'6':>7}"
+                 + f"{np.mean(pr['PP']) - np.mean(pr['SC-MP']):>+9.1f}"
+                 + f"{pr['SC'][4] / 2 + pr['SC'][5] / 2 - pr['SC'][0] / 2 - pr['SC'][1] / 2:>+10.1f}")
+    for p in ("SC", "PP", "SC-MP"):
+        if p in paper["rows"]:
+            lines.append(f"{'':<{w0}} {p:<7}" + "".join(f"{v:>12.1f}" for v in paper["rows"][p]))
+    for label, ch, summary in variants:
+        metric = intrusion_metric(ch)
+        by = {p: [_find(summary, p, view_radius=r, exploration_rate=er) for r, er in cols] for p in planners}
+        order = diff = math.nan
+        if all(p in by for p in ("SC", "PP", "SC-MP")):
+            order = sum(1 for k in range(len(cols)) if all(by[p][k] for p in ("SC", "PP", "SC-MP"))
+                        and by["SC-MP"][k][metric] < by["PP"][k][metric] < by["SC"][k][metric])
+        if all(p in by and all(by[p]) for p in ("PP", "SC-MP")):
+            diff = 100 * float(np.mean([by["PP"][k][metric] - by["SC-MP"][k][metric] for k in range(len(cols))]))
+        lines.append("")
+        for i, p in enumerate(planners):
+            cells = "".join(f"{(_pct(s[metric], s[metric + '_ci95']) if s and metric in s else 'n/a'):>12}"
+                            for s in by[p])
+            o = (f"{order:>7}" if i == 0 and math.isfinite(order) else " " * 7) + (
+                f"{diff:>+9.1f}" if i == 0 and math.isfinite(diff) else " " * 9)
+            slope = " " * 10
+            if p == "SC" and all(by[p]):
+                r1 = [k for k, (r, _) in enumerate(cols) if r == 1]
+                r3 = [k for k, (r, _) in enumerate(cols) if r == 3]
+                d = 100 * (np.mean([by[p][k][metric] for k in r3]) - np.mean([by[p][k][metric] for k in r1]))
+                slope = f"{d:>+10.1f}"
+            gaps = [_gap(s, metric, (paper["rows"].get(p) or [None] * len(cols))[k]) for k, s in enumerate(by[p])]
+            gaps = [g for g in gaps if math.isfinite(g)]
+            gap = f"{np.mean(gaps):>+8.1f}" if gaps else " " * 8
+            lines.append(f"{label if i == 0 else '':<{w0}} {p:<7}{cells}{o}{slope}{gap}")
+    return "\n".join(lines)
+
+
+def format_gaps(label: str, choices: Choices, summary: list[dict], planners: tuple[str, ...]) -> str:
+    """Per Table I cell, how far the paper's number is from ours: (paper - ours) / CI half-width."""
+    paper = paper_tables()["table1"]
+    cols = paper["columns"]
+    metric = intrusion_metric(choices)
+    lines = [f"{label}: (paper - ours) / 95% CI half-width, per Table I cell",
+             f"{'planner':<8}" + "".join(f"{f'R={r} ER={er}':>12}" for r, er in cols)]
+    for p in planners:
+        pv = paper["rows"].get(p)
+        if not pv:
+            continue
+        g = [_gap(_find(summary, p, view_radius=r, exploration_rate=er), metric, pv[k]) for k, (r, er) in enumerate(cols)]
+        lines.append(f"{p:<8}" + "".join(f"{-x:>+12.1f}" if math.isfinite(x) else f"{'n/a':>12}" for x in g))
+    return "\n".join(lines)

@@ -8,7 +8,8 @@ world draw is shared by its conditions and planners, the paired comparison the t
 start/goal pair and prior map of a real city (:func:`scmp_sim.experiments.city.run_city_pair`),
 ``city-sim`` tasks one SIL mission of such a pair beside its grid episode
 (:func:`scmp_sim.experiments.simulated.city_sim_task`). Episode ids say everything that makes the
-episode: ``grid/<group>/w<index>/R<r>/ER<er>/<planner>@<seed>``,
+episode: ``grid/<group>/w<index>/R<r>/ER<er>/<planner>@<seed>[/<choices>]`` (``<choices>`` the non-paper
+choices, ``planner.choices.Choices.key``),
 ``sim/<world>/R<r>/ER<er>/<planner>/<perception>/<coupled|nominal>/s<seed>/<grid|sim>``,
 ``city/<world>/<risk model>/p<pair>[L<layer>]/<planner>@<seed>`` and
 ``city-sim/<world>/<risk model>/p<pair>[L<layer>]/<planner>/<perception>@<seed>/<grid|sim>``
@@ -26,6 +27,7 @@ from __future__ import annotations
 
 from dataclasses import asdict
 
+from planner.choices import Choices
 from scmp_sim.experiments.city import Pair, city_episode_id, city_sim_episode_id, run_city_pair
 from scmp_sim.experiments.conditions import Condition
 from scmp_sim.experiments.grid import run_world
@@ -36,14 +38,21 @@ def _num(x: float) -> str:
     return f"{float(x):g}"
 
 
-def grid_episode_id(seed: int, group: tuple, index: int, cond: dict, planner: str) -> str:
+def grid_episode_id(seed: int, group: tuple, index: int, cond: dict, planner: str, choices: str = "") -> str:
+    """``choices``: :meth:`planner.choices.Choices.key` ('' for the paper's, whose ids stay as
+    they were), appended as ``/<key>``."""
     lo, lp, tb, de, shape = group
     g = f"lo{_num(lo)}-lp{_num(lp)}-tb{_num(tb)}-d{_num(de)}-{'x'.join(str(int(s)) for s in shape)}"
-    return f"grid/{g}/w{index}/R{_num(cond['view_radius'])}/ER{_num(cond['exploration_rate'])}/{planner}@{seed}"
+    return (f"grid/{g}/w{index}/R{_num(cond['view_radius'])}/ER{_num(cond['exploration_rate'])}/{planner}@{seed}"
+            + (f"/{choices}" if choices else ""))
 
 
-def grid_tasks(conditions, runs: int, seed: int, planners: tuple[str, ...]) -> list[Task]:
-    """One task per world group and world index, in a stable order."""
+def grid_tasks(conditions, runs: int, seed: int, planners: tuple[str, ...],
+               choices: Choices | None = None) -> list[Task]:
+    """One task per world group and world index, in a stable order; ``choices``: the
+    evaluation's (``planner.choices``; default the paper's)."""
+    ch = choices or Choices()
+    key = ch.key()
     groups: dict[tuple, list] = {}
     for c in conditions:
         groups.setdefault(c.group, []).append(c)
@@ -51,9 +60,12 @@ def grid_tasks(conditions, runs: int, seed: int, planners: tuple[str, ...]) -> l
     for g, cs in groups.items():
         conds = [asdict(c) for c in cs]
         for i in range(runs):
-            eps = tuple(grid_episode_id(seed, g, i, c, p) for c in conds for p in planners)
-            tasks.append(Task("grid-world", {"seed": int(seed), "group": [g[0], g[1], g[2], g[3], list(g[4])],
-                                             "index": i, "conditions": conds, "planners": list(planners)}, eps))
+            eps = tuple(grid_episode_id(seed, g, i, c, p, key) for c in conds for p in planners)
+            params = {"seed": int(seed), "group": [g[0], g[1], g[2], g[3], list(g[4])],
+                      "index": i, "conditions": conds, "planners": list(planners)}
+            if key:
+                params["choices"] = ch.changed()
+            tasks.append(Task("grid-world", params, eps))
     return tasks
 
 
@@ -62,8 +74,9 @@ def run_grid_task(params: dict) -> list[dict]:
     g = params["group"]
     group = (g[0], g[1], g[2], g[3], tuple(g[4]))
     conds = [Condition(**{**c, "shape": tuple(c["shape"])}) for c in params["conditions"]]
-    rows = run_world(params["seed"], group, params["index"], conds, tuple(params["planners"]))
-    ids = [grid_episode_id(params["seed"], group, params["index"], asdict(c), p)
+    ch = Choices().with_settings(params.get("choices", {}))
+    rows = run_world(params["seed"], group, params["index"], conds, tuple(params["planners"]), ch)
+    ids = [grid_episode_id(params["seed"], group, params["index"], asdict(c), p, ch.key())
            for c in conds for p in params["planners"]]
     if len(rows) != len(ids):
         raise RuntimeError(f"run_world gave {len(rows)} rows for {len(ids)} episodes")
