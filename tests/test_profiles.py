@@ -143,3 +143,19 @@ def test_ablation_command_small(tmp_path):
     assert meta["episodes"] < 22 * 2 * 6 * 3
     r = run("experiment", "ablation", "--profile", "paper", "--runs", "1", "--out", str(tmp_path / "b"))
     assert r.returncode == 2 and "runs every profile variant itself" in r.stderr
+
+
+def test_table2_prints_the_replanning_rate_the_choice_names():
+    from scmp_sim.experiments.tables import format_table2
+
+    summary = [dict(lambda_o=0.2, lambda_p=0.1, t_b=tb, delta=0.125, view_radius=3, exploration_rate=0.5, planner="PP",
+                    reconfiguration_rate=0.0, reconfiguration_rate_ci95=0.0, replanning_rate=0.111,
+                    replanning_rate_ci95=0.01, replan_attempt_rate=0.777, replan_attempt_rate_ci95=0.02,
+                    risk=1.0, risk_ci95=0.1, steps=30.0, steps_ci95=0.5, exposure_rate=0.1, exposure_rate_ci95=0.01,
+                    reached=1.0, plan_time_mean_s=0.001) for tb in (30, 36)]
+    changed = format_table2(summary, ("PP",))
+    attempts = format_table2(summary, ("PP",), Choices(replanning="attempts"), "paper + replanning=attempts")
+    row = lambda text: next(line for line in text.splitlines() if line.startswith("PP "))  # noqa: E731
+    assert "11.1±1.0" in row(changed) and "77.7" not in row(changed)
+    assert "77.7±2.0" in row(attempts) and "11.1" not in row(attempts)
+    assert "replanning = steps that searched a segment" in attempts
