@@ -26,6 +26,10 @@ Decisions on what the paper leaves open (Algorithm 1), each applied by :class:`S
   ``aborted`` (no safe trajectory exists within the budget) and the mission loop stops.
 * Start or goal inside a risk zone: the current cell is never in U (its risk is already
   incurred); a risky goal is handled as above. A start inside an r_low zone may be left.
+
+The authors' public code decides several of these otherwise; each of its decisions is a choice
+of :mod:`planner.choices` that :class:`SCMP` takes (``trigger``, ``segment_map``,
+``late_detour``, ``failed_segment``), the defaults being the decisions above.
 """
 
 from __future__ import annotations
