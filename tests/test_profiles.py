@@ -137,10 +137,13 @@ def test_ablation_command_small(tmp_path):
                   "paper + objective=per-step-free", "paper + objective=per-step ", "paper + segment_map=true",
                   "paper + fixed_map=0", "paper + intrusion_mean=pooled", "paper-code: (paper - ours)"):
         assert label in out, label
+    assert "one choice at a time switched back" in out and "paper-code without trigger" in out
+    assert "paper-code without replanning" not in out   # a Table II choice: nothing to switch in Table I
     meta = json.loads((tmp_path / "a" / "summary.json").read_text())["meta"]
-    assert len(meta["variants"]) == 22
-    # the pooled variant shares the paper's episodes: fewer distinct episodes than variants x cells
-    assert meta["episodes"] < 22 * 2 * 6 * 3
+    assert len(meta["variants"]) == 22 + 12
+    # the pooled variant shares the paper's episodes, "without intrusion_mean" paper-code's: fewer
+    # distinct episodes than variants x cells
+    assert meta["episodes"] <= 32 * 2 * 6 * 3
     r = run("experiment", "ablation", "--profile", "paper", "--runs", "1", "--out", str(tmp_path / "b"))
     assert r.returncode == 2 and "runs every profile variant itself" in r.stderr
 

@@ -34,7 +34,8 @@ from scmp_sim.experiments.city import (CITY_SIM_PLANNERS, draw_pairs, exploratio
 from scmp_sim.experiments.conditions import COUPLINGS, EXPERIMENTS, SIM_CONTROL_HZ
 from scmp_sim.experiments.grid import summarise
 from scmp_sim.experiments.sweep import ResultsFile, SweepReport, Task, make_executor, run_sweep
-from scmp_sim.experiments.tables import FORMATTERS, format_ablation, format_gaps, format_sim, plot_fig3
+from scmp_sim.experiments.tables import (FORMATTERS, format_ablation, format_ablation_summary, format_gaps, format_sim,
+                                         plot_fig3)
 from scmp_sim.experiments.tasks import city_sim_tasks, city_tasks, grid_tasks, sim_tasks
 
 #: The append-only results of a sweep, in the output folder; tables are computed from it alone.
@@ -170,8 +171,9 @@ def grid_experiment(name: str, runs: int, seed: int, planners: tuple[str, ...], 
 
 def ablation_variants(profiles: dict[str, Choices], maps: int = 5) -> list[tuple[str, Choices]]:
     """The ablation's variants: the paper, the authors' code (paper-code) on seeded worlds and on
-    one fixed world (worlds 0..maps-1, one per variant), and the paper with each choice of
-    paper-code switched on alone (objective both ways: the code has two per-step versions)."""
+    one fixed world (worlds 0..maps-1, one per variant), the paper with each choice of
+    paper-code switched on alone (objective both ways: the code has two per-step versions), and
+    paper-code with each of its choices switched back to the paper's (``paper-code without K``)."""
     paper, code = profiles["paper"], profiles["paper-code"]
     out = [("paper", paper), ("paper-code", code)]
     out += [(f"paper-code, world {k} only", replace(code, fixed_map=k)) for k in range(maps)]
@@ -184,6 +186,9 @@ def ablation_variants(profiles: dict[str, Choices], maps: int = 5) -> list[tuple
         out.append((f"paper + {k}={alone[k]}", paper.with_settings({k: alone[k]})))
         if k == "objective":
             out.append(("paper + objective=per-step", paper.with_settings({k: "per-step"})))
+    for k in sorted(code.changed()):
+        if k != "replanning":
+            out.append((f"paper-code without {k}", replace(code, **{k: getattr(paper, k)})))
     return out
 
 
@@ -220,8 +225,11 @@ def ablation_experiment(runs: int, seed: int, planners: tuple[str, ...], out: Pa
             "failed": sw.report.failed_episodes, "executor": sw.where, "wall_s": sw.wall_s,
             "results": str(out / RESULTS_FILE)}
     write_results(out, all_rows, summary_rows, meta)
-    res = ExperimentOutput(out, [format_ablation(blocks, planners)], failure_lines(sw.report))
-    for label, ch, summ in blocks:
+    full = [b for b in blocks if not b[0].startswith("paper-code without")]
+    without = [b for b in blocks if b[0] in ("paper", "paper-code") or b[0].startswith("paper-code without")]
+    res = ExperimentOutput(out, [format_ablation(full, planners), "\n" + format_ablation_summary(without, planners)],
+                           failure_lines(sw.report))
+    for label, ch, summ in full:
         if label.startswith("paper-code") and "objective=" not in label:
             res.blocks.append("\n" + format_gaps(label, ch, summ, planners))
     res.blocks.append(

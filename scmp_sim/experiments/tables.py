@@ -294,3 +294,38 @@ def format_gaps(label: str, choices: Choices, summary: list[dict], planners: tup
         g = [_gap(_find(summary, p, view_radius=r, exploration_rate=er), metric, pv[k]) for k, (r, er) in enumerate(cols)]
         lines.append(f"{p:<8}" + "".join(f"{-x:>+12.1f}" if math.isfinite(x) else f"{'n/a':>12}" for x in g))
     return "\n".join(lines)
+
+
+def format_ablation_summary(variants: list[tuple[str, Choices, list[dict]]], planners: tuple[str, ...]) -> str:
+    """One line per variant (paper-code with one choice switched back): the ordering count, PP -
+    SC-MP (points), SC's change from R=1 to R=3, each planner's mean gap to the paper in CI
+    half-widths, and the R=3 ER=0.3 cell of each planner."""
+    paper = paper_tables()["table1"]
+    cols = paper["columns"]
+    w0 = max(12, *(len(v[0]) for v in variants))
+    three = [p for p in ("SC", "PP", "SC-MP") if p in planners]
+    hdr = (f"{'variant':<{w0}}{'order':>6}{'PP-SCMP':>9}{'SC R1->3':>9}"
+           + "".join(f"{'gap ' + p:>10}" for p in three) + "".join(f"{p + ' R3/.3':>12}" for p in three))
+    lines = ["Table I, paper-code with one choice at a time switched back to the paper's (intrusion %, columns as "
+             "above;", "gap = mean (ours - paper) / CI half-width; R3/.3 = the R=3 ER=0.3 cell)", "", hdr,
+             "-" * len(hdr)]
+    k33 = next(k for k, (r, er) in enumerate(cols) if r == 3 and er == 0.3)
+    for label, ch, summary in variants:
+        metric = intrusion_metric(ch)
+        by = {p: [_find(summary, p, view_radius=r, exploration_rate=er) for r, er in cols] for p in three}
+        if not all(all(v) for v in by.values()):
+            continue
+        n = len(cols)
+        order = sum(1 for k in range(n) if by["SC-MP"][k][metric] < by["PP"][k][metric] < by["SC"][k][metric])
+        diff = 100 * float(np.mean([by["PP"][k][metric] - by["SC-MP"][k][metric] for k in range(n)]))
+        r1 = [k for k, (r, _) in enumerate(cols) if r == 1]
+        r3 = [k for k, (r, _) in enumerate(cols) if r == 3]
+        slope = 100 * (np.mean([by["SC"][k][metric] for k in r3]) - np.mean([by["SC"][k][metric] for k in r1]))
+        gaps = []
+        for p in three:
+            g = [_gap(by[p][k], metric, paper["rows"][p][k]) for k in range(n)]
+            g = [x for x in g if math.isfinite(x)]
+            gaps.append(f"{np.mean(g):>+10.1f}" if g else f"{'n/a':>10}")
+        cell = "".join(f"{_pct(by[p][k33][metric], by[p][k33][metric + '_ci95']):>12}" for p in three)
+        lines.append(f"{label:<{w0}}{order:>6}{diff:>+9.1f}{slope:>+9.1f}" + "".join(gaps) + cell)
+    return "\n".join(lines)
