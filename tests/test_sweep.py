@@ -164,8 +164,11 @@ def test_sim_episodes_local_and_dask_agree_and_load_once_per_worker(tmp_path):
 def test_bench_sweep_writes_its_section(tmp_path):
     out = tmp_path / "B.md"
     out.write_text("# Benchmarks\n\nkept\n")
-    r = _cli(["bench", "sweep", "--grid-worlds", "2", "--missions", "0", "--out", str(out)], timeout=600)
+    r = _cli(["bench", "sweep", "--grid-worlds", "2", "--missions", "0", "--profile-repeats", "1", "--out", str(out)],
+             timeout=600)
     assert r.returncode == 0, r.stderr
     text = out.read_text()
     assert "kept" in text and "<!-- BEGIN sweep -->" in text and "episodes/min" in text
     assert text.count("| grid |") == (3 if "dask (" in text else 2)
+    # the profiles table: paper the baseline (1.00), paper-code beside it, the same 48 episodes
+    assert "| paper | " in text and "| 1.00 |" in text and "| paper-code | " in text and "(48 episodes)" in text

@@ -9,10 +9,14 @@ worker that is measured separately here).
 - grid: Table I conditions on seeded 10x10x10 random worlds (SC, PP, SC-MP, EXACT).
 - full simulation: SC-MP missions on random-10 with oracle perception (the YOLO cost per frame
   is in the sil section), each with its grid episode.
+- profiles: the grid sweep under ``--profile paper`` and ``--profile paper-code`` (the authors'
+  code's choices, ``scmp_sim/data/profiles.toml``) on the same executor, medians of repeats, so
+  the claim that paper-code runs in about table1's time is measured in one run.
 """
 
 from __future__ import annotations
 
+import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -21,6 +25,7 @@ from scmp_sim.bench.report import emit_section, log, section_head
 from scmp_sim.errors import UserError
 from scmp_sim.experiments.sweep import ResultsFile, make_executor, run_sweep
 from scmp_sim.experiments.conditions import table1_conditions
+from scmp_sim.experiments.profiles import load_profiles
 from scmp_sim.experiments.tasks import grid_tasks, sim_tasks
 
 SECTION = "sweep"
@@ -29,6 +34,9 @@ DESCRIPTION = __doc__.splitlines()[0]
 #: The grid sweep's planners and the executors (name, workers) each sweep runs on.
 PLANNERS = ("SC", "PP", "SC-MP", "EXACT")
 EXECUTORS = (("local", 1), ("local", 2), ("dask", 2))
+#: The profiles compared, the first the baseline; the executor they run on.
+PROFILES = ("paper", "paper-code")
+PROFILE_EXECUTOR = ("local", 2)
 
 
 def _run(tasks, executor_name: str, workers: int) -> dict:
@@ -61,9 +69,9 @@ def _have_dask() -> bool:
 
 
 def run(args) -> int:
-    """``scmp-sim bench sweep``: options grid_worlds, missions, cache_dir, out."""
-    if args.grid_worlds < 1 or args.missions < 0:
-        raise UserError("--grid-worlds must be >= 1 and --missions >= 0")
+    """``scmp-sim bench sweep``: options grid_worlds, missions, profile_repeats, cache_dir, out."""
+    if args.grid_worlds < 1 or args.missions < 0 or args.profile_repeats < 0:
+        raise UserError("--grid-worlds must be >= 1, --missions and --profile-repeats >= 0")
     executors = [(name, workers) for name, workers in EXECUTORS if name != "dask" or _have_dask()]
     grid = grid_tasks(table1_conditions(), args.grid_worlds, 11, PLANNERS)
     sweeps = [("grid", grid)]
@@ -89,6 +97,23 @@ def run(args) -> int:
         lines.append(f"| {kind} | {r['where']} | {r['workers']} | {r['episodes']} | {r['wall']:.1f} s | "
                      f"{r['per_min']:,.0f} | {r['per_min_core']:,.0f} ({r['per_min_core'] / base[kind]:.2f} of "
                      f"local x1) |")
+    if args.profile_repeats:
+        profiles = load_profiles()
+        walls = {}
+        for name in PROFILES:
+            tasks = grid_tasks(table1_conditions(), args.grid_worlds, 11, PLANNERS, profiles[name])
+            log(f"grid, profile {name}: {args.profile_repeats} run(s) ...")
+            walls[name] = [_run(tasks, *PROFILE_EXECUTOR)["wall"] for _ in range(args.profile_repeats)]
+        n = sum(len(t.episodes) for t in grid)
+        lines += ["", f"Profiles (`experiment table1 --profile NAME`): the same grid sweep ({n} episodes) on "
+                  f"{PROFILE_EXECUTOR[0]} x{PROFILE_EXECUTOR[1]}, median of {args.profile_repeats} run(s) each, "
+                  "in this run:", "", "| profile | median wall | runs | episodes/min | wall / paper's |",
+                  "|---|---|---|---|---|"]
+        base = statistics.median(walls[PROFILES[0]])
+        for name in PROFILES:
+            med = statistics.median(walls[name])
+            lines.append(f"| {name} | {med:.1f} s | {', '.join(f'{w:.1f}' for w in walls[name])} | "
+                         f"{60 * n / med:,.0f} | {med / base:.2f} |")
     lines += ["", "Per-core figures are what to multiply by a cluster's core count. Dask pays a start-up "
               "(LocalCluster, worker imports) inside its wall time here, which small sweeps feel and large ones "
               "do not; full-simulation workers load the world, meshes and detector once each "

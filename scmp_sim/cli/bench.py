@@ -101,6 +101,9 @@ def _run(q, m: ModuleType) -> None:
 def _sweep(q, m: ModuleType) -> None:
     q.add_argument("--grid-worlds", type=int, default=60, help="worlds per Table I condition (default 60)")
     q.add_argument("--missions", type=int, default=4, help="full-simulation missions (default 4; 0 skips)")
+    q.add_argument("--profile-repeats", type=int, default=3,
+                   help="runs of the grid sweep under each profile, paper and paper-code, median taken (default 3; "
+                        "0 skips)")
     options.cache_dir(q)
     options.bench_out(q, m.TITLE)
 
