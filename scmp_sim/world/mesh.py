@@ -48,11 +48,11 @@ from pathlib import Path
 import numpy as np
 import shapely
 import trimesh
-from shapely.geometry import MultiPolygon, Polygon, box
-from shapely.geometry.polygon import orient
+from shapely.geometry import box
 
 from .city import Building, BuildingClass, City, WorldDataError
 from .geo import GeoFrame
+from .roofs import footprint_polygons
 from .synthetic import PORTLAND_GATEWAY
 
 #: Bump whenever the meshes, colours or the cache layout change: old cache entries go stale.
@@ -92,26 +92,18 @@ def class_colour(cls: BuildingClass) -> np.ndarray:
     return building_colour(cls, 8.0)
 
 
+def flat_normals(v: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """Unit normal (m, 3) of each triangle of vertices ``v`` and faces ``f`` (counter-clockwise
+    seen from outside); a degenerate triangle gets +z. For the OBJ files of the render clients."""
+    n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    ln = np.linalg.norm(n, axis=1)
+    bad = ln < 1e-12
+    n[bad] = (0.0, 0.0, 1.0)
+    ln[bad] = 1.0
+    return n / ln[:, None]
+
+
 # --- one building -----------------------------------------------------------------------------
-
-def _clean_polygons(b: Building) -> list[Polygon]:
-    g = b.footprint
-    if g is None or g.is_empty:
-        raise WorldDataError(f"building {b.source_id}: empty footprint")
-    if not isinstance(g, (Polygon, MultiPolygon)):
-        raise WorldDataError(f"building {b.source_id}: footprint is a {g.geom_type}, not a polygon")
-    if not g.is_valid:
-        g = shapely.make_valid(g)
-    g = shapely.remove_repeated_points(g, 1e-6)
-    parts = [p for p in shapely.get_parts(g) if isinstance(p, Polygon)]
-    for p in shapely.get_parts(g):             # make_valid may nest polygons in a collection
-        if isinstance(p, (MultiPolygon, shapely.geometry.GeometryCollection)):
-            parts += [q for q in shapely.get_parts(p) if isinstance(q, Polygon)]
-    parts = [orient(p, 1.0) for p in parts if p.area > 1e-9]
-    if not parts:
-        raise WorldDataError(f"building {b.source_id}: footprint has no area")
-    return parts
-
 
 def _extrude(b: Building) -> tuple[np.ndarray, np.ndarray]:
     """Vertices (n, 3) float64 and faces (m, 3) int64 of a building's extruded footprint."""
@@ -121,7 +113,7 @@ def _extrude(b: Building) -> tuple[np.ndarray, np.ndarray]:
     if not (math.isfinite(h) and h > 0) or not math.isfinite(z0):
         raise WorldDataError(f"building {b.source_id}: height must be > 0 and base finite, got {h!r}, {z0!r}")
     verts, faces, off = [], [], 0
-    for poly in _clean_polygons(b):
+    for poly in footprint_polygons(b):
         m = trimesh.creation.extrude_polygon(poly, h, engine="earcut")
         v = np.array(m.vertices, dtype=np.float64)
         v[:, 2] += z0

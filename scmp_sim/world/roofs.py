@@ -46,7 +46,6 @@ from __future__ import annotations
 
 import functools
 import math
-import sys
 import zlib
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -58,14 +57,9 @@ import shapely
 from shapely.geometry import MultiPolygon, Polygon
 from shapely.geometry.polygon import orient
 
-from scmp_sim.schema import INTEGER, NUMBER, Table, array_of, check
+from scmp_sim.schema import INTEGER, NUMBER, Table, array_of, check, read_toml
 
 from .city import Building, BuildingClass, WorldDataError
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
 
 __all__ = [
     "DEFAULT_TABLE",
@@ -227,15 +221,7 @@ def table_from_dict(doc: Mapping, source: str = "") -> RoofTable:
 
 @functools.lru_cache(maxsize=8)
 def _load_cached(path: str, mtime_ns: int) -> RoofTable:
-    try:
-        text = Path(path).read_text()
-    except (OSError, UnicodeDecodeError) as e:
-        raise WorldDataError(f"{path}: cannot read: {e}") from None
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise WorldDataError(f"{path}: not valid TOML: {str(e).splitlines()[0]}") from None
-    return table_from_dict(doc, str(path))
+    return table_from_dict(read_toml(path, WorldDataError), str(path))
 
 
 def load_roof_table(path: str | Path | None = None) -> RoofTable:
@@ -290,8 +276,10 @@ class RoofSpec:
             raise ValueError(f"roof shape must be one of {', '.join(SHAPES)}, got {self.shape!r}")
 
 
-def _parts(b: Building) -> list[Polygon]:
-    """The footprint's polygons, valid, exterior counter-clockwise (holes clockwise)."""
+def footprint_polygons(b: Building) -> list[Polygon]:
+    """The footprint's polygons, valid, exterior counter-clockwise (holes clockwise); a one-line
+    WorldDataError for an empty, non-polygon or area-less footprint. Shared with the extruded
+    meshes (:mod:`scmp_sim.world.mesh`)."""
     g = b.footprint
     if g is None or g.is_empty:
         raise WorldDataError(f"building {b.source_id}: empty footprint")
@@ -427,7 +415,7 @@ def roof_spec(b: Building, seed: int = 0, table: RoofTable | None = None) -> Roo
     rng = _rng(seed, b.source_id)
     # fixed draw order, so one value changing leaves the others' draws alone
     x_shape, x_pitch, x_over, x_par, x_party = (float(rng.random()) for _ in range(5))
-    parts = _parts(b)
+    parts = footprint_polygons(b)
     h = float(b.height)
     if not (math.isfinite(h) and h > 0):
         raise WorldDataError(f"building {b.source_id}: height must be > 0, got {b.height!r}")
@@ -723,7 +711,7 @@ def _flat(bd: _Builder, b: Building, spec: RoofSpec, parts: list[Polygon], footp
 def render_geometry(b: Building, spec: RoofSpec) -> RenderGeometry:
     """The rendered triangles of ``b`` with roof ``spec`` (see the module docstring). Raises
     WorldDataError for an empty footprint or a non-positive height, never for a valid one."""
-    parts = _parts(b)
+    parts = footprint_polygons(b)
     h = float(b.height)
     if not (math.isfinite(h) and h > 0) or not math.isfinite(float(b.base)):
         raise WorldDataError(f"building {b.source_id}: height must be > 0 and base finite, "
@@ -742,7 +730,7 @@ def surface_height(b: Building, spec: RoofSpec, x: np.ndarray, y: np.ndarray) ->
     points (x, y) (arrays of one shape); NaN outside the roof's outline (footprint plus overhang).
     Includes the parapet, the fire wall and the details (their tops)."""
     x, y = np.broadcast_arrays(np.asarray(x, float), np.asarray(y, float))
-    parts = _parts(b)
+    parts = footprint_polygons(b)
     footprint = shapely.MultiPolygon(parts) if len(parts) > 1 else parts[0]
     out = np.full(x.shape, np.nan)
     if spec.shape == "flat" or spec.pitch_deg <= 0:
