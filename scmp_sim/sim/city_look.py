@@ -47,6 +47,7 @@ import numpy as np
 
 from ..world.city import City
 from ..world.ground_cover import MATERIALS, GroundCover, cached_ground_cover, ground_cover, tree_tiles
+from ..world.mesh import flat_normals
 from ..world.roofs import SURFACES, RoofSpec, load_roof_table, render_geometry, roof_spec, surface_height
 from . import materials
 
@@ -69,19 +70,10 @@ def _uv(col: int, row: int, width: int, height: int) -> tuple[float, float]:
     return (col + 0.5) / width, 1.0 - (row + 0.5) / height
 
 
-def _flat_normals(v: np.ndarray, f: np.ndarray) -> np.ndarray:
-    n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
-    ln = np.linalg.norm(n, axis=1)
-    bad = ln < 1e-12
-    n[bad] = (0.0, 0.0, 1.0)
-    ln[bad] = 1.0
-    return n / ln[:, None]
-
-
 def obj_text(v: np.ndarray, f: np.ndarray, uv: np.ndarray, face_uv: np.ndarray) -> str:
     """OBJ text: vertices, one texture coordinate per distinct ``uv`` row, flat normals, faces
     ``v/vt/vn`` (``face_uv``: index into ``uv`` per face)."""
-    n = _flat_normals(v, f)
+    n = flat_normals(v, f)
     out = ["# scmp-sim city-look visual (flat normals, atlas texture coordinates)"]
     out += [f"v {a:.4f} {b:.4f} {c:.4f}" for a, b, c in v.tolist()]
     out += [f"vt {a:.6f} {b:.6f}" for a, b in uv.tolist()]

@@ -46,7 +46,7 @@ import shapely
 from shapely.strtree import STRtree
 
 from ..world.city import BuildingClass, City
-from ..world.mesh import MESHED_CLASSES, MeshSet, building_colour
+from ..world.mesh import MESHED_CLASSES, MeshSet, building_colour, flat_normals
 from .airframe import load_airframe
 from .camera import RendererError, egl_status, load_egl_plugin, quiet_native_output, resolve_renderer
 from .segmentation import CLUTTER, GROUND, SKY, UAV
@@ -99,17 +99,16 @@ class RenderWorld:
     cull: tuple | None = None     # city look: (body uids, sphere centres, radii, shown now)
 
 
-def _flat_normals(v: np.ndarray, f: np.ndarray) -> np.ndarray:
-    n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
-    ln = np.linalg.norm(n, axis=1)
-    bad = ln < 1e-12
-    n[bad] = (0.0, 0.0, 1.0)
-    ln[bad] = 1.0
-    return n / ln[:, None]
+def _segmentation_lut(values: dict[int, int]) -> np.ndarray:
+    """Segmentation value per PyBullet body id (``values``: body -> value), SKY where no body."""
+    lut = np.full(max(values) + 2, SKY, dtype=np.int32)
+    for uid, val in values.items():
+        lut[uid] = val
+    return lut
 
 
 def _obj_text(v: np.ndarray, f: np.ndarray) -> str:
-    n = _flat_normals(v, f)
+    n = flat_normals(v, f)
     out = ["# scmp-sim building visual (flat normals)"]
     out += [f"v {a:.4f} {b:.4f} {c:.4f}" for a, b, c in v.tolist()]
     out += [f"vn {a:.5f} {b:.5f} {c:.5f}" for a, b, c in n.tolist()]
@@ -574,13 +573,8 @@ class CityScene:
         g = p.createMultiBody(0, -1, gvs, [(x0 + x1) / 2, (y0 + y1) / 2, -0.05], physicsClientId=client)
         p.changeVisualShape(g, -1, specularColor=[0.0, 0.0, 0.0], physicsClientId=client)
         values[g] = GROUND
-        uav = None
-        if self.uav_visual:
-            uav = self._uav_body(client)
-            values[uav] = UAV
-        lut = np.full(max(values) + 2, SKY, dtype=np.int32)
-        for uid, val in values.items():
-            lut[uid] = val
+        uav = self._uav_visual_body(client, values)
+        lut = _segmentation_lut(values)
         rw = RenderWorld(client, kind, lut, uav, owned, egl_plugin, time.perf_counter() - t0, ground_body=g)
         self.load_times[f"render:{kind}"] = rw.load_s
         self.load_times[f"render:{kind}:files"] = t_files
@@ -589,18 +583,21 @@ class CityScene:
             p.resetBasePositionAndOrientation(uav, pos.tolist(), q.tolist(), physicsClientId=client)
         return rw
 
+    def _uav_visual_body(self, client: int, values: dict[int, int]) -> int | None:
+        """The UAV's visual body on a render client (recorded as UAV in ``values``), if shown."""
+        if not self.uav_visual:
+            return None
+        uav = self._uav_body(client)
+        values[uav] = UAV
+        return uav
+
     def _load_render_city(self, client: int, kind: str, owned: bool, egl_plugin: int | None, t0: float) -> RenderWorld:
         values: dict[int, int] = {}
         bodies, trees = self._load_city_look(client, values)
         t_files = time.perf_counter() - t0
         g = None                                    # no slab: the ground is computed (camera.Renderer)
-        uav = None
-        if self.uav_visual:
-            uav = self._uav_body(client)
-            values[uav] = UAV
-        lut = np.full(max(values) + 2, SKY, dtype=np.int32)
-        for uid, val in values.items():
-            lut[uid] = val
+        uav = self._uav_visual_body(client, values)
+        lut = _segmentation_lut(values)
         uids, centres, radii = self._cull_pending
         rw = RenderWorld(client, kind, lut, uav, owned, egl_plugin, 0.0, ground_body=g,
                          look_bodies=bodies, tree_bodies=trees,
