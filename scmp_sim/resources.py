@@ -48,3 +48,17 @@ def cache_dir() -> Path:
     """The cache root: ``$SCMP_CACHE_DIR`` if set, else ``~/.cache/scmp-sim``."""
     env = os.environ.get(CACHE_DIR_ENV)
     return Path(env).expanduser() if env else Path.home() / ".cache" / "scmp-sim"
+
+
+def write_cache_file(path: Path, data: bytes) -> bool:
+    """Write a cache entry atomically (a private temporary file, then a rename, so a reader never
+    sees half a file); a cache that cannot be written (read-only, full) only costs the rebuild next
+    time, so it returns False instead of raising."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        tmp.write_bytes(data)
+        os.replace(tmp, path)
+    except OSError:
+        return False
+    return True

@@ -75,7 +75,6 @@ from __future__ import annotations
 import hashlib
 import io
 import math
-import os
 import struct
 import zipfile
 from dataclasses import dataclass
@@ -87,6 +86,7 @@ import shapely
 from shapely.geometry import MultiPolygon, Polygon
 from shapely.geometry.base import BaseGeometry
 
+from ..resources import write_cache_file
 from .city import BuildingClass, City
 from .private_areas import building_cells
 
@@ -954,7 +954,7 @@ def tree_tiles(trees: TreeSet, tile_m: float = 100.0, seed: int = 0) -> list[tup
 
 def cached_ground_cover(city: City, cache_dir, **kw) -> GroundCover:
     """:func:`ground_cover`, from ``<cache_dir>/ground/<key[:24]>.npz`` when the same inputs were
-    seen before (written otherwise, atomically: a temporary file then ``os.replace``); a corrupt
+    seen before (written otherwise, atomically: ``scmp_sim.resources.write_cache_file``); a corrupt
     entry, or one of other inputs (its stored key differs), is rebuilt and overwritten."""
     key = ground_key(city, **kw)
     root = Path(cache_dir) / "ground"
@@ -979,11 +979,5 @@ def cached_ground_cover(city: City, cache_dir, **kw) -> GroundCover:
                         origin=np.array(out.origin), cell_m=np.array(out.cell_m), materials=out.materials,
                         tree_x=t.x, tree_y=t.y, tree_crown_radius_m=t.crown_radius_m,
                         tree_crown_base_m=t.crown_base_m, tree_top_m=t.top_m, tree_kind=t.kind)
-    try:
-        root.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-        tmp.write_bytes(buf.getvalue())
-        os.replace(tmp, path)
-    except OSError:
-        pass   # a read-only cache only costs the rebuild next time
+    write_cache_file(path, buf.getvalue())   # best effort: a read-only cache only costs the rebuild
     return out

@@ -90,11 +90,10 @@ def cached_private_areas(gmap: GridMap, yard_m: float = DEFAULT_YARD_M, cache=No
     """:func:`private_areas`, from ``<cache>/areas/<key>.npz`` when the same city, grid and yard
     were seen before (written otherwise); a broken entry is rebuilt."""
     import io
-    import os
     import zipfile
     from pathlib import Path
 
-    from ..resources import cache_dir
+    from ..resources import cache_dir, write_cache_file
 
     root = Path(cache) if cache is not None else cache_dir() / "areas"
     path = root / f"{areas_key(gmap, yard_m)[:24]}.npz"
@@ -114,13 +113,7 @@ def cached_private_areas(gmap: GridMap, yard_m: float = DEFAULT_YARD_M, cache=No
     buf = io.BytesIO()
     np.savez(buf, wkb=np.frombuffer(b"".join(wkb), dtype=np.uint8), ptr=ptr, building=out.building,
              yard_m=np.array(out.yard_m))
-    try:
-        root.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(f".{os.getpid()}.tmp")
-        tmp.write_bytes(buf.getvalue())
-        os.replace(tmp, path)
-    except OSError:
-        pass   # a read-only cache only costs the rebuild next time
+    write_cache_file(path, buf.getvalue())   # best effort: a read-only cache only costs the rebuild
     return out
 
 
