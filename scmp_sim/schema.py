@@ -22,6 +22,8 @@ Building blocks:
 - :class:`Table`: declared ``keys`` (each a Value, a Table or a :class:`TableArray`), optional
   ``values`` for free-form tables (any name, each value of that type: ``[risk_classes]``,
   ``values = {R1 = "dense"}``), ``required`` names;
+- :func:`read_toml`: a file's document, or one line naming the file when it cannot be read or
+  parsed;
 - :func:`variants`: tables whose shape depends on one value (a world file's ``source.kind``):
   a name of another variant is reported with the variant it belongs to.
 
@@ -141,6 +143,28 @@ def nearest(name: str, known, cutoff: float = 0.6) -> str | None:
     low = {str(k).lower(): str(k) for k in known}
     hit = difflib.get_close_matches(str(name).lower(), list(low), n=1, cutoff=cutoff)
     return low[hit[0]] if hit else None
+
+
+def read_toml(path, error: type[Exception] = None) -> dict:
+    """A TOML file's document; ``error`` (default :class:`SchemaError`) with one line naming the
+    file if it cannot be read or is not TOML (the parser's first line says where)."""
+    import sys
+    from pathlib import Path
+
+    if sys.version_info >= (3, 11):
+        import tomllib
+    else:  # pragma: no cover
+        import tomli as tomllib
+
+    err = error or SchemaError
+    try:
+        text = Path(path).read_text()
+    except (OSError, UnicodeDecodeError) as e:
+        raise err(f"{path}: cannot read: {e}") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise err(f"{path}: not valid TOML: {str(e).splitlines()[0]}") from None
 
 
 def check(doc: Any, schema: Table, *, where: str = "", file: str | None = None,

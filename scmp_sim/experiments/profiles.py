@@ -4,18 +4,18 @@
 ``paper-code`` the choices of the authors' public code, each with its source in the file. A
 profile names only the choices it changes; ``--set name=value,...`` changes more on top.
 
-Imports: :mod:`planner.choices`, :mod:`scmp_sim.errors`, :mod:`scmp_sim.resources`.
+Imports: :mod:`planner.choices`, :mod:`scmp_sim.errors`, :mod:`scmp_sim.resources`, :mod:`scmp_sim.schema`.
 """
 
 from __future__ import annotations
 
-import tomllib
 from pathlib import Path
 
 from planner.choices import Choices, format_value, parse_settings
 from planner.model import PlannerInputError
 from scmp_sim.errors import UserError
 from scmp_sim.resources import PROFILES
+from scmp_sim.schema import read_toml
 
 #: The profile the experiments run unless --profile says otherwise.
 DEFAULT_PROFILE = "paper"
@@ -23,12 +23,7 @@ DEFAULT_PROFILE = "paper"
 
 def load_profiles(path: Path = PROFILES) -> dict[str, Choices]:
     """Every profile of the file as Choices (a one-line UserError names a bad table or value)."""
-    try:
-        data = tomllib.loads(Path(path).read_text())
-    except OSError as e:
-        raise UserError(f"cannot read the profiles file {path}: {e.strerror}") from None
-    except tomllib.TOMLDecodeError as e:
-        raise UserError(f"profiles file {path}: not valid TOML ({e})") from None
+    data = read_toml(path, UserError)
     out = {}
     for name, table in data.items():
         if not isinstance(table, dict):

@@ -70,7 +70,6 @@ world file (and the data file and feature where there is one).
 from __future__ import annotations
 
 import math
-import sys
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -82,7 +81,7 @@ from planner.model import GridWorld, PlannerInputError, TimeBudget, manhattan
 from planner.online import Mission
 
 from scmp_sim.resources import WORLDS_DIR, data_dir
-from scmp_sim.schema import INTEGER, NUMBER, STRING, Table, TableArray, array_of, check, variants
+from scmp_sim.schema import INTEGER, NUMBER, STRING, Table, TableArray, array_of, check, read_toml, variants
 from scmp_sim.world.city import Building, BuildingClass, City, WorldDataError
 from scmp_sim.world.geo import GeoFrame
 from scmp_sim.world.geojson import load_geojson
@@ -91,11 +90,6 @@ from scmp_sim.world.gridfile import (CAMERA, GRID_FILE, RISK_CLASSES, GridFileEr
                                      parse_grid_mission, risk_classes_from_doc)
 from scmp_sim.world.risk_model import RISK_MODELS, CameraRisk
 from scmp_sim.world.mapping import FIELD_MAPPING, TAG_MAPPING, FieldMapping, TagMapping
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
 
 REPO_WORLDS = WORLDS_DIR
 #: Origin used by worlds with no real location (random, synthetic, boxes): Portland Gateway.
@@ -225,14 +219,7 @@ def _cell(t: dict, key: str, default) -> tuple[int, int, int]:
 
 def load_scenario(world: str | Path, data: str | Path | None = None, risk_model: str | None = None) -> Scenario:
     path = resolve_world(world)
-    try:
-        text = path.read_text()
-    except (OSError, UnicodeDecodeError) as e:
-        raise WorldDataError(f"{path}: cannot read: {e}") from None
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise WorldDataError(f"{path}: not valid TOML: {e}") from None
+    doc = read_toml(path, WorldDataError)
     try:
         return scenario_from_dict(doc, path.stem, str(path), data_dir(data), risk_model=risk_model)
     except (WorldDataError, PlannerInputError, ValueError) as e:
