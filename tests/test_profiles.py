@@ -141,9 +141,9 @@ def test_ablation_command_small(tmp_path):
     assert "paper-code without replanning" not in out   # a Table II choice: nothing to switch in Table I
     meta = json.loads((tmp_path / "a" / "summary.json").read_text())["meta"]
     assert len(meta["variants"]) == 22 + 12
-    # the pooled variant shares the paper's episodes, "without intrusion_mean" paper-code's: fewer
-    # distinct episodes than variants x cells
-    assert meta["episodes"] <= 32 * 2 * 6 * 3
+    # the pooled variant shares the paper's episodes, "without intrusion_mean" paper-code's: 32
+    # distinct flight variants x 2 worlds x 6 cells x 3 planners
+    assert meta["episodes"] == 32 * 2 * 6 * 3
     r = run("experiment", "ablation", "--profile", "paper", "--runs", "1", "--out", str(tmp_path / "b"))
     assert r.returncode == 2 and "runs every profile variant itself" in r.stderr
 
