@@ -109,20 +109,21 @@ def cmd_experiment(args) -> int:
     jobs = args.jobs if args.jobs and args.jobs > 0 else (os.cpu_count() or 1)
     planners = parse_planners(args.planners)
     opts = _sweep_options(args, jobs)
-    choices = resolve(args.profile, args.set)
-    label = profile_label(args.profile, choices)
-    out = Path(args.out) if args.out else Path("out") / _out_name(args.name, args.profile, choices)
+    profiles = load_profiles()
+    choices = resolve(args.profile, args.set, profiles)
+    label = profile_label(args.profile, choices, profiles)
+    out = Path(args.out) if args.out else Path("out") / _out_name(args.name, args.profile, choices, profiles)
     return _print(grid_experiment(args.name, runs, args.seed, planners, out, opts, choices,
                                   None if label == "paper" else label))
 
 
-def _out_name(name: str, profile: str | None, choices) -> str:
+def _out_name(name: str, profile: str | None, choices, profiles) -> str:
     """out/<name> for the paper, out/<name>-<profile> for another profile, and a short digest of
     the choices where --set changed some (so runs never overwrite each other's tables)."""
     import zlib
 
     base = name if (profile or "paper") == "paper" else f"{name}-{profile}"
-    if choices.changed() == resolve(profile).changed():
+    if choices == resolve(profile, None, profiles):
         return base
     return f"{base}-set{zlib.crc32(','.join(f'{k}={v}' for k, v in sorted(choices.changed().items())).encode()):08x}"
 

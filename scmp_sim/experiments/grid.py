@@ -46,6 +46,7 @@ def run_world(seed: int, group: tuple, index: int, conditions: list[Condition],
                         max_moves=int(math.floor(budget.t_plan + 1e-9)))
     mission = Mission(draw.world, budget)
     truth = GroundTruth(mission)
+    key = ch.key()
     rows = []
     for c in conditions:
         prng = np.random.default_rng(
@@ -55,8 +56,8 @@ def run_world(seed: int, group: tuple, index: int, conditions: list[Condition],
             r = run_episode(mission, make_planner(name, ch), prior, c.view_radius, truth, choices=ch)
             row = {**{k: v for k, v in asdict(c).items() if k != "shape"}, "world": index,
                    "rejected_draws": draw.rejected, **r.metrics()}
-            if ch.key():
-                row.update(choices=ch.key(), world_drawn=world_index, t_opt=budget.t_b, t_plan=budget.t_plan)
+            if key:
+                row.update(choices=key, world_drawn=world_index, t_opt=budget.t_b, t_plan=budget.t_plan)
             # the paper's objective of the flight, whichever objective the planners minimised
             row["objective"] = (phi(r.steps, budget.t_b, budget.t_plan, budget.eta) * r.risk
                                 if r.reached else math.nan)

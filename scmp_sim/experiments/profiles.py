@@ -35,9 +35,11 @@ def load_profiles(path: Path = PROFILES) -> dict[str, Choices]:
     return out
 
 
-def resolve(profile: str | None, settings: str | None = None, path: Path = PROFILES) -> Choices:
-    """The choices of ``profile`` (default paper) with ``--set`` text applied on top."""
-    profiles = load_profiles(path)
+def resolve(profile: str | None, settings: str | None = None,
+            profiles: dict[str, Choices] | None = None) -> Choices:
+    """The choices of ``profile`` (default paper) with ``--set`` text applied on top;
+    ``profiles``: :func:`load_profiles`' (read here when not given)."""
+    profiles = profiles if profiles is not None else load_profiles()
     name = profile or DEFAULT_PROFILE
     if name not in profiles:
         raise UserError(f"--profile: unknown profile {name!r}; choose from {', '.join(profiles)}")
@@ -50,10 +52,10 @@ def resolve(profile: str | None, settings: str | None = None, path: Path = PROFI
     return choices
 
 
-def label(profile: str | None, choices: Choices) -> str:
-    """How a run is named in tables and folders: the profile, plus what --set changed on it."""
+def label(profile: str | None, choices: Choices, profiles: dict[str, Choices] | None = None) -> str:
+    """How a run is named in tables: the profile, plus what --set changed on it."""
     name = profile or DEFAULT_PROFILE
-    base = load_profiles()[name]
+    base = (profiles if profiles is not None else load_profiles())[name]
     extra = {k: v for k, v in choices.changed().items() if base.changed().get(k) != v}
     extra.update({k: format_value(getattr(choices, k)) for k in base.changed() if k not in choices.changed()})
     return name + ("" if not extra else " + " + ",".join(f"{k}={v}" for k, v in sorted(extra.items())))

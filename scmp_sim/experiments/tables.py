@@ -230,12 +230,48 @@ def _gap(s: dict | None, metric: str, paper: float | None) -> float:
     return (100 * s[metric] - paper) / (100 * s[metric + "_ci95"])
 
 
+def _r_change(values: list[float], cols) -> float:
+    """The change of a planner's rate from R=1 to R=3 (points, mean over ER)."""
+    r1 = [v for v, (r, _) in zip(values, cols) if r == 1]
+    r3 = [v for v, (r, _) in zip(values, cols) if r == 3]
+    return float(np.mean(r3) - np.mean(r1))
+
+
+def _variant_stats(summary: list[dict], ch: Choices, planners: tuple[str, ...]) -> dict:
+    """One ablation variant's Table I figures: ``by`` (planner -> the summary row of each cell or
+    None), the intrusion ``metric`` it counts, ``order`` (cells with SC-MP < PP < SC), ``diff``
+    (PP - SC-MP, points, mean over the cells), ``slope`` (SC's change from R=1 to R=3, points) and
+    ``gap`` (planner -> mean (ours - paper) / CI half-width); nan where a planner is missing."""
+    paper = paper_tables()["table1"]
+    cols = paper["columns"]
+    metric = intrusion_metric(ch)
+    by = {p: [_find(summary, p, view_radius=r, exploration_rate=er) for r, er in cols] for p in planners}
+    have = {p for p in planners if all(by[p]) and all(metric in s for s in by[p])}
+    rate = {p: [100 * s[metric] for s in by[p]] for p in have}
+    out = {"by": by, "metric": metric, "order": math.nan, "diff": math.nan, "slope": math.nan, "gap": {}}
+    if {"SC", "PP", "SC-MP"} <= have:
+        out["order"] = sum(1 for a, b, c in zip(rate["SC-MP"], rate["PP"], rate["SC"]) if a < b < c)
+    if {"PP", "SC-MP"} <= have:
+        out["diff"] = float(np.mean(rate["PP"]) - np.mean(rate["SC-MP"]))
+    if "SC" in have:
+        out["slope"] = _r_change(rate["SC"], cols)
+    for p in planners:
+        g = [_gap(s, metric, v) for s, v in zip(by[p], paper["rows"].get(p) or [None] * len(cols))]
+        g = [x for x in g if math.isfinite(x)]
+        out["gap"][p] = float(np.mean(g)) if g else math.nan
+    return out
+
+
+def _num(v: float, width: int, sign: bool = True) -> str:
+    return (f"{v:>+{width}.1f}" if sign else f"{v:>{width}}") if math.isfinite(v) else " " * width
+
+
 def format_ablation(variants: list[tuple[str, Choices, list[dict]]], planners: tuple[str, ...]) -> str:
     """The Table I ablation: one block per variant (its label, choices and summary), one line per
     planner with the intrusion rate of each Table I cell; per variant, in how many cells the
     paper's ordering SC-MP < PP < SC holds (means) and PP - SC-MP (points, mean over the cells);
     per SC line, the change from R=1 to R=3 (mean over ER, points); per line, the mean signed gap
-    to the paper in CI half-widths."""
+    to the paper in CI half-widths (:func:`_variant_stats`)."""
     paper = paper_tables()["table1"]
     cols = paper["columns"]
     w0 = max(12, *(len(v[0]) for v in variants))
@@ -247,36 +283,20 @@ def format_ablation(variants: list[tuple[str, Choices, list[dict]]], planners: t
              "half-width", "", hdr, "-" * len(hdr)]
     pr = paper["rows"]
     lines.append(f"{'paper (Luo et al.)':<{w0}} {'':<7}" + " " * (12 * len(cols)) + f"{'6':>7}"
-                 + f"{np.mean(pr['PP']) - np.mean(pr['SC-MP']):>+9.1f}"
-                 + f"{pr['SC'][4] / 2 + pr['SC'][5] / 2 - pr['SC'][0] / 2 - pr['SC'][1] / 2:>+10.1f}")
+                 + f"{np.mean(pr['PP']) - np.mean(pr['SC-MP']):>+9.1f}" + f"{_r_change(pr['SC'], cols):>+10.1f}")
     for p in ("SC", "PP", "SC-MP"):
-        if p in paper["rows"]:
-            lines.append(f"{'':<{w0}} {p:<7}" + "".join(f"{v:>12.1f}" for v in paper["rows"][p]))
+        if p in pr:
+            lines.append(f"{'':<{w0}} {p:<7}" + "".join(f"{v:>12.1f}" for v in pr[p]))
     for label, ch, summary in variants:
-        metric = intrusion_metric(ch)
-        by = {p: [_find(summary, p, view_radius=r, exploration_rate=er) for r, er in cols] for p in planners}
-        order = diff = math.nan
-        if all(p in by for p in ("SC", "PP", "SC-MP")):
-            order = sum(1 for k in range(len(cols)) if all(by[p][k] for p in ("SC", "PP", "SC-MP"))
-                        and by["SC-MP"][k][metric] < by["PP"][k][metric] < by["SC"][k][metric])
-        if all(p in by and all(by[p]) for p in ("PP", "SC-MP")):
-            diff = 100 * float(np.mean([by["PP"][k][metric] - by["SC-MP"][k][metric] for k in range(len(cols))]))
+        st = _variant_stats(summary, ch, planners)
+        metric = st["metric"]
         lines.append("")
         for i, p in enumerate(planners):
             cells = "".join(f"{(_pct(s[metric], s[metric + '_ci95']) if s and metric in s else 'n/a'):>12}"
-                            for s in by[p])
-            o = (f"{order:>7}" if i == 0 and math.isfinite(order) else " " * 7) + (
-                f"{diff:>+9.1f}" if i == 0 and math.isfinite(diff) else " " * 9)
-            slope = " " * 10
-            if p == "SC" and all(by[p]):
-                r1 = [k for k, (r, _) in enumerate(cols) if r == 1]
-                r3 = [k for k, (r, _) in enumerate(cols) if r == 3]
-                d = 100 * (np.mean([by[p][k][metric] for k in r3]) - np.mean([by[p][k][metric] for k in r1]))
-                slope = f"{d:>+10.1f}"
-            gaps = [_gap(s, metric, (paper["rows"].get(p) or [None] * len(cols))[k]) for k, s in enumerate(by[p])]
-            gaps = [g for g in gaps if math.isfinite(g)]
-            gap = f"{np.mean(gaps):>+8.1f}" if gaps else " " * 8
-            lines.append(f"{label if i == 0 else '':<{w0}} {p:<7}{cells}{o}{slope}{gap}")
+                            for s in st["by"][p])
+            first = (_num(st["order"], 7, sign=False) + _num(st["diff"], 9)) if i == 0 else " " * 16
+            slope = _num(st["slope"], 10) if p == "SC" else " " * 10
+            lines.append(f"{label if i == 0 else '':<{w0}} {p:<7}{cells}{first}{slope}{_num(st['gap'][p], 8)}")
     return "\n".join(lines)
 
 
@@ -299,11 +319,10 @@ def format_gaps(label: str, choices: Choices, summary: list[dict], planners: tup
 def format_ablation_summary(variants: list[tuple[str, Choices, list[dict]]], planners: tuple[str, ...]) -> str:
     """One line per variant (paper-code with one choice switched back): the ordering count, PP -
     SC-MP (points), SC's change from R=1 to R=3, each planner's mean gap to the paper in CI
-    half-widths, and the R=3 ER=0.3 cell of each planner."""
-    paper = paper_tables()["table1"]
-    cols = paper["columns"]
+    half-widths (:func:`_variant_stats`), and the R=3 ER=0.3 cell of each planner."""
+    cols = paper_tables()["table1"]["columns"]
     w0 = max(12, *(len(v[0]) for v in variants))
-    three = [p for p in ("SC", "PP", "SC-MP") if p in planners]
+    three = tuple(p for p in ("SC", "PP", "SC-MP") if p in planners)
     hdr = (f"{'variant':<{w0}}{'order':>6}{'PP-SCMP':>9}{'SC R1->3':>9}"
            + "".join(f"{'gap ' + p:>10}" for p in three) + "".join(f"{p + ' R3/.3':>12}" for p in three))
     lines = ["Table I, paper-code with one choice at a time switched back to the paper's (intrusion %, columns as "
@@ -311,21 +330,11 @@ def format_ablation_summary(variants: list[tuple[str, Choices, list[dict]]], pla
              "-" * len(hdr)]
     k33 = next(k for k, (r, er) in enumerate(cols) if r == 3 and er == 0.3)
     for label, ch, summary in variants:
-        metric = intrusion_metric(ch)
-        by = {p: [_find(summary, p, view_radius=r, exploration_rate=er) for r, er in cols] for p in three}
-        if not all(all(v) for v in by.values()):
+        st = _variant_stats(summary, ch, three)
+        if not all(all(v) for v in st["by"].values()):
             continue
-        n = len(cols)
-        order = sum(1 for k in range(n) if by["SC-MP"][k][metric] < by["PP"][k][metric] < by["SC"][k][metric])
-        diff = 100 * float(np.mean([by["PP"][k][metric] - by["SC-MP"][k][metric] for k in range(n)]))
-        r1 = [k for k, (r, _) in enumerate(cols) if r == 1]
-        r3 = [k for k, (r, _) in enumerate(cols) if r == 3]
-        slope = 100 * (np.mean([by["SC"][k][metric] for k in r3]) - np.mean([by["SC"][k][metric] for k in r1]))
-        gaps = []
-        for p in three:
-            g = [_gap(by[p][k], metric, paper["rows"][p][k]) for k in range(n)]
-            g = [x for x in g if math.isfinite(x)]
-            gaps.append(f"{np.mean(g):>+10.1f}" if g else f"{'n/a':>10}")
-        cell = "".join(f"{_pct(by[p][k33][metric], by[p][k33][metric + '_ci95']):>12}" for p in three)
-        lines.append(f"{label:<{w0}}{order:>6}{diff:>+9.1f}{slope:>+9.1f}" + "".join(gaps) + cell)
+        m = st["metric"]
+        cell = "".join(f"{_pct(st['by'][p][k33][m], st['by'][p][k33][m + '_ci95']):>12}" for p in three)
+        lines.append(f"{label:<{w0}}{_num(st['order'], 6, sign=False)}{_num(st['diff'], 9)}{_num(st['slope'], 9)}"
+                     + "".join(_num(st["gap"][p], 10) for p in three) + cell)
     return "\n".join(lines)
