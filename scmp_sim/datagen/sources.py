@@ -30,9 +30,10 @@ import numpy as np
 
 from planner.generate import random_world
 from scmp_sim.resources import data_dir_or_shared
+from scmp_sim.schema import read_toml
 from scmp_sim.world.city import BuildingClass, City, WorldDataError
 from scmp_sim.world.mesh import grid_city
-from scmp_sim.world.scenario import load_scenario, resolve_world, tomllib
+from scmp_sim.world.scenario import load_scenario, resolve_world
 from scmp_sim.world.synthetic import synthetic_city
 
 #: Size of the synthetic cities of "synthetic:<seed>" sources (east, north) m.
@@ -73,8 +74,8 @@ def data_dir_default(explicit: str | Path | None = None) -> Path:
 def _world_data_present(world: str, ddir: Path) -> bool:
     """Whether every data file a world file names exists under ``ddir``."""
     try:
-        doc = tomllib.loads(resolve_world(world).read_text())
-    except (OSError, ValueError, WorldDataError):
+        doc = read_toml(resolve_world(world), WorldDataError)
+    except WorldDataError:
         return False
     files = doc.get("source", {}).get("files", [])
     return all((ddir / f).is_file() for f in files)
