@@ -1,7 +1,8 @@
 """Grid-level mission loop and its metrics (the paper's Section V.B).
 
-Each step: sense (every private region whose centre is within the view radius R, Euclidean in
-cells, of the UAV becomes known; obstacles are known from the start), plan (the planner's
+Each step: sense (the grid sensing model, :mod:`planner.sensing`; by default every private region
+whose centre is within the view radius R, Euclidean in cells, of the UAV becomes known; obstacles
+are known from the start), plan (the planner's
 ``step``), then move one cell with the planned camera mode. The loop stops at the goal, when the
 planner aborts (no safe trajectory), on a collision, or after a hard cap of steps.
 
@@ -45,6 +46,7 @@ from .exact import Infeasible
 from .model import GridWorld
 from .online import Knowledge, Mission, OnlinePlanner, StepInfo, Trajectory
 from .risk import inside_mask, true_fields
+from .sensing import DEFAULT_SENSING, make_sensor
 
 
 @dataclass(frozen=True, eq=False)
@@ -79,20 +81,6 @@ class EpisodeResult:
             "plan_time_median_s", "plan_time_max_s")}
 
 
-class Sensor:
-    """View-radius sensing: regions whose centre is within R cells (Euclidean) of the UAV."""
-
-    def __init__(self, world: GridWorld, view_radius: float):
-        self.centres = world.region_centres.astype(np.float64)
-        self.r2 = float(view_radius) ** 2
-
-    def sense(self, position) -> np.ndarray:
-        if len(self.centres) == 0:
-            return np.zeros(0, dtype=np.int64)
-        d2 = np.sum((self.centres - np.asarray(position, dtype=np.float64)) ** 2, axis=1)
-        return np.flatnonzero(d2 <= self.r2)
-
-
 class GroundTruth:
     """True-world lookups shared by all planners run on one world (computed once)."""
 
@@ -124,14 +112,15 @@ def _loop_back(traj: Trajectory, knowledge: Knowledge) -> Trajectory | None:
 
 def run_episode(mission: Mission, planner: OnlinePlanner, prior: np.ndarray, view_radius: float,
                 truth: GroundTruth | None = None, max_steps: int | None = None,
-                record: bool = False, choices: Choices | None = None) -> EpisodeResult:
+                record: bool = False, choices: Choices | None = None, sensing: str = DEFAULT_SENSING) -> EpisodeResult:
     """Fly one grid mission with ``planner``; ``prior`` marks the regions known before flight.
-    ``choices``: the loop's and the metric's choices (module docstring)."""
+    ``choices``: the loop's and the metric's choices (module docstring); ``sensing``: the grid
+    sensing model (:data:`planner.sensing.SENSING_MODELS`; default the paper's view-radius disc)."""
     ch = choices or Choices()
     world = mission.world
     truth = truth or GroundTruth(mission)
     knowledge = Knowledge(world, mission.camera, prior)
-    sensor = Sensor(world, view_radius)
+    sensor = make_sensor(world, view_radius, sensing)
     nominal = mission.camera.nominal
     cap = max_steps if max_steps is not None else int(4 * mission.budget.t_plan) + 10
 
@@ -158,7 +147,7 @@ def run_episode(mission: Mission, planner: OnlinePlanner, prior: np.ndarray, vie
             break
         if not frozen:
             if ch.sense_in_privacy or int(traj.modes[0]) == nominal:
-                knowledge.detect(sensor.sense(pos))
+                knowledge.detect(sensor.sense(pos, int(traj.modes[0])))
             else:
                 knowledge.in_view = np.zeros(0, dtype=np.int64)  # the camera is off: nothing in view
             if ch.loop_check:

@@ -42,6 +42,7 @@ import numpy as np
 from .choices import Choices
 from .exact import Infeasible, Plan, Window, phi, solve
 from .model import CameraConfig, GridWorld, PlannerInputError, TimeBudget, manhattan
+from .registry import Registry
 from .risk import RiskMap
 
 
@@ -469,18 +470,40 @@ class Exact(_Base):
         return Trajectory.from_plan(plan, int(traj.modes[0])), StepInfo(full_replan=True)
 
 
-PLANNERS = {
-    "SC-MP": lambda ch=None: SCMP(choices=ch),
-    "PP": lambda ch=None: PP(choices=ch),
-    "SC": lambda ch=None: SC(),
-    "EXACT": lambda ch=None: Exact(camera=True),
-    "EXACT-NOCAM": lambda ch=None: Exact(camera=False),
-}
+@dataclass(frozen=True)
+class PlannerTraits:
+    """What a planner does, as data for the layers above (the mission loop's phase labels, the
+    tables, the help texts): ``replans_path``: it may change where the UAV flies (False: SC,
+    which only switches the camera on the reference waypoints); ``reconfigures_camera``: it may
+    fly a non-nominal camera mode; ``takes_choices``: it applies the replanning choices of
+    :mod:`planner.choices` (``trigger``, ``segment_map``, ...)."""
+
+    replans_path: bool
+    reconfigures_camera: bool
+    takes_choices: bool = False
+
+
+#: The planners: factory(choices: Choices | None) -> OnlinePlanner.
+PLANNERS: Registry[PlannerTraits] = Registry("planner", PlannerInputError, capabilities=PlannerTraits)
+PLANNERS.register("SC-MP", lambda choices=None: SCMP(choices=choices),
+                  "Algorithm 1: replan risky segments by (7), else reconfigure the camera by (8)",
+                  aliases=("scmp",), capabilities=PlannerTraits(True, True, True))
+PLANNERS.register("PP", lambda choices=None: PP(choices=choices),
+                  "path planning only: risky segments replanned by (7), camera nominal",
+                  capabilities=PlannerTraits(True, False, True))
+PLANNERS.register("SC", lambda choices=None: SC(),
+                  "sensor configuration only: the reference path, privacy mode wherever known risk > 0",
+                  capabilities=PlannerTraits(False, True))
+PLANNERS.register("EXACT", lambda choices=None: Exact(camera=True),
+                  "full-horizon exact re-solve of (8) every step (an upper reference)",
+                  capabilities=PlannerTraits(True, True))
+PLANNERS.register("EXACT-NOCAM", lambda choices=None: Exact(camera=False),
+                  "full-horizon exact re-solve of (4) every step, camera nominal",
+                  capabilities=PlannerTraits(True, False))
 
 
 def make_planner(name: str, choices: Choices | None = None) -> OnlinePlanner:
-    """A planner by name; ``choices``: the replanning choices (``planner.choices``) for SC-MP and PP."""
-    try:
-        return PLANNERS[name.upper()](choices)
-    except KeyError:
-        raise PlannerInputError(f"unknown planner {name!r}; choose from {', '.join(PLANNERS)}") from None
+    """A new planner by name or alias (:data:`PLANNERS`); ``choices``: the replanning choices
+    (``planner.choices``) for the planners that take them. An unknown name is a one-line
+    PlannerInputError listing the registered ones."""
+    return PLANNERS.create(name, choices)

@@ -17,59 +17,30 @@ exposure (``make_exposure_meter``), and the mission loop that flies it
 Callers that keep expensive parts between runs (a sweep worker's meshes and detector) or wrap
 them (a benchmark's timers) pass them in (``mesh_set=``, ``perception=``, ``vehicle=``).
 
-Imports: world, vehicle, sim, mavlink, sensing, mission (it is above them all); nothing imports
-it but the commands, benchmarks and experiments.
+The names (planner, perception, link) are their registries' (:data:`planner.online.PLANNERS`,
+:data:`scmp_sim.sensing.factory.PERCEPTIONS`, :data:`scmp_sim.links.LINKS`), the defaults the
+flight family's (:data:`scmp_sim.command_defaults.FLIGHT`).
+
+Imports: world, vehicle, links (sim, mavlink), sensing, mission (it is above them all); nothing
+imports it but the commands, benchmarks and experiments.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 
-import scmp_sim.mavlink  # noqa: F401  (sets MAVLINK20=1 before pymavlink loads)
+from scmp_sim import command_defaults
 from scmp_sim.errors import UserError
-from scmp_sim.mavlink.vehicle import MavlinkVehicle
+from scmp_sim.links import LINKS, open_vehicle
 from scmp_sim.mission.config import MissionConfig, MissionResult, planner_name
 from scmp_sim.mission.events import EventBus
 from scmp_sim.mission.loop import check_sensing, run_mission
 from scmp_sim.sensing.exposure_meter import ExposureMeter
 from scmp_sim.sensing.factory import check_perception, kind_needs_images, make_perception
-from scmp_sim.sim.vehicle import sim_vehicle_for
-from scmp_sim.vehicle import VehicleError, has_camera
+from scmp_sim.vehicle import has_camera
 
-#: How a mission reaches its aircraft.
-LINKS = ("sim", "mavlink")
-#: Options that only the simulator takes; dropped for ``link='mavlink'`` so a caller can pass
-#: the same options to both links.
-SIM_ONLY_OPTIONS = ("cache_dir", "control_hz", "renderer", "integrator", "resolution", "wind", "airframe",
-                    "mesh_set")
-
-
-def open_vehicle(link: str, scenario, *, connect: str | None = None, video: str | None = None, **kw):
-    """The vehicle a mission flies: ``link='sim'`` -> a SimVehicle standing at the scenario's
-    start column (``scmp_sim.sim.vehicle.sim_vehicle_for(scenario, **kw)``: ``mesh_set`` or
-    ``cache_dir``, ``control_hz``, ``renderer``, ...; ``connect`` and ``video`` must be None);
-    ``link='mavlink'`` -> a connected :class:`~scmp_sim.mavlink.vehicle.MavlinkVehicle` on
-    ``connect`` (a connection string, :func:`scmp_sim.mavlink.link.parse_connection`), positions
-    in the scenario's local ENU frame through its GeoFrame, camera frames from ``video`` (a
-    cv2.VideoCapture URL or device; None: no images, capture() raises and the mission senses
-    from pose-only frames, enough for the oracle). Simulator-only keywords
-    (:data:`SIM_ONLY_OPTIONS`) are ignored for 'mavlink'; other keywords go to MavlinkVehicle
-    (signing_key, link_timeout_s, ...).
-
-    Raises :class:`scmp_sim.vehicle.VehicleError` (one line) for an unknown link, a bad
-    connection string, or a vehicle that does not answer.
-    """
-    if link == "sim":
-        if connect is not None or video is not None:
-            raise VehicleError("--connect and --video are for --link mavlink; the simulator needs neither")
-        return sim_vehicle_for(scenario, **kw)
-    if link == "mavlink":
-        if not connect:
-            raise VehicleError("--link mavlink needs --connect (e.g. udpin:127.0.0.1:14550)")
-        for k in SIM_ONLY_OPTIONS:
-            kw.pop(k, None)
-        return MavlinkVehicle.for_scenario(scenario, connect, video=video, **kw)
-    raise VehicleError(f"unknown link {link!r}: use 'sim' or 'mavlink'")
+__all__ = ["LINKS", "Run", "RunSpec", "assemble_run", "check_flyable", "make_exposure_meter", "make_run_perception",
+           "make_run_vehicle", "open_vehicle"]
 
 
 @dataclass(frozen=True)
@@ -89,9 +60,9 @@ class RunSpec:
     flies without video, from the pose in the telemetry.
     """
 
-    planner: str = "SC-MP"
-    perception: str = "yolo"
-    link: str = "sim"
+    planner: str = command_defaults.FLIGHT.planner
+    perception: str = command_defaults.FLIGHT.perception
+    link: str = command_defaults.FLIGHT.link
     connect: str | None = None
     video: str | None = None
     signing_key: str | None = None
@@ -108,24 +79,23 @@ class RunSpec:
     def __post_init__(self) -> None:
         object.__setattr__(self, "planner", planner_name(self.planner))
         object.__setattr__(self, "perception", check_perception(self.perception))
-        if self.link not in LINKS:
-            raise UserError(f"unknown link {self.link!r}: use {' or '.join(LINKS)}")
-        if self.signing_key and self.link != "mavlink":
+        object.__setattr__(self, "link", LINKS.canonical(self.link))
+        if self.signing_key and not LINKS.capabilities(self.link).needs_connect:
             raise UserError("--signing-key is for --link mavlink")
         if self.control_hz is not None and (self.control_hz < 1 or 240 % self.control_hz):
             raise UserError(f"--control-hz must divide the 240 Hz physics rate, got {self.control_hz}")
         if self.exploration_rate is not None and not (0.0 <= self.exploration_rate <= 1.0):
             raise UserError(f"--exploration-rate must be in [0, 1], got {self.exploration_rate}")
         if not self.has_camera and kind_needs_images(self.perception):
-            raise UserError(f"--perception {self.perception} needs camera images and --link mavlink without --video "
+            raise UserError(f"--perception {self.perception} needs camera images and --link {self.link} without --video "
                             "has none: give --video URL (e.g. the SITL's http://127.0.0.1:5800/video.mjpg) or use "
                             "--perception oracle, which needs only the pose from telemetry")
 
     @property
     def has_camera(self) -> bool:
-        """Whether the spec's vehicle gives camera images: the simulator does; a MAVLink aircraft
-        with ``video`` only."""
-        return self.link == "sim" or bool(self.video)
+        """Whether the spec's vehicle gives camera images: the simulator does; a link whose
+        images come from a stream (``LinkTraits.video_option``: MAVLink) with ``video`` only."""
+        return not LINKS.capabilities(self.link).video_option or bool(self.video)
 
     def with_(self, **changes) -> "RunSpec":
         return replace(self, **changes)
@@ -146,7 +116,7 @@ def make_run_perception(scenario, spec: RunSpec, detector=None):
 
 def make_run_vehicle(scenario, spec: RunSpec, mesh_set=None):
     """The spec's vehicle for ``scenario`` (``mesh_set``: prebuilt city meshes for the simulator)."""
-    if spec.link == "sim":
+    if LINKS.capabilities(spec.link).sim_options:
         check_flyable(scenario)
     kw = {"signing_key": spec.signing_key} if spec.signing_key else {}
     if mesh_set is not None:
@@ -219,7 +189,7 @@ def assemble_run(scenario, spec: RunSpec, *, perception=None, vehicle=None, mesh
     needs images and a vehicle without them is a one-line error (MissionError) before the
     vehicle is opened (or, for a given vehicle, before the run is returned). The run's exposure
     meter (:func:`make_exposure_meter`) is built once here, before the vehicle."""
-    if spec.link == "sim":
+    if LINKS.capabilities(spec.link).sim_options:
         check_flyable(scenario)
     if perception is None:
         perception = make_run_perception(scenario, spec, detector)

@@ -169,7 +169,9 @@ def test_prior_mask_boundaries():
     assert prior_mask(rng, 10, 0.3).sum() == 3
 
 
-@pytest.mark.parametrize("name", ["", "SCMP", "astar", "EXACT_NOCAM", "sc mp"])
+# "SCMP" was refused here before the planner registry: it is the alias scmp in capitals, which
+# every command accepts since (issue 23: one name set for planners in every command)
+@pytest.mark.parametrize("name", ["", "SC_MP", "astar", "EXACT_NOCAM", "sc mp"])
 def test_unknown_planner_name(name):
     msg = _raises("unknown planner", make_planner, name)
     assert repr(name) in msg

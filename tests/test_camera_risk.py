@@ -22,7 +22,7 @@ from scmp_sim.world.exposure import camera_axes, camera_stencils, compute_stenci
 from scmp_sim.world.geo import GeoFrame
 from scmp_sim.world.grid import GridSpec, discretise
 from scmp_sim.world.private_areas import PrivateAreas, private_areas
-from scmp_sim.world.risk_model import CameraRisk
+from scmp_sim.world.camera_risk import CameraRisk
 
 FRAME = GeoFrame(45.5263, -122.5479, 0.0)
 PRIV = PrivacyParams(r_low_m=0.0)     # the closed forms below are about seeing, not presence

@@ -31,7 +31,7 @@ from scmp_sim.world.exposure import MAX_SPACING_M, MIN_POINTS, compute_stencils
 from scmp_sim.world.exposure_check import ModelProbe, model_fractions
 from scmp_sim.world.mesh import build_meshes
 from scmp_sim.world.private_areas import PrivateAreas
-from scmp_sim.world.risk_model import CameraRisk
+from scmp_sim.world.camera_risk import CameraRisk
 from scmp_sim.world.scenario import load_scenario, scenario_from_dict
 
 from shared_worlds import data_dir

@@ -365,7 +365,7 @@ def test_detector_module_detections_are_accepted():
 # --- the oracle -----------------------------------------------------------------------------
 
 def test_oracle_returns_exactly_the_regions_within_r():
-    from planner.episode import Sensor
+    from planner.sensing import DiscSensor as Sensor
     from scmp_sim.sensing.oracle import OraclePerception
     from scmp_sim.world.scenario import load_scenario
     sc = load_scenario("synthetic-100")

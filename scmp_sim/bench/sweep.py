@@ -22,6 +22,7 @@ import time
 from pathlib import Path
 
 from scmp_sim.bench.report import emit_section, log, section_head
+from scmp_sim.command_defaults import GRID_EXPERIMENT, SIM_EXPERIMENT
 from scmp_sim.errors import UserError
 from scmp_sim.experiments.sweep import ResultsFile, make_executor, run_sweep
 from scmp_sim.experiments.conditions import table1_conditions
@@ -31,8 +32,8 @@ from scmp_sim.experiments.tasks import grid_tasks, sim_tasks
 SECTION = "sweep"
 TITLE = "Experiment sweeps"
 DESCRIPTION = __doc__.splitlines()[0]
-#: The grid sweep's planners and the executors (name, workers) each sweep runs on.
-PLANNERS = ("SC", "PP", "SC-MP", "EXACT")
+#: The grid sweep's planners (the grid experiment's) and the executors (name, workers) each sweep runs on.
+PLANNERS = GRID_EXPERIMENT.planners
 EXECUTORS = (("local", 1), ("local", 2), ("dask", 2))
 #: The profiles compared, the first the baseline; the executor they run on.
 PROFILES = ("paper", "paper-code")
@@ -77,7 +78,7 @@ def run(args) -> int:
     sweeps = [("grid", grid)]
     if args.missions:
         sweeps.append(("full simulation", sim_tasks([
-            ("random-10", None, args.cache_dir, 100 + i, 3.0, 0.5, "SC-MP", "oracle", True, 240)
+            ("random-10", None, args.cache_dir, 100 + i, 3.0, 0.5, "SC-MP", SIM_EXPERIMENT.perception, True, 240)
             for i in range(args.missions)])))
     rows = []
     for kind, tasks in sweeps:

@@ -16,6 +16,7 @@ from typing import Callable
 from scmp_sim.bench import BENCHES
 from scmp_sim.bench.report import DEFAULT_WORLD, FALLBACK_WORLD
 from scmp_sim.cli import options
+from scmp_sim.command_defaults import FLIGHT
 from scmp_sim.resources import DEFAULT_WEIGHTS
 
 
@@ -77,8 +78,8 @@ def _perception(q, m: ModuleType) -> None:
 
 def _sil(q, m: ModuleType) -> None:
     _sim_world(q)
-    q.add_argument("--planner", default="scmp", help="planner (default scmp)")
-    q.add_argument("--perception", default="yolo", help="yolo | oracle (default yolo)")
+    options.planner(q, FLIGHT)
+    options.perception(q, FLIGHT)
     q.add_argument("--control-hz", type=int, default=240, help="controller rate (default 240, as `scmp-sim run`)")
     options.world_dirs(q)
     options.bench_out(q, m.TITLE)

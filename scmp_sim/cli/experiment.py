@@ -24,12 +24,16 @@ import os
 import sys
 from pathlib import Path
 
+from planner.online import PLANNERS
+
 from scmp_sim.cli import options
+from scmp_sim.command_defaults import (ABLATION, CITY_EXPERIMENT, CITY_SIM_PLANNERS, GRID_EXPERIMENT,
+                                       SIM_EXPERIMENT)
 from scmp_sim.errors import UserError
 from scmp_sim.experiments.city import (CITY_DEFAULT_MINUTES, CITY_DEFAULT_RUNS, CITY_DEFAULT_WORLDS,
-                                       CITY_FALLBACK_WORLD, CITY_PLANNERS, CITY_SIM_PLANNERS)
-from scmp_sim.experiments.conditions import (COUPLINGS, DEFAULT_PLANNERS, EXPERIMENTS, GRID_DEFAULT_RUNS,
-                                             SIM_DEFAULT_RUNS, SIM_DEFAULT_WORLDS, parse_planners, sim_conditions)
+                                       CITY_FALLBACK_WORLD)
+from scmp_sim.experiments.conditions import (COUPLINGS, EXPERIMENTS, GRID_DEFAULT_RUNS, SIM_DEFAULT_RUNS,
+                                             SIM_DEFAULT_WORLDS, sim_conditions)
 from scmp_sim.experiments.driver import (RESULTS_FILE, ExperimentOutput, SweepOptions, ablation_experiment,
                                          city_experiment, grid_experiment, sim_experiment)
 from scmp_sim.experiments.profiles import label as profile_label
@@ -37,12 +41,23 @@ from scmp_sim.experiments.profiles import load_profiles, resolve
 from scmp_sim.resources import data_dir as resolve_data_dir
 from scmp_sim.sensing.factory import PERCEPTIONS
 from scmp_sim.world.defaults import load_world
+from scmp_sim.world.risk_model import RISK_MODELS
 
 #: The experiment names: the paper's (EXPERIMENTS), the Table I ablation and the city experiment.
 NAMES = (*sorted(EXPERIMENTS), "ablation", "city")
-#: ablation: the planners it compares (the paper's three) and the fixed worlds of paper-code.
-ABLATION_PLANNERS = ("SC", "PP", "SC-MP")
+#: ablation: the fixed worlds of paper-code.
 ABLATION_MAPS = 5
+
+
+def _planners(args, family) -> tuple[str, ...]:
+    """``--planners`` (names or aliases, canonical names out), else the family's default."""
+    return PLANNERS.parse_list(args.planners) if args.planners else family.planners
+
+
+def _needs_city(risk_model: str) -> bool:
+    """Whether ``--risk-model`` names a model that needs buildings and yards (an unknown name is
+    the registry's one-line error)."""
+    return RISK_MODELS.capabilities(risk_model).needs_city
 
 
 def _sweep_options(args, jobs: int) -> SweepOptions:
@@ -98,16 +113,17 @@ def cmd_experiment(args) -> int:
         if args.profile or args.set:
             raise UserError("--profile and --set are for the grid experiment (without --sim)")
         return cmd_experiment_sim(args)
-    if args.risk_model == "camera":
-        raise UserError(f"--risk-model camera needs a city (buildings and their yards); {args.name} draws random "
-                        "voxel worlds with none: use it with --sim --worlds CITY, or run `scmp-sim experiment city`")
+    if args.risk_model and _needs_city(args.risk_model):
+        raise UserError(f"--risk-model {args.risk_model} needs a city (buildings and their yards); {args.name} draws "
+                        "random voxel worlds with none: use it with --sim --worlds CITY, or run `scmp-sim experiment "
+                        "city`")
     if args.worlds:
         raise UserError("--worlds needs --sim (the grid experiment draws random worlds)")
     if args.layer is not None:
         raise UserError("--layer is for experiment city")
     runs = _check_runs(args.runs if args.runs is not None else GRID_DEFAULT_RUNS)
     jobs = args.jobs if args.jobs and args.jobs > 0 else (os.cpu_count() or 1)
-    planners = parse_planners(args.planners)
+    planners = _planners(args, GRID_EXPERIMENT)
     opts = _sweep_options(args, jobs)
     profiles = load_profiles()
     choices = resolve(args.profile, args.set, profiles)
@@ -130,14 +146,14 @@ def _out_name(name: str, profile: str | None, choices, profiles) -> str:
 
 def cmd_experiment_ablation(args) -> int:
     """``scmp-sim experiment ablation``: Table I under the paper, paper-code and each choice alone."""
-    if args.sim or args.worlds or args.layer is not None or args.risk_model == "camera":
+    if args.sim or args.worlds or args.layer is not None or (args.risk_model and _needs_city(args.risk_model)):
         raise UserError("experiment ablation flies the paper's grid worlds only (no --sim, --worlds, --layer or "
                         "--risk-model camera)")
     if args.profile or args.set:
         raise UserError("experiment ablation runs every profile variant itself (no --profile or --set)")
     runs = _check_runs(args.runs if args.runs is not None else GRID_DEFAULT_RUNS)
     jobs = args.jobs if args.jobs and args.jobs > 0 else (os.cpu_count() or 1)
-    planners = parse_planners(args.planners) if args.planners != ",".join(DEFAULT_PLANNERS) else ABLATION_PLANNERS
+    planners = _planners(args, ABLATION)
     opts = _sweep_options(args, jobs)
     out = Path(args.out) if args.out else Path("out") / "ablation"
     return _print(ablation_experiment(runs, args.seed, planners, out, opts, load_profiles(), ABLATION_MAPS))
@@ -163,13 +179,10 @@ def cmd_experiment_sim(args) -> int:
     worlds = [w.strip() for w in (args.worlds or SIM_DEFAULT_WORLDS).split(",") if w.strip()]
     if not worlds:
         raise UserError("--worlds: no world given")
-    perceptions = [p.strip().lower() for p in (args.perception or "oracle").split(",") if p.strip()]
-    for p in perceptions:
-        if p not in PERCEPTIONS:
-            raise UserError(f"--perception: {p!r} is not one of {', '.join(PERCEPTIONS)}")
+    perceptions = list(PERCEPTIONS.parse_list(args.perception or SIM_EXPERIMENT.perception))
     if args.coupling not in COUPLINGS:
         raise UserError(f"--coupling must be on, off or both, got {args.coupling!r}")
-    planners = parse_planners(args.planners)
+    planners = _planners(args, SIM_EXPERIMENT)
     for w in worlds:
         sc = load_world(w, args.data_dir, risk_model=args.risk_model)   # fails fast, one line, before anything flies
         if sc.city is None:
@@ -208,12 +221,12 @@ def cmd_experiment_city(args) -> int:
         raise UserError("--conditions and --coupling are for the table experiments' --sim; experiment city flies "
                         "the worlds' own view radius and exploration rate, camera coupled")
     sim = 0 if args.sim is None else (1 if args.sim == "on" else args.sim)
-    perception = (args.perception or "yolo").strip().lower()
-    if perception not in PERCEPTIONS:
-        raise UserError(f"--perception: {perception!r} is not one of {', '.join(PERCEPTIONS)} (experiment city "
-                        "flies one)")
-    planners = parse_planners(args.planners) if args.planners else CITY_PLANNERS
-    risk_model = args.risk_model or "camera"
+    perceptions = PERCEPTIONS.parse_list(args.perception or CITY_EXPERIMENT.perception)
+    if len(perceptions) != 1:
+        raise UserError(f"--perception: experiment city flies one perception kind, got {args.perception!r}")
+    perception = perceptions[0]
+    planners = _planners(args, CITY_EXPERIMENT)
+    risk_model = RISK_MODELS.canonical(args.risk_model or CITY_EXPERIMENT.risk_model)
     worlds, notes = _city_worlds(args)
     for w in worlds:
         from scmp_sim.experiments.workers import cached_world  # trimesh via world.mesh: keep `--help` fast
@@ -223,7 +236,8 @@ def cmd_experiment_city(args) -> int:
             raise UserError(f"--worlds: {w} is a pure grid world with no city (experiment city needs buildings)")
     jobs = args.jobs if args.jobs and args.jobs > 0 else (os.cpu_count() or 1)
     opts = _sweep_options(args, jobs)
-    out = Path(args.out) if args.out else Path("out") / ("city" if risk_model == "camera" else f"city-{risk_model}")
+    out = Path(args.out) if args.out else Path("out") / ("city" if risk_model == CITY_EXPERIMENT.risk_model
+                                                         else f"city-{risk_model}")
     return _print(city_experiment(worlds, runs, args.seed, planners, risk_model, args.data_dir, args.cache_dir, out,
                                   opts, sim_runs=sim, perception=perception, notes=notes, layer=args.layer))
 
@@ -250,9 +264,10 @@ def register(sub) -> None:
                    help="change named choices on top of the profile, e.g. objective=per-step,fixed_map=on "
                         "(the names and values are in planner/choices.py)")
     p.add_argument("--jobs", type=int, default=0, help="worker processes (default: all cores)")
-    p.add_argument("--planners", default=",".join(DEFAULT_PLANNERS),
-                   help=f"comma-separated planners (default {','.join(DEFAULT_PLANNERS)}; also EXACT-NOCAM)")
-    options.risk_model(p, "sphere for table1/table2/fig3 (camera needs a city: with --sim only), camera for city")
+    options.planners(p, GRID_EXPERIMENT, f" (ablation: {','.join(ABLATION.planners)}; city: "
+                                         f"{','.join(CITY_EXPERIMENT.planners)})")
+    options.risk_model(p, None, f"{GRID_EXPERIMENT.risk_model} for table1/table2/fig3 (a model that needs a city: "
+                                f"with --sim only), {CITY_EXPERIMENT.risk_model} for city, the world file's with --sim")
     p.add_argument("--out", default=None,
                    help="output folder (default out/<name>; --sim: out/<name>-sim; city --risk-model sphere: "
                         "out/city-sphere)")
@@ -266,7 +281,8 @@ def register(sub) -> None:
                    help=f"--sim: comma-separated worlds (default {SIM_DEFAULT_WORLDS}); city: default "
                         f"{','.join(CITY_DEFAULT_WORLDS)} (needs the data directory; else the embedded city, flagged)")
     p.add_argument("--perception", default=None,
-                   help="--sim: oracle and/or yolo, comma-separated (default oracle; city: one, default yolo)")
+                   help=f"--sim: perception kinds, comma-separated, of {PERCEPTIONS.names_text()} (default "
+                        f"{SIM_EXPERIMENT.perception}); city: one (default {CITY_EXPERIMENT.perception})")
     p.add_argument("--coupling", default="on",
                    help="--sim: camera coupling on (the gimbal really moves), off (perception through the nominal "
                         "camera) or both (default on)")

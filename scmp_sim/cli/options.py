@@ -1,12 +1,26 @@
 """Options that several commands take, declared once (names, defaults and help texts).
 
 Each function adds one option to an argparse parser; the commands' modules call them instead of
-spelling the option out. Imports: the standard library and :mod:`scmp_sim.resources`.
+spelling the option out. The extension axes' options (``--planner(s)``, ``--perception``,
+``--link``, ``--risk-model``) take their names, aliases and descriptions from the axis's registry
+and their defaults from a command family of :mod:`scmp_sim.command_defaults`; the value is
+checked where it is used (the registry's one-line error), not by argparse, so that every
+spelling the registry accepts (any case, aliases) is accepted.
+
+Imports: the standard library, :mod:`scmp_sim.resources`, :mod:`scmp_sim.command_defaults` and
+the light registries (:mod:`planner.online`, :mod:`scmp_sim.sensing.factory`,
+:mod:`scmp_sim.links`, :mod:`scmp_sim.world.risk_model`).
 """
 
 from __future__ import annotations
 
+from planner.online import PLANNERS
+
+from scmp_sim.command_defaults import AxisDefaults
+from scmp_sim.links import LINKS
 from scmp_sim.resources import CACHE_DIR_ENV, DATA_DIR_ENV
+from scmp_sim.sensing.factory import PERCEPTIONS
+from scmp_sim.world.risk_model import DEFAULT_RISK_MODEL, RISK_MODELS
 
 
 def data_dir(p, prefix: str = "") -> None:
@@ -45,8 +59,35 @@ def world_arg(p, default_text: str = "an embedded synthetic city", dest: str = "
                    help=f"a world name under worlds/ or a world file; default (or 'default'): {default_text}")
 
 
-def risk_model(p, default_text: str = "the world file's [risk] model, else sphere") -> None:
-    """``--risk-model sphere|camera``: the risk model the planner plans against."""
-    p.add_argument("--risk-model", choices=("sphere", "camera"), default=None,
-                   help="privacy risk model: 'sphere' (the paper's eq 1) or 'camera' (what the gimbal camera "
-                        f"resolves of each private area, DORI levels); default: {default_text}")
+def risk_model(p, family: AxisDefaults | None = None, default_text: str | None = None) -> None:
+    """``--risk-model NAME``: the risk model the planner plans against (:data:`RISK_MODELS`);
+    default ``family.risk_model`` (None: the world file's [risk] model)."""
+    default = family.risk_model if family is not None else None
+    text = default_text or (default if default else f"the world file's [risk] model, else {DEFAULT_RISK_MODEL}")
+    p.add_argument("--risk-model", default=default, metavar="NAME",
+                   help=f"privacy risk model: {RISK_MODELS.help_text()}; default: {text}")
+
+
+def planner(p, family: AxisDefaults, extra: str = "") -> None:
+    """``--planner NAME``: one planner of :data:`planner.online.PLANNERS` (any case, or an alias)."""
+    p.add_argument("--planner", default=family.planner, metavar="NAME",
+                   help=f"planner{extra}: {PLANNERS.help_text()} (default {family.planner})")
+
+
+def planners(p, family: AxisDefaults, extra: str = "") -> None:
+    """``--planners A,B,...``: comma-separated planners (names or aliases, any case)."""
+    default = ",".join(family.planners)
+    p.add_argument("--planners", default=None, metavar="A,B,...",
+                   help=f"comma-separated planners{extra}, of {PLANNERS.names_text()} (default {default})")
+
+
+def perception(p, family: AxisDefaults) -> None:
+    """``--perception KIND``: a perception kind of :data:`scmp_sim.sensing.factory.PERCEPTIONS`."""
+    p.add_argument("--perception", default=family.perception, metavar="KIND",
+                   help=f"perception: {PERCEPTIONS.help_text()} (default {family.perception})")
+
+
+def link(p, family: AxisDefaults) -> None:
+    """``--link NAME``: how the mission reaches its aircraft (:data:`scmp_sim.links.LINKS`)."""
+    p.add_argument("--link", default=family.link, metavar="NAME",
+                   help=f"{LINKS.help_text()} (default {family.link}); the same mission code on every link")

@@ -16,6 +16,7 @@ from planner.exact import Infeasible
 from planner.online import PLANNERS, Knowledge, make_planner, reference_plan, solve_full
 
 from scmp_sim.cli import options
+from scmp_sim.command_defaults import PLAN
 from scmp_sim.errors import UserError
 from scmp_sim.world.defaults import load_world
 
@@ -34,8 +35,8 @@ def cmd_plan(args) -> int:
     view_radius = sc.view_radius if args.view_radius is None else args.view_radius
     if view_radius < 0:
         raise UserError(f"--view-radius must be >= 0, got {view_radius}")
-    names = list(PLANNERS) if args.planner.lower() == "all" else [p.strip() for p in args.planner.split(",")]
-    planners = [make_planner(n) for n in names if n]
+    names = PLANNERS.names if args.planner.strip().lower() == "all" else PLANNERS.parse_list(args.planner)
+    planners = [make_planner(n) for n in names]
 
     ref = reference_plan(mission, Knowledge(mission.world, mission.camera, sc.prior))
     if isinstance(ref, Infeasible):
@@ -92,11 +93,10 @@ def register(sub) -> None:
     p = sub.add_parser("plan", help="fly one grid mission (TOML file or the embedded default)",
                        description=__doc__.splitlines()[0])
     options.world_arg(p, dest="mission")
-    options.risk_model(p)
+    options.risk_model(p, PLAN)
     options.data_dir(p)
     p.add_argument("--gps", action="store_true", help="also print the reference waypoints as lat/lon/alt")
-    p.add_argument("--planner", default="SC-MP",
-                   help=f"planner(s), comma-separated, or 'all' ({', '.join(PLANNERS)}); default SC-MP")
+    options.planner(p, PLAN, "(s), comma-separated, or 'all'")
     p.add_argument("--view-radius", type=float, default=None, help="override the sensing radius R (cells)")
     p.add_argument("--seed", type=int, default=0, help="seed of the embedded synthetic default world")
     p.add_argument("--json", default=None, help="also write the result as JSON to this file")

@@ -29,6 +29,7 @@ import sys
 from pathlib import Path
 
 from scmp_sim.cli import options
+from scmp_sim.command_defaults import FLIGHT
 from scmp_sim.errors import UserError
 from scmp_sim.mission.config import MissionConfig
 from scmp_sim.outputs.files import HTML_NAME, LOG_NAME, VIDEO_NAME, pick_out_dir
@@ -131,17 +132,15 @@ def register(sub) -> None:
                        description=__doc__.split("\n\n")[0],
                        epilog=__doc__.split("\n\n", 1)[1], formatter_class=argparse.RawDescriptionHelpFormatter)
     options.world_arg(p)
-    options.risk_model(p)
-    p.add_argument("--planner", default="scmp", help="scmp | pp | sc | exact | exact-nocam (default scmp)")
-    p.add_argument("--perception", default="yolo", help="yolo | oracle (default yolo)")
+    options.risk_model(p, FLIGHT)
+    options.planner(p, FLIGHT)
+    options.perception(p, FLIGHT)
     p.add_argument("--seed", type=int, default=0, help="seed of the prior-map draw (and of the default world)")
     p.add_argument("--exploration-rate", type=float, default=None,
                    help="share ER of private regions known before flight (default the world's)")
     p.add_argument("--out", default=None, help="output directory (default a new out/run/<world>-<planner>-...)")
     p.add_argument("--force", action="store_true", help="overwrite a run already in --out")
-    p.add_argument("--link", default="sim", choices=("sim", "mavlink"),
-                   help="sim: the PyBullet M100 (default); mavlink: a MAVLink aircraft on --connect (a real one, "
-                        "or `scmp-sim sitl`), the same mission code")
+    options.link(p, FLIGHT)
     p.add_argument("--connect", default=None,
                    help="--link mavlink: connection string, e.g. udpin:127.0.0.1:14550, tcp:host:5760, "
                         "/dev/ttyUSB0,57600")

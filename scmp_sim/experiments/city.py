@@ -54,9 +54,6 @@ CITY_FALLBACK_WORLD = "default"
 #: about CITY_DEFAULT_MINUTES minutes on 2 cores (measured, docs/results.md).
 CITY_DEFAULT_RUNS = 40
 CITY_DEFAULT_MINUTES = 2
-#: Planners compared; --sim flies these of them in the SIL loop.
-CITY_PLANNERS = ("SC", "PP", "SC-MP", "EXACT")
-CITY_SIM_PLANNERS = ("SC-MP", "PP")
 #: Draws tried per pair before giving up (a world whose flight layer is walled off).
 PAIR_TRIES = 400
 #: Metrics summarised over the reached episodes (``reached`` over all), besides the seconds at

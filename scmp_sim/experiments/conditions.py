@@ -9,7 +9,10 @@ drawn for every R and ER of a group (a paired comparison), seeded by :func:`grou
 ``--sim`` keeps only the experiment's distinct (R, ER) pairs (:func:`sim_conditions`): the
 listed worlds bring their own grid, obstacles, regions and budget.
 
-Imports: numpy, :mod:`planner.online` (planner names).
+The planners a sweep flies by default are the command family's
+(:mod:`scmp_sim.command_defaults`); planner names are :data:`planner.online.PLANNERS`'s.
+
+Imports: numpy.
 """
 
 from __future__ import annotations
@@ -18,10 +21,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planner.online import make_planner
-
-#: Planners the grid experiment flies unless --planners says otherwise.
-DEFAULT_PLANNERS = ("SC", "PP", "SC-MP", "EXACT")
 #: Worlds per condition of the grid experiment (--runs).
 GRID_DEFAULT_RUNS = 200
 
@@ -99,12 +98,3 @@ def sim_conditions(name: str) -> list[tuple[float, float]]:
         if k not in seen:
             seen.append(k)
     return seen
-
-
-def parse_planners(text: str) -> tuple[str, ...]:
-    """Comma-separated planner names, upper-cased and checked (a bad one raises the planner's
-    one-line PlannerInputError)."""
-    planners = tuple(p.strip().upper() for p in text.split(",") if p.strip())
-    for p in planners:
-        make_planner(p)  # validates the name
-    return planners

@@ -15,8 +15,9 @@ the same with ``--sim``, :func:`city_experiment` ``scmp-sim experiment city [--s
 return what to print (:class:`ExperimentOutput`); printing is the
 command line's.
 
-Imports: :mod:`scmp_sim.errors`, :mod:`scmp_sim.experiments` (sweep, conditions, grid, city,
-workers, simulated, tables, tasks).
+Imports: :mod:`scmp_sim.errors`, :mod:`scmp_sim.command_defaults`, :mod:`scmp_sim.sensing.factory`
+(the perception registry), :mod:`scmp_sim.experiments` (sweep, conditions, grid, city, workers,
+simulated, tables, tasks).
 """
 
 from __future__ import annotations
@@ -28,8 +29,10 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 from planner.choices import Choices
+from scmp_sim.command_defaults import CITY_SIM_PLANNERS
 from scmp_sim.errors import UserError
-from scmp_sim.experiments.city import (CITY_SIM_PLANNERS, draw_pairs, exploration_rate, format_city,
+from scmp_sim.sensing.factory import PERCEPTIONS
+from scmp_sim.experiments.city import (draw_pairs, exploration_rate, format_city,
                                        format_city_sim, level_names, summarise_city)
 from scmp_sim.experiments.conditions import COUPLINGS, EXPERIMENTS, SIM_CONTROL_HZ
 from scmp_sim.experiments.grid import summarise
@@ -245,14 +248,15 @@ def sim_experiment(name: str, worlds: list[str], runs: int, seed: int, planners:
     """``experiment NAME --sim``: each (R, ER) of ``conditions`` flown ``runs`` times (prior-map
     seeds ``seed * 1000 + i``) on each of ``worlds`` in the full simulation, per planner,
     perception and camera coupling (``coupling``: a key of COUPLINGS), each mission beside its
-    grid episode. The oracle ignores the camera, so with both couplings it flies coupled only.
+    grid episode. A perception that reads no pixels (the oracle) ignores the camera, so with both
+    couplings it flies coupled only.
     ``risk_model``: sphere | camera for every world (None: each world file's own)."""
     prepare_out(out)
     couplings = COUPLINGS[coupling]
     tasks = sim_tasks([(w, data_dir, cache_dir, seed * 1000 + i, r, er, p, per, cp, SIM_CONTROL_HZ, risk_model)
                        for w in worlds for (r, er) in conditions for i in range(runs) for per in perceptions
                        for cp in couplings for p in planners
-                       if not (per == "oracle" and cp is False and True in couplings)])
+                       if not (cp is False and True in couplings and not PERCEPTIONS.capabilities(per).needs_images)])
     sw = run_tasks(tasks, out, opts)
     rows, rep = sw.rows, sw.report
     rows.sort(key=lambda r: (r["world"], r["view_radius"], r["exploration_rate"], r["planner"], r["perception"],
@@ -305,7 +309,7 @@ def city_experiment(worlds: list[str], runs: int, seed: int, planners: tuple[str
                      "view_radius": float(sc.view_radius), "step_seconds": float(sc.step_seconds),
                      "pairs": [p.as_json() for p in pairs[w]]})
     tasks = city_tasks(pairs, data_dir, risk_model, seed, planners, layer)
-    sim_planners = tuple(p for p in CITY_SIM_PLANNERS)
+    sim_planners = CITY_SIM_PLANNERS
     if sim_runs > 0:
         tasks += city_sim_tasks({w: ps[:sim_runs] for w, ps in pairs.items()}, data_dir, cache_dir, risk_model, seed,
                                 sim_planners, perception, SIM_CONTROL_HZ, layer)

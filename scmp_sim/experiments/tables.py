@@ -21,6 +21,11 @@ from planner.choices import Choices
 from scmp_sim.experiments.conditions import FIG3_ER, FIG3_PANELS, FIG3_R
 from scmp_sim.resources import PAPER_TABLES
 
+#: The paper's Table I claims, about its three named methods: the intrusion rates order as
+#: SC-MP < PP < SC in every cell, and SC's rate falls as the view radius R grows.
+PAPER_ORDER = ("SC-MP", "PP", "SC")
+SLOPE_PLANNER = "SC"
+
 
 def paper_tables() -> dict:
     """The paper's Tables I and II (percent), as shipped in scmp_sim/data/paper_tables.json."""
@@ -249,12 +254,13 @@ def _variant_stats(summary: list[dict], ch: Choices, planners: tuple[str, ...]) 
     have = {p for p in planners if all(by[p]) and all(metric in s for s in by[p])}
     rate = {p: [100 * s[metric] for s in by[p]] for p in have}
     out = {"by": by, "metric": metric, "order": math.nan, "diff": math.nan, "slope": math.nan, "gap": {}}
-    if {"SC", "PP", "SC-MP"} <= have:
-        out["order"] = sum(1 for a, b, c in zip(rate["SC-MP"], rate["PP"], rate["SC"]) if a < b < c)
-    if {"PP", "SC-MP"} <= have:
-        out["diff"] = float(np.mean(rate["PP"]) - np.mean(rate["SC-MP"]))
-    if "SC" in have:
-        out["slope"] = _r_change(rate["SC"], cols)
+    best, middle, worst = PAPER_ORDER
+    if set(PAPER_ORDER) <= have:
+        out["order"] = sum(1 for a, b, c in zip(rate[best], rate[middle], rate[worst]) if a < b < c)
+    if {middle, best} <= have:
+        out["diff"] = float(np.mean(rate[middle]) - np.mean(rate[best]))
+    if SLOPE_PLANNER in have:
+        out["slope"] = _r_change(rate[SLOPE_PLANNER], cols)
     for p in planners:
         g = [_gap(s, metric, v) for s, v in zip(by[p], paper["rows"].get(p) or [None] * len(cols))]
         g = [x for x in g if math.isfinite(x)]
@@ -295,7 +301,7 @@ def format_ablation(variants: list[tuple[str, Choices, list[dict]]], planners: t
             cells = "".join(f"{(_pct(s[metric], s[metric + '_ci95']) if s and metric in s else 'n/a'):>12}"
                             for s in st["by"][p])
             first = (_num(st["order"], 7, sign=False) + _num(st["diff"], 9)) if i == 0 else " " * 16
-            slope = _num(st["slope"], 10) if p == "SC" else " " * 10
+            slope = _num(st["slope"], 10) if p == SLOPE_PLANNER else " " * 10
             lines.append(f"{label if i == 0 else '':<{w0}} {p:<7}{cells}{first}{slope}{_num(st['gap'][p], 8)}")
     return "\n".join(lines)
 

@@ -2,7 +2,7 @@
 
 A worker (a pool process or a Dask worker) runs many missions. It keeps, per process, the
 scenario (world import: OSM/GeoJSON parsing, discretisation; per risk model), the built city
-meshes, the detector's weights and, for ``experiment city``, each world's ground truth
+meshes, the perception's shared model (the detector's weights) and, for ``experiment city``, each world's ground truth
 (planner.episode.GroundTruth: start/goal independent) and DORI level field, so only the first
 episode of a world pays for them. Everything with
 per-flight state (the vehicle, the perception's fusion tracker) is new per episode.
@@ -20,13 +20,13 @@ import numpy as np
 
 from planner.episode import GroundTruth
 from scmp_sim.errors import UserError
-from scmp_sim.sensing.factory import load_detector, make_perception
+from scmp_sim.sensing.factory import load_model, make_perception
 from scmp_sim.world.defaults import load_world
 from scmp_sim.world.mesh import build_meshes
 
 _WORLDS: dict = {}
 _MESHES: dict = {}
-_DETECTORS: dict = {}
+_MODELS: dict = {}
 _TRUTHS: dict = {}
 _LEVELS: dict = {}
 #: What this process loaded (tests check reuse).
@@ -82,17 +82,20 @@ def cached_meshes(scenario, world: str, data_dir: str | None, cache_dir: str | N
     return _MESHES[key]
 
 
-def cached_detector(weights: str | None = None):
-    """The YOLO building detector of ``weights`` (default the shipped file), loaded once per process."""
-    if weights not in _DETECTORS:
-        _DETECTORS[weights] = load_detector(weights)
-        LOADS["detectors"] += 1
-    return _DETECTORS[weights]
+def cached_model(kind: str, weights: str | None = None):
+    """Perception ``kind``'s shared model (``PerceptionTraits.load_model``; yolo: the detector of
+    ``weights``, default the shipped file), loaded once per process; None for a kind with none."""
+    key = (kind, weights)
+    if key not in _MODELS:
+        _MODELS[key] = load_model(kind, weights)
+        LOADS["detectors"] += _MODELS[key] is not None
+    return _MODELS[key]
 
 
 def cached_perception(kind: str, scenario, view_radius: float, weights: str | None = None):
-    """A fresh Perception per episode: ``oracle`` sees the regions within ``view_radius`` cells;
-    ``yolo`` runs over the process's shared detector (:func:`cached_detector`)."""
+    """A fresh Perception per episode (its per-flight state new), over the process's shared model
+    of its kind (:func:`cached_model`; the oracle has none and sees the regions within
+    ``view_radius`` cells)."""
     # a world without a grid map fails in make_perception before any weights are loaded
-    detector = cached_detector(weights) if kind == "yolo" and scenario.grid is not None else None
-    return make_perception(kind, scenario, weights, view_radius=view_radius, detector=detector)
+    model = cached_model(kind, weights) if scenario.grid is not None else None
+    return make_perception(kind, scenario, weights, view_radius=view_radius, detector=model)

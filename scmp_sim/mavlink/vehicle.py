@@ -1,7 +1,7 @@
 """``MavlinkVehicle``: the :class:`scmp_sim.vehicle.Vehicle` protocol over MAVLink 2 (pymavlink).
 
 The same mission code flies the simulator and a MAVLink aircraft (ArduPilot Copter in GUIDED, or
-PX4 in OFFBOARD with a setpoint stream); :func:`scmp_sim.mavlink.open_vehicle` picks one.
+PX4 in OFFBOARD with a setpoint stream); :func:`scmp_sim.links.open_vehicle` picks one.
 
 **Connection.** A connection string (:mod:`.link`); a GCS HEARTBEAT goes out at 1 Hz; the first
 autopilot HEARTBEAT names the vehicle (system, component, autopilot type: ArduPilot or PX4). A

@@ -1,7 +1,8 @@
-"""What a mission is asked and what it returns: planner names, the loop's settings, the result.
+"""What a mission is asked and what it returns: the planner's name, the loop's settings, the result.
 
 The settings are explained in :mod:`scmp_sim.mission.loop`'s docstring (distances m, times s,
-rates Hz). Imports: numpy, :mod:`scmp_sim.errors`.
+rates Hz). Planner names and aliases are :data:`planner.online.PLANNERS`'s. Imports: numpy,
+:mod:`planner.online` (the planner registry), :mod:`scmp_sim.errors`.
 """
 
 from __future__ import annotations
@@ -10,11 +11,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from planner.online import PLANNERS
+
 from scmp_sim.errors import UserError
 
-#: CLI names -> planner/online.py names
-PLANNER_NAMES = {"scmp": "SC-MP", "sc-mp": "SC-MP", "pp": "PP", "sc": "SC", "exact": "EXACT",
-                 "exact-nocam": "EXACT-NOCAM"}
 STATUSES = ("goal", "collision", "timeout", "infeasible", "aborted", "error")
 
 
@@ -23,10 +23,12 @@ class MissionError(UserError, ValueError):
 
 
 def planner_name(name: str) -> str:
-    try:
-        return PLANNER_NAMES[name.strip().lower()]
-    except KeyError:
-        raise MissionError(f"unknown planner {name!r}; choose from {', '.join(k for k in PLANNER_NAMES)}") from None
+    """The registered planner's canonical name for ``name`` (any case, or an alias: ``scmp`` ->
+    ``SC-MP``); an unknown one is a one-line MissionError listing the registry's names."""
+    entry = PLANNERS.find(name)
+    if entry is None:
+        raise MissionError(PLANNERS.unknown_message(name))
+    return entry.name
 
 
 @dataclass(frozen=True)

@@ -83,7 +83,7 @@ from planner.episode import GroundTruth
 from planner.exact import Infeasible
 from planner.generate import prior_mask
 from planner.model import GridWorld, PlannerInputError
-from planner.online import OnlinePlanner, StepInfo, Trajectory, make_planner
+from planner.online import PLANNERS, OnlinePlanner, StepInfo, Trajectory, make_planner
 from planner.risk import CellContributions
 
 from perception.types import needs_images
@@ -112,11 +112,14 @@ from scmp_sim.vehicle.camera_modes import mode_pitches_rad
 
 
 def _phase_of(planner: str, info: StepInfo, first: bool = False) -> str:
+    """The PlanChanged phase of a step's new plan (scmp_sim.mission.events.PlanChanged): a
+    planner that never replans the path (``PlannerTraits.replans_path`` False: SC) changes only
+    the camera ('sc')."""
     if first:
         return "reference"
     if info.aborted:
         return "abort"
-    if planner == "SC":
+    if not PLANNERS.capabilities(planner).replans_path:
         return "sc"
     if info.full_replan:
         return "full"

@@ -21,9 +21,10 @@ from typing import Iterator
 import numpy as np
 from shapely.geometry import MultiPolygon
 
-from planner.episode import GroundTruth, Sensor
+from planner.episode import GroundTruth
 from planner.exact import Infeasible
 from planner.online import Knowledge, Trajectory, make_planner
+from planner.sensing import make_sensor
 
 from scmp_sim.mission.events import (
     BuildingInfo,
@@ -105,7 +106,7 @@ def grid_events(scenario, planner: str = "SC-MP", pose_hz: float = 5.0, seed: in
     centre = lambda c: origin + (np.asarray(c, dtype=float) + 0.5) * cs     # noqa: E731
     truth = GroundTruth(mission)
     knowledge = Knowledge(w, mission.camera, sc.prior)
-    sensor = Sensor(w, sc.view_radius)
+    sensor = make_sensor(w, sc.view_radius)
     pl = make_planner(planner)
     ref = pl.start(mission, knowledge)
     t = 0.0
@@ -132,7 +133,7 @@ def grid_events(scenario, planner: str = "SC-MP", pose_hz: float = 5.0, seed: in
         if step >= cap:
             status, detail = "timeout", f"not at the goal after {cap} steps"
             break
-        new_ids = knowledge.detect(sensor.sense(pos))
+        new_ids = knowledge.detect(sensor.sense(pos, int(traj.modes[0])))
         if len(new_ids):
             yield MapUpdate(t, step, (), tuple(int(i) for i in new_ids), ())
         new, info = pl.step(step, traj, knowledge)

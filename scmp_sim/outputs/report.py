@@ -46,6 +46,7 @@ from typing import Any
 import numpy as np
 
 from scmp_sim.mission.events import record
+from scmp_sim.world.risk_model import risk_model_traits
 
 REPORT_JSON = "privacy_report.json"
 REPORT_HTML = "privacy_report.html"
@@ -125,7 +126,8 @@ def privacy_report(records: list[dict]) -> dict:
         d = np.linalg.norm(cells - np.array(s["cell"], dtype=float)[None, :], axis=1)
         risk = risk + _pr(d, h, r_low, r_high, ws[k] if k < len(ws) else ws[0])
 
-    split_logged = rs.get("risk_model") == "camera" and any("region_risk" in st for st in steps)
+    model = risk_model_traits(rs.get("risk_model"))
+    split_logged = model.region_split and any("region_risk" in st for st in steps)
     if split_logged:   # a stencil model's split, as the loop logged it per step
         risk = np.zeros(n)
         for st in steps:
@@ -175,12 +177,12 @@ def privacy_report(records: list[dict]) -> dict:
         "method": ("distances from pose samples at %g Hz and cell arrivals to each region's cell centre; "
                    "time inside = samples within r_high x %.3g s; risk = eq (1) per flown cell with the flown "
                    "camera mode (distances in cells)" % (pose_hz, dt))
-                  + ("; this run planned with the camera model: the per-region risk is the camera model's split "
+                  + (f"; this run planned with the {rs.get('risk_model')} model: the per-region risk is its split "
                      "as the mission loop logged it per step (step records' region_risk), so it sums to summary_pr"
                      if split_logged else
-                     "; this run planned with the camera model but its log has no per-step split: the per-region "
-                     "risk above is the sphere model's (eq 1), summary_pr the camera model's PR"
-                     if rs.get("risk_model") == "camera" else ""),
+                     f"; this run planned with the {rs.get('risk_model')} model but its log has no per-step split: "
+                     f"the per-region risk above is the sphere model's (eq 1), summary_pr the {rs.get('risk_model')} "
+                     "model's PR" if model.region_split else ""),
         "camera_modes": {m: (ws[k] if k < len(ws) else None) for k, m in enumerate(mode_names)},
         "totals": {
             "regions": n, "regions_entered": len(entered),

@@ -39,7 +39,7 @@ thread of a 2-core Intel Xeon VM; tests/test_exposure_meter.py measures it and a
 raster is built once per meter (portland-gateway-100: 1483 regions, 4204 x 4119 cells of 0.25 m,
 int32, 69 MB, ~1-2 s).
 
-Imports: numpy, shapely, :mod:`scmp_sim.world.private_areas` / :mod:`scmp_sim.world.risk_model`
+Imports: numpy, shapely, :mod:`scmp_sim.world.private_areas` / :mod:`scmp_sim.world.camera_risk`
 (types), :mod:`scmp_sim.vehicle` (CameraFrame, CameraModeError), :mod:`scmp_sim.sim.segmentation` (labels).
 """
 
@@ -55,7 +55,7 @@ from scmp_sim.sim.segmentation import GROUND
 from scmp_sim.vehicle import CameraFrame
 from scmp_sim.vehicle.camera_modes import CameraModeError
 from scmp_sim.world.private_areas import PrivateAreas
-from scmp_sim.world.risk_model import CameraRisk
+from scmp_sim.world.camera_risk import CameraRisk
 
 #: Without a segmentation image (a real camera), a pixel is ground where its back-projected point
 #: lies within this height (m) of z = 0.

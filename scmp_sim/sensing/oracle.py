@@ -1,10 +1,11 @@
 """Ground-truth perception: :class:`OraclePerception`, the :class:`perception.api.Perception`
 interface answered from the scenario instead of from pixels.
 
-It senses as the paper's grid simulation does (``planner.episode.Sensor``): every private
-region whose centre cell lies within ``view_radius_cells`` (Euclidean, in cells) of the camera
-becomes known. The camera position (ENU m) is turned into continuous cell coordinates, cell
-centres at integers, so a camera at a cell's centre senses exactly what ``Sensor.sense`` of
+It senses as the grid simulation does, through the same grid sensing model
+(:data:`planner.sensing.SENSING_MODELS`, ``sensing``; default the paper's ``disc``: every private
+region whose centre cell lies within ``view_radius_cells``, Euclidean in cells, of the camera
+becomes known). The camera position (ENU m) is turned into continuous cell coordinates, cell
+centres at integers, so a camera at a cell's centre senses exactly what the model's ``sense`` of
 that cell returns. Each region is reported once, when first sensed (``report='new'``), or on
 every frame it is within range (``report='visible'``). One region is one grid cell, as in the
 planner (a two-layer block is two regions); ``track_id`` is the region's index in
@@ -22,6 +23,7 @@ import numpy as np
 
 from perception.api import RegionUpdate
 from perception.localise import GridFrame
+from planner.sensing import DEFAULT_SENSING, make_sensor
 
 
 class OraclePerception:
@@ -31,14 +33,14 @@ class OraclePerception:
     needs_images = False
 
     def __init__(self, scenario: Any, view_radius_cells: float | None = None, report: str = "new",
-                 snap_to_cell: bool = True) -> None:
+                 snap_to_cell: bool = True, sensing: str = DEFAULT_SENSING) -> None:
         if report not in ("new", "visible"):
             raise ValueError(f"report must be 'new' or 'visible', got {report!r}")
         world = scenario.mission.world
         self.world = world
         self.view_radius = float(scenario.view_radius if view_radius_cells is None else view_radius_cells)
         self.report = report
-        # sense from the nearest cell centre, as the grid model does (planner.episode.Sensor):
+        # sense from the nearest cell centre, as the grid model does (planner.episode):
         # a camera a few decimetres off the centre (telemetry, braking) must not see a region
         # at the edge of the view radius a step earlier or later
         self.snap_to_cell = bool(snap_to_cell)
@@ -48,6 +50,7 @@ class OraclePerception:
         else:                                     # pure grid worlds: cell (0, 0, 0) at the origin
             self.grid = GridFrame(0.0, 0.0, float(scenario.cell_size), tuple(world.shape))
         self.centres = np.asarray(world.region_centres, dtype=np.int64).reshape(-1, 3)
+        self.sensor = make_sensor(world, self.view_radius, sensing)
         self.names = [world.risk_classes[int(k)].name for k in world.region_classes]
         self.first_seen: dict[int, tuple[int, float]] = {}
         self.frame_index = 0
@@ -59,11 +62,8 @@ class OraclePerception:
         return self.visible_from_cell(np.round(c) if self.snap_to_cell else c)
 
     def visible_from_cell(self, cell) -> np.ndarray:
-        """Indices of the regions within the view radius of a (continuous) cell position."""
-        if len(self.centres) == 0:
-            return np.zeros(0, dtype=np.int64)
-        d2 = np.sum((self.centres - np.asarray(cell, dtype=np.float64)) ** 2, axis=1)
-        return np.flatnonzero(d2 <= self.view_radius ** 2)
+        """Indices of the regions the sensing model senses from a (continuous) cell position."""
+        return self.sensor.sense(cell)
 
     def _update(self, r: int, new: bool) -> RegionUpdate:
         c = tuple(int(v) for v in self.centres[r])

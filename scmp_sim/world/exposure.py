@@ -69,8 +69,9 @@ from ..resources import cache_dir
 from ..vehicle.camera_modes import CameraModeSetting
 from .city import BuildingClass, City
 from .grid import GridMap
+from .presence import PRESENCE_MODELS
 from .private_areas import PrivateAreas, cached_private_areas
-from .risk_model import CameraRisk
+from .camera_risk import CameraRisk
 
 #: Bump when the model, the sampling or the cache layout change: old entries go stale.
 STENCIL_FORMAT_VERSION = 5
@@ -405,7 +406,7 @@ def compute_stencils(gmap: GridMap, centres: np.ndarray, classes: np.ndarray, h_
         ax = np.arange(-rr, rr + 1)
         g = np.stack(np.meshgrid(ax, ax, ax, indexing="ij"), axis=-1).reshape(-1, 3)
         g = g[np.sqrt(np.sum(g * g, axis=1)) <= rl]
-        near = _near_area(areas.polygons[r], gmap, pv.r_low_m) - c if pv.r_low_m > 0 and pv.presence == "yard" \
+        near = PRESENCE_MODELS.create(pv.presence, areas.polygons[r], gmap, pv.r_low_m) - c if pv.r_low_m > 0 \
             else np.zeros((0, 3), int)
         if len(near):
             g = np.unique(np.concatenate([g.reshape(-1, 3), near]), axis=0)
@@ -426,34 +427,6 @@ def compute_stencils(gmap: GridMap, centres: np.ndarray, classes: np.ndarray, h_
     val_a = np.concatenate(vals, axis=1) if vals else np.zeros((K, 0))
     st = RegionStencils(model.mode_names, ptr, off_a, val_a)
     return (st, level) if with_levels else st
-
-
-def _near_area(poly, gmap: GridMap, r_low_m: float) -> np.ndarray:
-    """Cells (n, 3) whose centre lies within ``r_low_m`` (3-D distance) of the private area on
-    the ground: presence is denied near the yard itself, not only near the region's centre cell
-    (a cell centre 5 m straight over a yard is at 5 m: with the default r_low_m = 5 m it is
-    denied)."""
-    if poly is None or poly.is_empty:
-        return np.zeros((0, 3), dtype=np.int64)
-    cs = gmap.spec.cell_size
-    e0, n0 = gmap.spec.origin
-    X, Y, Z = gmap.shape
-    x0, y0, x1, y1 = poly.bounds
-    i0, i1 = max(int(math.floor((x0 - r_low_m - e0) / cs)), 0), min(int(math.floor((x1 + r_low_m - e0) / cs)), X - 1)
-    j0, j1 = max(int(math.floor((y0 - r_low_m - n0) / cs)), 0), min(int(math.floor((y1 + r_low_m - n0) / cs)), Y - 1)
-    kmax = min(int(math.floor(r_low_m / cs - 0.5)), Z - 1)   # layers whose centre height is <= r_low_m
-    if i1 < i0 or j1 < j0 or kmax < 0:
-        return np.zeros((0, 3), dtype=np.int64)
-    ii, jj = np.meshgrid(np.arange(i0, i1 + 1), np.arange(j0, j1 + 1), indexing="ij")
-    ii, jj = ii.ravel(), jj.ravel()
-    dh = shapely.distance(poly, shapely.points(e0 + (ii + 0.5) * cs, n0 + (jj + 0.5) * cs))
-    out = []
-    for k in range(kmax + 1):
-        z = (k + 0.5) * cs
-        hit = np.sqrt(dh * dh + z * z) <= r_low_m + 1e-9
-        if hit.any():
-            out.append(np.stack([ii[hit], jj[hit], np.full(int(hit.sum()), k)], axis=1))
-    return np.concatenate(out).astype(np.int64) if out else np.zeros((0, 3), dtype=np.int64)
 
 
 def _class_defaults(gmap: GridMap, h_of_class: np.ndarray, areas: PrivateAreas, classes: np.ndarray,

@@ -10,7 +10,7 @@ It is the same model, not a second one: the area lattice (:func:`.exposure.sampl
 given regions, no parallelism, no weighting (a small numba function below, compiled once and
 cached like exposure.py's kernel).
 
-Imports: numpy, numba, :mod:`.exposure`, :mod:`.grid`, :mod:`.private_areas`, :mod:`.risk_model`.
+Imports: numpy, numba, :mod:`.exposure`, :mod:`.grid`, :mod:`.private_areas`, :mod:`.camera_risk`.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ import numpy as np
 from .exposure import NEAR_M, _visible, height_map, mode_arrays, sample_area
 from .grid import GridMap
 from .private_areas import PrivateAreas
-from .risk_model import CameraRisk
+from .camera_risk import CameraRisk
 
 
 @numba.njit(cache=True)

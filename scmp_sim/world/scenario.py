@@ -88,7 +88,7 @@ from scmp_sim.world.geojson import load_geojson
 from scmp_sim.world.grid import GridMap, GridSpec, discretise
 from scmp_sim.world.gridfile import (CAMERA, GRID_FILE, RISK_CLASSES, GridFileError, camera_from_table,
                                      parse_grid_mission, risk_classes_from_doc)
-from scmp_sim.world.risk_model import RISK_MODELS, CameraRisk
+from scmp_sim.world.risk_model import DEFAULT_RISK_MODEL, RISK_MODELS, CameraRisk
 from scmp_sim.world.mapping import FIELD_MAPPING, TAG_MAPPING, FieldMapping, TagMapping
 
 REPO_WORLDS = WORLDS_DIR
@@ -151,9 +151,9 @@ class Scenario:
     city: City | None = None
     grid: GridMap | None = None
     warnings: tuple[str, ...] = field(default_factory=tuple)
-    #: "sphere" (eq 1, the paper's) or "camera" (scmp_sim.world.exposure); camera_risk: that
-    #: model's modes and constants (set for city worlds, whichever model plans).
-    risk_model: str = "sphere"
+    #: the risk model planned with (a name of scmp_sim.world.risk_model.RISK_MODELS); camera_risk:
+    #: the camera model's modes and constants (set for city worlds, whichever model plans).
+    risk_model: str = DEFAULT_RISK_MODEL
     camera_risk: object | None = None
     #: the camera model's build (stencils, private areas, seconds, cache hit), if it plans
     camera_build: object | None = None
@@ -298,15 +298,19 @@ def scenario_from_dict(doc: dict, name: str, source: str, ddir: Path | None,
     description = str(doc.get("description", ""))
 
     risk_t = doc.get("risk", {})
-    model_name = risk_model or risk_t.get("model", "sphere")
-    if model_name not in RISK_MODELS:
+    model_name = risk_model or risk_t.get("model", DEFAULT_RISK_MODEL)
+    model = RISK_MODELS.find(model_name)
+    if model is None:
         where = "--risk-model" if risk_model else "risk.model"
-        raise WorldDataError(f"{where} {model_name!r} is not one of {', '.join(RISK_MODELS)}")
+        raise WorldDataError(f"{where} {model_name!r} is not one of {', '.join(RISK_MODELS)}"
+                             f"{RISK_MODELS.hint(model_name)}")
+    model_name, traits = model.name, model.capabilities
 
     if kind == "grid":
-        if model_name == "camera":
-            raise WorldDataError("the camera risk model needs a city (buildings and their yards); "
-                                 "a grid world has cells only: use the sphere model")
+        if traits.needs_city:
+            cityless = ", ".join(m for m in RISK_MODELS if not RISK_MODELS[m].capabilities.needs_city)
+            raise WorldDataError(f"the {model_name} risk model needs a city (buildings and their yards); "
+                                 f"a grid world has cells only: use {cityless}")
         try:
             gm = parse_grid_mission(doc, source)
         except GridFileError as e:
@@ -385,17 +389,13 @@ def scenario_from_dict(doc: dict, name: str, source: str, ddir: Path | None,
     budget = TimeBudget(_num(m, "t_b", d * 32 / 27, "mission", lo=0.0), _num(m, "delta", 0.125, "mission", lo=0.0),
                         _num(m, "eta", 1.0, "mission"))
     camera_t = doc.get("camera")
-    if model_name == "camera" and camera_t is None:
+    if traits.needs_camera_modes and camera_t is None:
         camera = camera_model_config()
     else:
         camera = camera_from_table(camera_t)
-    camera_risk = camera_risk_of(camera, risk_t, required=model_name == "camera")
-    build = None
-    if model_name == "camera":
-        from scmp_sim.world.exposure import camera_stencils  # numba: heavy, only for the camera model
-
-        h = np.array([rc.h for rc in world.risk_classes], dtype=np.float64)
-        build = camera_stencils(gmap, world.region_centres, world.region_classes, h, camera_risk)
+    camera_risk = camera_risk_of(camera, risk_t, required=traits.needs_camera_modes)
+    build = model(gmap, world, camera_risk)
+    if build is not None:
         world = GridWorld(world.obstacles, world.region_centres, world.region_classes, world.start, world.goal,
                           world.risk_classes, build.stencils)
     via_v = m.get("reference_via", [])

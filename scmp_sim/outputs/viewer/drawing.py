@@ -29,6 +29,7 @@ import numpy as np
 
 from scmp_sim.outputs.viewer import areas as pa
 from scmp_sim.outputs.viewer import scene3d as s3
+from scmp_sim.world.risk_model import risk_model_traits
 
 
 class RunDrawing:
@@ -72,9 +73,9 @@ class RunDrawing:
             vis[f"world/endpoints/{name}"].set_object(g.Sphere(0.35 * cs), g.MeshLambertMaterial(color=0xFFD000))
             vis[f"world/endpoints/{name}"].set_transform(s3.transform(translation=f.centre(cell)))
         self.regions = {int(r.index): r for r in ev.regions}
-        # the camera risk model has no r_high sphere: a region's risk is what the camera resolves
-        # of its yard (drawn above), so only the r_low zones (presence denied) are drawn
-        self.spheres_high = getattr(ev, "risk_model", "") != "camera"
+        # a model without r_high spheres (the camera model: a region's risk is what the camera
+        # resolves of its yard, drawn above) has only its r_low zones (presence denied) drawn
+        self.spheres_high = risk_model_traits(getattr(ev, "risk_model", "")).r_high_spheres
         unknown = [r for r in ev.regions if not r.known_before_flight] if self.spheres_high else []
         if unknown:
             m = s3.spheres_mesh([r.centre for r in unknown], [r.r_high_m for r in unknown], subdivisions=1)

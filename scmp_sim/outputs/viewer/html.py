@@ -37,6 +37,7 @@ from scmp_sim.outputs.viewer import areas as pa
 from scmp_sim.outputs.viewer import scene3d as s3
 from scmp_sim.outputs.viewer.drawing import RunDrawing
 from scmp_sim.outputs.viewer.server import MeshcatServer
+from scmp_sim.world.risk_model import risk_model_traits
 
 
 @dataclass
@@ -232,7 +233,7 @@ class HtmlRecorder:
                 (sw(s3.PATH_COLOURS["phase2"]), "phase 2: camera reconfigured (8)"),
                 (sw(s3.PATH_COLOURS["full"]), "full re-solve (EXACT)"),
                 ("#c00000", "r_low sphere (denied)")]
-            + ([] if getattr(st, "risk_model", "") == "camera" else
+            + ([] if not risk_model_traits(getattr(st, "risk_model", "")).r_high_spheres else
                [("#ff8c00", "r_high sphere (risk)"), ("#9090a0", "region not yet known")])
             + [
                 ("rgb(205,60,50)", "residential (red, darker = taller)"),
