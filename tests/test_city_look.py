@@ -26,7 +26,7 @@ from scmp_sim.sim.camera import Renderer, camera_intrinsics
 from scmp_sim.sim.chase import look_at
 from scmp_sim.sim.city_look import atlas_seed, building_atlas
 from scmp_sim.sim.scene import CityScene
-from scmp_sim.sim.segmentation import CLUTTER, GROUND, SKY
+from scmp_sim.vehicle.segmentation import CLUTTER, GROUND, SKY
 from scmp_sim.world.city import Building, BuildingClass, City
 from scmp_sim.world.ground_cover import LAWN, MATERIALS, STREET
 from scmp_sim.world.mesh import build_meshes, building_colour

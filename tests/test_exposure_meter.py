@@ -24,9 +24,9 @@ from scmp_sim.datagen.poses import camera_pose
 from scmp_sim.sensing.exposure_meter import ExposureMeter, FrameExposure
 from scmp_sim.sim.camera import Renderer
 from scmp_sim.sim.scene import CityScene
-from scmp_sim.sim.segmentation import GROUND
 from scmp_sim.vehicle import CameraFrame
 from scmp_sim.vehicle.camera_modes import CameraModeError, CameraModeSetting, load_camera_modes, load_privacy
+from scmp_sim.vehicle.segmentation import GROUND
 from scmp_sim.world.exposure import MAX_SPACING_M, MIN_POINTS, compute_stencils
 from scmp_sim.world.exposure_check import ModelProbe, model_fractions
 from scmp_sim.world.mesh import build_meshes

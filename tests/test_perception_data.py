@@ -25,7 +25,7 @@ from scmp_sim.datagen.settings import CLASSES, Appearance, LabelRule
 from scmp_sim.datagen.source_scene import SourceScene
 from scmp_sim.datagen.sources import Source
 from scmp_sim.datagen.yolo_files import read_dataset_yaml
-from scmp_sim.sim.segmentation import CLUTTER, SKY
+from scmp_sim.vehicle.segmentation import CLUTTER, SKY
 from scmp_sim.world.city import Building, BuildingClass, City
 from scmp_sim.world.roofs import load_roof_table, render_geometry
 from scmp_sim.world.synthetic import PORTLAND_GATEWAY

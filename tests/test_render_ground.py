@@ -20,8 +20,9 @@ from test_video import world  # noqa: F401  (the synthetic-50 city scene, city l
 from scmp_sim.sim.camera import Renderer, camera_intrinsics, ground_mask
 from scmp_sim.sim.chase import ChaseCamera, ChaseSettings, look_at
 from scmp_sim.sim.gimbal import gimbal_rotation, quat_to_matrix
-from scmp_sim.sim.scene import GROUND, GROUND_RGBA, CityScene
+from scmp_sim.sim.scene import GROUND_RGBA, CityScene
 from scmp_sim.vehicle import CameraIntrinsics
+from scmp_sim.vehicle.segmentation import GROUND
 from scmp_sim.world.mesh import build_meshes
 from scmp_sim.world.scenario import load_scenario
 

@@ -28,8 +28,9 @@ from scmp_sim.sim.camera import (
     zoom_range,
 )
 from scmp_sim.sim.gimbal import Gimbal, quat_to_matrix
-from scmp_sim.sim.scene import CLUTTER, GROUND, SKY, UAV, CityScene
+from scmp_sim.sim.scene import CityScene
 from scmp_sim.vehicle import CameraIntrinsics
+from scmp_sim.vehicle.segmentation import CLUTTER, GROUND, SKY, UAV
 from scmp_sim.world.city import BuildingClass
 from scmp_sim.world.mesh import build_meshes
 from scmp_sim.world.roofs import render_geometry, surface_height

@@ -5,7 +5,7 @@ The private areas (:mod:`scmp_sim.world.private_areas`) are flat polygons on the
 The simulator does not draw them: its ground is one slab whose pixels are filled per pixel from
 the pinhole ray's hit on z = 0 (:func:`scmp_sim.sim.camera.ground_mask`, used by
 ``Renderer.fill_ground``; EGL rasterises the same plane). So back-projecting a ground pixel
-(segmentation :data:`~scmp_sim.sim.segmentation.GROUND`, finite depth) through its centre with
+(segmentation :data:`~scmp_sim.vehicle.segmentation.GROUND`, finite depth) through its centre with
 its depth, the intrinsics and the rotation, and looking the hit point up in a raster of the
 polygons IS the rendering of the polygons as ground texture: no second render is needed, and a
 pixel hidden by a building is a building pixel, not ground, so occlusion comes from the render.
@@ -40,7 +40,8 @@ raster is built once per meter (portland-gateway-100: 1483 regions, 4204 x 4119 
 int32, 69 MB, ~1-2 s).
 
 Imports: numpy, shapely, :mod:`scmp_sim.world.private_areas` / :mod:`scmp_sim.world.risk_model`
-(types), :mod:`scmp_sim.vehicle` (CameraFrame, CameraModeError), :mod:`scmp_sim.sim.segmentation` (labels).
+(types), :mod:`scmp_sim.vehicle` (CameraFrame, CameraModeError, the segmentation labels); nothing
+of the simulator (:mod:`scmp_sim.sim`).
 """
 
 from __future__ import annotations
@@ -51,9 +52,9 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 
-from scmp_sim.sim.segmentation import GROUND
 from scmp_sim.vehicle import CameraFrame
 from scmp_sim.vehicle.camera_modes import CameraModeError
+from scmp_sim.vehicle.segmentation import GROUND
 from scmp_sim.world.private_areas import PrivateAreas
 from scmp_sim.world.risk_model import CameraRisk
 

@@ -41,8 +41,8 @@ import numpy as np
 import pybullet as p
 
 from ..vehicle import CameraFrame, CameraIntrinsics
+from ..vehicle.segmentation import GROUND, SKY, UAV
 from .airframe import load_airframe
-from .segmentation import GROUND, SKY, UAV
 
 if TYPE_CHECKING:  # annotations only: scene imports this module (the EGL helpers), not the reverse
     from .scene import CityScene

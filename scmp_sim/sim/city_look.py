@@ -16,7 +16,7 @@ render client of the ``"city"`` look holds instead of flat-topped boxes on a gre
   ignores ``changeTexture`` once bound), so a new look is a second atlas bound to the same body.
 * **Trees**: low-poly crowns (:func:`scmp_sim.world.ground_cover.tree_tiles`), merged per 100 m
   tile into one body each, coloured through a 16 x 16 tree atlas; they occlude roofs and yards.
-  Garages, sheds and trees are segmentation :data:`~scmp_sim.sim.segmentation.CLUTTER`.
+  Garages, sheds and trees are segmentation :data:`~scmp_sim.vehicle.segmentation.CLUTTER`.
 * **Ground** (never rasterised): each ground pixel's world (x, y) looks up the material raster
   of :func:`scmp_sim.world.ground_cover.ground_cover` (streets, sidewalks, lawns, driveways,
   parking lots with stall markings, soil), coloured from :data:`materials.GROUND`, with a fixed

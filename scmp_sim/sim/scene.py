@@ -45,11 +45,11 @@ import pybullet as p
 import shapely
 from shapely.strtree import STRtree
 
+from ..vehicle.segmentation import CLUTTER, GROUND, SKY, UAV
 from ..world.city import BuildingClass, City
 from ..world.mesh import MESHED_CLASSES, MeshSet, building_colour, flat_normals
 from .airframe import load_airframe
 from .camera import RendererError, egl_status, load_egl_plugin, quiet_native_output, resolve_renderer
-from .segmentation import CLUTTER, GROUND, SKY, UAV
 
 #: PyBullet's per-shape limits for createCollisionShape(GEOM_MESH, vertices=..., indices=...).
 MAX_MESH_VERTICES = 131072

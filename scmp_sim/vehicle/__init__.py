@@ -81,8 +81,9 @@ class CameraFrame:
     rgb: (H, W, 3) uint8, or None for a *pose-only* frame (where the camera was and how it
     looked, no pixels: ``Vehicle.pose_frame()``, what a perception that needs no images, the
     oracle, senses from); depth: (H, W) metres along the optical axis (inf for sky);
-    segmentation: (H, W) int32 building index into the city (-1 none, -2 ground, -3 the UAV),
-    or None where the source has none (a real camera); position: camera centre ENU m;
+    segmentation: (H, W) int32 building index into the city, or a label of
+    :mod:`scmp_sim.vehicle.segmentation` (-1 none / sky, -2 ground, -3 the UAV, -4 clutter), or
+    None where the source has none (a real camera); position: camera centre ENU m;
     rotation: (3, 3) camera optical frame -> ENU; intrinsics: the camera's (of the resolution
     it would capture at, for a pose-only frame).
     """
