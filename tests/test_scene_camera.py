@@ -20,14 +20,13 @@ from scmp_sim.sim.airframe import load_airframe
 from scmp_sim.sim.camera import (
     Renderer,
     camera_intrinsics,
-    egl_status,
     hfov_for_zoom,
     linearise_depth,
     projection_matrix,
-    resolve_renderer,
     zoom_range,
 )
 from scmp_sim.sim.gimbal import Gimbal, quat_to_matrix
+from scmp_sim.sim.render_backend import egl_status, resolve_renderer
 from scmp_sim.sim.scene import CityScene
 from scmp_sim.vehicle import CameraIntrinsics
 from scmp_sim.vehicle.segmentation import CLUTTER, GROUND, SKY, UAV
@@ -386,7 +385,8 @@ def test_off_centre_principal_point(city_scene, airframe):
 def test_pixel_sampling_matches_the_pinhole(kind):
     """Pixel (u, v) shows what the ray through (u + 0.5, v + 0.5) hits: a box edge a quarter
     pixel either side of a pixel centre falls on the predicted side, with any principal point."""
-    from scmp_sim.sim.camera import load_egl_plugin, view_matrix
+    from scmp_sim.sim.camera import view_matrix
+    from scmp_sim.sim.render_backend import load_egl_plugin
     if kind == "egl" and not egl_status()[0]:
         pytest.skip(f"EGL does not load here: {egl_status()[1]}")
     c = p.connect(p.DIRECT)
@@ -613,20 +613,20 @@ def test_class_meshes_split_past_pybullet_limits(tmp_path, monkeypatch):
 def test_auto_falls_back_when_egl_fails(tmp_path, monkeypatch):
     from shapely.geometry import box
 
-    from scmp_sim.sim import camera
-    from scmp_sim.sim.camera import RendererError
+    from scmp_sim.sim import render_backend
+    from scmp_sim.sim.render_backend import RendererError
     from scmp_sim.world.city import Building, City
     from scmp_sim.world.geo import GeoFrame
-    monkeypatch.setattr(camera, "_egl_probe", (False, "SCMP_EGL fail: no display (test)"))
+    monkeypatch.setattr(render_backend, "_egl_probe", (False, "SCMP_EGL fail: no display (test)"))
     monkeypatch.delenv("SCMP_RENDERER", raising=False)
     assert Renderer().name == "tiny" and Renderer("auto").name == "tiny"
-    monkeypatch.setattr(camera, "_egl_probe", (True, "llvmpipe (LLVM 15)"))
+    monkeypatch.setattr(render_backend, "_egl_probe", (True, "llvmpipe (LLVM 15)"))
     assert Renderer().name == "tiny" and Renderer("egl").name == "egl"   # software GL: auto keeps tiny
-    monkeypatch.setattr(camera, "_egl_probe", (True, "NVIDIA H100/PCIe/SSE2"))
+    monkeypatch.setattr(render_backend, "_egl_probe", (True, "NVIDIA H100/PCIe/SSE2"))
     assert Renderer().name == "egl"
     monkeypatch.setenv("SCMP_RENDERER", "tiny")
     assert Renderer().name == "tiny"
-    monkeypatch.setattr(camera, "_egl_probe", (False, "SCMP_EGL fail: no display (test)"))
+    monkeypatch.setattr(render_backend, "_egl_probe", (False, "SCMP_EGL fail: no display (test)"))
     city = City("t", GeoFrame(45.5, -122.5), (Building(box(0, 0, 10, 10), 5, BuildingClass.SPARSE, "a"),))
     c = p.connect(p.DIRECT)
     try:

@@ -111,7 +111,8 @@ def frame_times(sc, frames: int, cache_dir) -> dict:
     # pybullet, the simulator: heavy; `scmp-sim` imports this module to build its parser, so it loads when the bench runs
     import pybullet as p
     from scmp_sim.sim.airframe import load_airframe
-    from scmp_sim.sim.camera import Renderer, camera_intrinsics, egl_status
+    from scmp_sim.sim.camera import Renderer, camera_intrinsics
+    from scmp_sim.sim.render_backend import egl_status
     from scmp_sim.sim.scene import CityScene
     from scmp_sim.world.mesh import build_meshes
 

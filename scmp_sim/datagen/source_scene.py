@@ -37,6 +37,7 @@ from shapely.strtree import STRtree
 from scmp_sim.datagen.poses import CameraPose, camera_pose
 from scmp_sim.datagen.settings import CLASS_ID, Appearance, PoseRanges
 from scmp_sim.datagen.sources import Source
+from scmp_sim.sim.render_backend import disconnect
 from scmp_sim.sim.scene import CityScene
 from scmp_sim.world.city import BuildingClass, WorldDataError
 from scmp_sim.world.mesh import build_meshes, building_mesh
@@ -201,12 +202,8 @@ class SourceScene:
         sc = getattr(self, "scene", None)
         if sc is not None:
             sc.close()
-        if getattr(self, "client", None) is not None:
-            try:
-                p.disconnect(self.client)
-            except p.error:
-                pass
-            self.client = None
+        disconnect(getattr(self, "client", None))
+        self.client = None
 
     def __enter__(self) -> SourceScene:
         return self

@@ -1,16 +1,16 @@
-"""The Zenmuse Z3 camera in PyBullet: intrinsics, renderer choice, and rendered frames.
+"""The Zenmuse Z3 camera in PyBullet: intrinsics and rendered frames.
 
 * :func:`camera_intrinsics`: a :class:`~scmp_sim.vehicle.CameraIntrinsics` from the ``[camera]``
   table (resolution, zoom between ``hfov_wide_deg`` and ``hfov_tele_deg``, near / far).
-* :class:`Renderer`: TinyRenderer (PyBullet's CPU rasteriser, always there) or EGL (the
-  ``eglRenderer`` plugin: OpenGL through EGL, on a GPU or Mesa's llvmpipe). ``kind``: 'tiny',
-  'egl' or 'auto' (default; also from the environment variable ``SCMP_RENDERER``). 'auto'
-  probes EGL once per process in a child process (the plugin calls exit() when EGL cannot
-  start, so the probe must not run in this one) and uses it when it loads, renders and runs
-  on a GPU; else TinyRenderer (as fast or faster at 416x416 on a software GL such as Mesa's
-  llvmpipe, and with exact depth where llvmpipe's EGL depth buffer is 16-bit). A forced 'egl'
-  that does not pass the probe raises :class:`RendererError`. ``renderer.name`` says which
-  one renders.
+* :class:`Renderer`: renders a :class:`~scmp_sim.sim.scene.CityScene` with TinyRenderer
+  (PyBullet's CPU rasteriser, always there) or EGL (the ``eglRenderer`` plugin: OpenGL through
+  EGL, on a GPU or Mesa's llvmpipe). ``kind``: 'tiny', 'egl' or 'auto' (default; also from the
+  environment variable ``SCMP_RENDERER``), resolved by
+  :func:`scmp_sim.sim.render_backend.resolve_renderer`: 'auto' uses EGL when it loads, renders
+  and runs on a GPU; else TinyRenderer (as fast or faster at 416x416 on a software GL such as
+  Mesa's llvmpipe, and with exact depth where llvmpipe's EGL depth buffer is 16-bit). A forced
+  'egl' that does not pass the probe raises
+  :class:`~scmp_sim.sim.render_backend.RendererError`. ``renderer.name`` says which one renders.
 * :meth:`Renderer.render` -> (rgb uint8 HxWx3, depth HxW metres along the optical axis (inf
   where nothing is hit), segmentation int32 HxW in the CameraFrame convention);
   :meth:`Renderer.capture` wraps it into a :class:`~scmp_sim.vehicle.CameraFrame`.
@@ -22,20 +22,18 @@ centre and square pixels it is ``p.computeProjectionMatrixFOV(vfov, W / H, near,
 ``CameraFrame.unproject`` assumes: TinyRenderer samples half a pixel off that (at a corner),
 which the matrix given to it undoes (:data:`SAMPLE_OFFSET`). The view is
 ``p.computeViewMatrix(eye, eye + z_opt, -y_opt)``.
+
+Imports: numpy, pybullet, :mod:`scmp_sim.vehicle` (CameraFrame, CameraIntrinsics, the
+segmentation labels) and this package's airframe, render_backend and scene (the scene imports the
+render back end, never this module).
 """
 
 from __future__ import annotations
 
-import contextlib
-import ctypes
 import math
 import os
-import pkgutil
-import subprocess
-import sys
 import time
 from dataclasses import replace
-from typing import TYPE_CHECKING
 
 import numpy as np
 import pybullet as p
@@ -43,18 +41,12 @@ import pybullet as p
 from ..vehicle import CameraFrame, CameraIntrinsics
 from ..vehicle.segmentation import GROUND, SKY, UAV
 from .airframe import load_airframe
+from .render_backend import RendererError, quiet_native_output, resolve_renderer
+from .scene import CityScene
 
-if TYPE_CHECKING:  # annotations only: scene imports this module (the EGL helpers), not the reverse
-    from .scene import CityScene
-
-RENDERERS = ("tiny", "egl")
 #: The city look's sky (RGB 0..255), top of the frame and horizon.
 SKY_TOP = np.array([120.0, 165.0, 220.0], dtype=np.float32)
 SKY_HORIZON = np.array([205.0, 218.0, 230.0], dtype=np.float32)
-
-
-class RendererError(RuntimeError):
-    """A renderer that was asked for cannot be used (one line)."""
 
 
 # --- intrinsics -------------------------------------------------------------------------------
@@ -208,142 +200,6 @@ def ground_mask(k: CameraIntrinsics, eye, rotation, extent, empty: np.ndarray,
     if not with_depth:
         return out
     return out, np.where(out, t, np.inf).astype(np.float32)
-
-
-# --- EGL --------------------------------------------------------------------------------------
-
-def egl_plugin_path() -> str | None:
-    """File of PyBullet's eglRenderer plugin, or None if this PyBullet has none."""
-    try:
-        loader = pkgutil.get_loader("eglRenderer")
-    except (ImportError, ValueError):
-        return None
-    return loader.get_filename() if loader is not None else None
-
-
-def _flush_all() -> None:
-    for s in (sys.stdout, sys.stderr):
-        try:
-            s.flush()
-        except (AttributeError, ValueError, OSError):
-            pass
-    try:
-        ctypes.CDLL(None).fflush(None)
-    except (OSError, AttributeError):
-        pass
-
-
-@contextlib.contextmanager
-def quiet_native_output(enabled: bool = True):
-    """Send what native code prints to fds 1 and 2 (the EGL plugin's GL banner) to /dev/null."""
-    if not enabled:
-        yield
-        return
-    _flush_all()
-    saved = []
-    try:
-        null = os.open(os.devnull, os.O_WRONLY)
-    except OSError:
-        yield
-        return
-    try:
-        for fd in (1, 2):
-            try:
-                saved.append((fd, os.dup(fd)))
-                os.dup2(null, fd)
-            except OSError:
-                pass
-        yield
-    finally:
-        _flush_all()             # C stdio buffers what the plugin printed: flush it to /dev/null
-        for fd, old in saved:
-            os.dup2(old, fd)
-            os.close(old)
-        os.close(null)
-
-
-def load_egl_plugin(client: int, quiet: bool = True) -> int:
-    """Load the EGL renderer plugin into ``client`` (before creating its visual bodies);
-    returns the plugin id, or raises RendererError. quiet: hide the plugin's GL banner."""
-    path = egl_plugin_path()
-    if path is None:
-        raise RendererError("PyBullet's eglRenderer plugin is not installed")
-    with quiet_native_output(quiet):
-        pid = p.loadPlugin(path, "_eglRendererPlugin", physicsClientId=client)
-    if pid < 0:
-        raise RendererError(f"cannot load the EGL renderer plugin {path}")
-    return int(pid)
-
-
-_PROBE = r"""
-import sys, pybullet as p
-c = p.connect(p.DIRECT)
-pid = p.loadPlugin(sys.argv[1], "_eglRendererPlugin", physicsClientId=c)
-if pid < 0:
-    print("SCMP_EGL fail: loadPlugin returned", pid, flush=True); sys.exit(3)
-v = p.createVisualShape(p.GEOM_BOX, halfExtents=[1, 1, 1], rgbaColor=[1, 0, 0, 1], physicsClientId=c)
-b = p.createMultiBody(0, -1, v, [0, 0, 0], physicsClientId=c)
-vm = p.computeViewMatrix([0, 0, 10], [0, 0, 0], [0, 1, 0])
-pm = p.computeProjectionMatrixFOV(60, 1, 0.1, 100)
-w, h, rgb, d, seg = p.getCameraImage(32, 32, vm, pm, renderer=p.ER_BULLET_HARDWARE_OPENGL, physicsClientId=c)
-import numpy as np
-seg = np.asarray(seg).reshape(h, w)
-ok = seg[16, 16] == b and seg[0, 0] == -1
-print("SCMP_EGL ok" if ok else "SCMP_EGL fail: wrong image", flush=True)
-sys.exit(0 if ok else 4)
-"""
-
-_egl_probe: tuple[bool, str] | None = None
-
-
-def egl_status(timeout_s: float = 60.0) -> tuple[bool, str]:
-    """(whether EGL loads and renders, one line: the GL renderer or why not), probed once per
-    process in a child process."""
-    global _egl_probe
-    if _egl_probe is not None:
-        return _egl_probe
-    path = egl_plugin_path()
-    if path is None:
-        _egl_probe = (False, "no eglRenderer plugin in this PyBullet")
-        return _egl_probe
-    try:
-        r = subprocess.run([sys.executable, "-c", _PROBE, path], capture_output=True, text=True, timeout=timeout_s, check=False)
-    except (OSError, subprocess.TimeoutExpired) as e:
-        _egl_probe = (False, f"EGL probe failed: {e}")
-        return _egl_probe
-    out = r.stdout + r.stderr
-    gl = next((ln.split("=", 1)[1].strip() for ln in out.splitlines() if ln.startswith("GL_RENDERER=")), "")
-    if r.returncode == 0 and "SCMP_EGL ok" in out:
-        _egl_probe = (True, gl or "EGL")
-    else:
-        why = next((ln for ln in out.splitlines() if ln.startswith("SCMP_EGL")), f"exit status {r.returncode}")
-        _egl_probe = (False, f"{why}{' (' + gl + ')' if gl else ''}")
-    return _egl_probe
-
-
-#: GL renderers that rasterise on the CPU: EGL through them is slower than TinyRenderer
-#: (measured: 416x416 over portland-gateway-100, llvmpipe on 2 cores ~60 ms, TinyRenderer
-#: ~35 ms), so 'auto' keeps TinyRenderer there.
-SOFTWARE_GL = ("llvmpipe", "softpipe", "swrast", "swiftshader", "software rasterizer")
-
-
-def egl_is_hardware() -> bool:
-    """Whether EGL works and renders on a GPU (not a software rasteriser such as llvmpipe)."""
-    ok, gl = egl_status()
-    return ok and not any(s in gl.lower() for s in SOFTWARE_GL)
-
-
-def resolve_renderer(kind: str | None = None) -> str:
-    """'tiny' or 'egl' for a requested kind: 'tiny', 'egl', 'auto' or None (= $SCMP_RENDERER,
-    default 'auto'). 'auto': EGL if :func:`egl_status` says it loads and renders and its GL is a
-    GPU's (:func:`egl_is_hardware`); else TinyRenderer, which is faster than EGL on a software
-    GL (llvmpipe). Force 'egl' to use EGL on llvmpipe anyway."""
-    k = (kind or os.environ.get("SCMP_RENDERER") or "auto").strip().lower()
-    if k in RENDERERS:
-        return k
-    if k != "auto":
-        raise ValueError(f"renderer must be 'tiny', 'egl' or 'auto', got {kind!r}")
-    return "egl" if egl_is_hardware() else "tiny"
 
 
 # --- rendering --------------------------------------------------------------------------------

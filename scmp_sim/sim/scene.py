@@ -49,7 +49,7 @@ from ..vehicle.segmentation import CLUTTER, GROUND, SKY, UAV
 from ..world.city import BuildingClass, City
 from ..world.mesh import MESHED_CLASSES, MeshSet, building_colour, flat_normals
 from .airframe import load_airframe
-from .camera import RendererError, egl_status, load_egl_plugin, quiet_native_output, resolve_renderer
+from .render_backend import RendererError, disconnect, egl_status, load_egl_plugin, quiet_native_output, resolve_renderer
 
 #: PyBullet's per-shape limits for createCollisionShape(GEOM_MESH, vertices=..., indices=...).
 MAX_MESH_VERTICES = 131072
@@ -295,7 +295,7 @@ class CityScene:
     # --- render clients -------------------------------------------------------------------
     def render_world(self, kind: str) -> RenderWorld:
         """The render client for renderer ``kind`` ('tiny', 'egl'; 'auto' = what
-        :func:`scmp_sim.sim.camera.resolve_renderer` picks), created on first use."""
+        :func:`scmp_sim.sim.render_backend.resolve_renderer` picks), created on first use."""
         if self.closed:
             raise RuntimeError("the scene is closed")
         if kind == "auto":
@@ -776,18 +776,10 @@ class CityScene:
             return
         for rw in self._render.values():
             if rw.owned:
-                try:  # disconnecting also unloads the EGL plugin (which says so on stdout)
-                    with quiet_native_output(rw.egl_plugin is not None):
-                        p.disconnect(rw.client)
-                except p.error:
-                    pass
+                disconnect(rw.client, quiet=rw.egl_plugin is not None)
         self._render.clear()
-        if getattr(self, "_probe", None) is not None:
-            try:
-                p.disconnect(self._probe)
-            except p.error:
-                pass
-            self._probe = None
+        disconnect(getattr(self, "_probe", None))
+        self._probe = None
         for d in self._tmp_dirs:
             shutil.rmtree(d, ignore_errors=True)
         self.closed = True
