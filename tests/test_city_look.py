@@ -1,4 +1,4 @@
-"""The 'city' look of the render clients (scmp_sim.sim.scene look="city", scmp_sim.sim.city_look,
+"""The 'city' look of the render clients (scmp_sim.sim.scene look="city", scmp_sim.sim.look.city_look,
 Renderer._render_city) on a small hand-made city in a real PyBullet scene rendered by
 TinyRenderer: view culling never changes a frame; segmentation gives buildings their index,
 trees and sheds CLUTTER, the computed ground GROUND at the exact plane depth, the sky SKY; the
@@ -21,16 +21,16 @@ import pytest
 import shapely
 from shapely.geometry import box
 
-from scmp_sim.sim import materials
 from scmp_sim.sim.camera import Renderer, camera_intrinsics
 from scmp_sim.sim.chase import look_at
-from scmp_sim.sim.city_look import atlas_seed, building_atlas
+from scmp_sim.sim.look import materials
+from scmp_sim.sim.look.city_look import atlas_seed, building_atlas
+from scmp_sim.sim.look.ground_cover import LAWN, MATERIALS, STREET
+from scmp_sim.sim.look.roofs import SURFACES, render_geometry, surface_height
 from scmp_sim.sim.scene import CityScene
 from scmp_sim.vehicle.segmentation import CLUTTER, GROUND, SKY
 from scmp_sim.world.city import Building, BuildingClass, City
-from scmp_sim.world.ground_cover import LAWN, MATERIALS, STREET
 from scmp_sim.world.mesh import build_meshes, building_colour
-from scmp_sim.world.roofs import SURFACES, render_geometry, surface_height
 from scmp_sim.world.synthetic import PORTLAND_GATEWAY, Street
 
 

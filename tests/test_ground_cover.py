@@ -1,4 +1,4 @@
-"""The ground cover (scmp_sim.world.ground_cover): lawn yards, parking lots with stalls, driveways
+"""The ground cover (scmp_sim.sim.look.ground_cover): lawn yards, parking lots with stalls, driveways
 to the street, synthetic streets with sidewalks and markings, trees clear of footprints, the
 tree meshes, the cache, and the shares of each material on portland-gateway-100."""
 
@@ -13,9 +13,7 @@ import shapely
 from shapely.geometry import box
 from shared_worlds import data_dir
 
-from scmp_sim.world.city import Building, BuildingClass, City
-from scmp_sim.world.geo import GeoFrame
-from scmp_sim.world.ground_cover import (
+from scmp_sim.sim.look.ground_cover import (
     MATERIALS,
     GroundCover,
     cached_ground_cover,
@@ -23,6 +21,8 @@ from scmp_sim.world.ground_cover import (
     ground_key,
     tree_tiles,
 )
+from scmp_sim.world.city import Building, BuildingClass, City
+from scmp_sim.world.geo import GeoFrame
 from scmp_sim.world.synthetic import Street, synthetic_city, synthetic_layout
 
 M = {m: i for i, m in enumerate(MATERIALS)}

@@ -25,16 +25,16 @@ from scmp_sim.datagen.settings import CLASSES, Appearance, LabelRule
 from scmp_sim.datagen.source_scene import SourceScene
 from scmp_sim.datagen.sources import Source
 from scmp_sim.datagen.yolo_files import read_dataset_yaml
+from scmp_sim.sim.look.roofs import load_roof_table, render_geometry
 from scmp_sim.vehicle.segmentation import CLUTTER, SKY
 from scmp_sim.world.city import Building, BuildingClass, City
-from scmp_sim.world.roofs import load_roof_table, render_geometry
 from scmp_sim.world.synthetic import PORTLAND_GATEWAY
 
 SIZE = 256
 #: Per look: the plain look's random clutter (trees, patches) off; the city look's trees and
 #: garages come from its ground cover (no knob).
 NO_CLUTTER = {"plain": Appearance(look="plain", trees_per_ha=0.0, patches_per_ha=0.0), "city": Appearance(look="city")}
-#: The city look's roofs beyond the collision prism (scmp_sim/world/roof_types.toml): the largest
+#: The city look's roofs beyond the collision prism (scmp_sim/sim/look/roof_types.toml): the largest
 #: eave overhang (0.6 m, pitched roofs only, corners mitred up to ``mitre_limit``) and the most a
 #: flat roof's parapet or rooftop equipment (stair box, HVAC unit) rises above the deck, which is
 #: at the building's height (3 m, the tallest stair box).

@@ -1,4 +1,4 @@
-"""Rendered roofs (scmp_sim.world.roofs): specs, geometry, surface heights, the table file."""
+"""Rendered roofs (scmp_sim.sim.look.roofs): specs, geometry, surface heights, the table file."""
 
 from __future__ import annotations
 
@@ -12,8 +12,7 @@ from shapely import affinity
 from shapely.geometry import MultiPolygon, Point, Polygon, box
 from shared_worlds import data_dir
 
-from scmp_sim.world.city import Building, BuildingClass, WorldDataError
-from scmp_sim.world.roofs import (
+from scmp_sim.sim.look.roofs import (
     DEFAULT_TABLE,
     SURFACES,
     RenderGeometry,
@@ -23,6 +22,7 @@ from scmp_sim.world.roofs import (
     roof_spec,
     surface_height,
 )
+from scmp_sim.world.city import Building, BuildingClass, WorldDataError
 
 WALL, ROOF, ROOF_B, DETAIL, TRIM = (SURFACES.index(s) for s in ("wall", "roof", "roof_b", "detail", "trim"))
 

@@ -26,13 +26,13 @@ from scmp_sim.sim.camera import (
     zoom_range,
 )
 from scmp_sim.sim.gimbal import Gimbal, quat_to_matrix
+from scmp_sim.sim.look.roofs import render_geometry, surface_height
 from scmp_sim.sim.render_backend import egl_status, resolve_renderer
 from scmp_sim.sim.scene import CityScene
 from scmp_sim.vehicle import CameraIntrinsics
 from scmp_sim.vehicle.segmentation import CLUTTER, GROUND, SKY, UAV
 from scmp_sim.world.city import BuildingClass
 from scmp_sim.world.mesh import build_meshes
-from scmp_sim.world.roofs import render_geometry, surface_height
 from scmp_sim.world.scenario import load_scenario
 
 REPO = Path(__file__).resolve().parents[1]
@@ -134,7 +134,7 @@ def rendered_top(scene, i: int) -> float:
 def rendered_outline(scene, i: int):
     """Building i's rendered outline seen from above: the footprint (plain look), or the footprint
     grown by its roof's eave overhang (city look: pitched roofs overhang the walls by 0.1-0.6 m,
-    mitred, as scmp_sim.world.roofs builds them)."""
+    mitred, as scmp_sim.sim.look.roofs builds them)."""
     b = scene.city.buildings[i]
     if scene.look == "plain":
         return b.footprint
@@ -211,7 +211,7 @@ def test_pixels_unproject_onto_their_building(down_frame):
     assert np.max(dist) < 0.02
     if scene.look == "city":
         # ... and never above the rendered roof: z at most the roof surface's top
-        # (scmp_sim.world.roofs.surface_height, parapets and equipment included) within 5 cm
+        # (scmp_sim.sim.look.roofs.surface_height, parapets and equipment included) within 5 cm
         # sideways (a wall or an equipment box's side lies on the edge of its top)
         off = np.array([(a, c) for a in (-0.05, 0.0, 0.05) for c in (-0.05, 0.0, 0.05)])
         above = []

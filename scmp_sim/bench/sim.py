@@ -248,7 +248,7 @@ def run(args) -> int:
               f"Scene looks (TinyRenderer, 416x416, median of {max(args.frames, 20)} frames each, the two looks "
               "interleaved frame by frame in one process): 'plain' is the scene before issue 16 (class-coloured "
               "boxes, one-colour ground), 'city' the default (roofs by type, one colour distribution, ground "
-              "cover, trees, shadows; scmp_sim/sim/city_look.py). Random views as the data generator draws them "
+              "cover, trees, shadows; scmp_sim/sim/look/city_look.py). Random views as the data generator draws them "
               "(30-120 m, pitch -90..-30 deg); a flight leg of nadir frames 10 m apart, 45 m up.", "",
               "| look | random views | flight leg | scene build (first render client) |", "|---|---|---|---|"]
     for look, r in lts.items():

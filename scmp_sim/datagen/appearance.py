@@ -31,6 +31,9 @@ from scmp_sim.datagen.palettes import (CLASS_PALETTES, GROUND_PALETTES, PALETTES
 from scmp_sim.datagen.poses import CameraPose
 from scmp_sim.datagen.settings import Appearance
 from scmp_sim.datagen.source_scene import SourceScene
+from scmp_sim.sim.look import materials
+from scmp_sim.sim.look.ground_cover import MATERIALS
+from scmp_sim.sim.look.roofs import SURFACES
 from scmp_sim.sim.scene import GROUND_RGBA
 from scmp_sim.world.city import BuildingClass
 from scmp_sim.world.mesh import building_colour
@@ -82,10 +85,8 @@ def randomise_appearance(src: SourceScene, rng: np.random.Generator, app: Appear
 
 def _randomise_city(src: SourceScene, rng: np.random.Generator, app: Appearance, pose: CameraPose | None) -> dict:
     """The city look's draws: per building one of ``app.look_pool`` colour draws of the scene
-    (each a full draw of :mod:`scmp_sim.sim.materials`, the same distribution for every class),
+    (each a full draw of :mod:`scmp_sim.sim.look.materials`, the same distribution for every class),
     the ground's material colours, the shadow strength, the ground grain and the light."""
-    from scmp_sim.sim import materials
-    from scmp_sim.world.ground_cover import MATERIALS
     look = src.scene.city_look
     if not app.randomise:
         src.scene.use_look_colours("tiny", 0)
@@ -129,10 +130,8 @@ COLOUR_MODES = ("drawn", "permuted", "single")
 def _shortcut_atlas(src: SourceScene, rng: np.random.Generator, mode: str, idx: np.ndarray, pick: np.ndarray) -> np.ndarray:
     """The atlas of one image of the colour-shortcut check. 'permuted': building i gets the row a
     building of another class drew (its pool draw ``pick``), chosen at random; 'single': every
-    building's surfaces drawn from one palette each (the first of :mod:`scmp_sim.sim.materials`'
+    building's surfaces drawn from one palette each (the first of :mod:`scmp_sim.sim.look.materials`'
     per surface), lightness varying as usual. Either way no colour can tell a class."""
-    from scmp_sim.sim import materials
-    from scmp_sim.world.roofs import SURFACES
     if mode not in COLOUR_MODES:
         raise ValueError(f"colours must be one of {', '.join(COLOUR_MODES)}, got {mode!r}")
     scene = src.scene

@@ -1,6 +1,6 @@
 """Colour palettes of the plain look's domain randomisation (``Appearance(look="plain")``, the
 scene before issue 16), and the draw of one colour per body from them. The city look (the
-default) draws every class from the same palettes instead: :mod:`scmp_sim.sim.materials`.
+default) draws every class from the same palettes instead: :mod:`scmp_sim.sim.look.materials`.
 
 Roofs (:data:`PALETTES`, mixed per class by :data:`CLASS_PALETTES`) come in disjoint hue
 families: houses warm clay, brick and brown; medium density blue slate and navy; apartments

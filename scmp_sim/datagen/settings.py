@@ -70,7 +70,7 @@ class Appearance:
     """Domain-randomisation knobs. ``randomise=False``: the simulator's default colours (clutter
     in fixed greens and greys), fixed light, no post-processing but the JPEG encoding (quality
     ``jpeg_quality[1]``). The city look (default) draws every building's colours from one
-    distribution whatever its class (:mod:`scmp_sim.sim.materials`); ``cross_class``, the class
+    distribution whatever its class (:mod:`scmp_sim.sim.look.materials`); ``cross_class``, the class
     palettes and the clutter densities apply to the plain look only."""
 
     randomise: bool = True

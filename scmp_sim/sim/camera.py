@@ -24,8 +24,8 @@ which the matrix given to it undoes (:data:`SAMPLE_OFFSET`). The view is
 ``p.computeViewMatrix(eye, eye + z_opt, -y_opt)``.
 
 Imports: numpy, pybullet, :mod:`scmp_sim.vehicle` (CameraFrame, CameraIntrinsics, the
-segmentation labels) and this package's airframe, render_backend and scene (the scene imports the
-render back end, never this module).
+segmentation labels) and this package's airframe, look.city_look (the city look's ground and
+shadow pass), render_backend and scene (the scene imports the render back end, never this module).
 """
 
 from __future__ import annotations
@@ -41,6 +41,7 @@ import pybullet as p
 from ..vehicle import CameraFrame, CameraIntrinsics
 from ..vehicle.segmentation import GROUND, SKY, UAV
 from .airframe import load_airframe
+from .look.city_look import compose
 from .render_backend import RendererError, quiet_native_output, resolve_renderer
 from .scene import CityScene
 
@@ -320,11 +321,10 @@ class Renderer:
         coloured from the ground cover under this light (material colour with a fixed grain,
         times what TinyRenderer gives a white level surface, :meth:`CityScene.ground_rgb`); then every pixel
         with a depth (the UAV's own excepted) marched toward the light through the look's
-        height raster (:func:`~scmp_sim.sim.city_look.shadow_mask`) and darkened by
+        height raster (:func:`~scmp_sim.sim.look.city_look.shadow_mask`) and darkened by
         ``shadow_strength`` where something stands in the way. Returns (rgb, depth, seg); seg is
         None when ``segmentation`` is False (then the UAV's own pixels cannot be told and take
         shadows too: the chase view's M100 may darken under a roof's shadow, as it would)."""
-        from .city_look import compose
         look = scene.city_look
         rw = self._world(scene)
         light = scene.ground_rgb(rw.kind, self.light_direction, False)

@@ -26,11 +26,16 @@ or into a temporary folder removed on :meth:`close` if the cache is not writable
 
 The EGL plugin must be loaded into a client before any visual body is created in it (bodies
 created earlier are invisible to it), so a render client is fixed to one renderer kind.
+
+Imports: numpy, pybullet, shapely, :mod:`scmp_sim.vehicle.segmentation` (labels),
+:mod:`scmp_sim.world` (city, meshes) and this package's airframe, look (the city look) and
+render_backend (renderer choice, EGL); never :mod:`scmp_sim.sim.camera`, which imports this.
 """
 
 from __future__ import annotations
 
 import contextlib
+import json
 import math
 import os
 import shutil
@@ -49,6 +54,8 @@ from ..vehicle.segmentation import CLUTTER, GROUND, SKY, UAV
 from ..world.city import BuildingClass, City
 from ..world.mesh import MESHED_CLASSES, MeshSet, building_colour, flat_normals
 from .airframe import load_airframe
+from .look.city_look import (LOOK_FORMAT_VERSION, atlas_seed, build_look, building_atlas, in_frustum, tree_atlas,
+                              write_look_files, write_png)
 from .render_backend import RendererError, disconnect, egl_status, load_egl_plugin, quiet_native_output, resolve_renderer
 
 #: PyBullet's per-shape limits for createCollisionShape(GEOM_MESH, vertices=..., indices=...).
@@ -58,7 +65,7 @@ MAX_MESH_INDICES = 524288
 RENDER_FORMAT_VERSION = 1
 GROUND_RGBA = (0.55, 0.60, 0.50, 1.0)
 #: Scene looks: "city" (roofs by type, one colour distribution, streets, trees, shadows:
-#: :mod:`scmp_sim.sim.city_look`) and "plain" (flat-topped boxes coloured by class and height on a
+#: :mod:`scmp_sim.sim.look`) and "plain" (flat-topped boxes coloured by class and height on a
 #: grey-green plane, the look before issue 16; kept for comparison and for the class-coloured views).
 LOOKS = ("city", "plain")
 UAV_RGBA = (0.15, 0.15, 0.17, 1.0)
@@ -128,7 +135,7 @@ class CityScene:
     kind, at the first render or now if ``render_kind`` is given ('tiny', 'egl' or 'auto').
     ground_margin_m: how far the ground extends beyond the buildings (default 1000 m, beyond
     the camera's 500 m far plane). ``load_times`` records seconds per stage.
-    look: 'city' (default: :mod:`scmp_sim.sim.city_look`, built on the first render client;
+    look: 'city' (default: :mod:`scmp_sim.sim.look.city_look`, built on the first render client;
     ``look_seed`` seeds its roofs, colours, ground and trees; ``streets``: a synthetic city's
     street grid, else the streets are the ground no yard covers) or 'plain' (class colours).
     """
@@ -375,12 +382,11 @@ class CityScene:
     # --- the city look ------------------------------------------------------------------------
     @property
     def city_look(self):
-        """The :class:`~scmp_sim.sim.city_look.CityLook` of a 'city' scene (built on first use:
+        """The :class:`~scmp_sim.sim.look.city_look.CityLook` of a 'city' scene (built on first use:
         roof specs, ground cover (cached beside the mesh cache), height raster); None for 'plain'."""
         if self.look != "city":
             return None
         if self._city_look is None:
-            from .city_look import build_look
             t0 = time.perf_counter()
             cache = self.mesh_set.paths.directory.parent if self.mesh_set.paths is not None else None
             self._city_look = build_look(self.city, self.look_seed, cache_dir=cache, streets=self._streets)
@@ -391,7 +397,6 @@ class CityScene:
         if self._render_dir_arg is not None:
             return self._render_dir_arg
         entry = self.mesh_set.paths.directory
-        from .city_look import LOOK_FORMAT_VERSION
         return entry.parent / f"{entry.name}.look-v{LOOK_FORMAT_VERSION}-{self.city_look.key[:16]}"
 
     def _look_files(self):
@@ -399,13 +404,11 @@ class CityScene:
         and look (temp folder + rename, as the plain look's files)."""
         if getattr(self, "_look_file_cache", None) is not None:
             return self._look_file_cache
-        from .city_look import write_look_files
         look = self.city_look
         final = self._look_dir()
         stamp = f"{self.mesh_set.key}\n{look.key}\n"
         manifest = final / "files.json"
         if not ((final / "key.txt").is_file() and (final / "key.txt").read_text() == stamp and manifest.is_file()):
-            import json
             try:
                 final.parent.mkdir(parents=True, exist_ok=True)
                 tmp = final.parent / f".tmp-look-{final.name}-{os.getpid()}-{uuid.uuid4().hex[:8]}"
@@ -424,7 +427,6 @@ class CityScene:
                 b, t, h, sph = write_look_files(look, final)
                 (final / "files.json").write_text(json.dumps({"buildings": {str(i): p.name for i, p in b.items()},
                                                               "trees": [p.name for p in t], "rows": h, "spheres": sph}))
-        import json
         m = json.loads(manifest.read_text())
         self._look_file_cache = ({int(i): final / n for i, n in m["buildings"].items()},
                                  [final / n for n in m["trees"]], int(m["rows"]), final)
@@ -435,7 +437,6 @@ class CityScene:
         """(building atlas, tree atlas) texture ids of the look's colour draw number ``k`` in the
         render client of ``kind`` (0: the scene's own colours; others are drawn on first use from
         (look_seed, k), so a data generator can give each image its own colours)."""
-        from .city_look import atlas_seed, building_atlas, tree_atlas, write_png
         rw = self.render_world(kind)
         if rw.textures is None:
             rw.textures = {}
@@ -460,7 +461,6 @@ class CityScene:
     def look_atlas_image(self, k: int) -> np.ndarray:
         """The building atlas of colour draw ``k`` as an array (uint8 (H, 8, 3) RGB), as
         :meth:`look_texture` writes it."""
-        from .city_look import atlas_seed, building_atlas
         cache = self.__dict__.setdefault("_atlas_images", {})
         if k not in cache:
             _, _, rows, _ = self._look_files()
@@ -472,7 +472,6 @@ class CityScene:
         :meth:`look_rows`) to ``buildings`` (default all) in the render client of ``kind``; a
         new texture each call (for checks that re-colour per image, e.g. the colour-shortcut
         test). Returns the texture id."""
-        from .city_look import write_png
         rw = self.render_world(kind)
         folder = Path(tempfile.mkdtemp(prefix="scmp-atlas-"))
         self._tmp_dirs.append(folder)
@@ -539,7 +538,6 @@ class CityScene:
         triangle of every body in every frame, in view or not (over portland-gateway-100 a
         view of the sky costs 38 ms); a view sees a small part of a city. Returns the number
         of bodies in view."""
-        from .city_look import in_frustum
         rw = self.render_world(kind)
         c = rw.cull
         if c is None:

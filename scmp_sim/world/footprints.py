@@ -1,4 +1,5 @@
-"""Footprint geometry: one source building's lon/lat rings -> a valid shapely footprint in metres.
+"""Footprint geometry: one source building's lon/lat rings -> a valid shapely footprint in metres,
+and a building's footprint -> the oriented polygons that solids are built on.
 
 :class:`RawFeature` is what every reader hands over (outer rings with their holes, plus loose
 inner rings of OSM relations); :func:`footprint` projects the rings into the local frame, drops
@@ -6,6 +7,13 @@ degenerate rings, repairs invalid ones with ``shapely.make_valid`` (polygonal pa
 the holes out and joins the parts (a MultiPolygon where they do not touch). What it repaired or
 dropped goes to a list of short notes; a feature with no polygon left raises
 :class:`FeatureError` (the importer skips it with one warning line). Nothing here classifies.
+
+:func:`footprint_polygons`: a :class:`~scmp_sim.world.city.Building`'s footprint as valid
+polygons, exterior counter-clockwise, the one cleaner of the extruded collision meshes
+(:mod:`scmp_sim.world.mesh`) and the rendered roofs (:mod:`scmp_sim.sim.look.roofs`), so the two
+stand on the same outline; :func:`polygon_parts` flattens any geometry to its polygons.
+
+Imports: numpy, shapely, this package's geo and city.
 """
 
 from __future__ import annotations
@@ -17,10 +25,12 @@ import numpy as np
 import shapely
 from shapely.geometry import MultiPolygon, Polygon
 from shapely.geometry.base import BaseGeometry
+from shapely.geometry.polygon import orient
 
+from .city import Building, WorldDataError
 from .geo import GeoFrame
 
-__all__ = ["FeatureError", "RawFeature", "default_frame", "footprint"]
+__all__ = ["FeatureError", "RawFeature", "default_frame", "footprint", "footprint_polygons", "polygon_parts"]
 
 
 @dataclass
@@ -149,3 +159,33 @@ def default_frame(feats: Sequence[RawFeature], alt: float = 0.0) -> GeoFrame:
     b = np.array([f.lonlat_bounds() for f in feats])
     return GeoFrame(lat=float((b[:, 1].min() + b[:, 3].max()) / 2), lon=float((b[:, 0].min() + b[:, 2].max()) / 2),
                     alt=alt)
+
+
+def footprint_polygons(b: Building) -> list[Polygon]:
+    """The footprint's polygons, valid, exterior counter-clockwise (holes clockwise); a one-line
+    WorldDataError for an empty, non-polygon or area-less footprint. Shared by the extruded
+    meshes (:mod:`scmp_sim.world.mesh`) and the rendered roofs (:mod:`scmp_sim.sim.look.roofs`)."""
+    g = b.footprint
+    if g is None or g.is_empty:
+        raise WorldDataError(f"building {b.source_id}: empty footprint")
+    if not isinstance(g, (Polygon, MultiPolygon)):
+        raise WorldDataError(f"building {b.source_id}: footprint is a {g.geom_type}, not a polygon")
+    if not g.is_valid:
+        g = shapely.make_valid(g)
+    g = shapely.remove_repeated_points(g, 1e-6)
+    parts = [orient(p, 1.0) for p in polygon_parts(g) if p.area > 1e-9]
+    if not parts:
+        raise WorldDataError(f"building {b.source_id}: footprint has no area")
+    return parts
+
+
+def polygon_parts(g: BaseGeometry | None) -> list[Polygon]:
+    """Every Polygon inside a geometry (collections flattened, lines and points dropped)."""
+    if g is None or g.is_empty:
+        return []
+    if isinstance(g, Polygon):
+        return [g]
+    out: list[Polygon] = []
+    for p in getattr(g, "geoms", ()):
+        out += polygon_parts(p)
+    return out

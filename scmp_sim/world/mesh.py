@@ -51,8 +51,8 @@ import trimesh
 from shapely.geometry import box
 
 from .city import Building, BuildingClass, City, WorldDataError
+from .footprints import footprint_polygons
 from .geo import GeoFrame
-from .roofs import footprint_polygons
 from .synthetic import PORTLAND_GATEWAY
 
 #: Bump whenever the meshes, colours or the cache layout change: old cache entries go stale.

@@ -1,6 +1,9 @@
 """Rendered building geometry with a roof per building type (visuals only; ENU metres, z up).
 
-The simulator's collision meshes stay plain extrusions (:mod:`scmp_sim.world.mesh`); the render
+Part of the city look (:mod:`scmp_sim.sim.look`): the city model (:mod:`scmp_sim.world`) knows
+footprints, classes and heights, not roof forms. The simulator's collision meshes stay plain
+extrusions (:mod:`scmp_sim.world.mesh`) of the same cleaned footprint
+(:func:`scmp_sim.world.footprints.footprint_polygons`); the render
 clients (PyBullet TinyRenderer) get one body per building whose triangles carry a surface kind
 (:data:`SURFACES`), so walls, roof halves, roof details and trim take different colours.
 
@@ -39,7 +42,8 @@ MultiPolygon footprints get one height field over the whole footprint's rectangl
 building, one ridge), each part with its own walls; simple, and Portland has none. Footprints
 under 4 m2 or under 2 m wide get a flat roof.
 
-Imports: numpy, shapely, mapbox_earcut (no trimesh).
+Imports: numpy, shapely, mapbox_earcut (no trimesh), :mod:`scmp_sim.schema` (the table's shape),
+:mod:`scmp_sim.world.city` and :mod:`scmp_sim.world.footprints`.
 """
 
 from __future__ import annotations
@@ -58,8 +62,8 @@ from shapely.geometry import MultiPolygon, Polygon
 from shapely.geometry.polygon import orient
 
 from scmp_sim.schema import INTEGER, NUMBER, Table, array_of, check, read_toml
-
-from .city import Building, BuildingClass, WorldDataError
+from scmp_sim.world.city import Building, BuildingClass, WorldDataError
+from scmp_sim.world.footprints import footprint_polygons, polygon_parts
 
 __all__ = [
     "DEFAULT_TABLE",
@@ -274,36 +278,6 @@ class RoofSpec:
     def __post_init__(self) -> None:
         if self.shape not in SHAPES:
             raise ValueError(f"roof shape must be one of {', '.join(SHAPES)}, got {self.shape!r}")
-
-
-def footprint_polygons(b: Building) -> list[Polygon]:
-    """The footprint's polygons, valid, exterior counter-clockwise (holes clockwise); a one-line
-    WorldDataError for an empty, non-polygon or area-less footprint. Shared with the extruded
-    meshes (:mod:`scmp_sim.world.mesh`)."""
-    g = b.footprint
-    if g is None or g.is_empty:
-        raise WorldDataError(f"building {b.source_id}: empty footprint")
-    if not isinstance(g, (Polygon, MultiPolygon)):
-        raise WorldDataError(f"building {b.source_id}: footprint is a {g.geom_type}, not a polygon")
-    if not g.is_valid:
-        g = shapely.make_valid(g)
-    g = shapely.remove_repeated_points(g, 1e-6)
-    parts = [orient(p, 1.0) for p in _polygons(g) if p.area > 1e-9]
-    if not parts:
-        raise WorldDataError(f"building {b.source_id}: footprint has no area")
-    return parts
-
-
-def _polygons(g) -> list[Polygon]:
-    """Every Polygon inside a geometry (collections flattened, lines and points dropped)."""
-    if g is None or g.is_empty:
-        return []
-    if isinstance(g, Polygon):
-        return [g]
-    out: list[Polygon] = []
-    for p in getattr(g, "geoms", ()):
-        out += _polygons(p)
-    return out
 
 
 def _long_axis(g) -> float:
@@ -647,9 +621,9 @@ def _pitched(bd: _Builder, b: Building, spec: RoofSpec, parts: list[Polygon], fo
             q_uv = p_uv if half is None else p_uv.intersection(half)
             if q_uv.is_empty:
                 continue
-            for q in _polygons(q_uv):
+            for q in polygon_parts(q_uv):
                 piece = hf.xy_piece(q)
-                for part in _polygons(outline.intersection(piece)):
+                for part in polygon_parts(outline.intersection(piece)):
                     if part.area > 1e-9:
                         _lift(bd, part, hf.z, sid)
     for p in parts:
@@ -660,11 +634,11 @@ def _pitched(bd: _Builder, b: Building, spec: RoofSpec, parts: list[Polygon], fo
         h = spec.fire_wall_height_m
         strip = outline.intersection(_strip(fr, spec.fire_wall_width_m))
         kinks = hf.kinks
-        for p in _polygons(strip):
+        for p in polygon_parts(strip):
             if p.area <= 1e-9:
                 continue
             for p_uv, _ in hf.pieces:
-                for q in _polygons(p.intersection(hf.xy_piece(p_uv))):
+                for q in polygon_parts(p.intersection(hf.xy_piece(p_uv))):
                     if q.area > 1e-9:
                         _lift(bd, q, lambda x, y: hf.z(x, y) + h, TRIM)
             for ring in _rings(p):
@@ -696,12 +670,12 @@ def _flat(bd: _Builder, b: Building, spec: RoofSpec, parts: list[Polygon], footp
         for p in parts:
             _lift(bd, p, lambda x, y: np.full(len(x), deck), ROOF)
     else:
-        for p in _polygons(inner):
+        for p in polygon_parts(inner):
             _lift(bd, p, lambda x, y: np.full(len(x), deck), ROOF)
             for ring in _rings(p):              # inner face of the parapet: faces the deck
                 r = ring[::-1]
                 _wall(bd, r, np.full(len(r), deck), np.full(len(r), top), TRIM)
-        for p in _polygons(footprint.difference(inner)):
+        for p in polygon_parts(footprint.difference(inner)):
             if p.area > 1e-9:
                 _lift(bd, p, lambda x, y: np.full(len(x), top), TRIM)
     for d in spec.details:

@@ -5,31 +5,32 @@ Collision meshes stay plain extrusions (the physics client never sees any of thi
 render client of the ``"city"`` look holds instead of flat-topped boxes on a grey plane:
 
 * **Buildings** (every class, and the ignored garages and sheds): one visual body each from one
-  OBJ file of :func:`scmp_sim.world.roofs.render_geometry` (pitched gable / hip roofs with eaves
+  OBJ file of :func:`scmp_sim.sim.look.roofs.render_geometry` (pitched gable / hip roofs with eaves
   for houses and duplexes, flat roofs with parapets, stair boxes and HVAC units for apartment
-  blocks and commercial buildings, per-class probabilities in ``world/roof_types.toml``; an OSM
+  blocks and commercial buildings, per-class probabilities in ``sim/look/roof_types.toml``; an OSM
   ``roof:shape`` tag wins). Each face carries a texture coordinate into a colour **atlas** (one
   row per building, one column per surface kind: wall, roof, second roof half, roof detail,
   trim), so walls, roof and equipment differ in colour inside one body. The atlas colours come
-  from :mod:`scmp_sim.sim.materials`: the same distribution for every class. Why an atlas: a
+  from :mod:`scmp_sim.sim.look.materials`: the same distribution for every class. Why an atlas: a
   PyBullet visual body has one ``rgbaColor``; TinyRenderer honours a texture per body (and
   ignores ``changeTexture`` once bound), so a new look is a second atlas bound to the same body.
-* **Trees**: low-poly crowns (:func:`scmp_sim.world.ground_cover.tree_tiles`), merged per 100 m
+* **Trees**: low-poly crowns (:func:`scmp_sim.sim.look.ground_cover.tree_tiles`), merged per 100 m
   tile into one body each, coloured through a 16 x 16 tree atlas; they occlude roofs and yards.
   Garages, sheds and trees are segmentation :data:`~scmp_sim.vehicle.segmentation.CLUTTER`.
 * **Ground** (never rasterised): each ground pixel's world (x, y) looks up the material raster
-  of :func:`scmp_sim.world.ground_cover.ground_cover` (streets, sidewalks, lawns, driveways,
+  of :func:`scmp_sim.sim.look.ground_cover.ground_cover` (streets, sidewalks, lawns, driveways,
   parking lots with stall markings, soil), coloured from :data:`materials.GROUND`, with a fixed
-  per-cell grain, lit as TinyRenderer lights a level surface (:meth:`CityLook.shade_ground`).
+  per-cell grain, lit as TinyRenderer lights a level surface (:func:`compose`).
 * **Shadows** (:func:`shadow_mask`): every pixel with a depth is un-projected and marched toward
   the sun through a 0.5 m height raster of the rendered roofs (exactly
-  :func:`scmp_sim.world.roofs.surface_height`) and tree crowns; a pixel that meets something is
+  :func:`scmp_sim.sim.look.roofs.surface_height`) and tree crowns; a pixel that meets something is
   in shadow and keeps ``1 - shadow_strength`` of its light. TinyRenderer's own shadow map draws
   a straight-edged band at city scale, so it is not used.
 
 Everything is seeded (``seed``: roof forms, colours, ground, trees) and a pure function of the
-city and the seed. Units: metres, local ENU. Imports numpy, numba, cv2 and this project's world
-modules (roofs, ground_cover); not pybullet (scene.py loads the files).
+city and the seed. Units: metres, local ENU. Imports numpy, numba, cv2, :mod:`scmp_sim.world.city`
+and its siblings in :mod:`scmp_sim.sim.look` (roofs, ground_cover, materials); not pybullet
+(:mod:`scmp_sim.sim.scene` loads the files).
 """
 
 from __future__ import annotations
@@ -45,11 +46,12 @@ import cv2
 import numba
 import numpy as np
 
-from ..world.city import City
-from ..world.ground_cover import MATERIALS, GroundCover, cached_ground_cover, ground_cover, tree_tiles
-from ..world.mesh import flat_normals
-from ..world.roofs import SURFACES, RoofSpec, load_roof_table, render_geometry, roof_spec, surface_height
+from scmp_sim.world.city import City
+from scmp_sim.world.mesh import flat_normals
+
 from . import materials
+from .ground_cover import MATERIALS, GroundCover, cached_ground_cover, ground_cover, tree_tiles
+from .roofs import SURFACES, RoofSpec, load_roof_table, render_geometry, roof_spec, surface_height
 
 #: Bump when the files a look writes change: old render folders go stale.
 LOOK_FORMAT_VERSION = 2

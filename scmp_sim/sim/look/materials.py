@@ -11,7 +11,7 @@ orthophotos, not measurements; what matters here is that the class never selects
 
 * :data:`ROOF`, :data:`WALL`, :data:`DETAIL`, :data:`TRIM`: name -> (RGB 0..1, sd); with
   :data:`ROOF_WEIGHTS` etc. the mixture each surface draws from.
-* :data:`GROUND`: per ground material of :mod:`scmp_sim.world.ground_cover` (by name) a palette
+* :data:`GROUND`: per ground material of :mod:`scmp_sim.sim.look.ground_cover` (by name) a palette
   mixture; :data:`TREE`: crown colours.
 * :func:`draw_colours`: one colour per entry from a palette mixture (lightness varies log-normally,
   a little chroma noise, greys stay grey).
@@ -74,7 +74,7 @@ TRIM: dict[str, tuple[tuple[float, float, float], float]] = {
     "white": ((0.85, 0.85, 0.83), 0.03), "dark": ((0.25, 0.25, 0.26), 0.03),
     "brick": ((0.52, 0.27, 0.21), 0.04),
 }
-#: Ground materials (names as :data:`scmp_sim.world.ground_cover.MATERIALS`) -> palettes.
+#: Ground materials (names as :data:`scmp_sim.sim.look.ground_cover.MATERIALS`) -> palettes.
 GROUND: dict[str, dict[str, tuple[tuple[float, float, float], float]]] = {
     "grass": {"green": ((0.30, 0.40, 0.20), 0.04), "dry": ((0.50, 0.48, 0.32), 0.05),
               "lush": ((0.22, 0.36, 0.16), 0.03)},

@@ -1,10 +1,13 @@
 """What a city's ground looks like from the air: a material raster and seeded trees.
 
-The renderer never rasterises the ground: it computes each ground pixel's world (x, y), looks
-up :meth:`GroundCover.material_at` (or indexes :attr:`GroundCover.materials` itself) and colours
-it from a per-material palette; the trees become low-poly crown meshes (:func:`tree_tiles`),
-merged per 100 m tile. Everything is in the city's local ENU frame, metres (x east, y north,
-z up); the raster's row 0 is the southmost row, column 0 the westmost.
+Part of the city look (:mod:`scmp_sim.sim.look`): appearance only. The yards it paints as lawn
+are the city model's private areas (:mod:`scmp_sim.world.private_areas`), which the camera risk
+model computes on its own; nothing of the world, the planner or the risk model reads this
+module. The renderer never rasterises the ground: it computes each ground pixel's world (x, y),
+looks up :meth:`GroundCover.material_at` (or indexes :attr:`GroundCover.materials` itself) and
+colours it from a per-material palette; the trees become low-poly crown meshes
+(:func:`tree_tiles`), merged per 100 m tile. Everything is in the city's local ENU frame, metres
+(x east, y north, z up); the raster's row 0 is the southmost row, column 0 the westmost.
 
 Rules (each an assumption unless a source is named)
 ---------------------------------------------------
@@ -67,7 +70,8 @@ Rules (each an assumption unless a source is named)
   footprints' WKB, classes, the parameters and :data:`GROUND_FORMAT_VERSION`), numpy's PCG64;
   same inputs, same raster and trees.
 
-Imports: numpy, shapely, cv2 (opencv-python-headless), this package's city and private_areas.
+Imports: numpy, shapely, cv2 (opencv-python-headless), :mod:`scmp_sim.resources` (the cache write),
+:mod:`scmp_sim.world.city` and :mod:`scmp_sim.world.private_areas` (the yards' Voronoi cells).
 """
 
 from __future__ import annotations
@@ -86,9 +90,9 @@ import shapely
 from shapely.geometry import MultiPolygon, Polygon
 from shapely.geometry.base import BaseGeometry
 
-from ..resources import write_cache_file
-from .city import BuildingClass, City
-from .private_areas import building_cells
+from scmp_sim.resources import write_cache_file
+from scmp_sim.world.city import BuildingClass, City
+from scmp_sim.world.private_areas import building_cells
 
 #: Ground materials; a material's id is its index (ids are stable: new ones go at the end).
 MATERIALS: tuple[str, ...] = ("grass", "lawn", "street", "sidewalk", "driveway", "parking", "marking",
