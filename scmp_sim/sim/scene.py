@@ -572,14 +572,8 @@ class CityScene:
         p.changeVisualShape(g, -1, specularColor=[0.0, 0.0, 0.0], physicsClientId=client)
         values[g] = GROUND
         uav = self._uav_visual_body(client, values)
-        lut = _segmentation_lut(values)
-        rw = RenderWorld(client, kind, lut, uav, owned, egl_plugin, time.perf_counter() - t0, ground_body=g)
-        self.load_times[f"render:{kind}"] = rw.load_s
-        self.load_times[f"render:{kind}:files"] = t_files
-        if uav is not None:
-            pos, q = self._uav_pose
-            p.resetBasePositionAndOrientation(uav, pos.tolist(), q.tolist(), physicsClientId=client)
-        return rw
+        rw = RenderWorld(client, kind, _segmentation_lut(values), uav, owned, egl_plugin, 0.0, ground_body=g)
+        return self._render_loaded(rw, t0, t_files)
 
     def _uav_visual_body(self, client: int, values: dict[int, int]) -> int | None:
         """The UAV's visual body on a render client (recorded as UAV in ``values``), if shown."""
@@ -595,19 +589,24 @@ class CityScene:
         t_files = time.perf_counter() - t0
         g = None                                    # no slab: the ground is computed (camera.Renderer)
         uav = self._uav_visual_body(client, values)
-        lut = _segmentation_lut(values)
         uids, centres, radii = self._cull_pending
-        rw = RenderWorld(client, kind, lut, uav, owned, egl_plugin, 0.0, ground_body=g,
+        rw = RenderWorld(client, kind, _segmentation_lut(values), uav, owned, egl_plugin, 0.0, ground_body=g,
                          look_bodies=bodies, tree_bodies=trees,
                          cull=(uids, centres, radii, np.ones(len(uids), dtype=bool)))
         self._render[kind] = rw
         self.use_look_colours(kind, 0)
+        return self._render_loaded(rw, t0, t_files)
+
+    def _render_loaded(self, rw: RenderWorld, t0: float, t_files: float) -> RenderWorld:
+        """The end of both looks' loaders: ``rw.load_s`` (s since ``t0``, the load's start) and the
+        load times ``render:<kind>`` (the whole load) and ``render:<kind>:files`` (``t_files`` s of
+        it spent on the files) recorded, and the UAV's body put at the pose it has now."""
         rw.load_s = time.perf_counter() - t0
-        self.load_times[f"render:{kind}"] = rw.load_s
-        self.load_times[f"render:{kind}:files"] = t_files
-        if uav is not None:
+        self.load_times[f"render:{rw.kind}"] = rw.load_s
+        self.load_times[f"render:{rw.kind}:files"] = t_files
+        if rw.uav_body is not None:
             pos, q = self._uav_pose
-            p.resetBasePositionAndOrientation(uav, pos.tolist(), q.tolist(), physicsClientId=client)
+            p.resetBasePositionAndOrientation(rw.uav_body, pos.tolist(), q.tolist(), physicsClientId=rw.client)
         return rw
 
     def _uav_body(self, client: int) -> int:
