@@ -37,6 +37,7 @@ from shapely.strtree import STRtree
 from scmp_sim.datagen.poses import CameraPose, camera_pose
 from scmp_sim.datagen.settings import CLASS_ID, Appearance, PoseRanges
 from scmp_sim.datagen.sources import Source
+from scmp_sim.sim.look.render_files import flat_normals
 from scmp_sim.sim.render_backend import disconnect
 from scmp_sim.sim.scene import CityScene
 from scmp_sim.world.city import BuildingClass, WorldDataError
@@ -44,12 +45,10 @@ from scmp_sim.world.mesh import build_meshes, building_mesh
 
 
 def _flat_mesh(v: np.ndarray, f: np.ndarray):
-    """Vertices, indices and normals for PyBullet with one normal per face (flat shading)."""
-    tri = v[f]                                     # (m, 3, 3)
-    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    ln = np.linalg.norm(n, axis=1, keepdims=True)
-    n = np.where(ln > 1e-12, n / np.maximum(ln, 1e-12), (0.0, 0.0, 1.0))
-    return (tri.reshape(-1, 3).tolist(), list(range(3 * len(f))), np.repeat(n, 3, axis=0).tolist())
+    """Vertices, indices and normals for PyBullet's ``createVisualShape`` with one normal per face
+    (flat shading, the render clients' :func:`~scmp_sim.sim.look.render_files.flat_normals`):
+    every face gets its own three vertices, each carrying the face's normal."""
+    return (v[f].reshape(-1, 3).tolist(), list(range(3 * len(f))), np.repeat(flat_normals(v, f), 3, axis=0).tolist())
 
 
 def source_streets(spec: str):

@@ -52,10 +52,11 @@ from shapely.strtree import STRtree
 
 from ..vehicle.segmentation import CLUTTER, GROUND, SKY, UAV
 from ..world.city import BuildingClass, City
-from ..world.mesh import MESHED_CLASSES, MeshSet, building_colour, flat_normals
+from ..world.mesh import MESHED_CLASSES, MeshSet, building_colour
 from .airframe import load_airframe
 from .look.city_look import (LOOK_FORMAT_VERSION, atlas_seed, build_look, building_atlas, in_frustum, tree_atlas,
-                              write_look_files, write_png)
+                              write_look_files)
+from .look.render_files import obj_text, write_png
 from .render_backend import RendererError, disconnect, egl_status, load_egl_plugin, quiet_native_output, resolve_renderer
 
 #: PyBullet's per-shape limits for createCollisionShape(GEOM_MESH, vertices=..., indices=...).
@@ -112,15 +113,6 @@ def _segmentation_lut(values: dict[int, int]) -> np.ndarray:
     for uid, val in values.items():
         lut[uid] = val
     return lut
-
-
-def _obj_text(v: np.ndarray, f: np.ndarray) -> str:
-    n = flat_normals(v, f)
-    out = ["# scmp-sim building visual (flat normals)"]
-    out += [f"v {a:.4f} {b:.4f} {c:.4f}" for a, b, c in v.tolist()]
-    out += [f"vn {a:.5f} {b:.5f} {c:.5f}" for a, b, c in n.tolist()]
-    out += [f"f {a}//{k} {b}//{k} {c}//{k}" for k, (a, b, c) in enumerate((f + 1).tolist(), start=1)]
-    return "\n".join(out) + "\n"
 
 
 class CityScene:
@@ -376,7 +368,7 @@ class CityScene:
                     continue
                 v = verts[r.vertex_start:r.vertex_stop]
                 f = faces[r.face_start:r.face_stop] - r.vertex_start
-                (folder / f"{r.index}.obj").write_text(_obj_text(v, f))
+                (folder / f"{r.index}.obj").write_text(obj_text(v, f))
         (folder / "key.txt").write_text(stamp)
 
     # --- the city look ------------------------------------------------------------------------

@@ -27,7 +27,11 @@
 
 Colours: residential buildings in reds (sparse orange-red, medium red, dense crimson),
 obstacles in blues, each darker the taller the building ("the depth of colours reflects the
-height", as in the paper's figures).
+height", as in the paper's figures). What the render clients load (OBJ files with flat normals,
+roof forms) is the renderer's: :mod:`scmp_sim.sim.look`.
+
+Imports: numpy, shapely, trimesh, this package's city, footprints (the footprint cleaner the
+rendered roofs share), geo and synthetic.
 """
 
 from __future__ import annotations
@@ -90,17 +94,6 @@ def class_colour(cls: BuildingClass) -> np.ndarray:
     """A representative RGBA uint8 colour of a class (its colour at 8 m), e.g. for a legend or
     PyBullet's ``rgbaColor`` of a merged class mesh."""
     return building_colour(cls, 8.0)
-
-
-def flat_normals(v: np.ndarray, f: np.ndarray) -> np.ndarray:
-    """Unit normal (m, 3) of each triangle of vertices ``v`` and faces ``f`` (counter-clockwise
-    seen from outside); a degenerate triangle gets +z. For the OBJ files of the render clients."""
-    n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
-    ln = np.linalg.norm(n, axis=1)
-    bad = ln < 1e-12
-    n[bad] = (0.0, 0.0, 1.0)
-    ln[bad] = 1.0
-    return n / ln[:, None]
 
 
 # --- one building -----------------------------------------------------------------------------

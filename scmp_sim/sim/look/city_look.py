@@ -28,29 +28,26 @@ render client of the ``"city"`` look holds instead of flat-topped boxes on a gre
   a straight-edged band at city scale, so it is not used.
 
 Everything is seeded (``seed``: roof forms, colours, ground, trees) and a pure function of the
-city and the seed. Units: metres, local ENU. Imports numpy, numba, cv2, :mod:`scmp_sim.world.city`
-and its siblings in :mod:`scmp_sim.sim.look` (roofs, ground_cover, materials); not pybullet
-(:mod:`scmp_sim.sim.scene` loads the files).
+city and the seed. Units: metres, local ENU. Imports numpy, numba, :mod:`scmp_sim.world.city`
+and its siblings in :mod:`scmp_sim.sim.look` (roofs, ground_cover, materials, render_files); not
+pybullet (:mod:`scmp_sim.sim.scene` loads the files).
 """
 
 from __future__ import annotations
 
 import hashlib
 import math
-import os
-import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import cv2
 import numba
 import numpy as np
 
 from scmp_sim.world.city import City
-from scmp_sim.world.mesh import flat_normals
 
 from . import materials
 from .ground_cover import MATERIALS, GroundCover, cached_ground_cover, ground_cover, tree_tiles
+from .render_files import obj_text
 from .roofs import SURFACES, RoofSpec, load_roof_table, render_geometry, roof_spec, surface_height
 
 #: Bump when the files a look writes change: old render folders go stale.
@@ -70,20 +67,6 @@ def _atlas_height(n: int) -> int:
 def _uv(col: int, row: int, width: int, height: int) -> tuple[float, float]:
     """Texture coordinate of a texel's centre (OBJ v runs up; image rows run down)."""
     return (col + 0.5) / width, 1.0 - (row + 0.5) / height
-
-
-def obj_text(v: np.ndarray, f: np.ndarray, uv: np.ndarray, face_uv: np.ndarray) -> str:
-    """OBJ text: vertices, one texture coordinate per distinct ``uv`` row, flat normals, faces
-    ``v/vt/vn`` (``face_uv``: index into ``uv`` per face)."""
-    n = flat_normals(v, f)
-    out = ["# scmp-sim city-look visual (flat normals, atlas texture coordinates)"]
-    out += [f"v {a:.4f} {b:.4f} {c:.4f}" for a, b, c in v.tolist()]
-    out += [f"vt {a:.6f} {b:.6f}" for a, b in uv.tolist()]
-    out += [f"vn {a:.5f} {b:.5f} {c:.5f}" for a, b, c in n.tolist()]
-    ff = (f + 1).tolist()
-    tt = (np.asarray(face_uv) + 1).tolist()
-    out += [f"f {a}/{t}/{k} {b}/{t}/{k} {c}/{t}/{k}" for k, ((a, b, c), t) in enumerate(zip(ff, tt), start=1)]
-    return "\n".join(out) + "\n"
 
 
 @dataclass(frozen=True, eq=False)
@@ -398,14 +381,6 @@ def tree_atlas(rng: np.random.Generator) -> np.ndarray:
     """uint8 (16, 16, 3) RGB: 256 crown colours."""
     c = materials.draw_colours(rng, materials.TREE, materials.TREE_WEIGHTS, TREE_ATLAS * TREE_ATLAS)
     return np.round(c * 255).astype(np.uint8).reshape(TREE_ATLAS, TREE_ATLAS, 3)
-
-
-def write_png(path: Path, rgb: np.ndarray) -> None:
-    """An RGB uint8 image as PNG, written atomically."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:6]}.png")
-    if not cv2.imwrite(str(tmp), np.ascontiguousarray(rgb[..., ::-1])):
-        raise OSError(f"cannot write {tmp}")
-    os.replace(tmp, path)
 
 
 def _sphere(v: np.ndarray) -> list[float]:
