@@ -26,12 +26,12 @@ import cv2
 import numpy as np
 import pybullet as p
 
-from scmp_sim.datagen.palettes import (CLASS_PALETTES, GROUND_PALETTES, PALETTES, TREE_PALETTES, TREE_WEIGHTS,
-                                       draw_colours)
+from scmp_sim.datagen.palettes import CLASS_PALETTES, GROUND_PALETTES, PALETTES, TREE_PALETTES, TREE_WEIGHTS
 from scmp_sim.datagen.poses import CameraPose
 from scmp_sim.datagen.settings import Appearance
 from scmp_sim.datagen.source_scene import SourceScene
 from scmp_sim.sim.look import materials
+from scmp_sim.sim.look.materials import draw_colours
 from scmp_sim.sim.look.ground_cover import MATERIALS
 from scmp_sim.sim.look.roofs import SURFACES
 from scmp_sim.sim.scene import GROUND_RGBA

@@ -1,6 +1,8 @@
 """Colour palettes of the plain look's domain randomisation (``Appearance(look="plain")``, the
-scene before issue 16), and the draw of one colour per body from them. The city look (the
-default) draws every class from the same palettes instead: :mod:`scmp_sim.sim.look.materials`.
+scene before issue 16). The draw of one colour per body from them is the city look's own
+(:func:`scmp_sim.sim.look.materials.draw_colours`: a palette from a mixture, log-normal
+lightness, a little chroma noise); the city look (the default) draws every class from the same
+palettes (:mod:`scmp_sim.sim.look.materials`) instead of these class families.
 
 Roofs (:data:`PALETTES`, mixed per class by :data:`CLASS_PALETTES`) come in disjoint hue
 families: houses warm clay, brick and brown; medium density blue slate and navy; apartments
@@ -11,14 +13,8 @@ any world: size and height do not carry it on real ones (on Portland the buildin
 as roof type and material do in aerial imagery. Ground: :data:`GROUND_PALETTES`; trees:
 :data:`TREE_PALETTES`.
 
-Imports numpy only.
+Imports nothing: data only.
 """
-
-from __future__ import annotations
-
-from collections.abc import Sequence
-
-import numpy as np
 
 #: Roof / surface palettes: name -> (RGB 0..1, per-channel standard deviation).
 PALETTES: dict[str, tuple[tuple[float, float, float], float]] = {
@@ -57,25 +53,3 @@ TREE_PALETTES = {"green": ((0.18, 0.32, 0.14), 0.04), "light": ((0.28, 0.42, 0.1
                  "dark": ((0.11, 0.20, 0.10), 0.03), "autumn": ((0.48, 0.36, 0.16), 0.06)}
 #: Tree palette mixture weights (mostly mid and dark greens, a little autumn).
 TREE_WEIGHTS = {"green": 4, "light": 2, "dark": 3, "autumn": 0.6}
-
-
-def draw_colours(rng: np.random.Generator, palettes: dict, weights: Sequence[dict[str, float] | None]) -> np.ndarray:
-    """RGB (n, 3) in [0.03, 0.97], one per entry of ``weights``: a palette drawn from that
-    mixture (None: all palettes alike), its colour times a log-normal lightness (sd 0.12) plus
-    noise of the palette's sd, mostly common to the three channels (greys stay grey)."""
-    names = list(palettes)
-    base = np.array([palettes[k][0] for k in names], dtype=float)
-    sd = np.array([palettes[k][1] for k in names], dtype=float)
-    rows = {}
-    w = np.empty((len(weights), len(names)))
-    for j, wt in enumerate(weights):
-        key = id(wt)
-        if key not in rows:
-            r = np.array([1.0] * len(names) if wt is None else [float(wt.get(k, 0.0)) for k in names])
-            rows[key] = np.cumsum(r / r.sum())
-        w[j] = rows[key]
-    n = len(weights)
-    pick = np.minimum((rng.random(n)[:, None] > w).sum(axis=1), len(names) - 1)
-    grey = rng.normal(0.0, 1.0, (n, 1)) + rng.normal(0.0, 0.35, (n, 3))    # mostly lightness, a little chroma
-    rgb = base[pick] * rng.lognormal(0.0, 0.12, n)[:, None] + grey * sd[pick][:, None]
-    return np.clip(rgb, 0.03, 0.97)
