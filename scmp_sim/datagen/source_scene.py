@@ -17,7 +17,9 @@ View culling (:meth:`SourceScene.in_view`): bounding spheres against the view fr
 (about half the PyBullet calls).
 
 Imports pybullet, shapely and trimesh at the top: this module builds scenes, nothing light
-imports it.
+imports it; of this project: the data generator's settings, sources and poses, the simulator's
+scene, render back end (disconnect) and look (flat normals), and the world's city, meshes and
+synthetic street grids.
 """
 
 from __future__ import annotations
@@ -36,12 +38,13 @@ from shapely.strtree import STRtree
 
 from scmp_sim.datagen.poses import CameraPose, camera_pose
 from scmp_sim.datagen.settings import CLASS_ID, Appearance, PoseRanges
-from scmp_sim.datagen.sources import Source
+from scmp_sim.datagen.sources import SYNTHETIC_SIZE_M, Source
 from scmp_sim.sim.look.render_files import flat_normals
 from scmp_sim.sim.render_backend import disconnect
 from scmp_sim.sim.scene import CityScene
 from scmp_sim.world.city import BuildingClass, WorldDataError
 from scmp_sim.world.mesh import build_meshes, building_mesh
+from scmp_sim.world.synthetic import synthetic_layout
 
 
 def _flat_mesh(v: np.ndarray, f: np.ndarray):
@@ -54,8 +57,6 @@ def _flat_mesh(v: np.ndarray, f: np.ndarray):
 def source_streets(spec: str):
     """The street grid of a synthetic source ('synthetic:<seed>', 'mixed:<seed>'), else None (the
     city look then takes the ground no yard covers for streets)."""
-    from scmp_sim.datagen.sources import SYNTHETIC_SIZE_M
-    from scmp_sim.world.synthetic import synthetic_layout
     kind, sep, arg = str(spec).partition(":")
     if sep and kind in ("synthetic", "mixed"):
         try:

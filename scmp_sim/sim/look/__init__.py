@@ -15,7 +15,7 @@ planner or the risk model reads depends on appearance.
 * :mod:`.materials`: the colour palettes (one distribution for every class) and the one colour
   draw (:func:`~.materials.draw_colours`) that the data generator's plain look uses too.
 
-May import: :mod:`scmp_sim.world` (city, footprints, private areas, mesh), :mod:`scmp_sim.schema`,
+May import: :mod:`scmp_sim.world` (city, footprints, private areas), :mod:`scmp_sim.schema`,
 :mod:`scmp_sim.resources`; numpy, numba, shapely, cv2, mapbox_earcut. Never pybullet (the scene
 loads what this package writes) and never the rest of :mod:`scmp_sim.sim`. This file imports
 nothing.
