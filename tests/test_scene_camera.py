@@ -20,19 +20,19 @@ from scmp_sim.sim.airframe import load_airframe
 from scmp_sim.sim.camera import (
     Renderer,
     camera_intrinsics,
-    egl_status,
     hfov_for_zoom,
     linearise_depth,
     projection_matrix,
-    resolve_renderer,
     zoom_range,
 )
 from scmp_sim.sim.gimbal import Gimbal, quat_to_matrix
-from scmp_sim.sim.scene import CLUTTER, GROUND, SKY, UAV, CityScene
+from scmp_sim.sim.look.roofs import render_geometry, surface_height
+from scmp_sim.sim.render_backend import egl_status, resolve_renderer
+from scmp_sim.sim.scene import CityScene
 from scmp_sim.vehicle import CameraIntrinsics
+from scmp_sim.vehicle.segmentation import CLUTTER, GROUND, SKY, UAV
 from scmp_sim.world.city import BuildingClass
 from scmp_sim.world.mesh import build_meshes
-from scmp_sim.world.roofs import render_geometry, surface_height
 from scmp_sim.world.scenario import load_scenario
 
 REPO = Path(__file__).resolve().parents[1]
@@ -134,7 +134,7 @@ def rendered_top(scene, i: int) -> float:
 def rendered_outline(scene, i: int):
     """Building i's rendered outline seen from above: the footprint (plain look), or the footprint
     grown by its roof's eave overhang (city look: pitched roofs overhang the walls by 0.1-0.6 m,
-    mitred, as scmp_sim.world.roofs builds them)."""
+    mitred, as scmp_sim.sim.look.roofs builds them)."""
     b = scene.city.buildings[i]
     if scene.look == "plain":
         return b.footprint
@@ -211,7 +211,7 @@ def test_pixels_unproject_onto_their_building(down_frame):
     assert np.max(dist) < 0.02
     if scene.look == "city":
         # ... and never above the rendered roof: z at most the roof surface's top
-        # (scmp_sim.world.roofs.surface_height, parapets and equipment included) within 5 cm
+        # (scmp_sim.sim.look.roofs.surface_height, parapets and equipment included) within 5 cm
         # sideways (a wall or an equipment box's side lies on the edge of its top)
         off = np.array([(a, c) for a in (-0.05, 0.0, 0.05) for c in (-0.05, 0.0, 0.05)])
         above = []
@@ -385,7 +385,8 @@ def test_off_centre_principal_point(city_scene, airframe):
 def test_pixel_sampling_matches_the_pinhole(kind):
     """Pixel (u, v) shows what the ray through (u + 0.5, v + 0.5) hits: a box edge a quarter
     pixel either side of a pixel centre falls on the predicted side, with any principal point."""
-    from scmp_sim.sim.camera import load_egl_plugin, view_matrix
+    from scmp_sim.sim.camera import view_matrix
+    from scmp_sim.sim.render_backend import load_egl_plugin
     if kind == "egl" and not egl_status()[0]:
         pytest.skip(f"EGL does not load here: {egl_status()[1]}")
     c = p.connect(p.DIRECT)
@@ -612,20 +613,20 @@ def test_class_meshes_split_past_pybullet_limits(tmp_path, monkeypatch):
 def test_auto_falls_back_when_egl_fails(tmp_path, monkeypatch):
     from shapely.geometry import box
 
-    from scmp_sim.sim import camera
-    from scmp_sim.sim.camera import RendererError
+    from scmp_sim.sim import render_backend
+    from scmp_sim.sim.render_backend import RendererError
     from scmp_sim.world.city import Building, City
     from scmp_sim.world.geo import GeoFrame
-    monkeypatch.setattr(camera, "_egl_probe", (False, "SCMP_EGL fail: no display (test)"))
+    monkeypatch.setattr(render_backend, "_egl_probe", (False, "SCMP_EGL fail: no display (test)"))
     monkeypatch.delenv("SCMP_RENDERER", raising=False)
     assert Renderer().name == "tiny" and Renderer("auto").name == "tiny"
-    monkeypatch.setattr(camera, "_egl_probe", (True, "llvmpipe (LLVM 15)"))
+    monkeypatch.setattr(render_backend, "_egl_probe", (True, "llvmpipe (LLVM 15)"))
     assert Renderer().name == "tiny" and Renderer("egl").name == "egl"   # software GL: auto keeps tiny
-    monkeypatch.setattr(camera, "_egl_probe", (True, "NVIDIA H100/PCIe/SSE2"))
+    monkeypatch.setattr(render_backend, "_egl_probe", (True, "NVIDIA H100/PCIe/SSE2"))
     assert Renderer().name == "egl"
     monkeypatch.setenv("SCMP_RENDERER", "tiny")
     assert Renderer().name == "tiny"
-    monkeypatch.setattr(camera, "_egl_probe", (False, "SCMP_EGL fail: no display (test)"))
+    monkeypatch.setattr(render_backend, "_egl_probe", (False, "SCMP_EGL fail: no display (test)"))
     city = City("t", GeoFrame(45.5, -122.5), (Building(box(0, 0, 10, 10), 5, BuildingClass.SPARSE, "a"),))
     c = p.connect(p.DIRECT)
     try:

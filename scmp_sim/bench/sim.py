@@ -111,7 +111,8 @@ def frame_times(sc, frames: int, cache_dir) -> dict:
     # pybullet, the simulator: heavy; `scmp-sim` imports this module to build its parser, so it loads when the bench runs
     import pybullet as p
     from scmp_sim.sim.airframe import load_airframe
-    from scmp_sim.sim.camera import Renderer, camera_intrinsics, egl_status
+    from scmp_sim.sim.camera import Renderer, camera_intrinsics
+    from scmp_sim.sim.render_backend import egl_status
     from scmp_sim.sim.scene import CityScene
     from scmp_sim.world.mesh import build_meshes
 
@@ -247,7 +248,7 @@ def run(args) -> int:
               f"Scene looks (TinyRenderer, 416x416, median of {max(args.frames, 20)} frames each, the two looks "
               "interleaved frame by frame in one process): 'plain' is the scene before issue 16 (class-coloured "
               "boxes, one-colour ground), 'city' the default (roofs by type, one colour distribution, ground "
-              "cover, trees, shadows; scmp_sim/sim/city_look.py). Random views as the data generator draws them "
+              "cover, trees, shadows; scmp_sim/sim/look/city_look.py). Random views as the data generator draws them "
               "(30-120 m, pitch -90..-30 deg); a flight leg of nadir frames 10 m apart, 45 m up.", "",
               "| look | random views | flight leg | scene build (first render client) |", "|---|---|---|---|"]
     for look, r in lts.items():

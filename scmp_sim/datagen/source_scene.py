@@ -17,7 +17,9 @@ View culling (:meth:`SourceScene.in_view`): bounding spheres against the view fr
 (about half the PyBullet calls).
 
 Imports pybullet, shapely and trimesh at the top: this module builds scenes, nothing light
-imports it.
+imports it; of this project: the data generator's settings, sources and poses, the simulator's
+scene, render back end (disconnect) and look (flat normals), and the world's city, meshes and
+synthetic street grids.
 """
 
 from __future__ import annotations
@@ -36,26 +38,25 @@ from shapely.strtree import STRtree
 
 from scmp_sim.datagen.poses import CameraPose, camera_pose
 from scmp_sim.datagen.settings import CLASS_ID, Appearance, PoseRanges
-from scmp_sim.datagen.sources import Source
+from scmp_sim.datagen.sources import SYNTHETIC_SIZE_M, Source
+from scmp_sim.sim.look.render_files import flat_normals
+from scmp_sim.sim.render_backend import disconnect
 from scmp_sim.sim.scene import CityScene
 from scmp_sim.world.city import BuildingClass, WorldDataError
 from scmp_sim.world.mesh import build_meshes, building_mesh
+from scmp_sim.world.synthetic import synthetic_layout
 
 
 def _flat_mesh(v: np.ndarray, f: np.ndarray):
-    """Vertices, indices and normals for PyBullet with one normal per face (flat shading)."""
-    tri = v[f]                                     # (m, 3, 3)
-    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    ln = np.linalg.norm(n, axis=1, keepdims=True)
-    n = np.where(ln > 1e-12, n / np.maximum(ln, 1e-12), (0.0, 0.0, 1.0))
-    return (tri.reshape(-1, 3).tolist(), list(range(3 * len(f))), np.repeat(n, 3, axis=0).tolist())
+    """Vertices, indices and normals for PyBullet's ``createVisualShape`` with one normal per face
+    (flat shading, the render clients' :func:`~scmp_sim.sim.look.render_files.flat_normals`):
+    every face gets its own three vertices, each carrying the face's normal."""
+    return (v[f].reshape(-1, 3).tolist(), list(range(3 * len(f))), np.repeat(flat_normals(v, f), 3, axis=0).tolist())
 
 
 def source_streets(spec: str):
     """The street grid of a synthetic source ('synthetic:<seed>', 'mixed:<seed>'), else None (the
     city look then takes the ground no yard covers for streets)."""
-    from scmp_sim.datagen.sources import SYNTHETIC_SIZE_M
-    from scmp_sim.world.synthetic import synthetic_layout
     kind, sep, arg = str(spec).partition(":")
     if sep and kind in ("synthetic", "mixed"):
         try:
@@ -201,12 +202,8 @@ class SourceScene:
         sc = getattr(self, "scene", None)
         if sc is not None:
             sc.close()
-        if getattr(self, "client", None) is not None:
-            try:
-                p.disconnect(self.client)
-            except p.error:
-                pass
-            self.client = None
+        disconnect(getattr(self, "client", None))
+        self.client = None
 
     def __enter__(self) -> SourceScene:
         return self

@@ -5,51 +5,50 @@ Collision meshes stay plain extrusions (the physics client never sees any of thi
 render client of the ``"city"`` look holds instead of flat-topped boxes on a grey plane:
 
 * **Buildings** (every class, and the ignored garages and sheds): one visual body each from one
-  OBJ file of :func:`scmp_sim.world.roofs.render_geometry` (pitched gable / hip roofs with eaves
+  OBJ file of :func:`scmp_sim.sim.look.roofs.render_geometry` (pitched gable / hip roofs with eaves
   for houses and duplexes, flat roofs with parapets, stair boxes and HVAC units for apartment
-  blocks and commercial buildings, per-class probabilities in ``world/roof_types.toml``; an OSM
+  blocks and commercial buildings, per-class probabilities in ``sim/look/roof_types.toml``; an OSM
   ``roof:shape`` tag wins). Each face carries a texture coordinate into a colour **atlas** (one
   row per building, one column per surface kind: wall, roof, second roof half, roof detail,
   trim), so walls, roof and equipment differ in colour inside one body. The atlas colours come
-  from :mod:`scmp_sim.sim.materials`: the same distribution for every class. Why an atlas: a
+  from :mod:`scmp_sim.sim.look.materials`: the same distribution for every class. Why an atlas: a
   PyBullet visual body has one ``rgbaColor``; TinyRenderer honours a texture per body (and
   ignores ``changeTexture`` once bound), so a new look is a second atlas bound to the same body.
-* **Trees**: low-poly crowns (:func:`scmp_sim.world.ground_cover.tree_tiles`), merged per 100 m
+* **Trees**: low-poly crowns (:func:`scmp_sim.sim.look.ground_cover.tree_tiles`), merged per 100 m
   tile into one body each, coloured through a 16 x 16 tree atlas; they occlude roofs and yards.
-  Garages, sheds and trees are segmentation :data:`~scmp_sim.sim.segmentation.CLUTTER`.
+  Garages, sheds and trees are segmentation :data:`~scmp_sim.vehicle.segmentation.CLUTTER`.
 * **Ground** (never rasterised): each ground pixel's world (x, y) looks up the material raster
-  of :func:`scmp_sim.world.ground_cover.ground_cover` (streets, sidewalks, lawns, driveways,
+  of :func:`scmp_sim.sim.look.ground_cover.ground_cover` (streets, sidewalks, lawns, driveways,
   parking lots with stall markings, soil), coloured from :data:`materials.GROUND`, with a fixed
-  per-cell grain, lit as TinyRenderer lights a level surface (:meth:`CityLook.shade_ground`).
+  per-cell grain, lit as TinyRenderer lights a level surface (:func:`compose`).
 * **Shadows** (:func:`shadow_mask`): every pixel with a depth is un-projected and marched toward
   the sun through a 0.5 m height raster of the rendered roofs (exactly
-  :func:`scmp_sim.world.roofs.surface_height`) and tree crowns; a pixel that meets something is
+  :func:`scmp_sim.sim.look.roofs.surface_height`) and tree crowns; a pixel that meets something is
   in shadow and keeps ``1 - shadow_strength`` of its light. TinyRenderer's own shadow map draws
   a straight-edged band at city scale, so it is not used.
 
 Everything is seeded (``seed``: roof forms, colours, ground, trees) and a pure function of the
-city and the seed. Units: metres, local ENU. Imports numpy, numba, cv2 and this project's world
-modules (roofs, ground_cover); not pybullet (scene.py loads the files).
+city and the seed. Units: metres, local ENU. Imports numpy, numba, :mod:`scmp_sim.world.city`
+and its siblings in :mod:`scmp_sim.sim.look` (roofs, ground_cover, materials, render_files); not
+pybullet (:mod:`scmp_sim.sim.scene` loads the files).
 """
 
 from __future__ import annotations
 
 import hashlib
 import math
-import os
-import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import cv2
 import numba
 import numpy as np
 
-from ..world.city import City
-from ..world.ground_cover import MATERIALS, GroundCover, cached_ground_cover, ground_cover, tree_tiles
-from ..world.mesh import flat_normals
-from ..world.roofs import SURFACES, RoofSpec, load_roof_table, render_geometry, roof_spec, surface_height
+from scmp_sim.world.city import City
+
 from . import materials
+from .ground_cover import MATERIALS, GroundCover, cached_ground_cover, ground_cover, tree_tiles
+from .render_files import obj_text
+from .roofs import SURFACES, RoofSpec, load_roof_table, render_geometry, roof_spec, surface_height
 
 #: Bump when the files a look writes change: old render folders go stale.
 LOOK_FORMAT_VERSION = 2
@@ -68,20 +67,6 @@ def _atlas_height(n: int) -> int:
 def _uv(col: int, row: int, width: int, height: int) -> tuple[float, float]:
     """Texture coordinate of a texel's centre (OBJ v runs up; image rows run down)."""
     return (col + 0.5) / width, 1.0 - (row + 0.5) / height
-
-
-def obj_text(v: np.ndarray, f: np.ndarray, uv: np.ndarray, face_uv: np.ndarray) -> str:
-    """OBJ text: vertices, one texture coordinate per distinct ``uv`` row, flat normals, faces
-    ``v/vt/vn`` (``face_uv``: index into ``uv`` per face)."""
-    n = flat_normals(v, f)
-    out = ["# scmp-sim city-look visual (flat normals, atlas texture coordinates)"]
-    out += [f"v {a:.4f} {b:.4f} {c:.4f}" for a, b, c in v.tolist()]
-    out += [f"vt {a:.6f} {b:.6f}" for a, b in uv.tolist()]
-    out += [f"vn {a:.5f} {b:.5f} {c:.5f}" for a, b, c in n.tolist()]
-    ff = (f + 1).tolist()
-    tt = (np.asarray(face_uv) + 1).tolist()
-    out += [f"f {a}/{t}/{k} {b}/{t}/{k} {c}/{t}/{k}" for k, ((a, b, c), t) in enumerate(zip(ff, tt), start=1)]
-    return "\n".join(out) + "\n"
 
 
 @dataclass(frozen=True, eq=False)
@@ -396,14 +381,6 @@ def tree_atlas(rng: np.random.Generator) -> np.ndarray:
     """uint8 (16, 16, 3) RGB: 256 crown colours."""
     c = materials.draw_colours(rng, materials.TREE, materials.TREE_WEIGHTS, TREE_ATLAS * TREE_ATLAS)
     return np.round(c * 255).astype(np.uint8).reshape(TREE_ATLAS, TREE_ATLAS, 3)
-
-
-def write_png(path: Path, rgb: np.ndarray) -> None:
-    """An RGB uint8 image as PNG, written atomically."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:6]}.png")
-    if not cv2.imwrite(str(tmp), np.ascontiguousarray(rgb[..., ::-1])):
-        raise OSError(f"cannot write {tmp}")
-    os.replace(tmp, path)
 
 
 def _sphere(v: np.ndarray) -> list[float]:
