@@ -38,7 +38,7 @@ from planner.generate import prior_mask, random_world
 from planner.model import TimeBudget
 from planner.online import SCMP, Knowledge, Mission, full_window, solve_full
 
-from scmp_sim.bench.report import emit_section, log, machine_info, section_intro
+from scmp_sim.bench.report import emit_section, format_load, load_average, log, machine_info, section_intro
 from scmp_sim.errors import UserError
 
 SECTION = "planner"
@@ -254,7 +254,7 @@ def bench_planner(sizes, repeats: int, cap: float, episodes: int, jobs: int, see
     """Run the whole planner benchmark; returns the results as a dict (see :func:`render`)."""
     log = log or (lambda msg: None)
     started = _dt.datetime.now(_dt.timezone.utc)
-    load_start = _loadavg()
+    load_start = load_average()
     t_all = time.perf_counter()
     results: list[SizeResult] = []
     for shape in sizes:
@@ -300,16 +300,9 @@ def bench_planner(sizes, repeats: int, cap: float, episodes: int, jobs: int, see
         thr["serial"] = episodes_per_minute(n1, 1, seed)
         thr["cpu_scaling"] = cpu_scaling(jobs)
     return dict(started=started, total_s=time.perf_counter() - t_all, sizes=results,
-                load=(load_start, _loadavg()),
+                load=(load_start, load_average()),
                 throughput=thr, settings=dict(repeats=repeats, cap=cap, episodes=episodes,
                                               jobs=jobs, seed=seed))
-
-
-def _loadavg() -> tuple[float, float, float] | None:
-    try:
-        return os.getloadavg()
-    except (AttributeError, OSError):
-        return None
 
 
 def _median_ms(xs) -> str:
@@ -317,10 +310,6 @@ def _median_ms(xs) -> str:
 
 
 # ----------------------------------------------------------------------------- reporting
-
-
-def _fmt_load(load) -> str:
-    return "n/a" if not load else "/".join(f"{x:.2f}" for x in load)
 
 
 def _fmt_ratio(r: float) -> str:
@@ -438,8 +427,8 @@ def markdown_lines(res: dict, machine: dict | None = None) -> list[str]:
         f"- date: {res['started'].strftime('%Y-%m-%d %H:%M UTC')}, commit {m['commit']} "
         "(the working tree may have had uncommitted changes)",
         f"- total benchmark wall time: {res['total_s']:.0f} s; load average (1/5/15 min) "
-        f"{_fmt_load(res.get('load', (None, None))[0])} at the start, "
-        f"{_fmt_load(res.get('load', (None, None))[1])} at the end (other work on the machine "
+        f"{format_load(res.get('load', (None, None))[0])} at the start, "
+        f"{format_load(res.get('load', (None, None))[1])} at the end (other work on the machine "
         "skews the figures; the benchmark itself keeps about one core busy, all of them in (d))",
         "",
         "### Settings",

@@ -6,9 +6,11 @@ rest of the file as it is. A bench builds its section as a list of markdown line
 :func:`section_head` (markers, title, who writes it, the machine) and hands it to
 :func:`emit_section`, which prints it and writes it into ``--out`` (unless that is ``-``).
 
-Also here: :func:`machine_info` (what the figures were measured on), :func:`bench_world` (the
-world the simulation benchmarks fly: ``portland-gateway-100``, or ``synthetic-100`` on a bare
-checkout with no data directory) and :func:`log` (progress lines on stderr).
+Also here: :func:`machine_info` (what the figures were measured on), :func:`load_average` and
+:func:`format_load` (the machine's load at a bench's start and end, since other work skews the
+figures), :func:`bench_world` (the world the simulation benchmarks fly: ``portland-gateway-100``,
+or ``synthetic-100`` on a bare checkout with no data directory) and :func:`log` (progress lines on
+stderr).
 
 Imports: :mod:`scmp_sim.errors`, :mod:`scmp_sim.resources`, :mod:`scmp_sim.world`.
 """
@@ -82,6 +84,21 @@ def machine_info() -> dict:
     return dict(cpu=cpu, cores=os.cpu_count() or 1, usable=usable, ram=ram,
                 python=platform.python_version(), numpy=np.__version__,
                 os=f"{platform.system()} {platform.release()}", commit=commit or "unknown")
+
+
+def load_average() -> tuple[float, float, float] | None:
+    """The 1, 5 and 15 minute load averages (runnable processes), or None where the platform has
+    none (Windows): a bench records them at its start and end, since other work on the machine
+    skews its figures."""
+    try:
+        return os.getloadavg()
+    except (AttributeError, OSError):
+        return None
+
+
+def format_load(load) -> str:
+    """A :func:`load_average` result as '1.23/0.98/0.75' (1/5/15 min), or 'n/a' for None."""
+    return "n/a" if not load else "/".join(f"{x:.2f}" for x in load)
 
 
 def section_intro(section: str, title: str, command: str, module: str) -> list[str]:

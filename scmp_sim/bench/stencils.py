@@ -46,7 +46,8 @@ from pathlib import Path
 
 import numpy as np
 
-from scmp_sim.bench.report import DEFAULT_WORLD, bench_world, emit_section, log, section_head
+from scmp_sim.bench.report import (DEFAULT_WORLD, bench_world, emit_section, format_load, load_average, log,
+                                   section_head)
 from scmp_sim.errors import UserError
 from scmp_sim.resources import CACHE_DIR_ENV, REPO_ROOT
 
@@ -94,17 +95,6 @@ def _fmt_s(x: float) -> str:
     if x < 1.0:
         return f"{x * 1e3:.1f} ms"
     return f"{x:.2f} s"
-
-
-def _loadavg() -> tuple[float, float, float] | None:
-    try:
-        return os.getloadavg()
-    except (AttributeError, OSError):
-        return None
-
-
-def _fmt_load(load) -> str:
-    return "n/a" if not load else "/".join(f"{x:.2f}" for x in load)
 
 
 def _fmt_rate(x: float) -> str:
@@ -505,8 +495,8 @@ def markdown_lines(res: dict) -> list[str]:
         f"({b['n_areas']} with a private area, {b['area_m2'] / 1e4:.1f} ha in all), planner modes "
         f"{', '.join(b['modes'])}; stencils: {b['stencil_cells']:,} (region, cell) entries x "
         f"{len(b['modes'])} modes; cache entry {b['entry_mb']:.1f} MB",
-        f"- whole bench {res['total_s']:.0f} s; load average (1/5/15 min) {_fmt_load(res['load'][0])} at the "
-        f"start, {_fmt_load(res['load'][1])} at the end (other work on the machine skews the figures)",
+        f"- whole bench {res['total_s']:.0f} s; load average (1/5/15 min) {format_load(res['load'][0])} at the "
+        f"start, {format_load(res['load'][1])} at the end (other work on the machine skews the figures)",
         "",
         "### Stencils and scenario loads",
         "",
@@ -639,7 +629,7 @@ def run(args) -> int:
         if not parent.is_dir():
             raise UserError(f"--out: directory {parent} does not exist")
     t_all = time.perf_counter()
-    load0 = _loadavg()
+    load0 = load_average()
     sc, note = bench_world(args.world, args.data_dir)
     if sc.grid is None or sc.mission.world.n_regions == 0:
         raise UserError(f"world {sc.name!r} has no city with private regions: the camera model needs buildings")
@@ -668,7 +658,7 @@ def run(args) -> int:
 
     res = dict(world=sc.name, note=note, shape=sc.grid.shape, build=build, planner=planners, rays=rays,
                compile=comp, threads=numba.get_num_threads(), total_s=time.perf_counter() - t_all,
-               load=(load0, _loadavg()),
+               load=(load0, load_average()),
                settings=f"{preset.cold} cold builds, {preset.loads} cache loads, {preset.scenario} scenario "
                         f"loads per model, {preset.pairs:,} ray pairs from {preset.regions} regions")
     emit_section(args.out, SECTION, TITLE, markdown_lines(res))
