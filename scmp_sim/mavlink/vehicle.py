@@ -60,7 +60,7 @@ from typing import Callable, Sequence
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mav2
 
-from ..vehicle import VehicleError, VehicleState
+from ..vehicle import VehicleError, VehicleState, fly_to_cell
 from ..vehicle.camera_modes import CameraModeError, body_relative_yaw_deg, camera_mode
 from .link import LinkError, open_connection, parse_connection
 from .signing import load_key, setup_signing
@@ -225,12 +225,8 @@ class MavlinkVehicle(VehicleTelemetry, VehicleCommands, VehicleCamera):
 
     def goto_cell(self, cell: Sequence[int], speed_m_s: float | None = None, timeout_s: float = 120.0,
                   tolerance_m: float = 0.3) -> bool:
-        if self.grid is None:
-            raise VehicleError("this vehicle has no grid: give MavlinkVehicle(grid=...) to fly to cells")
-        c = tuple(int(v) for v in cell)
-        if not all(0 <= c[i] < self.grid.shape[i] for i in range(3)):
-            raise VehicleError(f"cell {c} lies outside the grid {self.grid.shape}")
-        return self.goto(self.grid.cell_centre_local(c), speed_m_s, None, tolerance_m, timeout_s)
+        """Fly to the centre of a grid cell of the world (:func:`scmp_sim.vehicle.fly_to_cell`)."""
+        return fly_to_cell(self, cell, speed_m_s, timeout_s, tolerance_m)
 
     def hold(self) -> None:
         """Hold the current position (a position target where the vehicle is)."""

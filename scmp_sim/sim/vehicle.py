@@ -29,7 +29,7 @@ from typing import Callable, Sequence
 import numpy as np
 import pybullet as p
 
-from ..vehicle import CameraFrame, VehicleError, VehicleEvent, VehicleState
+from ..vehicle import CameraFrame, VehicleError, VehicleEvent, VehicleState, fly_to_cell
 from ..vehicle.camera_modes import body_relative_yaw_deg, load_camera_modes
 from ..world.city import City
 from ..world.grid import GridMap
@@ -402,13 +402,8 @@ class SimVehicle:
 
     def goto_cell(self, cell: Sequence[int], speed_m_s: float | None = None, timeout_s: float = 120.0,
                   tolerance_m: float = 0.3) -> bool:
-        """Fly to the centre of a grid cell of the world."""
-        if self.grid is None:
-            raise VehicleError("this vehicle has no grid: give SimVehicle(grid=...) to fly to cells")
-        c = tuple(int(v) for v in cell)
-        if not all(0 <= c[i] < self.grid.shape[i] for i in range(3)):
-            raise VehicleError(f"cell {c} lies outside the grid {self.grid.shape}")
-        return self.goto(self.grid.cell_centre_local(c), speed_m_s, None, tolerance_m, timeout_s)
+        """Fly to the centre of a grid cell of the world (:func:`scmp_sim.vehicle.fly_to_cell`)."""
+        return fly_to_cell(self, cell, speed_m_s, timeout_s, tolerance_m)
 
     def set_velocity(self, velocity: Sequence[float], yaw_rate: float = 0.0, duration_s: float = 0.0) -> None:
         self._require_flying("set a velocity")

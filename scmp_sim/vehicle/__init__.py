@@ -175,3 +175,19 @@ def has_camera(vehicle) -> bool:
     """Whether ``vehicle.capture()`` gives camera images: a vehicle says otherwise with
     ``has_camera = False`` (MavlinkVehicle without a video source); default True."""
     return bool(getattr(vehicle, "has_camera", True))
+
+
+def fly_to_cell(vehicle, cell: Sequence[int], speed_m_s: float | None = None, timeout_s: float = 120.0,
+                tolerance_m: float = 0.3) -> bool:
+    """``vehicle.goto_cell`` for every vehicle: fly to the centre of grid cell ``cell`` (i, j, k)
+    of ``vehicle.grid`` (the world's ``GridMap``, or None), within ``tolerance_m`` metres, at
+    ``speed_m_s`` (None: the vehicle's cruise speed), giving up after ``timeout_s`` seconds;
+    returns whether it arrived. VehicleError (one line) when the vehicle has no grid or the cell
+    lies outside it."""
+    grid = vehicle.grid
+    if grid is None:
+        raise VehicleError(f"this vehicle has no grid: give {type(vehicle).__name__}(grid=...) to fly to cells")
+    c = tuple(int(v) for v in cell)
+    if not all(0 <= c[i] < grid.shape[i] for i in range(3)):
+        raise VehicleError(f"cell {c} lies outside the grid {grid.shape}")
+    return vehicle.goto(grid.cell_centre_local(c), speed_m_s, None, tolerance_m, timeout_s)
