@@ -30,18 +30,25 @@ Building blocks:
 :func:`check` raises the caller's error class (a :class:`~scmp_sim.errors.UserError`, or a domain
 error such as ``WorldDataError`` or ``GridFileError``), :class:`SchemaError` by default.
 
-Imports: the standard library and :mod:`scmp_sim.errors`.
+Imports: the standard library (tomli on Python 3.10) and :mod:`scmp_sim.errors`.
 """
 
 from __future__ import annotations
 
 import difflib
 import math
+import sys
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 from typing import Any, Union
 
 from scmp_sim.errors import UserError
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
 
 __all__ = ["ANY_NUMBER", "BOOLEAN", "INTEGER", "NUMBER", "STRING", "SchemaError", "Table", "TableArray", "Value",
            "array_of", "check", "nearest", "one_of", "variants"]
@@ -148,14 +155,6 @@ def nearest(name: str, known, cutoff: float = 0.6) -> str | None:
 def read_toml(path, error: type[Exception] = None) -> dict:
     """A TOML file's document; ``error`` (default :class:`SchemaError`) with one line naming the
     file if it cannot be read or is not TOML (the parser's first line says where)."""
-    import sys
-    from pathlib import Path
-
-    if sys.version_info >= (3, 11):
-        import tomllib
-    else:  # pragma: no cover
-        import tomli as tomllib
-
     err = error or SchemaError
     try:
         text = Path(path).read_text()
