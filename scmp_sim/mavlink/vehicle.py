@@ -61,7 +61,7 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mav2
 
 from ..vehicle import VehicleError, VehicleState, fly_to_cell
-from ..vehicle.camera_modes import CameraModeError, body_relative_yaw_deg, camera_mode
+from ..vehicle.camera_modes import body_relative_yaw_deg, camera_mode
 from .link import LinkError, open_connection, parse_connection
 from .signing import load_key, setup_signing
 from .vehicle_camera import VehicleCamera, m100_airframe
@@ -291,10 +291,7 @@ class MavlinkVehicle(VehicleTelemetry, VehicleCommands, VehicleCamera):
 
     def set_camera_mode(self, mode: str) -> None:
         """A planner camera mode (assets/m100/params.toml [camera_modes]) as gimbal set-points."""
-        try:
-            m = camera_mode(mode)
-        except CameraModeError as e:
-            raise VehicleError(str(e)) from None
+        m = camera_mode(mode, error=VehicleError)
         self._hfov = m.hfov_deg
         # the mode's yaw is world-fixed (ENU): the gimbal pans against the airframe's heading
         self.set_gimbal(m.pitch_deg, body_relative_yaw_deg(m.yaw_deg, self.state().yaw), wait=False)

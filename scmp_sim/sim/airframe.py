@@ -6,26 +6,26 @@ Every number lives in that file with its source; nothing here hard-codes one. De
 The file is checked against :data:`PARAMS_SCHEMA` (:mod:`scmp_sim.schema`), built from the
 dataclasses' fields plus ``[camera_modes]`` (:data:`scmp_sim.vehicle.camera_modes.CAMERA_MODES`):
 an unknown table or key, or a value of the wrong type, is a one-line error naming the file, the
-table, the key and the nearest known one.
+table, the key and the nearest known one. The file is read by
+:func:`scmp_sim.vehicle.camera_modes.read_params` (the one reader of params.toml, through
+:func:`scmp_sim.schema.read_toml`, once per path), so a file that cannot be read or is not TOML is
+that function's one line.
+
+Imports: :mod:`scmp_sim.resources`, :mod:`scmp_sim.schema`, :mod:`scmp_sim.vehicle.camera_modes`,
+:mod:`scmp_sim.world.city` (WorldDataError).
 """
 
 from __future__ import annotations
 
 import math
-import sys
 from dataclasses import dataclass
 from dataclasses import fields as dc_fields
 from pathlib import Path
 
 from ..resources import M100_DIR, M100_PARAMS
 from ..schema import INTEGER, NUMBER, STRING, Table, Value, array_of, check
-from ..vehicle.camera_modes import CAMERA_MODES, PRIVACY
+from ..vehicle.camera_modes import CAMERA_MODES, PRIVACY, read_params
 from ..world.city import WorldDataError
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
 
 ASSETS = M100_DIR
 PARAMS_FILE = M100_PARAMS
@@ -145,14 +145,10 @@ PARAMS_SCHEMA = Table({**{name: Table({f.name: _TOML_TYPES[str(f.type)] for f in
 
 
 def load_airframe(path: str | Path = PARAMS_FILE) -> Airframe:
-    """Parse params.toml; a missing, unknown or malformed table or field is a one-line WorldDataError."""
+    """Parse params.toml (read once per path by :func:`~scmp_sim.vehicle.camera_modes.read_params`);
+    an unreadable file, or a missing, unknown or malformed table or field, is a one-line WorldDataError."""
     p = Path(path)
-    try:
-        doc = tomllib.loads(p.read_text())
-    except FileNotFoundError:
-        raise WorldDataError(f"{p}: airframe parameter file not found") from None
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as e:
-        raise WorldDataError(f"{p}: cannot read airframe parameters: {e}") from None
+    doc = read_params(p, WorldDataError)
     check(doc, PARAMS_SCHEMA, file=str(p), error=WorldDataError)
     parts = {}
     for name, cls in _TABLES:

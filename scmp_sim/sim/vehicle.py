@@ -30,7 +30,7 @@ import numpy as np
 import pybullet as p
 
 from ..vehicle import CameraFrame, VehicleError, VehicleEvent, VehicleState, fly_to_cell
-from ..vehicle.camera_modes import body_relative_yaw_deg, load_camera_modes
+from ..vehicle.camera_modes import body_relative_yaw_deg, camera_mode
 from ..world.city import City
 from ..world.grid import GridMap
 from ..world.mesh import build_meshes
@@ -110,7 +110,6 @@ class SimVehicle:
         self.wind = wind
         self.renderer = Renderer(renderer)
         self.resolution = tuple(resolution) if resolution else tuple(self.airframe.camera.sim_resolution)
-        self.camera_modes = load_camera_modes()
         self._hfov = self.airframe.camera.hfov_wide_deg
         self.t = 0.0
         self.armed = False
@@ -425,10 +424,8 @@ class SimVehicle:
         return ok
 
     def set_camera_mode(self, mode: str) -> None:
-        try:
-            m = self.camera_modes[mode]
-        except KeyError:
-            raise VehicleError(f"unknown camera mode {mode!r}; known: {', '.join(self.camera_modes)}") from None
+        """A planner camera mode (assets/m100/params.toml [camera_modes]) as gimbal set-points."""
+        m = camera_mode(mode, error=VehicleError)
         self._hfov = m.hfov_deg
         # the mode's yaw is world-fixed (ENU): the gimbal pans against the airframe's heading
         self.set_gimbal(m.pitch_deg, body_relative_yaw_deg(m.yaw_deg, self.state().yaw), wait=False)

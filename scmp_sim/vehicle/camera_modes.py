@@ -7,8 +7,10 @@ Z3's upper stop), gimbal yaw (deg, ENU: 0 east, 90 north; world-fixed, the Z3 pa
 the airframe, so what a cell exposes does not depend on the path), focal length (mm, the zoom) and
 the recording resolution (px). The horizontal field of view follows from the focal length and the
 sensor width (``[camera] sensor_width_mm``), the vertical one from the recording's aspect ratio.
-This module is the one parser of that table; the simulator, the MAVLink vehicle, the mission loop,
-the grid replay and the camera risk model read it from here. The table is checked against
+This module is the one parser of that table (and :func:`read_params` the one reader of
+params.toml, for the airframe too); the simulator, the MAVLink vehicle, the mission loop, the grid
+replay and the camera risk model read it from here, and a vehicle looks a mode up by name with
+:func:`camera_mode`. The table is checked against
 :data:`CAMERA_MODES` (every mode needs ``pitch_deg``, ``focal_length_mm`` and ``resolution``;
 ``yaw_deg`` defaults to 0, ``ws`` to none; any other key is an error naming the nearest known one;
 a non-positive focal length or resolution is a one-line error).
@@ -20,23 +22,35 @@ Imports: the standard library, :mod:`scmp_sim.errors`, :mod:`scmp_sim.resources`
 from __future__ import annotations
 
 import math
-import sys
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
 from scmp_sim.errors import UserError
 from scmp_sim.resources import M100_PARAMS
-from scmp_sim.schema import INTEGER, NUMBER, STRING as STRING_V, Table, array_of, check, nearest
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
+from scmp_sim.schema import INTEGER, NUMBER, STRING as STRING_V, Table, array_of, check, nearest, read_toml
 
 
 class CameraModeError(UserError):
     """A camera mode that the table does not define, or a malformed table (one line)."""
+
+
+#: params.toml documents read so far, by resolved path: the file is read once per process
+#: (the airframe, the camera-mode table and the privacy constants all come from it).
+_PARAMS_DOCS: dict[str, dict] = {}
+
+
+def read_params(path: str | Path = M100_PARAMS, error: type[Exception] = CameraModeError) -> dict:
+    """The TOML document of an airframe parameter file (default the M100's params.toml), read
+    through :func:`scmp_sim.schema.read_toml` once per path and kept: the one reader of the file,
+    for this table, ``[privacy]`` and :func:`scmp_sim.sim.airframe.load_airframe`. The document
+    is shared, so callers only read it. A file that cannot be read or is not TOML raises
+    ``error`` with one line naming ``path`` as given (nothing is kept then)."""
+    key = str(Path(path).resolve())
+    doc = _PARAMS_DOCS.get(key)
+    if doc is None:
+        doc = _PARAMS_DOCS[key] = read_toml(path, error)
+    return doc
 
 
 #: ``[camera_modes]``: any mode name -> its physical configuration.
@@ -118,11 +132,7 @@ def load_privacy(path: Path = M100_PARAMS) -> PrivacyParams:
 
 @lru_cache(maxsize=8)
 def _load_privacy(path: str) -> PrivacyParams:
-    try:
-        doc = tomllib.loads(Path(path).read_text())
-    except (OSError, ValueError) as e:
-        raise CameraModeError(f"{path} [privacy]: {e}") from None
-    table = doc.get("privacy", {})
+    table = read_params(path).get("privacy", {})
     check(table, PRIVACY, where="privacy", file=path, error=CameraModeError)
     return PrivacyParams().replace(table, f"{path}: [privacy]")
 
@@ -184,10 +194,7 @@ def load_camera_modes(path: Path = M100_PARAMS) -> dict[str, CameraModeSetting]:
 
 @lru_cache(maxsize=8)
 def _load(path: str) -> tuple[tuple[str, CameraModeSetting], ...]:
-    try:
-        doc = tomllib.loads(Path(path).read_text())
-    except (OSError, ValueError) as e:
-        raise CameraModeError(f"{path} [camera_modes]: {e}") from None
+    doc = read_params(path)
     for k in doc:  # the other tables are the airframe's (sim.airframe checks them): here only a near miss
         if k != "camera_modes" and nearest(k, ["camera_modes"], cutoff=0.85):
             raise CameraModeError(f"{path}: unknown table [{k}]; did you mean [camera_modes]?")
@@ -214,13 +221,15 @@ def _load(path: str) -> tuple[tuple[str, CameraModeSetting], ...]:
     return tuple(out)
 
 
-def camera_mode(name: str, path: Path = M100_PARAMS) -> CameraModeSetting:
-    """The set-points of mode ``name``; a one-line :class:`CameraModeError` naming the known modes."""
+def camera_mode(name: str, path: Path = M100_PARAMS, error: type[Exception] = CameraModeError) -> CameraModeSetting:
+    """The set-points of mode ``name``: the one lookup of a mode by name (a vehicle's
+    ``set_camera_mode`` passes ``error=VehicleError``). A name the table does not define raises
+    ``error`` with one line naming the known modes; a bad table raises :class:`CameraModeError`."""
     modes = load_camera_modes(path)
     try:
         return modes[name]
     except KeyError:
-        raise CameraModeError(f"unknown camera mode {name!r}; known: {', '.join(modes)}") from None
+        raise error(f"unknown camera mode {name!r}; known: {', '.join(modes)}") from None
 
 
 def mode_pitches_rad(names, path: Path = M100_PARAMS) -> list[float]:
