@@ -28,7 +28,7 @@ scenario), so both models are measured in the same physical units; only ``risk``
 planning model's own units (eq 2 under the sphere model, the camera model's exposure otherwise).
 
 Imports: numpy, :mod:`planner`, :mod:`scmp_sim.world` (scenario types), :mod:`scmp_sim.experiments`
-(grid's ci95, workers' caches).
+(grid's grouped and put_ci95, workers' caches).
 """
 
 from __future__ import annotations
@@ -45,7 +45,7 @@ from planner.generate import prior_mask
 from planner.model import GridWorld, TimeBudget, manhattan
 from planner.online import Mission, make_planner
 from scmp_sim.errors import UserError
-from scmp_sim.experiments.grid import ci95
+from scmp_sim.experiments.grid import grouped, put_ci95
 
 #: The worlds flown by default (real Portland, needs the data directory) and the fallback.
 CITY_DEFAULT_WORLDS = ("portland-gateway-100", "portland-gateway-50")
@@ -264,12 +264,8 @@ def summarise_city(rows: list[dict]) -> list[dict]:
     every metric over the reached episodes, ``reached`` and a SIL mission's modelled and measured
     seconds (the same flown path, whether it reached the goal or not) over all."""
     keys = ("world", "risk_model", "planner", "mode")
-    groups: dict[tuple, list[dict]] = {}
-    for r in rows:
-        groups.setdefault(tuple(r.get(k, "grid") for k in keys), []).append(r)
     out = []
-    for k, rs in groups.items():
-        s = dict(zip(keys, k))
+    for s, rs in grouped(rows, keys, default="grid"):
         s["n"] = len(rs)
         s["statuses"] = {st: sum(1 for r in rs if r["status"] == st) for st in sorted({r["status"] for r in rs})}
         # the level names in their order (records come back from results.jsonl with sorted keys)
@@ -280,9 +276,7 @@ def summarise_city(rows: list[dict]) -> list[dict]:
                 continue
             # measured vs modelled seconds compare on the path really flown: every mission counts
             every = m == "reached" or m.startswith(("seconds_model_", "seconds_measured_"))
-            vals = np.array([float(r[m]) for r in rs if (r["reached"] or every)], dtype=np.float64)
-            mean, half, n = ci95(vals) if len(vals) else (math.nan, math.nan, 0)
-            s[m], s[m + "_ci95"], s[m + "_n"] = mean, half, n
+            put_ci95(s, m, [float(r[m]) for r in rs if (r["reached"] or every)])
         out.append(s)
     return out
 

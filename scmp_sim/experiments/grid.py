@@ -7,7 +7,8 @@ group_id, index, ER*1000])``, so any episode is reproducible from its seed alone
 :func:`summarise` gives per (condition, planner) the mean of each metric with a 95% confidence
 interval, normal approximation mean +- 1.96 s / sqrt(n) (:func:`ci95`), and the pooled
 intrusion rate (all intrusions over all moves, ``intrusion_pooled``) with a delta-method CI
-(:func:`ratio_ci95`).
+(:func:`ratio_ci95`). :func:`grouped` and :func:`put_ci95` are the group-by and the mean +- CI
+columns of every experiment's summary (this one, ``--sim``'s and the city's).
 
 ``choices`` (:class:`planner.choices.Choices`, default the paper's) switch the world generator
 (h, r_low), the budget, the planners' choices, the loop's and the metric's; ``fixed_map=k``
@@ -20,6 +21,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict
+from typing import Any
 
 import numpy as np
 
@@ -94,21 +96,40 @@ def ratio_ci95(num: np.ndarray, den: np.ndarray) -> tuple[float, float, int]:
     return r, half, n
 
 
+#: ``grouped``'s default for a key every row must have.
+_REQUIRED = object()
+
+
+def grouped(rows: list[dict], keys: tuple[str, ...], default: Any = _REQUIRED) -> list[tuple[dict, list[dict]]]:
+    """The rows in groups of equal values of ``keys``, in the order each group first appears: per
+    group a new summary dict holding those values (key -> value, to be filled in) and the group's
+    rows. ``default``: the value of a key a row lacks (unset: every row must have every key, a
+    KeyError otherwise). The grouping of every experiment's summary (grid, ``--sim``, city)."""
+    groups: dict[tuple, list[dict]] = {}
+    for r in rows:
+        groups.setdefault(tuple(r[k] if default is _REQUIRED else r.get(k, default) for k in keys), []).append(r)
+    return [(dict(zip(keys, k)), rs) for k, rs in groups.items()]
+
+
+def put_ci95(summary: dict, metric: str, values, ci: str = "_ci95", n: str | None = "_n") -> None:
+    """Write :func:`ci95` of ``values`` (numbers; the non-finite left out) into ``summary``: the
+    mean as ``metric``, the 95% CI half-width as ``metric + ci`` and, unless ``n`` is None, the
+    count as ``metric + n``. An empty ``values`` gives NaN, NaN, 0."""
+    mean, half, count = ci95(np.array(values, dtype=np.float64))
+    summary[metric] = mean
+    summary[metric + ci] = half
+    if n is not None:
+        summary[metric + n] = count
+
+
 def summarise(rows: list[dict]) -> list[dict]:
     """Per (condition, planner): mean, 95% CI half-width and n of every metric."""
     keys = ("lambda_o", "lambda_p", "t_b", "delta", "view_radius", "exploration_rate", "planner")
-    groups: dict[tuple, list[dict]] = {}
-    for r in rows:
-        groups.setdefault(tuple(r[k] for k in keys), []).append(r)
     out = []
-    for k, rs in groups.items():
-        s = dict(zip(keys, k))
+    for s, rs in grouped(rows, keys):
         s["worlds"] = len(rs)
         for m in METRICS:
-            mean, half, n = ci95(np.array([float(r.get(m, math.nan)) for r in rs], dtype=np.float64))
-            s[m] = mean
-            s[m + "_ci95"] = half
-            s[m + "_n"] = n
+            put_ci95(s, m, [float(r.get(m, math.nan)) for r in rs])
         if all("intrusions" in r for r in rs):
             mean, half, n = ratio_ci95(np.array([float(r["intrusions"]) for r in rs]),
                                        np.array([float(r["steps"]) for r in rs]))

@@ -33,7 +33,7 @@ from planner.online import make_planner
 from scmp_sim.assembly import RunSpec, assemble_run, check_flyable
 from scmp_sim.experiments.city import Pair, exploration_rate, pair_mission, prior_seed, run_city_pair, seconds_at_levels
 from scmp_sim.experiments.conditions import SIM_METRICS
-from scmp_sim.experiments.grid import ci95
+from scmp_sim.experiments.grid import grouped, put_ci95
 from scmp_sim.experiments.workers import (cached_levels, cached_meshes, cached_perception, cached_truth,
                                           cached_world)
 from scmp_sim.mission.config import MissionConfig
@@ -81,18 +81,11 @@ def summarise_sim(rows: list[dict]) -> list[dict]:
     (``<metric>_ci``) of each :data:`SIM_METRICS` over reached runs (``reached`` over all), and
     the missions' mean real-time factor."""
     keys = ("world", "view_radius", "exploration_rate", "planner", "perception", "camera_coupled", "mode")
-    groups: dict[tuple, list[dict]] = {}
-    for r in rows:
-        groups.setdefault(tuple(r[k] for k in keys), []).append(r)
     out = []
-    for k, rs in groups.items():
-        d = dict(zip(keys, k))
+    for d, rs in grouped(rows, keys):
         d["n"] = len(rs)
         for m in SIM_METRICS:
-            vals = np.array([r[m] for r in rs if r["reached"] or m == "reached"], dtype=float)
-            mean, half, _ = ci95(vals) if len(vals) else (math.nan, math.nan, 0)
-            d[m] = mean
-            d[m + "_ci"] = half
+            put_ci95(d, m, [r[m] for r in rs if r["reached"] or m == "reached"], ci="_ci", n=None)
         rt = [r["realtime_factor"] for r in rs if r["mode"] == "sim"]
         d["realtime_factor"] = float(np.mean(rt)) if rt else math.nan
         out.append(d)
