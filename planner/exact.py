@@ -154,6 +154,31 @@ def no_path_reason(cost: np.ndarray, start: Cell, goal: Cell, max_steps: int) ->
                       f"the shortest obstacle-free path takes {sd} moves but the budget allows {max_steps}")
 
 
+def prepare_solve(cost: np.ndarray, start: Cell, goal: Cell, window: Window,
+                  incurred: float = 0.0) -> tuple[np.ndarray, Cell, Cell, Plan | Infeasible | None]:
+    """Every solver's start (:func:`solve` and :func:`planner.labelsetting.solve`): ``cost`` as
+    float64, ``start`` and ``goal`` as int tuples, and the answer where no search is needed, else
+    None: start == goal with a budget of >= 0 moves (the path of no moves; its phi is eq (3)'s
+    value at tau = 0, > 1 when T_opt < 0, its objective phi * ``incurred``), a goal of infinite
+    cost, or a goal more moves away (Manhattan) than the window allows."""
+    cost = np.asarray(cost, dtype=np.float64)
+    start = tuple(int(v) for v in start)
+    goal = tuple(int(v) for v in goal)
+    T = window.max_steps
+    d = manhattan(start, goal)
+    if start == goal and T >= 0:
+        ph0 = phi(0, window.t_opt, window.t_plan, window.eta)
+        return cost, start, goal, Plan(np.array([start], dtype=np.int64), np.zeros(0, dtype=np.int8), 0.0, ph0,
+                                       ph0 * incurred)
+    if not math.isfinite(cost[goal]):
+        return cost, start, goal, Infeasible(InfeasibleReason.GOAL_BLOCKED,
+                                             f"goal {goal} is in an obstacle or r_low zone")
+    if d > T:
+        return cost, start, goal, Infeasible(InfeasibleReason.BUDGET_TOO_SMALL,
+                                             f"goal is {d} moves away but the budget allows {max(T, 0)}")
+    return cost, start, goal, None
+
+
 def solve(cost: np.ndarray, start: Cell, goal: Cell, window: Window,
           modes: np.ndarray | None = None, incurred: float = 0.0) -> Plan | Infeasible:
     """Minimise phi(tau) * (incurred + PR) from start to goal within ``window`` (module docstring).
@@ -167,20 +192,10 @@ def solve(cost: np.ndarray, start: Cell, goal: Cell, window: Window,
     Returns a Plan whose ``risk`` is the PR of the new path alone and ``objective`` includes
     ``incurred``.
     """
-    cost = np.asarray(cost, dtype=np.float64)
-    shape = cost.shape
-    start = tuple(int(v) for v in start)
-    goal = tuple(int(v) for v in goal)
-    T = window.max_steps
-    d = manhattan(start, goal)
-    if start == goal and T >= 0:
-        ph0 = phi(0, window.t_opt, window.t_plan, window.eta)
-        return Plan(np.array([start], dtype=np.int64), np.zeros(0, dtype=np.int8), 0.0, ph0, ph0 * incurred)
-    if not math.isfinite(cost[goal]):
-        return Infeasible(InfeasibleReason.GOAL_BLOCKED, f"goal {goal} is in an obstacle or r_low zone")
-    if d > T:
-        return Infeasible(InfeasibleReason.BUDGET_TOO_SMALL,
-                          f"goal is {d} moves away but the budget allows {max(T, 0)}")
+    cost, start, goal, early = prepare_solve(cost, start, goal, window, incurred)
+    if early is not None:
+        return early
+    shape, T, d = cost.shape, window.max_steps, manhattan(start, goal)
 
     # Crop to the cells that can lie on a walk of <= T moves.
     slack = (T - d) // 2

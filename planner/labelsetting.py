@@ -32,8 +32,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .exact import Infeasible, InfeasibleReason, Plan, Window, no_path_reason, phi
-from .model import Cell, manhattan
+from .exact import Infeasible, Plan, Window, no_path_reason, phi, prepare_solve
+from .model import Cell
 
 
 @dataclass(frozen=True)
@@ -71,20 +71,10 @@ def solve(cost: np.ndarray, start: Cell, goal: Cell, window: Window,
     :class:`SearchStats` is appended).
     """
     t_begin = time.perf_counter()
-    cost = np.asarray(cost, dtype=np.float64)
-    shape = cost.shape
-    start = tuple(int(v) for v in start)
-    goal = tuple(int(v) for v in goal)
-    T = window.max_steps
-    d = manhattan(start, goal)
-    if start == goal and T >= 0:  # phi is eq (3)'s value at tau = 0 (> 1 when T_opt < 0)
-        return Plan(np.array([start], dtype=np.int64), np.zeros(0, dtype=np.int8), 0.0,
-                    phi(0, window.t_opt, window.t_plan, window.eta), 0.0)
-    if not math.isfinite(cost[goal]):
-        return Infeasible(InfeasibleReason.GOAL_BLOCKED, f"goal {goal} is in an obstacle or r_low zone")
-    if d > T:
-        return Infeasible(InfeasibleReason.BUDGET_TOO_SMALL,
-                          f"goal is {d} moves away but the budget allows {max(T, 0)}")
+    cost, start, goal, early = prepare_solve(cost, start, goal, window)
+    if early is not None:
+        return early
+    shape, T = cost.shape, window.max_steps
 
     # Padded flat grid: a border of inf cells replaces bounds checks.
     pn = (shape[0] + 2, shape[1] + 2, shape[2] + 2)
