@@ -49,7 +49,6 @@ one. Any problem is reported as a :class:`GridFileError` with one line naming th
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -99,9 +98,11 @@ class GridMission:
 
 
 def _cells(value, what: str, shape) -> np.ndarray:
+    """``value`` (numbers or arrays of numbers, schema-checked) as (n, 3) int64 cells inside
+    ``shape``; a length not a multiple of 3, a non-integer or a cell outside the grid is one line."""
     try:
         arr = np.asarray(value, dtype=np.float64).reshape(-1, 3)
-    except (TypeError, ValueError):
+    except ValueError:   # ragged, or not a multiple of 3 numbers
         raise GridFileError(f"{what} must be a list of [x, y, z] cells") from None
     if not np.all(np.isfinite(arr)) or np.any(arr != np.round(arr)):
         raise GridFileError(f"{what} must hold integer cells")
@@ -112,25 +113,14 @@ def _cells(value, what: str, shape) -> np.ndarray:
     return arr
 
 
-def _num(table: dict, key: str, default, what: str) -> float:
-    v = table.get(key, default)
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise GridFileError(f"{what}.{key} must be a finite number, got {v!r}")
-    return float(v)
-
-
 def risk_classes_from_doc(data: dict) -> tuple:
     """The default class table with the file's [risk_classes] rows overriding or extending it."""
     classes = DEFAULT_RISK_CLASSES
     if "risk_classes" in data:
         table = {c.name: {"h": c.h, "r_low": c.r_low, "r_high": c.r_high} for c in classes}
         rc = data["risk_classes"]
-        if not isinstance(rc, dict):
-            raise GridFileError("[risk_classes] must be a table of classes")
         check(rc, RISK_CLASSES, where="risk_classes", error=GridFileError)
         for name, row in rc.items():
-            if not isinstance(row, dict):
-                raise GridFileError(f"risk_classes.{name} must be a table with h, r_low, r_high")
             table[name] = {**table.get(name, {}), **row}
         classes = risk_classes_from_mapping(table)
     return classes
@@ -140,12 +130,10 @@ def camera_from_table(cam) -> CameraConfig:
     """[camera] modes = [{name, ws}, ...], nominal = name; default: nominal 0.5, privacy 1.0."""
     if cam is None:
         return CameraConfig()
-    if not isinstance(cam, dict):
-        raise GridFileError("[camera] must be a table")
     check(cam, CAMERA, where="camera", error=GridFileError)
     try:
         modes = tuple(CameraMode(str(m["name"]), m["ws"]) for m in cam.get("modes", []))
-    except (KeyError, TypeError):
+    except KeyError:   # a mode without its name or ws
         raise GridFileError("camera.modes must be a list of {name, ws} tables") from None
     if not modes:
         raise GridFileError("camera.modes is empty")
@@ -166,16 +154,15 @@ def parse_grid_mission(data: dict, source: str = "<mission>") -> GridMission:
 
 
 def _parse(data: dict, source: str) -> GridMission:
+    # after the check every table present is a table and every value has its declared type;
+    # below: required keys, array lengths, integrality and ranges
     check(data, GRID_FILE, error=GridFileError)
     grid = data.get("grid")
-    if not isinstance(grid, dict):
+    if grid is None:
         raise GridFileError("missing [grid] table")
-    try:
-        shape = tuple(int(v) for v in grid["shape"])
-        if len(shape) != 3 or min(shape) < 1:
-            raise ValueError
-    except (KeyError, TypeError, ValueError):
-        raise GridFileError("grid.shape must be three positive integers") from None
+    shape = tuple(grid.get("shape", ()))
+    if len(shape) != 3 or min(shape) < 1:
+        raise GridFileError("grid.shape must be three positive integers")
     start = tuple(_cells(grid.get("start", [0, 0, 0]), "grid.start", shape)[0])
     goal = tuple(_cells(grid.get("goal", [k - 1 for k in shape]), "grid.goal", shape)[0])
 
@@ -186,18 +173,15 @@ def _parse(data: dict, source: str) -> GridMission:
     obs = _cells(grid.get("obstacles", []), "grid.obstacles", shape)
     obstacles[obs[:, 0], obs[:, 1], obs[:, 2]] = True
     for k, box in enumerate(grid.get("obstacle_boxes", [])):
-        if not isinstance(box, list) or len(box) != 6:
+        if len(box) != 6:
             raise GridFileError(f"grid.obstacle_boxes[{k}] must be [x0, y0, z0, x1, y1, z1]")
         b = _cells(box, f"grid.obstacle_boxes[{k}]", shape)
         lo, hi = np.minimum(b[0], b[1]), np.maximum(b[0], b[1])
         obstacles[lo[0]:hi[0] + 1, lo[1]:hi[1] + 1, lo[2]:hi[2] + 1] = True
 
     centres, cls, known = [], [], []
-    regions = data.get("regions", [])
-    if not isinstance(regions, list):
-        raise GridFileError("regions must be an array of tables ([[regions]])")
-    for k, r in enumerate(regions):
-        if not isinstance(r, dict) or "centre" not in r:
+    for k, r in enumerate(data.get("regions", [])):
+        if "centre" not in r:
             raise GridFileError(f"regions[{k}] needs a centre = [x, y, z]")
         c = _cells(r["centre"], f"regions[{k}].centre", shape)[0]
         name = r.get("class", "medium")
@@ -211,26 +195,21 @@ def _parse(data: dict, source: str) -> GridMission:
 
     rnd = data.get("random")
     if rnd is not None:
-        if not isinstance(rnd, dict):
-            raise GridFileError("[random] must be a table")
-        seed = int(_num(rnd, "seed", 0, "random"))
+        seed = int(rnd.get("seed", 0))
         rng = np.random.default_rng(seed)
-        draw = random_world(rng, shape, _num(rnd, "obstacle_density", 0.3, "random"),
-                            _num(rnd, "private_density", 0.1, "random"), start, goal, classes)
+        draw = random_world(rng, shape, float(rnd.get("obstacle_density", 0.3)),
+                            float(rnd.get("private_density", 0.1)), start, goal, classes)
         obstacles |= draw.world.obstacles
-        er = _num(rnd, "exploration_rate", 0.5, "random")
+        er = float(rnd.get("exploration_rate", 0.5))
         pm = prior_mask(rng, draw.world.n_regions, er)
         centres += list(draw.world.region_centres)
         cls += list(draw.world.region_classes)
         known += list(pm)
     budget_t = data.get("budget", {})
-    if not isinstance(budget_t, dict):
-        raise GridFileError("[budget] must be a table")
     d = manhattan(start, goal)
-    budget = TimeBudget(_num(budget_t, "t_b", d * 32 / 27, "budget"), _num(budget_t, "delta", 0.125, "budget"),
-                        _num(budget_t, "eta", 1.0, "budget"))
-    sensing = data.get("sensing", {})
-    view_radius = _num(sensing, "view_radius", 3, "sensing")
+    budget = TimeBudget(float(budget_t.get("t_b", d * 32 / 27)), float(budget_t.get("delta", 0.125)),
+                        float(budget_t.get("eta", 1.0)))
+    view_radius = float(data.get("sensing", {}).get("view_radius", 3))
     if view_radius < 0:
         raise GridFileError(f"sensing.view_radius must be >= 0, got {view_radius}")
 

@@ -302,13 +302,13 @@ class TagMapping:
         its file) and, for a misspelt key, the nearest known one."""
         d = dict(d or {})
         check(d, TAG_MAPPING, where=where, error=WorldDataError)
-        kw = dict(d)
+        kw = dict(d)   # checked: classes, ignored_reasons and class_heights are tables
         if "classes" in d:
-            kw["classes"] = {**_DEFAULT_CLASSES, **_table(d["classes"], f"{where}.classes")}
+            kw["classes"] = {**_DEFAULT_CLASSES, **d["classes"]}
         if "ignored_reasons" in d:
-            kw["ignored_reasons"] = {**_DEFAULT_REASONS, **_table(d["ignored_reasons"], f"{where}.ignored_reasons")}
+            kw["ignored_reasons"] = {**_DEFAULT_REASONS, **d["ignored_reasons"]}
         if "class_heights" in d:
-            kw["class_heights"] = _table(d["class_heights"], f"{where}.class_heights")
+            kw["class_heights"] = dict(d["class_heights"])
         return cls(**kw, where=where)
 
     def to_dict(self) -> dict[str, Any]:
