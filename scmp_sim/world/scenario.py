@@ -69,7 +69,6 @@ world file (and the data file and feature where there is one).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -194,25 +193,27 @@ def resolve_world(world: str | Path) -> Path:
 
 
 
-def _table(data: dict, key: str) -> dict:
-    v = data.get(key, {})
-    if not isinstance(v, dict):
-        raise WorldDataError(f"[{key}] must be a table")
-    return v
+# The readers below see a document :func:`scmp_sim.schema.check` has passed: every table present
+# is a table and every value present has its declared type (a NUMBER is a finite int or float, an
+# INTEGER an int, an array holds its declared items). What they check is what a schema does not
+# say: keys that must be given, array lengths, ranges.
 
 
 def _num(t: dict, key: str, default, where: str, lo: float | None = None) -> float:
+    """``t[key]`` (a finite number, schema-checked) or ``default`` as a float; a key that must be
+    given (``default`` None) and is not, or a value below ``lo``, is a one-line WorldDataError."""
     v = t.get(key, default)
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise WorldDataError(f"{where}.{key} must be a finite number, got {v!r}")
+    if v is None:
+        raise WorldDataError(f"{where}.{key} must be a finite number, got None")
     if lo is not None and v < lo:
         raise WorldDataError(f"{where}.{key} must be >= {lo:g}, got {v!r}")
     return float(v)
 
 
 def _cell(t: dict, key: str, default) -> tuple[int, int, int]:
+    """``t[key]`` (an array of integers, schema-checked) or ``default`` as an (x, y, z) cell."""
     v = t.get(key, default)
-    if not (isinstance(v, list) and len(v) == 3 and all(isinstance(x, int) and not isinstance(x, bool) for x in v)):
+    if len(v) != 3:
         raise WorldDataError(f"grid.{key} must be three integers [x, y, z], got {v!r}")
     return tuple(v)  # type: ignore[return-value]
 
@@ -229,7 +230,7 @@ def load_scenario(world: str | Path, data: str | Path | None = None, risk_model:
 
 def _files(src: dict, ddir: Path | None, name: str) -> list[Path]:
     files = src.get("files")
-    if not (isinstance(files, list) and files and all(isinstance(f, str) for f in files)):
+    if not files:
         raise WorldDataError("source.files must be a non-empty list of file names")
     if ddir is None:
         raise WorldDataError(f"world {name!r} reads {files[0]} from a data directory: "
@@ -244,7 +245,7 @@ def _files(src: dict, ddir: Path | None, name: str) -> list[Path]:
 
 
 def _frame(doc: dict, default: GeoFrame | None) -> GeoFrame | None:
-    fr = _table(doc, "frame")
+    fr = doc.get("frame", {})
     if not fr:
         return default
     try:
@@ -255,17 +256,15 @@ def _frame(doc: dict, default: GeoFrame | None) -> GeoFrame | None:
 
 def _boxes_city(src: dict, frame: GeoFrame, name: str) -> City:
     boxes = src.get("boxes")
-    if not isinstance(boxes, list) or not boxes:
+    if not boxes:
         raise WorldDataError("source.boxes must be a non-empty array of tables ([[source.boxes]])")
     out = []
     for k, b in enumerate(boxes):
         where = f"source.boxes[{k}]"
-        if not isinstance(b, dict):
-            raise WorldDataError(f"{where} must be a table")
         try:
             (e0, n0), (e1, n1) = b["min"], b["max"]
             e0, n0, e1, n1 = float(e0), float(n0), float(e1), float(n1)
-        except (KeyError, TypeError, ValueError):
+        except (KeyError, ValueError):   # absent, or not two numbers
             raise WorldDataError(f"{where} needs min = [east, north] and max = [east, north] in metres") from None
         if not (e1 > e0 and n1 > n0):
             raise WorldDataError(f"{where}: max must exceed min")
@@ -286,7 +285,9 @@ def scenario_from_dict(doc: dict, name: str, source: str, ddir: Path | None,
     the file in messages; ``ddir``: the data directory for osm/geojson files; ``risk_model``
     overrides the file's ``[risk] model`` (``--risk-model``). The document is checked against
     :func:`world_schema` of its kind first."""
-    src = _table(doc, "source")
+    src = doc.get("source", {})
+    if not isinstance(src, dict):   # read before the schema check, which depends on the kind
+        raise WorldDataError("[source] must be a table")
     kind = src.get("kind", "grid")
     if kind not in KINDS:
         raise WorldDataError(f"source.kind {kind!r} is not one of {', '.join(KINDS)}")
@@ -313,25 +314,25 @@ def scenario_from_dict(doc: dict, name: str, source: str, ddir: Path | None,
             raise WorldDataError(str(e)) from None
         return Scenario(name, kind, source, description, gm.mission, gm.prior, gm.view_radius, 10.0, 5.0)
 
-    g = _table(doc, "grid")
-    m = _table(doc, "mission")
+    g = doc.get("grid", {})
+    m = doc.get("mission", {})
     cell = _num(g, "cell_size", 10.0, "grid")
     if cell <= 0:
         raise WorldDataError(f"grid.cell_size must be > 0 m, got {cell:g}")
     shape_v = g.get("shape", [10, 10, 10])
-    if not (isinstance(shape_v, list) and len(shape_v) == 3 and all(isinstance(x, int) and x >= 1 for x in shape_v)):
+    if not (len(shape_v) == 3 and all(x >= 1 for x in shape_v)):
         raise WorldDataError(f"grid.shape must be three positive integers, got {shape_v!r}")
     shape = tuple(shape_v)
     start = _cell(g, "start", [0, 0, 0])
     goal = _cell(g, "goal", [shape[0] - 1, shape[1] - 1, shape[2] - 1])
-    seed = int(_num(m, "seed", 0, "mission"))
+    seed = int(m.get("seed", 0))
     warnings: tuple[str, ...] = ()
 
     if kind == "random":
         frame = _frame(doc, DEFAULT_FRAME)
         lo = _num(src, "obstacle_density", 0.3, "source")
         lp = _num(src, "private_density", 0.1, "source")
-        rng = np.random.default_rng(int(_num(src, "seed", 0, "source")))
+        rng = np.random.default_rng(int(src.get("seed", 0)))
         world = random_world(rng, shape, lo, lp, start, goal).world
         from scmp_sim.world.mesh import grid_city  # trimesh: heavy, only for voxel worlds
 
@@ -343,7 +344,7 @@ def scenario_from_dict(doc: dict, name: str, source: str, ddir: Path | None,
             frame = _frame(doc, DEFAULT_FRAME)
             from scmp_sim.world.synthetic import synthetic_city  # shapely/trimesh: heavy, per kind
 
-            city = synthetic_city(int(_num(src, "seed", 0, "source")), (float(size[0]), float(size[1])), frame=frame)
+            city = synthetic_city(int(src.get("seed", 0)), (float(size[0]), float(size[1])), frame=frame)
         elif kind in ("osm", "geojson"):
             files = _files(src, ddir, name)
             frame = _frame(doc, None)
@@ -363,13 +364,13 @@ def scenario_from_dict(doc: dict, name: str, source: str, ddir: Path | None,
             city = _boxes_city(src, frame, name)
         if "centre" in g:
             c = g["centre"]
-            if not (isinstance(c, list) and len(c) == 2):
+            if len(c) != 2:
                 raise WorldDataError("grid.centre must be [east, north] metres")
-            centre = (_num({"e": c[0]}, "e", None, "grid.centre"), _num({"n": c[1]}, "n", None, "grid.centre"))
+            centre = (float(c[0]), float(c[1]))
             spec = GridSpec.centred(centre, cell, shape)
         elif "origin" in g:
             o = g["origin"]
-            if not (isinstance(o, list) and len(o) == 2):
+            if len(o) != 2:
                 raise WorldDataError("grid.origin must be [east, north] metres")
             spec = GridSpec((float(o[0]), float(o[1])), cell, shape)
         else:
@@ -399,7 +400,7 @@ def scenario_from_dict(doc: dict, name: str, source: str, ddir: Path | None,
         world = GridWorld(world.obstacles, world.region_centres, world.region_classes, world.start, world.goal,
                           world.risk_classes, build.stencils)
     via_v = m.get("reference_via", [])
-    if not (isinstance(via_v, list) and all(isinstance(c, list) and len(c) == 3 for c in via_v)):
+    if not all(len(c) == 3 for c in via_v):
         raise WorldDataError("mission.reference_via must be a list of [x, y, z] cells")
     mission = Mission(world, budget, camera, tuple(tuple(int(v) for v in c) for c in via_v))
     er = _num(m, "exploration_rate", 0.5, "mission")
