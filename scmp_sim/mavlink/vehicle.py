@@ -60,7 +60,7 @@ from typing import Callable, Sequence
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mav2
 
-from ..vehicle import VehicleError, VehicleState, fly_to_cell
+from ..vehicle import Listeners, VehicleError, VehicleState, fly_to_cell
 from ..vehicle.camera_modes import body_relative_yaw_deg, camera_mode
 from .link import LinkError, open_connection, parse_connection
 from .signing import load_key, setup_signing
@@ -106,7 +106,7 @@ class MavlinkVehicle(VehicleTelemetry, VehicleCommands, VehicleCamera):
         self.video_latency_s = float(video_latency_s)
         self._init_telemetry()
         self._init_commands()
-        self._listeners: list[list] = []
+        self._listeners = Listeners()
         self._closed = False
         self._hfov = 92.0
         self._video = None
@@ -324,24 +324,14 @@ class MavlinkVehicle(VehicleTelemetry, VehicleCommands, VehicleCamera):
     def add_listener(self, callback: Callable[[VehicleState], None], hz: float) -> None:
         """Call ``callback(state)`` about every 1/hz vehicle seconds while commands run (in the
         caller's thread, never the receive thread)."""
-        if not (hz > 0 and math.isfinite(hz)):
-            raise VehicleError(f"listener rate must be > 0 Hz, got {hz!r}")
-        self._listeners.append([callback, 1.0 / float(hz), self._t])
+        self._listeners.add(callback, hz, self._t)
 
     def remove_listener(self, callback: Callable[[VehicleState], None]) -> None:
-        self._listeners = [l for l in self._listeners if l[0] is not callback]
+        self._listeners.remove(callback)
 
     def _notify(self) -> None:
-        if not self._listeners:
-            return
-        t = self._t
-        due = [l for l in self._listeners if t + 1e-9 >= l[2]]
-        if not due:
-            return
-        st = self.state()
-        for l in due:
-            l[2] += l[1] * max(1, math.floor((t + 1e-9 - l[2]) / l[1]) + 1)
-            l[0](st)
+        if self._listeners:
+            self._listeners.notify(self._t, self.state)
 
     def close(self) -> None:
         if self._closed:

@@ -29,7 +29,7 @@ from typing import Callable, Sequence
 import numpy as np
 import pybullet as p
 
-from ..vehicle import CameraFrame, VehicleError, VehicleEvent, VehicleState, fly_to_cell
+from ..vehicle import CameraFrame, Listeners, VehicleError, VehicleEvent, VehicleState, fly_to_cell
 from ..vehicle.camera_modes import body_relative_yaw_deg, camera_mode
 from ..world.city import City
 from ..world.grid import GridMap
@@ -117,7 +117,7 @@ class SimVehicle:
         self._airborne = False
         self._events: list[VehicleEvent] = []
         self._ground_z = 0.0
-        self._listeners: list[list] = []     # [callback, period_s, next_t]
+        self._listeners = Listeners()
         info = p.getDynamicsInfo(self.body, -1, physicsClientId=c)
         self._inertial = (info[3], info[4])
         self._rb = self._rigid_body()
@@ -195,7 +195,7 @@ class SimVehicle:
             # each followed by PyBullet's collision detection
             k = min(KERNEL_SYNC_STEPS if near else KERNEL_FREE_STEPS, n - done)
             if self._listeners:          # stop where the next listener is due
-                due = min(l[2] for l in self._listeners)
+                due = self._listeners.next_due()
                 k = max(1, min(k, int(math.ceil((due - self.t) / dt - 1e-6))))
             wind = calm if self.wind is None else np.asarray(self.wind.step(k * dt), dtype=float)
             m = fl.fly(k, dt, True, cs, prm, a_inv, out, rb, x, v, q, wb, w_rot, wind, floor, ww,
@@ -303,13 +303,7 @@ class SimVehicle:
                 return
 
     def _notify(self) -> None:
-        due = [l for l in self._listeners if self.t + 1e-9 >= l[2]]
-        if not due:
-            return
-        st = self.state()
-        for l in due:
-            l[2] += l[1] * max(1, math.floor((self.t + 1e-9 - l[2]) / l[1]) + 1)
-            l[0](st)
+        self._listeners.notify(self.t, self.state)
 
     def _run_until(self, done: Callable[[], bool], timeout_s: float) -> bool:
         end = self.t + float(timeout_s)
@@ -465,12 +459,10 @@ class SimVehicle:
 
     def add_listener(self, callback: Callable[[VehicleState], None], hz: float) -> None:
         """Call ``callback(state)`` every 1/hz simulated seconds while commands run (telemetry)."""
-        if not (hz > 0 and math.isfinite(hz)):
-            raise VehicleError(f"listener rate must be > 0 Hz, got {hz!r}")
-        self._listeners.append([callback, 1.0 / float(hz), self.t])
+        self._listeners.add(callback, hz, self.t)
 
     def remove_listener(self, callback: Callable[[VehicleState], None]) -> None:
-        self._listeners = [l for l in self._listeners if l[0] is not callback]
+        self._listeners.remove(callback)
 
     def close(self) -> None:
         try:

@@ -10,10 +10,16 @@ A vehicle may have no camera images (a MAVLink aircraft flown without a video st
 so with ``has_camera = False`` and then gives :meth:`pose_frame` instead of :meth:`capture`.
 Both members are optional (:func:`has_camera` reads the attribute, default True: a vehicle that
 does not say otherwise captures images), so the protocol's required verbs stay the same.
+
+What every vehicle implements alike lives here once: :func:`fly_to_cell` (``goto_cell``) and
+:class:`Listeners` (``add_listener`` / ``remove_listener`` and calling the due ones).
+
+Imports: numpy, :mod:`scmp_sim.errors`.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Callable, Protocol, Sequence, runtime_checkable
 
@@ -175,6 +181,43 @@ def has_camera(vehicle) -> bool:
     """Whether ``vehicle.capture()`` gives camera images: a vehicle says otherwise with
     ``has_camera = False`` (MavlinkVehicle without a video source); default True."""
     return bool(getattr(vehicle, "has_camera", True))
+
+
+class Listeners:
+    """A vehicle's telemetry listeners (``add_listener`` / ``remove_listener``): each callback is
+    due every 1/hz seconds of the vehicle's own clock (simulated or the autopilot's boot time),
+    and a late one is called once, its next time moved past ``now`` on its own grid of periods.
+    Falsy when there are none, so a vehicle's step loop can skip it cheaply."""
+
+    def __init__(self) -> None:
+        self._items: list[list] = []     # [callback, period_s, next_t]
+
+    def __bool__(self) -> bool:
+        return bool(self._items)
+
+    def add(self, callback: Callable[[VehicleState], None], hz: float, now: float) -> None:
+        """Call ``callback(state)`` about every 1/``hz`` s from ``now`` (s); VehicleError (one
+        line) for a rate that is not a finite number > 0 Hz."""
+        if not (hz > 0 and math.isfinite(hz)):
+            raise VehicleError(f"listener rate must be > 0 Hz, got {hz!r}")
+        self._items.append([callback, 1.0 / float(hz), now])
+
+    def remove(self, callback: Callable[[VehicleState], None]) -> None:
+        self._items = [l for l in self._items if l[0] is not callback]
+
+    def next_due(self) -> float:
+        """The vehicle time (s) at which the next listener is due (there must be one)."""
+        return min(l[2] for l in self._items)
+
+    def notify(self, now: float, state: Callable[[], VehicleState]) -> None:
+        """Call every listener due at vehicle time ``now`` (s) with one ``state()``."""
+        due = [l for l in self._items if now + 1e-9 >= l[2]]
+        if not due:
+            return
+        st = state()
+        for l in due:
+            l[2] += l[1] * max(1, math.floor((now + 1e-9 - l[2]) / l[1]) + 1)
+            l[0](st)
 
 
 def fly_to_cell(vehicle, cell: Sequence[int], speed_m_s: float | None = None, timeout_s: float = 120.0,
