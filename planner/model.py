@@ -29,6 +29,16 @@ class PlannerInputError(ValueError):
     """Bad input to the planner (malformed world, impossible parameters). One-line message."""
 
 
+def _require_finite(obj, attrs: tuple[str, ...], what: str) -> None:
+    """A dataclass's numeric fields checked before their ranges: PlannerInputError ``'<what>:
+    <attr> must be a finite number, got <value>'`` for the first of ``attrs`` that is not a
+    finite int or float."""
+    for attr in attrs:
+        v = getattr(obj, attr)
+        if not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise PlannerInputError(f"{what}: {attr} must be a finite number, got {v!r}")
+
+
 @dataclass(frozen=True)
 class RiskClass:
     """A class of private region (Section III.B).
@@ -44,10 +54,7 @@ class RiskClass:
     r_high: float
 
     def __post_init__(self) -> None:
-        for attr in ("h", "r_low", "r_high"):
-            v = getattr(self, attr)
-            if not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise PlannerInputError(f"risk class {self.name!r}: {attr} must be a finite number, got {v!r}")
+        _require_finite(self, ("h", "r_low", "r_high"), f"risk class {self.name!r}")
         if self.h < 0:
             raise PlannerInputError(f"risk class {self.name!r}: impact h must be >= 0, got {self.h}")
         if self.r_low < 0 or self.r_high < 0:
@@ -135,10 +142,7 @@ class TimeBudget:
     objective: str = "product"
 
     def __post_init__(self) -> None:
-        for attr in ("t_b", "delta", "eta"):
-            v = getattr(self, attr)
-            if not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise PlannerInputError(f"time budget: {attr} must be a finite number, got {v!r}")
+        _require_finite(self, ("t_b", "delta", "eta"), "time budget")
         if self.t_b < 0:
             raise PlannerInputError(f"time budget: T_b must be >= 0, got {self.t_b}")
         if self.delta < 0:
