@@ -8,6 +8,7 @@ import threading
 from pathlib import Path
 
 import scmp_sim.mavlink  # noqa: F401  (MAVLINK20=1 before pymavlink loads)
+from scmp_sim.mavlink.link import free_port
 from scmp_sim.mavlink.sitl import SitlConfig, SitlEndpoint
 from scmp_sim.world.scenario import load_scenario
 
@@ -38,11 +39,8 @@ def make_world(tmp_path: Path):
 
 
 def free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
+    """A free loopback UDP port (:func:`scmp_sim.mavlink.link.free_port`)."""
+    return free_port()
 
 
 def endpoint(scenario, cache, port: int, **cfg) -> SitlEndpoint:

@@ -15,21 +15,14 @@ import numpy as np
 import pytest
 
 from mavlink_helpers import endpoint, free_udp_port
+from scmp_sim.mavlink.link import free_port
 from scmp_sim.cli import main
 from scmp_sim.world.scenario import load_scenario
 
 
-def _free_port(kind=socket.SOCK_DGRAM) -> int:
-    s = socket.socket(socket.AF_INET, kind)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
-
-
 @pytest.mark.slow
 def test_run_over_mavlink_against_the_sitl_process(tmp_path):
-    port, vport = _free_port(), _free_port(socket.SOCK_STREAM)
+    port, vport = free_port(), free_port(socket.SOCK_STREAM)
     sitl = subprocess.Popen([sys.executable, "-m", "scmp_sim", "sitl", "random-10", "--connect",
                              f"udpout:127.0.0.1:{port}", "--speed", "2", "--video-port", str(vport), "--quiet",
                              "--cache-dir", str(tmp_path / "cache")],

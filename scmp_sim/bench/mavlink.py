@@ -13,7 +13,6 @@ plain pymavlink ground station in this process:
 
 from __future__ import annotations
 
-import socket
 import statistics
 import tempfile
 import time
@@ -37,18 +36,10 @@ def _pct(xs, q: float) -> float:
     return xs[min(len(xs) - 1, int(round(q * (len(xs) - 1))))]
 
 
-def _free_udp_port() -> int:
-    """A loopback UDP port nothing listens on now."""
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
-
-
 def run(args) -> int:
     """``scmp-sim bench mavlink``: options commands, seconds, out."""
     # pymavlink, the SITL (pybullet): heavy; `scmp-sim` imports this module to build its parser, so it loads when the bench runs
+    from scmp_sim.mavlink.link import free_port
     from scmp_sim.mavlink.sitl import SitlConfig, SitlEndpoint
     from scmp_sim.mavlink.vehicle import MavlinkVehicle
     from pymavlink import mavutil  # noqa: E402  (after MAVLINK20=1: mavutil picks MAVLink 2)
@@ -57,7 +48,7 @@ def run(args) -> int:
     if args.commands < 1 or args.seconds <= 0:
         raise UserError("--commands must be >= 1 and --seconds > 0")
     sc = load_scenario(WORLD)
-    port = _free_udp_port()
+    port = free_port()
     with tempfile.TemporaryDirectory() as cache:
         ep = SitlEndpoint(sc, SitlConfig(connect=f"udpout:127.0.0.1:{port}", video_port=None), cache_dir=cache)
         ep.start()

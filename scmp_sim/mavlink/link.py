@@ -11,7 +11,7 @@ Accepted (pymavlink / MAVProxy / QGroundControl style, and MAVSDK's ``scheme://`
 
 :func:`parse_connection` turns one into a :class:`LinkSpec` or raises :class:`LinkError` with one
 line; :func:`open_connection` opens it with pymavlink's ``mavutil`` (MAVLink 2, ardupilotmega
-dialect, which includes common.xml).
+dialect, which includes common.xml); :func:`free_port` finds a free loopback port to meet on.
 """
 
 from __future__ import annotations
@@ -115,6 +115,17 @@ def is_loopback(host: str) -> bool:
         return ipaddress.ip_address(host).is_loopback
     except ValueError:
         return False
+
+
+def free_port(kind: int = socket.SOCK_DGRAM) -> int:
+    """A loopback port (127.0.0.1) nothing listens on now, UDP by default (``socket.SOCK_STREAM``:
+    TCP): where a SITL endpoint and its ground station on one machine meet (the MAVLink bench,
+    the tests). Free when asked; another process may take it before it is bound again."""
+    s = socket.socket(socket.AF_INET, kind)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
 
 
 def open_connection(spec: LinkSpec, source_system: int = 255, source_component: int = 190):
