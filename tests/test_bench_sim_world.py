@@ -2,17 +2,7 @@
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
-from pathlib import Path
-
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def run(*args, env=None):
-    return subprocess.run([sys.executable, "-m", "scmp_sim", *args], capture_output=True, text=True, cwd=ROOT,
-                          timeout=600, env={**os.environ, **(env or {})})
+from cli_helpers import run
 
 
 def test_bench_sim_and_world_write_their_sections(tmp_path):

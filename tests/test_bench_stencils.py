@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-import os
 import re
-import subprocess
-import sys
 from pathlib import Path
+
+from cli_helpers import run
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -30,11 +29,6 @@ view_radius = 3
 exploration_rate = 0.5
 seed = 0
 """
-
-
-def run(*args, env=None):
-    return subprocess.run([sys.executable, "-m", "scmp_sim", *args], capture_output=True, text=True, cwd=ROOT,
-                          timeout=600, env={**os.environ, **(env or {})})
 
 
 def test_bench_stencils_writes_its_section_and_rows(tmp_path):

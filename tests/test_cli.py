@@ -4,18 +4,13 @@ from __future__ import annotations
 
 import csv
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
+from cli_helpers import run
+
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def run(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "scmp_sim", *args], capture_output=True, text=True,
-                          cwd=cwd or ROOT, timeout=600)
 
 
 GOOD = """

@@ -11,19 +11,18 @@ import csv
 import json
 import math
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from cli_helpers import run as run_cli
 from planner.model import manhattan
 from scmp_sim.experiments.city import blocked_mask, draw_pairs, r_low_cells, seconds_at_levels
 from scmp_sim.experiments.conditions import table1_conditions
 from scmp_sim.experiments.tasks import grid_tasks, run_grid_task
 from scmp_sim.world.scenario import load_scenario
 
-ROOT = Path(__file__).resolve().parents[1]
 PLANNERS = ("SC", "PP", "SC-MP", "EXACT")
 LEVELS = ("detect", "observe", "recognise", "identify")
 
@@ -70,8 +69,7 @@ exploration_rate = 0.5
 
 
 def run(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "scmp_sim", *args], capture_output=True, text=True, cwd=ROOT,
-                          timeout=300)
+    return run_cli(*args, timeout=300)
 
 
 @pytest.fixture(scope="module")

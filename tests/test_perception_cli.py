@@ -2,20 +2,14 @@
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
+from cli_helpers import run
+
 ROOT = Path(__file__).resolve().parents[1]
 WEIGHTS = ROOT / "perception" / "weights" / "buildings.pt"
-
-
-def run(*args, env=None, timeout=600):
-    return subprocess.run([sys.executable, "-m", "scmp_sim", *args], capture_output=True, text=True, cwd=ROOT,
-                          timeout=timeout, env={**os.environ, **(env or {})})
 
 
 @pytest.mark.slow

@@ -9,13 +9,11 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
+from cli_helpers import run
 from planner.choices import Choices
 from scmp_sim.errors import UserError
 from scmp_sim.experiments.conditions import table1_conditions, table2_conditions
@@ -23,13 +21,7 @@ from scmp_sim.experiments.grid import ratio_ci95, run_world, summarise
 from scmp_sim.experiments.profiles import load_profiles, resolve
 from scmp_sim.experiments.tasks import grid_tasks, run_grid_task
 
-ROOT = Path(__file__).resolve().parent.parent
 PLANNERS = ("SC", "PP", "SC-MP")
-
-
-def run(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "scmp_sim", *args], capture_output=True, text=True, cwd=ROOT,
-                          timeout=600)
 
 
 def test_the_shipped_profiles():
