@@ -1,11 +1,14 @@
-"""Shared helpers of the MAVLink tests: a small boxes world, free UDP ports, an endpoint in a
-thread, a cuttable UDP relay (a link that can drop)."""
+"""Shared helpers of the MAVLink tests: a small boxes world (and the module-scoped ``world`` and
+``cache`` fixtures a test module imports), free UDP ports, an endpoint in a thread, a cuttable UDP
+relay (a link that can drop)."""
 
 from __future__ import annotations
 
 import socket
 import threading
 from pathlib import Path
+
+import pytest
 
 import scmp_sim.mavlink  # noqa: F401  (MAVLINK20=1 before pymavlink loads)
 from scmp_sim.mavlink.link import free_port
@@ -36,6 +39,18 @@ def make_world(tmp_path: Path):
     p = tmp_path / "mavlink-test.toml"
     p.write_text(WORLD)
     return load_scenario(p)
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory):
+    """A mesh cache directory shared by a test module's endpoints (a fixture: import it)."""
+    return tmp_path_factory.mktemp("meshes")
+
+
+@pytest.fixture(scope="module")
+def world(tmp_path_factory):
+    """The boxes world :data:`WORLD`, loaded once per test module (a fixture: import it)."""
+    return make_world(tmp_path_factory.mktemp("world"))
 
 
 def free_udp_port() -> int:

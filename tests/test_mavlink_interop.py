@@ -11,18 +11,8 @@ import time
 import numpy as np
 import pytest
 
-from mavlink_helpers import endpoint, free_udp_port, make_world
+from mavlink_helpers import cache, endpoint, free_udp_port, world  # noqa: F401  (cache, world: fixtures)
 from scmp_sim.mavlink.vehicle import MavlinkVehicle
-
-
-@pytest.fixture(scope="module")
-def cache(tmp_path_factory):
-    return tmp_path_factory.mktemp("meshes")
-
-
-@pytest.fixture(scope="module")
-def world(tmp_path_factory):
-    return make_world(tmp_path_factory.mktemp("world"))
 
 
 def test_mavsdk_connects_arms_takes_off_and_reads_position(world, cache):

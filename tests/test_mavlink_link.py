@@ -10,22 +10,12 @@ import time
 import numpy as np
 import pytest
 
-from mavlink_helpers import Relay, endpoint, free_udp_port, make_world
+from mavlink_helpers import Relay, cache, endpoint, free_udp_port, world  # noqa: F401  (cache, world: fixtures)
 from scmp_sim.assembly import open_vehicle
 from scmp_sim.mavlink.link import LinkError, parse_connection
 from scmp_sim.mavlink.signing import SigningError, load_key, setup_signing, write_key
 from scmp_sim.mavlink.vehicle import MavlinkVehicle
 from scmp_sim.vehicle import Vehicle, VehicleError
-
-
-@pytest.fixture(scope="module")
-def cache(tmp_path_factory):
-    return tmp_path_factory.mktemp("meshes")
-
-
-@pytest.fixture(scope="module")
-def world(tmp_path_factory):
-    return make_world(tmp_path_factory.mktemp("world"))
 
 
 def test_mavlink_vehicle_flies_the_sitl(world, cache):
