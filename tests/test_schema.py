@@ -281,6 +281,16 @@ def _params(tmp_path: Path, name: str, old: str, new: str) -> Path:
     return p
 
 
+def _one_line_error(call, error: type[Exception], prefix: str, pattern: str) -> None:
+    """``call()`` raises ``error`` with a one-line message that starts with ``prefix`` (the file)
+    and matches ``pattern``."""
+    with pytest.raises(error) as ei:
+        call()
+    msg = str(ei.value)
+    assert "\n" not in msg and msg.startswith(prefix), msg
+    assert re.search(pattern, msg), msg
+
+
 @pytest.mark.parametrize("name, old, new, pattern", [
     ("key", "mass_kg = 2.355", "mas_kg = 2.355",
      r"body: unknown key 'mas_kg' \(known: arm_length_m, .*\); did you mean mass_kg\?"),
@@ -299,11 +309,7 @@ def test_params_toml_mutations_through_load_airframe(tmp_path, name, old, new, p
     from scmp_sim.sim.airframe import load_airframe
 
     p = _params(tmp_path, name, old, new)
-    with pytest.raises(WorldDataError) as ei:
-        load_airframe(p)
-    msg = str(ei.value)
-    assert "\n" not in msg and msg.startswith(f"{p}: "), msg
-    assert re.search(pattern, msg), msg
+    _one_line_error(lambda: load_airframe(p), WorldDataError, f"{p}: ", pattern)
 
 
 @pytest.mark.parametrize("name, old, new, pattern", [
@@ -323,11 +329,7 @@ def test_params_toml_mutations_through_load_camera_modes(tmp_path, name, old, ne
     from scmp_sim.vehicle.camera_modes import CameraModeError, load_camera_modes
 
     p = _params(tmp_path, name, old, new)
-    with pytest.raises(CameraModeError) as ei:
-        load_camera_modes(p)
-    msg = str(ei.value)
-    assert "\n" not in msg and msg.startswith(f"{p.resolve()}: "), msg
-    assert re.search(pattern, msg), msg
+    _one_line_error(lambda: load_camera_modes(p), CameraModeError, f"{p.resolve()}: ", pattern)
 
 
 def test_shipped_params_load():
@@ -359,11 +361,7 @@ def test_params_toml_privacy_table_errors(tmp_path, name, old, new, pattern):
     from scmp_sim.vehicle.camera_modes import CameraModeError, load_privacy
 
     p = _params(tmp_path, name, old, new)
-    with pytest.raises(CameraModeError) as ei:
-        load_privacy(p)
-    msg = str(ei.value)
-    assert "\n" not in msg and msg.startswith(f"{p.resolve()}"), msg
-    assert re.search(pattern, msg), msg
+    _one_line_error(lambda: load_privacy(p), CameraModeError, f"{p.resolve()}", pattern)
 
 
 def test_world_risk_table_errors(tmp_path):
