@@ -111,6 +111,22 @@ def _random_instance(rng):
     return cost, start, goal, Window(t_opt, t_plan, eta)
 
 
+def _matches_brute_force(cost, start, goal, w, modes=None) -> Plan | None:
+    """solve() on one instance checked against brute_force(): both infeasible (None), or a Plan
+    with the optimal objective, the fewest steps among optima and a valid path (returned)."""
+    best, fewest, _ = brute_force(cost, start, goal, w)
+    res = solve(cost, start, goal, w, modes)
+    ctx = f"cost={cost.tolist()} start={start} goal={goal} window={w}"
+    if fewest is None:
+        assert isinstance(res, Infeasible) and not res.feasible, ctx
+        return None
+    assert isinstance(res, Plan), f"{ctx}: {res}"
+    assert res.objective == pytest.approx(best, rel=1e-9, abs=1e-9), ctx
+    assert res.steps == fewest, ctx
+    check_plan(res, cost, start, goal, w, modes)
+    return res
+
+
 @pytest.mark.parametrize("block", range(8))
 def test_solve_matches_brute_force(block):
     """>= 300 tiny random grids in total (8 blocks of 50)."""
@@ -119,17 +135,7 @@ def test_solve_matches_brute_force(block):
     for _ in range(50):
         cost, start, goal, w = _random_instance(rng)
         modes = rng.integers(0, 3, size=cost.shape).astype(np.int8)
-        best, fewest, _ = brute_force(cost, start, goal, w)
-        res = solve(cost, start, goal, w, modes)
-        ctx = f"cost={cost.tolist()} start={start} goal={goal} window={w}"
-        if fewest is None:
-            assert isinstance(res, Infeasible) and not res.feasible, ctx
-            continue
-        n_feasible += 1
-        assert isinstance(res, Plan), f"{ctx}: {res}"
-        assert res.objective == pytest.approx(best, rel=1e-9, abs=1e-9), ctx
-        assert res.steps == fewest, ctx
-        check_plan(res, cost, start, goal, w, modes)
+        n_feasible += _matches_brute_force(cost, start, goal, w, modes) is not None
     assert n_feasible >= 10  # the instance mix exercises the optimum, not only infeasibility
 
 
@@ -158,17 +164,9 @@ def test_solve_matches_brute_force_detours(block):
     detours = 0
     for _ in range(50):
         cost, start, goal, w = _detour_instance(rng)
-        best, fewest, _ = brute_force(cost, start, goal, w)
-        res = solve(cost, start, goal, w)
-        ctx = f"cost={cost.tolist()} start={start} goal={goal} window={w}"
-        if fewest is None:
-            assert isinstance(res, Infeasible), ctx
-            continue
-        assert isinstance(res, Plan), f"{ctx}: {res}"
-        assert res.objective == pytest.approx(best, rel=1e-9, abs=1e-9), ctx
-        assert res.steps == fewest, ctx
-        check_plan(res, cost, start, goal, w)
-        detours += res.steps > manhattan(start, goal)
+        res = _matches_brute_force(cost, start, goal, w)
+        if res is not None:
+            detours += res.steps > manhattan(start, goal)
     assert detours >= 1  # about 1 in 9 instances detours (23 of 200 over the 4 blocks)
 
 
