@@ -1,5 +1,6 @@
-"""Shared helpers of the MAVLink tests: a small boxes world, free UDP ports, an endpoint in a
-thread, a cuttable UDP relay (a link that can drop)."""
+"""Shared helpers of the MAVLink tests: a small boxes world (and the module-scoped ``world`` and
+``cache`` fixtures a test module imports), free UDP ports, an endpoint in a thread, a cuttable UDP
+relay (a link that can drop)."""
 
 from __future__ import annotations
 
@@ -7,7 +8,10 @@ import socket
 import threading
 from pathlib import Path
 
+import pytest
+
 import scmp_sim.mavlink  # noqa: F401  (MAVLINK20=1 before pymavlink loads)
+from scmp_sim.mavlink.link import free_port
 from scmp_sim.mavlink.sitl import SitlConfig, SitlEndpoint
 from scmp_sim.world.scenario import load_scenario
 
@@ -37,12 +41,21 @@ def make_world(tmp_path: Path):
     return load_scenario(p)
 
 
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory):
+    """A mesh cache directory shared by a test module's endpoints (a fixture: import it)."""
+    return tmp_path_factory.mktemp("meshes")
+
+
+@pytest.fixture(scope="module")
+def world(tmp_path_factory):
+    """The boxes world :data:`WORLD`, loaded once per test module (a fixture: import it)."""
+    return make_world(tmp_path_factory.mktemp("world"))
+
+
 def free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
+    """A free loopback UDP port (:func:`scmp_sim.mavlink.link.free_port`)."""
+    return free_port()
 
 
 def endpoint(scenario, cache, port: int, **cfg) -> SitlEndpoint:

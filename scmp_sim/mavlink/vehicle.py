@@ -60,8 +60,8 @@ from typing import Callable, Sequence
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mav2
 
-from ..vehicle import VehicleError, VehicleState
-from ..vehicle.camera_modes import CameraModeError, body_relative_yaw_deg, camera_mode
+from ..vehicle import Listeners, VehicleError, VehicleState, fly_to_cell
+from ..vehicle.camera_modes import body_relative_yaw_deg, camera_mode
 from .link import LinkError, open_connection, parse_connection
 from .signing import load_key, setup_signing
 from .vehicle_camera import VehicleCamera, m100_airframe
@@ -106,7 +106,7 @@ class MavlinkVehicle(VehicleTelemetry, VehicleCommands, VehicleCamera):
         self.video_latency_s = float(video_latency_s)
         self._init_telemetry()
         self._init_commands()
-        self._listeners: list[list] = []
+        self._listeners = Listeners()
         self._closed = False
         self._hfov = 92.0
         self._video = None
@@ -225,12 +225,8 @@ class MavlinkVehicle(VehicleTelemetry, VehicleCommands, VehicleCamera):
 
     def goto_cell(self, cell: Sequence[int], speed_m_s: float | None = None, timeout_s: float = 120.0,
                   tolerance_m: float = 0.3) -> bool:
-        if self.grid is None:
-            raise VehicleError("this vehicle has no grid: give MavlinkVehicle(grid=...) to fly to cells")
-        c = tuple(int(v) for v in cell)
-        if not all(0 <= c[i] < self.grid.shape[i] for i in range(3)):
-            raise VehicleError(f"cell {c} lies outside the grid {self.grid.shape}")
-        return self.goto(self.grid.cell_centre_local(c), speed_m_s, None, tolerance_m, timeout_s)
+        """Fly to the centre of a grid cell of the world (:func:`scmp_sim.vehicle.fly_to_cell`)."""
+        return fly_to_cell(self, cell, speed_m_s, timeout_s, tolerance_m)
 
     def hold(self) -> None:
         """Hold the current position (a position target where the vehicle is)."""
@@ -295,10 +291,7 @@ class MavlinkVehicle(VehicleTelemetry, VehicleCommands, VehicleCamera):
 
     def set_camera_mode(self, mode: str) -> None:
         """A planner camera mode (assets/m100/params.toml [camera_modes]) as gimbal set-points."""
-        try:
-            m = camera_mode(mode)
-        except CameraModeError as e:
-            raise VehicleError(str(e)) from None
+        m = camera_mode(mode, error=VehicleError)
         self._hfov = m.hfov_deg
         # the mode's yaw is world-fixed (ENU): the gimbal pans against the airframe's heading
         self.set_gimbal(m.pitch_deg, body_relative_yaw_deg(m.yaw_deg, self.state().yaw), wait=False)
@@ -331,24 +324,14 @@ class MavlinkVehicle(VehicleTelemetry, VehicleCommands, VehicleCamera):
     def add_listener(self, callback: Callable[[VehicleState], None], hz: float) -> None:
         """Call ``callback(state)`` about every 1/hz vehicle seconds while commands run (in the
         caller's thread, never the receive thread)."""
-        if not (hz > 0 and math.isfinite(hz)):
-            raise VehicleError(f"listener rate must be > 0 Hz, got {hz!r}")
-        self._listeners.append([callback, 1.0 / float(hz), self._t])
+        self._listeners.add(callback, hz, self._t)
 
     def remove_listener(self, callback: Callable[[VehicleState], None]) -> None:
-        self._listeners = [l for l in self._listeners if l[0] is not callback]
+        self._listeners.remove(callback)
 
     def _notify(self) -> None:
-        if not self._listeners:
-            return
-        t = self._t
-        due = [l for l in self._listeners if t + 1e-9 >= l[2]]
-        if not due:
-            return
-        st = self.state()
-        for l in due:
-            l[2] += l[1] * max(1, math.floor((t + 1e-9 - l[2]) / l[1]) + 1)
-            l[0](st)
+        if self._listeners:
+            self._listeners.notify(self._t, self.state)
 
     def close(self) -> None:
         if self._closed:

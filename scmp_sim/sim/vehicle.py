@@ -29,8 +29,8 @@ from typing import Callable, Sequence
 import numpy as np
 import pybullet as p
 
-from ..vehicle import CameraFrame, VehicleError, VehicleEvent, VehicleState
-from ..vehicle.camera_modes import body_relative_yaw_deg, load_camera_modes
+from ..vehicle import CameraFrame, Listeners, VehicleError, VehicleEvent, VehicleState, fly_to_cell
+from ..vehicle.camera_modes import body_relative_yaw_deg, camera_mode
 from ..world.city import City
 from ..world.grid import GridMap
 from ..world.mesh import build_meshes
@@ -110,7 +110,6 @@ class SimVehicle:
         self.wind = wind
         self.renderer = Renderer(renderer)
         self.resolution = tuple(resolution) if resolution else tuple(self.airframe.camera.sim_resolution)
-        self.camera_modes = load_camera_modes()
         self._hfov = self.airframe.camera.hfov_wide_deg
         self.t = 0.0
         self.armed = False
@@ -118,7 +117,7 @@ class SimVehicle:
         self._airborne = False
         self._events: list[VehicleEvent] = []
         self._ground_z = 0.0
-        self._listeners: list[list] = []     # [callback, period_s, next_t]
+        self._listeners = Listeners()
         info = p.getDynamicsInfo(self.body, -1, physicsClientId=c)
         self._inertial = (info[3], info[4])
         self._rb = self._rigid_body()
@@ -196,7 +195,7 @@ class SimVehicle:
             # each followed by PyBullet's collision detection
             k = min(KERNEL_SYNC_STEPS if near else KERNEL_FREE_STEPS, n - done)
             if self._listeners:          # stop where the next listener is due
-                due = min(l[2] for l in self._listeners)
+                due = self._listeners.next_due()
                 k = max(1, min(k, int(math.ceil((due - self.t) / dt - 1e-6))))
             wind = calm if self.wind is None else np.asarray(self.wind.step(k * dt), dtype=float)
             m = fl.fly(k, dt, True, cs, prm, a_inv, out, rb, x, v, q, wb, w_rot, wind, floor, ww,
@@ -304,13 +303,7 @@ class SimVehicle:
                 return
 
     def _notify(self) -> None:
-        due = [l for l in self._listeners if self.t + 1e-9 >= l[2]]
-        if not due:
-            return
-        st = self.state()
-        for l in due:
-            l[2] += l[1] * max(1, math.floor((self.t + 1e-9 - l[2]) / l[1]) + 1)
-            l[0](st)
+        self._listeners.notify(self.t, self.state)
 
     def _run_until(self, done: Callable[[], bool], timeout_s: float) -> bool:
         end = self.t + float(timeout_s)
@@ -402,13 +395,8 @@ class SimVehicle:
 
     def goto_cell(self, cell: Sequence[int], speed_m_s: float | None = None, timeout_s: float = 120.0,
                   tolerance_m: float = 0.3) -> bool:
-        """Fly to the centre of a grid cell of the world."""
-        if self.grid is None:
-            raise VehicleError("this vehicle has no grid: give SimVehicle(grid=...) to fly to cells")
-        c = tuple(int(v) for v in cell)
-        if not all(0 <= c[i] < self.grid.shape[i] for i in range(3)):
-            raise VehicleError(f"cell {c} lies outside the grid {self.grid.shape}")
-        return self.goto(self.grid.cell_centre_local(c), speed_m_s, None, tolerance_m, timeout_s)
+        """Fly to the centre of a grid cell of the world (:func:`scmp_sim.vehicle.fly_to_cell`)."""
+        return fly_to_cell(self, cell, speed_m_s, timeout_s, tolerance_m)
 
     def set_velocity(self, velocity: Sequence[float], yaw_rate: float = 0.0, duration_s: float = 0.0) -> None:
         self._require_flying("set a velocity")
@@ -430,10 +418,8 @@ class SimVehicle:
         return ok
 
     def set_camera_mode(self, mode: str) -> None:
-        try:
-            m = self.camera_modes[mode]
-        except KeyError:
-            raise VehicleError(f"unknown camera mode {mode!r}; known: {', '.join(self.camera_modes)}") from None
+        """A planner camera mode (assets/m100/params.toml [camera_modes]) as gimbal set-points."""
+        m = camera_mode(mode, error=VehicleError)
         self._hfov = m.hfov_deg
         # the mode's yaw is world-fixed (ENU): the gimbal pans against the airframe's heading
         self.set_gimbal(m.pitch_deg, body_relative_yaw_deg(m.yaw_deg, self.state().yaw), wait=False)
@@ -473,12 +459,10 @@ class SimVehicle:
 
     def add_listener(self, callback: Callable[[VehicleState], None], hz: float) -> None:
         """Call ``callback(state)`` every 1/hz simulated seconds while commands run (telemetry)."""
-        if not (hz > 0 and math.isfinite(hz)):
-            raise VehicleError(f"listener rate must be > 0 Hz, got {hz!r}")
-        self._listeners.append([callback, 1.0 / float(hz), self.t])
+        self._listeners.add(callback, hz, self.t)
 
     def remove_listener(self, callback: Callable[[VehicleState], None]) -> None:
-        self._listeners = [l for l in self._listeners if l[0] is not callback]
+        self._listeners.remove(callback)
 
     def close(self) -> None:
         try:
