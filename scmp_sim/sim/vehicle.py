@@ -19,6 +19,11 @@ crashes and everything after them are PyBullet's again. tests/test_sim_vehicle.p
 both integrators fly the same legs to within centimetres.
 
 Commands block, stepping the simulation, until done or ``timeout_s`` of simulated time.
+
+Imports: numpy, pybullet, :mod:`scmp_sim.vehicle` (the protocol, the camera-mode table),
+:mod:`scmp_sim.world` (city, grid, meshes) and this package's fastloop, airframe, clearance,
+camera (the renderer), controller, dynamics, gimbal, render_backend (``quiet_native_output``)
+and scene.
 """
 
 from __future__ import annotations
@@ -37,10 +42,11 @@ from ..world.mesh import build_meshes
 from . import fastloop as fl
 from .airframe import ASSETS, GRAVITY, Airframe, load_airframe
 from .clearance import ClearanceMap, clearance_map
-from .camera import Renderer, camera_intrinsics, quiet_native_output
+from .camera import Renderer, camera_intrinsics
 from .controller import FlightController
 from .dynamics import RotorDynamics, Wind, configure_body, read_state
 from .gimbal import Gimbal
+from .render_backend import quiet_native_output
 from .scene import CityScene
 
 URDF = ASSETS / "m100_flight.urdf"  # the airframe without gimbal links: the gimbal is kinematic
