@@ -115,6 +115,16 @@ def _segmentation_lut(values: dict[int, int]) -> np.ndarray:
     return lut
 
 
+def _write_look_folder(look, folder: Path) -> None:
+    """Write a city look's files (:func:`~scmp_sim.sim.look.city_look.write_look_files`) into
+    ``folder`` with their manifest ``files.json``: the file names of the buildings (by index)
+    and the trees, the atlas height in rows and each file's bounding sphere (centre x, y, z and
+    radius, m): what a scene reads back instead of building the look's files again."""
+    b, t, h, sph = write_look_files(look, folder)
+    (folder / "files.json").write_text(json.dumps({"buildings": {str(i): f.name for i, f in b.items()},
+                                                   "trees": [f.name for f in t], "rows": h, "spheres": sph}))
+
+
 class CityScene:
     """The city in a PyBullet physics client and in render clients.
 
@@ -393,33 +403,30 @@ class CityScene:
 
     def _look_files(self):
         """(building objs, tree objs, atlas rows, folder) of the city look, written once per city
-        and look (temp folder + rename, as the plain look's files)."""
+        and look (temp folder + rename, as the plain look's files; into a temporary folder removed
+        on :meth:`close` if the cache is not writable), and read back from where they were written."""
         if getattr(self, "_look_file_cache", None) is not None:
             return self._look_file_cache
         look = self.city_look
         final = self._look_dir()
         stamp = f"{self.mesh_set.key}\n{look.key}\n"
-        manifest = final / "files.json"
-        if not ((final / "key.txt").is_file() and (final / "key.txt").read_text() == stamp and manifest.is_file()):
+        if not ((final / "key.txt").is_file() and (final / "key.txt").read_text() == stamp
+                and (final / "files.json").is_file()):
             try:
                 final.parent.mkdir(parents=True, exist_ok=True)
                 tmp = final.parent / f".tmp-look-{final.name}-{os.getpid()}-{uuid.uuid4().hex[:8]}"
-                b, t, h, sph = write_look_files(look, tmp)
-                (tmp / "files.json").write_text(json.dumps({"buildings": {str(i): p.name for i, p in b.items()},
-                                                            "trees": [p.name for p in t], "rows": h, "spheres": sph}))
+                _write_look_folder(look, tmp)
                 (tmp / "key.txt").write_text(stamp)
                 try:
                     os.rename(tmp, final)
                 except OSError:
                     shutil.rmtree(final, ignore_errors=True)
                     os.rename(tmp, final)
-            except OSError:
+            except OSError:         # the cache is not writable: a temporary folder, removed on close
                 final = Path(tempfile.mkdtemp(prefix="scmp-look-"))
                 self._tmp_dirs.append(final)
-                b, t, h, sph = write_look_files(look, final)
-                (final / "files.json").write_text(json.dumps({"buildings": {str(i): p.name for i, p in b.items()},
-                                                              "trees": [p.name for p in t], "rows": h, "spheres": sph}))
-        m = json.loads(manifest.read_text())
+                _write_look_folder(look, final)
+        m = json.loads((final / "files.json").read_text())     # where the files were written
         self._look_file_cache = ({int(i): final / n for i, n in m["buildings"].items()},
                                  [final / n for n in m["trees"]], int(m["rows"]), final)
         self._look_spheres = m.get("spheres", {})
