@@ -3,8 +3,9 @@ command line imports it, and one place assembles a run.
 
 The graph is read with ``ast`` (no module is imported): an edge A -> B for every ``import`` or
 ``from ... import`` in A that names B or a name inside B, at module level or inside a function
-(an import inside a function still ties the two modules together); imports under
-``if TYPE_CHECKING:`` do not count.
+(an import inside a function still ties the two modules together), and under
+``if TYPE_CHECKING:`` as well: a type-only import is still a dependency of the one module on the
+other (a reader, a type checker and the layering see it), so no cycle may run through one either.
 """
 
 from __future__ import annotations
@@ -53,17 +54,11 @@ def _targets(mod: str, path: Path, node: ast.AST) -> list[str]:
 
 
 def _imports(mod: str, path: Path) -> set[str]:
+    """The project modules that ``mod`` (the file ``path``) imports anywhere in it."""
     out: set[str] = set()
-
-    def visit(node: ast.AST) -> None:
-        for child in ast.iter_child_nodes(node):
-            if isinstance(child, ast.If) and "TYPE_CHECKING" in ast.unparse(child.test):
-                continue
-            if isinstance(child, (ast.Import, ast.ImportFrom)):
-                out.update(o for t in _targets(mod, path, child) if (o := _owner(t)))
-            visit(child)
-
-    visit(ast.parse(path.read_text(), str(path)))
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, (ast.Import, ast.ImportFrom)):
+            out.update(o for t in _targets(mod, path, node) if (o := _owner(t)))
     out.discard(mod)
     return out
 
@@ -121,6 +116,13 @@ def test_the_graph_is_read():
     assert {"scmp_sim.cli", "scmp_sim.assembly", "planner.online", "perception.api"} <= set(MODULES)
     assert "scmp_sim.assembly" in GRAPH["scmp_sim.cli.run"]
     assert "planner.model" in GRAPH["scmp_sim.errors"]
+
+
+def test_type_only_and_function_level_imports_count(tmp_path):
+    f = tmp_path / "made_up.py"
+    f.write_text("from typing import TYPE_CHECKING\n\nif TYPE_CHECKING:\n    from scmp_sim.assembly import RunSpec\n\n"
+                 "def f():\n    from ..world import scenario\n")
+    assert _imports("scmp_sim.bench.made_up", f) == {"scmp_sim.assembly", "scmp_sim.world.scenario"}
 
 
 def test_cycle_finder_finds_a_cycle():
