@@ -64,10 +64,6 @@ PRIVACY = Table({"dori_levels": array_of(STRING_V, "an array of level names"),
                  "dori_weights": array_of(NUMBER, "an array of weights"),
                  "yard_m": NUMBER, "r_low_m": NUMBER, "presence": STRING_V})
 
-#: Where r_low is measured from: the region's centre cell (eq 1's d, the paper's meaning) or,
-#: as an option, the private area (yard) itself too.
-PRESENCE = ("centre", "yard")
-
 #: IEC EN 62676-4 (DORI) levels and their pixel densities at the target (px/m).
 DORI_LEVELS = ("detect", "observe", "recognise", "identify")
 DORI_PX_PER_M = (25.0, 62.5, 125.0, 250.0)
@@ -80,8 +76,9 @@ class PrivacyParams:
     levels: DORI level names, coarsest first; px_per_m: their pixel densities at the target
     (px/m, strictly increasing); weights: each level's weight in a region's exposure (>= 0);
     yard_m: yard width around a footprint (m); r_low_m: presence is denied within this distance
-    (m) of a region's centre cell; presence: "centre" (r_low from the centre cell, eq 1's
-    distance) or "yard" (also from the private area: a cell 5 m over a garden is denied)."""
+    (m) of a region's centre cell; presence: the presence model, where else presence is denied
+    (a name of ``scmp_sim.world.presence.PRESENCE_MODELS``, which checks it when a world's
+    camera model is built: "centre", eq 1's distance only, or "yard", also near the private area)."""
 
     levels: tuple[str, ...] = DORI_LEVELS
     px_per_m: tuple[float, ...] = DORI_PX_PER_M
@@ -91,8 +88,6 @@ class PrivacyParams:
     presence: str = "centre"
 
     def __post_init__(self) -> None:
-        if self.presence not in PRESENCE:
-            raise CameraModeError(f"privacy: presence must be one of {', '.join(PRESENCE)}, got {self.presence!r}")
         n = len(self.levels)
         if n == 0 or len(self.px_per_m) != n or len(self.weights) != n:
             raise CameraModeError(f"privacy: dori_levels, dori_px_per_m and dori_weights must have the same length "

@@ -7,7 +7,7 @@ camera mode (assets/m100/params.toml ``[camera_modes]``, in the planner's mode o
 overrides them). Its own module so that the risk-model registry (:mod:`.risk_model`) and the
 models' computation can both import it.
 
-Imports: :mod:`scmp_sim.vehicle.camera_modes`, :mod:`.city`.
+Imports: :mod:`scmp_sim.vehicle.camera_modes`, :mod:`.city`, :mod:`.presence` (the presence models).
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 from ..vehicle.camera_modes import CameraModeSetting, PrivacyParams
 from .city import WorldDataError
+from .presence import check_presence
 
 
 @dataclass(frozen=True)
@@ -29,6 +30,7 @@ class CameraRisk:
     def __post_init__(self) -> None:
         if len(self.mode_names) != len(self.modes) or not self.modes:
             raise WorldDataError("camera risk: one physical setting per planner camera mode is needed")
+        check_presence(self.privacy.presence, "privacy.presence")
 
     def mode(self, name: str) -> CameraModeSetting:
         return self.modes[self.mode_names.index(name)]

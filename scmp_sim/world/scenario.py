@@ -87,6 +87,7 @@ from scmp_sim.world.geojson import load_geojson
 from scmp_sim.world.grid import GridMap, GridSpec, discretise
 from scmp_sim.world.gridfile import (CAMERA, GRID_FILE, RISK_CLASSES, GridFileError, camera_from_table,
                                      parse_grid_mission, risk_classes_from_doc)
+from scmp_sim.world.presence import check_presence
 from scmp_sim.world.risk_model import DEFAULT_RISK_MODEL, RISK_MODELS, CameraRisk
 from scmp_sim.world.mapping import FIELD_MAPPING, TAG_MAPPING, FieldMapping, TagMapping
 
@@ -444,4 +445,6 @@ def camera_risk_of(camera, risk_t: dict, required: bool = True):
         privacy = load_privacy().replace({k: v for k, v in risk_t.items() if k != "model"}, "risk")
     except CameraModeError as e:
         raise WorldDataError(str(e)) from None
+    check_presence(privacy.presence, "risk.presence" if "presence" in risk_t else "assets/m100/params.toml "
+                   "[privacy] presence")
     return CameraRisk(names, tuple(modes[n] for n in names), privacy)
