@@ -143,7 +143,8 @@ def coco_map(detections: Sequence[np.ndarray], targets: Sequence[np.ndarray], nu
     """(mAP@0.5, mAP@0.5:0.95, AP@0.5 per class, AP@0.5:0.95 per class) by pycocotools;
     ``ignore``: per image ignore boxes (crowd annotations of every class)."""
     ign = _ignore_boxes(ignore, len(targets))
-    from pycocotools.coco import COCO  # lazy: only the mAP needs pycocotools (~0.1 s to import)
+    # pycocotools: only the mAP needs it (~0.1 s to import)
+    from pycocotools.coco import COCO
     from pycocotools.cocoeval import COCOeval
 
     images, anns, dets, crowd = [], [], [], []

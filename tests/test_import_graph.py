@@ -407,3 +407,66 @@ def test_the_checker_finds_what_a_row_does_not_allow():
     }
     # only the rows given are checked (test_every_module_of_scmp_sim_has_a_row: none is missing)
     assert _violations(contracts[:1], graph, external) == {"scmp_sim.a": ["numpy"]}
+
+
+# ------------------------------------------------------------------------ lazy imports
+
+#: What a function-level import may defer: a dependency whose import costs noticeable time or
+#: memory (or is optional), named in a comment beside it (README: "a lazy import names the heavy
+#: dependency it defers").
+HEAVY = ("torch", "cv2", "matplotlib", "meshcat", "dask", "pybullet", "numba", "trimesh", "pymavlink", "osmium",
+         "shapely", "pycocotools", "imageio", "ffmpeg", "yaml", "embreex", "mavsdk", "zmq", "pyproj")
+
+
+def lazy_imports_without_reason(path: Path) -> list[str]:
+    """Imports inside a function of ``path`` without a comment saying what heavy dependency
+    they defer: a comment on the import's line or in the comment lines right above it (or above
+    the run of imports it belongs to) that names a :data:`HEAVY` dependency, or any comment
+    where the import itself is of one (``import cv2  # only to read a frame``); and stdlib
+    imports inside a function (nothing to defer: they go to the top)."""
+    lines = path.read_text().splitlines()
+    out = []
+    for fn in ast.walk(ast.parse("\n".join(lines), str(path))):
+        if not isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            continue
+        for node in ast.walk(fn):
+            if not isinstance(node, (ast.Import, ast.ImportFrom)):
+                continue
+            first = (node.names[0].name if isinstance(node, ast.Import) else node.module or "").split(".")[0]
+            where = f"{path.relative_to(REPO)}:{node.lineno}: {lines[node.lineno - 1].strip()}"
+            if not getattr(node, "level", 0) and first in sys.stdlib_module_names:
+                out.append(where + "  (stdlib: import it at module top)")
+                continue
+            text = [lines[k] for k in range(node.lineno - 1, node.end_lineno)]
+            k = node.lineno - 2
+            while k >= 0 and (lines[k].strip().startswith(("from ", "import ", ")")) or not lines[k].strip()
+                              or lines[k].startswith((" " * 8, "\t")) and lines[k].strip().endswith((",", "("))):
+                k -= 1                         # over the run of imports (and their continuation lines)
+            while k >= 0 and lines[k].strip().startswith("#"):
+                text.append(lines[k])
+                k -= 1
+            comments = " ".join(t.split("#", 1)[1] for t in text if "#" in t)
+            if not (any(re.search(rf"\b{h}\b", comments) for h in HEAVY) or (comments and first in HEAVY)):
+                out.append(where)
+    return out
+
+
+def test_the_lazy_import_check_sees_a_reason_and_its_absence(tmp_path):
+    f = REPO / "tests" / "_lazy_probe.py"
+    try:
+        f.write_text("def a():\n    # torch: heavy\n    import perception.detector\n    import perception.nms\n\n"
+                     "def b():\n    import perception.nms  # light\n\n"
+                     "def c():\n    import json\n\n"
+                     "def d():\n    from perception import loss  # cv2 only here\n\n"
+                     "def e():\n    import matplotlib  # a figure\n    import cv2\n")
+        found = lazy_imports_without_reason(f)
+        assert [x.split(": ", 1)[1] for x in found] == ["import perception.nms  # light",
+                                                        "import json  (stdlib: import it at module top)",
+                                                        "import cv2"]
+    finally:
+        f.unlink()
+
+
+def test_every_lazy_import_names_the_heavy_dependency_it_defers():
+    bad = [x for p in MODULES.values() for x in lazy_imports_without_reason(p)]
+    assert bad == [], f"{len(bad)} lazy imports without a reason:\n" + "\n".join(bad)

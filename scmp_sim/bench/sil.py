@@ -102,7 +102,8 @@ def bench_sil(sc, spec: "RunSpec") -> dict:
 def run(args) -> int:
     """``scmp-sim bench sil``: options world, planner, perception, control_hz, data_dir,
     cache_dir, out."""
-    from scmp_sim.assembly import RunSpec   # see bench_sil
+    # the simulator (pybullet, numba) through assembly: heavy, as in bench_sil
+    from scmp_sim.assembly import RunSpec
 
     sc, note = bench_world(args.world, args.data_dir)
     # checks the planner, perception and control rate (one-line UserErrors)

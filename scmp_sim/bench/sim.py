@@ -15,6 +15,7 @@ It flies straight legs, not a mission, so it builds its vehicle with
 from __future__ import annotations
 
 import statistics
+import tempfile
 import time
 from pathlib import Path
 
@@ -155,8 +156,7 @@ def look_frame_times(sc, frames: int, cache_dir) -> dict:
     planning step of a 10 m grid) 45 m up across the grid. Also each look's scene build (the
     first render client: for the city look its roof specs, ground cover (from the mesh cache's
     ground folder when there), height raster and render files, written into an empty folder)."""
-    import tempfile
-
+    # pybullet, numba and trimesh (the scenes, the renderer): heavy; `scmp-sim` imports this module for its parser
     import pybullet as p
     from scmp_sim.datagen.poses import camera_pose
     from scmp_sim.sim.camera import Renderer

@@ -46,10 +46,18 @@ from pathlib import Path
 
 import numpy as np
 
+from planner.episode import run_episode
+from planner.exact import Plan
+from planner.online import SCMP
+
+from scmp_sim.bench.planner import _Timed, time_exact
 from scmp_sim.bench.report import (DEFAULT_WORLD, bench_world, emit_section, format_load, load_average, log,
                                    section_head)
 from scmp_sim.errors import UserError
 from scmp_sim.resources import CACHE_DIR_ENV, REPO_ROOT
+from scmp_sim.world.city import City
+from scmp_sim.world.private_areas import PrivateAreas, private_areas
+from scmp_sim.world.scenario import camera_model_config, camera_risk_of, load_scenario
 
 SECTION = "stencils"
 TITLE = "Camera risk model: stencils, planner, ray test"
@@ -122,8 +130,6 @@ def _h_of_class(world) -> np.ndarray:
 
 def _one_region(sc, areas):
     """A one-region problem of the world (the first region with an area): for a kernel call."""
-    from scmp_sim.world.private_areas import PrivateAreas
-
     w = sc.mission.world
     r = next((i for i, a in enumerate(areas.area_m2) if a > 0), 0)
     pa = PrivateAreas((areas.polygons[r],), areas.building[r:r + 1], areas.yard_m)
@@ -158,9 +164,6 @@ def compile_in_child(world_source: str, data_dir: str | None) -> dict | None:
 
 
 def _child_compile(world: str, data_dir: str | None) -> int:
-    from scmp_sim.world.private_areas import private_areas
-    from scmp_sim.world.scenario import load_scenario
-
     sc = load_scenario(world, data_dir)
     model = _camera_model()
     areas = private_areas(sc.grid, model.privacy.yard_m)
@@ -175,16 +178,12 @@ def _camera_model():
     privacy) and params.toml's privacy constants: for the kernel's warm-up and compile calls
     (numba compiles per argument types, so any world's model will do; the figures of (a) use
     the scenario's own)."""
-    from scmp_sim.world.scenario import camera_model_config, camera_risk_of
-
     return camera_risk_of(camera_model_config(), {})
 
 
 def bench_build(sc_sphere, preset: Preset, cache: Path, data_dir, log=log) -> dict:
     """(a) and (b); returns the figures and the camera-model scenario (for (c), (d))."""
     from scmp_sim.world.exposure import camera_stencils  # numba: heavy
-    from scmp_sim.world.private_areas import private_areas
-    from scmp_sim.world.scenario import load_scenario
 
     src = sc_sphere.source
     res: dict = {}
@@ -240,8 +239,7 @@ def bench_build(sc_sphere, preset: Preset, cache: Path, data_dir, log=log) -> di
     res["cold"] = t
     # where a cold build's time goes: the model's kernel (compute_stencils) with the city's
     # buildings as occluders, and with none (an empty city: every ray test returns at once)
-    from scmp_sim.world.city import City
-    from scmp_sim.world.exposure import compute_stencils
+    from scmp_sim.world.exposure import compute_stencils  # numba: heavy
 
     t0 = time.perf_counter()
     compute_stencils(csc.grid, w.region_centres, w.region_classes, h, build.areas, model)
@@ -274,12 +272,6 @@ def bench_build(sc_sphere, preset: Preset, cache: Path, data_dir, log=log) -> di
 
 def bench_planner_on(sc) -> dict:
     """Median SC-MP step over one grid episode and the exact (8) solve on ``sc``'s mission."""
-    from planner.episode import run_episode
-    from planner.exact import Plan
-    from planner.online import SCMP
-
-    from scmp_sim.bench.planner import _Timed, time_exact
-
     mission = sc.mission
     time_exact(mission)  # warm-up: allocator, caches
     ex, plan = [], None
@@ -301,6 +293,7 @@ def _march():
     """The numba wrapper over exposure._visible (compiled on first use; numba is heavy)."""
     global _march_all
     if _march_all is None:
+        # numba (and world.exposure, its kernels): heavy, compiled on first use
         import numba
 
         from scmp_sim.world.exposure import _visible
@@ -319,7 +312,8 @@ def ray_pairs(sc, n_pairs: int, n_regions: int, seed: int = 0) -> np.ndarray:
     model's lattice) and a free camera cell centre in that region's candidate box, kept where
     some planner mode has the point in its recorded frame at >= the detect density (the tests
     the kernel makes). ``n_regions`` regions, spread evenly over the ones with an area."""
-    from scmp_sim.world.exposure import layer_boxes, candidate_cells, mode_arrays, reach_of, sample_area
+    # numba (world.exposure's kernels): heavy; `scmp-sim` imports this module for its parser
+    from scmp_sim.world.exposure import candidate_cells, layer_boxes, mode_arrays, reach_of, sample_area
 
     model = sc.camera_risk
     areas = sc.private_areas()
@@ -370,6 +364,7 @@ def ray_pairs(sc, n_pairs: int, n_regions: int, seed: int = 0) -> np.ndarray:
 
 def bench_rays(sc, n_pairs: int, n_regions: int) -> dict:
     """(d): the same pairs through the height-map march and through Embree."""
+    # numba (and world.exposure, its kernels): heavy, only when the ray test runs
     import numba
 
     from scmp_sim.world.exposure import height_map
@@ -418,12 +413,12 @@ def _embree(sc, pairs: np.ndarray, vis_hm: np.ndarray) -> dict:
     distance against the segment's) and embreex's scene directly (the DISTANCE query)."""
     try:
         import embreex  # noqa: F401  (optional: pip install embreex; measured only)
-        from trimesh.ray.ray_pyembree import RayMeshIntersector
+        from trimesh.ray.ray_pyembree import RayMeshIntersector  # trimesh: heavy
     except ImportError:
         return {"embree": None}
+    # trimesh (meshes): heavy; imported where used
     import trimesh
 
-    # trimesh (meshes): heavy; imported where used
     from scmp_sim.world.mesh import class_meshes
 
     out: dict = {"embree": True}
@@ -487,7 +482,7 @@ def goals(res: dict) -> list[tuple[str, str, str]]:
 
 def markdown_lines(res: dict) -> list[str]:
     b, pl, rays, s = res["build"], res["planner"], res["rays"], res["settings"]
-    import numba
+    import numba  # numba: heavy, for its version only
 
     lines = section_head(SECTION, TITLE, "scmp-sim bench stencils", "scmp_sim/bench/stencils.py",
                          extra=f"numba {numba.__version__}, {res['threads']} numba threads") + [
@@ -654,7 +649,7 @@ def run(args) -> int:
     finally:
         if tmp is not None:
             tmp.cleanup()
-    import numba
+    import numba  # numba: heavy, for its thread count only
 
     res = dict(world=sc.name, note=note, shape=sc.grid.shape, build=build, planner=planners, rays=rays,
                compile=comp, threads=numba.get_num_threads(), total_s=time.perf_counter() - t_all,

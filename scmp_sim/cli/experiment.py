@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import zlib
 from pathlib import Path
 
 from planner.online import PLANNERS
@@ -136,8 +137,6 @@ def cmd_experiment(args) -> int:
 def _out_name(name: str, profile: str | None, choices, profiles) -> str:
     """out/<name> for the paper, out/<name>-<profile> for another profile, and a short digest of
     the choices where --set changed some (so runs never overwrite each other's tables)."""
-    import zlib
-
     base = name if (profile or "paper") == "paper" else f"{name}-{profile}"
     if choices == resolve(profile, None, profiles):
         return base

@@ -27,12 +27,13 @@ from scmp_sim.resources import DEFAULT_WEIGHTS
 
 
 def cmd_dataset(args) -> int:
+    # the data-set renderer (pybullet, numba, trimesh): heavy
     from scmp_sim.datagen.dataset import generate_dataset
+    from scmp_sim.datagen.settings import Appearance
 
     sources = [s.strip() for s in args.sources.split(",")] if args.sources else None
     if args.images < 1:
         raise UserError(f"--images must be >= 1, got {args.images}")
-    from scmp_sim.datagen.settings import Appearance
     st = generate_dataset(args.out, sources, args.images, seed=args.seed, image_size=args.size,
                           split_name=args.split, cache_dir=args.cache_dir, progress=not args.no_progress,
                           jobs=args.jobs, data_dir=args.data_dir,
@@ -42,6 +43,7 @@ def cmd_dataset(args) -> int:
 
 
 def cmd_train(args) -> int:
+    # torch (perception.*): heavy, see the note above cmd_dataset
     from perception.train import train
 
     res = train(args.data, args.out, epochs=args.epochs, batch=args.batch, img_size=args.size, lr=args.lr,
@@ -57,6 +59,7 @@ def _model_and_split(args, train_state: bool = False):
     """(model, weights file, data set split) from --weights, DATA and --split; one-line errors,
     among them a data set whose class names differ from the weights' (class ids are positions in
     the names list: scoring it would read every class as another)."""
+    # torch (perception.*): heavy, see the note above cmd_dataset
     from perception.data import YoloDataset
     from perception.weights import load_model
 
@@ -69,6 +72,7 @@ def _model_and_split(args, train_state: bool = False):
 
 
 def cmd_eval(args) -> int:
+    # torch (perception.*): heavy, see the note above cmd_dataset
     from perception.evaluate import evaluate_model
     from perception.weights import operating_conf
 
@@ -90,7 +94,8 @@ def cmd_eval(args) -> int:
               f"  targets {pc.get('targets', 0)}"
               f"  recall {pc.get('recall', float('nan')):.3f}")
     if r.confusion:
-        from perception.evaluate import confusion_text
+        from perception.evaluate import confusion_text  # torch: heavy (loaded above already)
+
         print(f"confusion at conf {r.conf:g}, IoU {r.iou:g} (boxes; rows true, columns detected):")
         print(confusion_text(r.confusion, list(r.ap50)))
     if args.json:
@@ -102,6 +107,7 @@ def cmd_calibrate(args) -> int:
     """Set a weights file's operating threshold for a private-region recall target on a split.
     When the target is out of reach nothing is written (exit 1) unless --force: the lowest
     threshold of the grid is no operating point one should deploy without knowing it."""
+    # torch (perception.*): heavy, see the note above cmd_dataset
     from perception.evaluate import choose_operating_conf
     from perception.weights import save_weights
 
@@ -131,6 +137,7 @@ def cmd_calibrate(args) -> int:
 
 
 def cmd_detect(args) -> int:
+    # cv2 and torch (perception.detector): heavy
     import cv2
 
     from perception.detector import Detector

@@ -18,6 +18,7 @@ from planner.online import PLANNERS, Knowledge, make_planner, reference_plan, so
 from scmp_sim.cli import options
 from scmp_sim.command_defaults import PLAN
 from scmp_sim.errors import UserError
+from scmp_sim.experiments.city import seconds_at_levels
 from scmp_sim.world.defaults import load_world
 
 
@@ -62,8 +63,6 @@ def cmd_plan(args) -> int:
     truth = GroundTruth(mission)
     build = sc.camera_build                  # the camera model's level field: seconds at each DORI level
     if build is not None:
-        from scmp_sim.experiments.city import seconds_at_levels
-
         levels = tuple(sc.camera_risk.privacy.levels)
     results = []
     for p in planners:

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 from shapely.errors import GEOSException
+from shapely.geometry.polygon import orient
 
 from planner.online import Knowledge, reference_plan
 
@@ -135,8 +136,7 @@ AREA_HATCH = "////"
 def _ring_path(poly, to_img):
     """(vertices, codes) of a matplotlib compound path of a Polygon: its exterior
     counter-clockwise, its holes clockwise (so holes stay open under either fill rule)."""
-    from matplotlib.path import Path as MPath
-    from shapely.geometry.polygon import orient
+    from matplotlib.path import Path as MPath  # matplotlib: heavy, only for the map
 
     poly = orient(poly, 1.0)
     vs, cs = [], []
@@ -151,6 +151,7 @@ def draw_private_areas(ax, sc: Scenario, zorder: float = 1.0) -> int:
     """Fill the scenario's private areas on a map axes in grid-cell coordinates (cell i's centre
     at i), one translucent PathPatch per class in the class's colour; returns the number of
     polygons drawn (0 for a pure grid world)."""
+    # matplotlib: heavy, only for the map
     from matplotlib.patches import PathPatch
     from matplotlib.path import Path as MPath
 
@@ -189,8 +190,8 @@ def draw_map(sc: Scenario, *, path: bool = False, private_areas: bool = True):
     # matplotlib: heavy, only for the map
     import matplotlib
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.patches import Patch
+    import matplotlib.pyplot as plt  # matplotlib, as above
+    from matplotlib.patches import Patch  # matplotlib, as above
 
     w = sc.mission.world
     img = top_down_image(sc)
@@ -233,7 +234,7 @@ def draw_map(sc: Scenario, *, path: bool = False, private_areas: bool = True):
 
 
 def cmd_map(args) -> int:
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # matplotlib: heavy, only for the map
 
     sc = _load(args)
     fig = draw_map(sc, path=args.path, private_areas=not args.no_private_areas)

@@ -109,7 +109,8 @@ def _split_code(split: str) -> int:
 def _one_numba_thread() -> None:
     """Worker start-up: one numba thread per worker (the city look's pixel pass is parallel; with
     several workers on as many cores, more threads each only make them wait on one another)."""
-    import numba
+    import numba  # numba: heavy, loaded by the renderer of each worker anyway
+
     numba.set_num_threads(1)
 
 

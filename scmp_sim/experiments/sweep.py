@@ -224,7 +224,8 @@ class DaskExecutor:
         self.scheduler = scheduler
 
     def map_unordered(self, fn: Callable, items: Sequence) -> Iterator[tuple[Any, Any]]:
-        from distributed import as_completed as dask_completed   # the optional extra, see __init__
+        # dask (distributed): heavy and the optional extra, see __init__
+        from distributed import as_completed as dask_completed
 
         item_of = {}
         for it in items:

@@ -163,7 +163,7 @@ def plot_fig3(summary: list[dict], planners: tuple[str, ...], path: Path, label:
     # matplotlib: heavy, only for fig3 (the tables need none of it)
     import matplotlib
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # matplotlib, as above
 
     colours = {"SC": "tab:orange", "PP": "tab:blue", "SC-MP": "tab:green", "EXACT": "tab:gray",
                "EXACT-NOCAM": "tab:purple"}

@@ -62,6 +62,7 @@ import numba
 import numpy as np
 import shapely
 import shapely.errors
+from shapely.geometry import box
 
 from planner.model import RegionStencils
 
@@ -433,8 +434,6 @@ def _class_defaults(gmap: GridMap, h_of_class: np.ndarray, areas: PrivateAreas, 
                     model: CameraRisk) -> tuple:
     """Per class: the stencil of a square yard of the class's median area centred on a cell, with
     nothing to occlude it (what a detection the map lacks is given)."""
-    from shapely.geometry import box
-
     a = areas.area_m2
     out = []
     X, Y, Z = gmap.shape
@@ -475,7 +474,7 @@ def camera_stencils(gmap: GridMap, centres: np.ndarray, classes: np.ndarray, h_o
                     cache: Path | None = None, use_cache: bool = True) -> CameraStencils:
     """The camera model's stencils and private areas of ``gmap``'s regions, from the cache when
     an entry of the same content exists (written otherwise)."""
-    from .mesh import city_key
+    from .mesh import city_key  # trimesh (world.mesh): heavy, only for the city's cache key
 
     t0 = time.perf_counter()
     h_arr = np.asarray(h_of_class, dtype=np.float64)

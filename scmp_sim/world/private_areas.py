@@ -18,13 +18,18 @@ a 171 m^2 house (the median sparse footprint of portland-gateway-100) 5-15 m fro
 (estimate from the zoning code's setback tables; the Voronoi cut and the neighbours' footprints
 bound it where lots are smaller). Units: metres, local ENU of the city's frame.
 
-Imports: numpy, shapely, this package's city and grid modules.
+Imports: numpy, shapely, :mod:`scmp_sim.resources` (the cache), this package's city and grid modules.
 """
 
 from __future__ import annotations
 
+import hashlib
+import io
 import math
+import struct
+import zipfile
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import shapely
@@ -32,6 +37,7 @@ import shapely.errors
 from shapely.geometry import MultiPoint, Polygon
 from shapely.geometry.base import BaseGeometry
 
+from ..resources import cache_dir, write_cache_file
 from .city import BuildingClass, WorldDataError
 from .grid import CODE, GridMap
 
@@ -70,9 +76,6 @@ AREAS_FORMAT_VERSION = 1
 def areas_key(gmap: GridMap, yard_m: float) -> str:
     """sha256 over the buildings (source id, class, height, base, footprint WKB), the grid and
     the yard width: what the areas depend on."""
-    import hashlib
-    import struct
-
     h = hashlib.sha256()
     h.update(f"scmp-sim private areas v{AREAS_FORMAT_VERSION}\n".encode())
     h.update(repr((gmap.spec.origin, gmap.spec.cell_size, gmap.spec.shape, float(yard_m))).encode())
@@ -89,12 +92,6 @@ def areas_key(gmap: GridMap, yard_m: float) -> str:
 def cached_private_areas(gmap: GridMap, yard_m: float = DEFAULT_YARD_M, cache=None) -> PrivateAreas:
     """:func:`private_areas`, from ``<cache>/areas/<key>.npz`` when the same city, grid and yard
     were seen before (written otherwise); a broken entry is rebuilt."""
-    import io
-    import zipfile
-    from pathlib import Path
-
-    from ..resources import cache_dir, write_cache_file
-
     root = Path(cache) if cache is not None else cache_dir() / "areas"
     path = root / f"{areas_key(gmap, yard_m)[:24]}.npz"
     if path.exists():

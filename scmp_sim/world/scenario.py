@@ -76,11 +76,12 @@ import numpy as np
 import shapely
 
 from planner.generate import prior_mask, random_world
-from planner.model import GridWorld, PlannerInputError, TimeBudget, manhattan
+from planner.model import CameraConfig, CameraMode, GridWorld, PlannerInputError, TimeBudget, manhattan
 from planner.online import Mission
 
 from scmp_sim.resources import WORLDS_DIR, data_dir
 from scmp_sim.schema import INTEGER, NUMBER, STRING, Table, TableArray, array_of, check, read_toml, variants
+from scmp_sim.vehicle.camera_modes import CameraModeError, load_camera_modes, load_privacy
 from scmp_sim.world.city import Building, BuildingClass, City, WorldDataError
 from scmp_sim.world.geo import GeoFrame
 from scmp_sim.world.geojson import load_geojson
@@ -88,6 +89,7 @@ from scmp_sim.world.grid import GridMap, GridSpec, discretise
 from scmp_sim.world.gridfile import (CAMERA, GRID_FILE, RISK_CLASSES, GridFileError, camera_from_table,
                                      parse_grid_mission, risk_classes_from_doc)
 from scmp_sim.world.presence import check_presence
+from scmp_sim.world.private_areas import cached_private_areas
 from scmp_sim.world.risk_model import DEFAULT_RISK_MODEL, RISK_MODELS, CameraRisk
 from scmp_sim.world.mapping import FIELD_MAPPING, TAG_MAPPING, FieldMapping, TagMapping
 
@@ -171,8 +173,6 @@ class Scenario:
             return self.camera_build.areas
         cached = self.__dict__.get("_areas")
         if cached is None:
-            from scmp_sim.world.private_areas import cached_private_areas
-
             yard = self.camera_risk.privacy.yard_m if self.camera_risk is not None else 10.0
             cached = cached_private_areas(self.grid, yard)
             object.__setattr__(self, "_areas", cached)
@@ -417,10 +417,6 @@ def scenario_from_dict(doc: dict, name: str, source: str, ddir: Path | None,
 def camera_model_config():
     """The camera model's planner modes: every params.toml [camera_modes] entry with a ws, in file
     order, nominal first (eq 8 admits modes with ws >= ws of nominal)."""
-    from planner.model import CameraConfig, CameraMode
-
-    from scmp_sim.vehicle.camera_modes import load_camera_modes
-
     modes = [CameraMode(n, m.ws) for n, m in load_camera_modes().items() if m.ws is not None]
     names = [m.name for m in modes]
     if "nominal" not in names:
@@ -431,8 +427,6 @@ def camera_model_config():
 def camera_risk_of(camera, risk_t: dict, required: bool = True):
     """The camera model (physical modes in the planner's order, privacy constants with the
     world's [risk] overrides); a planner mode without a physical setting is a one-line error."""
-    from scmp_sim.vehicle.camera_modes import CameraModeError, load_camera_modes, load_privacy
-
     modes = load_camera_modes()
     names = tuple(m.name for m in camera.modes)
     missing = [n for n in names if n not in modes]

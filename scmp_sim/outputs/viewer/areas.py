@@ -116,7 +116,7 @@ def _triangles_cdt(parts: list[Polygon]) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _triangles_earcut(parts: list[Polygon]) -> tuple[np.ndarray, np.ndarray]:
-    import trimesh
+    import trimesh  # trimesh (its earcut triangulation): heavy, only when areas are drawn
 
     corners, owner = [], []
     for k, p in enumerate(parts):

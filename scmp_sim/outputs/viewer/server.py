@@ -47,7 +47,7 @@ class ServerInfo:
 def _bridge_class():
     """meshcat's bridge with the web server bound to ``listen_host`` (imported lazily: tornado
     and zmq are only needed when a view is asked for)."""
-    from meshcat.servers.zmqserver import ZMQWebSocketBridge
+    from meshcat.servers.zmqserver import ZMQWebSocketBridge  # meshcat (tornado, zmq): heavy
 
     class BoundBridge(ZMQWebSocketBridge):
         listen_host = LOOPBACK
