@@ -1,3 +1,15 @@
-"""scmp-sim: everything that touches the outside world (CLI, files, experiments, benchmarks)."""
+"""scmp-sim: everything that touches the outside world (CLI, files, experiments, benchmarks).
+
+Importing it asks OpenMP (numba's threading layer, torch's intra-op pool) to let idle threads
+sleep rather than spin (``OMP_WAIT_POLICY=PASSIVE``) unless the environment already says, or
+``SCMP_THREAD_POLICY=none`` turns the whole thread policy off (what every version before it
+did; for measuring it): see :mod:`scmp_sim.threads`. It must be set before numba or torch
+start their pools, which they do when first used, so it is set here, first.
+"""
+
+import os
+
+if os.environ.get("SCMP_THREAD_POLICY", "").strip().lower() != "none":
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 __version__ = "0.1.0"

@@ -16,6 +16,7 @@ import argparse
 import sys
 
 from scmp_sim.cli import bench, experiment, perception, plan, run, sitl, world
+from scmp_sim import threads
 from scmp_sim.errors import USER_ERRORS, UserError
 
 __all__ = ["UserError", "build_parser", "main"]
@@ -33,6 +34,10 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        if getattr(args, "thread_policy", False):
+            if args.threads is not None and args.threads < 1:
+                raise UserError(f"--threads must be >= 1, got {args.threads}")
+            threads.apply(args.threads)
         return int(args.func(args) or 0)
     except USER_ERRORS as e:
         print(f"scmp-sim: error: {e}", file=sys.stderr)

@@ -81,7 +81,12 @@ def _sil(q, m: ModuleType) -> None:
     options.planner(q, FLIGHT)
     options.perception(q, FLIGHT)
     q.add_argument("--control-hz", type=int, default=240, help="controller rate (default 240, as `scmp-sim run`)")
+    q.add_argument("--no-thread-table", dest="thread_table", action="store_false",
+                   help="only the one mission (no CPU-thread table: alone, on one core, two side by side, each under "
+                        "the thread policy and the previous setting)")
+    q.add_argument("--json", default=None, metavar="FILE", help="also write the mission's figures as JSON")
     options.world_dirs(q)
+    options.threads(q)
     options.bench_out(q, m.TITLE)
 
 

@@ -53,6 +53,16 @@ def bench_out(p, title: str) -> None:
                         "(default BENCHMARKS.md)")
 
 
+def threads(p) -> None:
+    """``--threads N``: the CPU cores the command's process uses; numba's, torch's and BLAS's
+    thread pools are sized together to it (:mod:`scmp_sim.threads`), so they never
+    oversubscribe the cores. ``scmp_sim.cli.main`` applies it before the command runs."""
+    p.add_argument("--threads", type=int, default=None, metavar="N",
+                   help="CPU cores to use: numba, torch and BLAS thread pools sized together (default: all "
+                        "this process may use, e.g. under taskset)")
+    p.set_defaults(thread_policy=True)
+
+
 def world_arg(p, default_text: str = "an embedded synthetic city", dest: str = "world") -> None:
     """The optional positional WORLD: a name under worlds/ or a world file."""
     p.add_argument(dest, nargs="?", metavar="WORLD",

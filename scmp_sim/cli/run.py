@@ -174,4 +174,5 @@ def register(sub) -> None:
     p.add_argument("--weights", default=None, help="detector weights (default the shipped perception/weights/buildings.pt)")
     options.world_dirs(p)
     options.no_progress(p)
+    options.threads(p)
     p.set_defaults(func=cmd_run)

@@ -118,4 +118,5 @@ def register(sub) -> None:
     p.add_argument("--quiet", action="store_true", help="no status lines")
     p.add_argument("--seed", type=int, default=0, help="seed of the default world")
     options.world_dirs(p)
+    options.threads(p)
     p.set_defaults(func=cmd_sitl)

@@ -106,12 +106,6 @@ def _split_code(split: str) -> int:
     return zlib.crc32(split.encode())
 
 
-def _one_numba_thread() -> None:
-    """Worker start-up: one numba thread per worker (the city look's pixel pass is parallel; with
-    several workers on as many cores, more threads each only make them wait on one another)."""
-    import numba  # numba: heavy, loaded by the renderer of each worker anyway
-
-    numba.set_num_threads(1)
 
 
 def _run_job(job: _Job, progress=None) -> tuple[list[dict], float]:
@@ -188,7 +182,10 @@ def generate_dataset(out_dir: str | Path, sources: Sequence[str | City] | None, 
                 records += r
                 scene_s += ls
         else:
-            with ProcessPoolExecutor(max_workers=int(jobs), initializer=_one_numba_thread) as ex:
+            # each worker's numba (the city look's pixel pass), torch and BLAS pools get its share of the cores:
+            # with several workers on as many cores, more threads each only make them wait on one another
+            with ProcessPoolExecutor(max_workers=int(jobs), initializer=threads.apply,
+                                     initargs=(threads.share(int(jobs)),)) as ex:
                 futs = [ex.submit(_run_job, j) for j in jobs_list]
                 for f in as_completed(futs):
                     r, ls = f.result()

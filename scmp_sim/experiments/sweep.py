@@ -43,6 +43,7 @@ from typing import Any, Callable, Iterable, Iterator, Sequence
 
 from tqdm import tqdm
 
+from scmp_sim import threads
 from scmp_sim.errors import UserError
 
 
@@ -182,7 +183,9 @@ class LocalExecutor:
             for it in items:
                 yield it, fn(it)
             return
-        self._pool = ProcessPoolExecutor(max_workers=self.jobs, mp_context=multiprocessing.get_context("spawn"))
+        # each worker sizes its numba, torch and BLAS pools to its share of the cores (scmp_sim.threads)
+        self._pool = ProcessPoolExecutor(max_workers=self.jobs, mp_context=multiprocessing.get_context("spawn"),
+                                         initializer=threads.apply, initargs=(threads.share(self.jobs),))
         futs = {self._pool.submit(fn, it): it for it in items}
         for f in as_completed(futs):
             yield futs[f], f.result()

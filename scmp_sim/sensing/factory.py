@@ -7,7 +7,7 @@ what it needs and what it can share between episodes:
 
 ``yolo``: :class:`perception.api.DetectorPerception` over a :class:`perception.detector.Detector`
 (the shipped weights, ``scmp_sim.resources.DEFAULT_WEIGHTS``, at the file's operating threshold
-unless ``conf`` is given, one torch thread: the mission is a single-threaded loop); it reads
+unless ``conf`` is given, on the thread policy's torch threads); it reads
 pixels and localises into the world's grid map, and its weights (the shared model) load once.
 ``oracle``: :class:`~scmp_sim.sensing.oracle.OraclePerception` (the grid model's sensing model
 and view radius); it reads only the camera's pose.
@@ -31,6 +31,7 @@ from perception.api import DetectorPerception
 from perception.types import needs_images
 from planner.registry import Registry
 
+from scmp_sim import threads
 from scmp_sim.errors import UserError
 from scmp_sim.resources import DEFAULT_WEIGHTS
 from scmp_sim.sensing.oracle import OraclePerception
@@ -51,14 +52,15 @@ class PerceptionTraits:
 
 
 def load_detector(weights: str | Path | None = None, conf: float | None = None):
-    """The building detector of ``weights`` (default the shipped file) on one torch thread."""
+    """The building detector of ``weights`` (default the shipped file) on the thread policy's
+    torch threads (:func:`scmp_sim.threads.torch_threads`: its cores; one without a policy)."""
     # torch (through perception.detector) is heavy: loaded only when a run uses YOLO
     from perception.detector import Detector
     from perception.weights import WeightsError
 
     path = Path(weights) if weights else DEFAULT_WEIGHTS
     try:
-        return Detector(path, conf=conf, threads=1)
+        return Detector(path, conf=conf, threads=threads.torch_threads(1))
     except (WeightsError, OSError, ValueError) as e:
         raise UserError(f"detector weights {path}: {e}") from None
 

@@ -157,12 +157,13 @@ def linearise_depth(zbuffer: np.ndarray, near: float, far: float) -> np.ndarray:
 
 
 def ground_mask(k: CameraIntrinsics, eye, rotation, extent, empty: np.ndarray,
-                with_depth: bool = False):
+                with_depth: bool = False, row0: int = 0):
     """Boolean HxW: the pixels among ``empty`` whose ray through the pixel centre, from ``eye``
     (ENU m) with ``rotation`` (optical -> ENU), meets the plane z = 0 inside ``extent`` (x0, y0,
     x1, y1) at a depth (along the optical axis) between ``k.near`` and ``k.far``: what a render
     of the ground's top face would cover there. with_depth: also that depth, float32 HxW (m,
-    inf elsewhere).
+    inf elsewhere). ``empty`` may be rows ``row0..`` of the frame (a band of it): each row's rays
+    are those of its row in the whole frame, to the bit.
 
     A camera without roll (the optical x axis level, as :func:`scmp_sim.sim.chase.look_at` makes
     it) meets the plane at one depth per image row, and along a row the hit moves on a straight
@@ -172,7 +173,7 @@ def ground_mask(k: CameraIntrinsics, eye, rotation, extent, empty: np.ndarray,
     e = np.asarray(eye, dtype=float).reshape(3)
     x0, y0, x1, y1 = extent
     dx = (np.arange(k.width) + 0.5 - k.cx) / k.fx            # ray per unit optical depth, camera frame
-    dy = (np.arange(k.height) + 0.5 - k.cy) / k.fy
+    dy = (np.arange(row0, row0 + empty.shape[0]) + 0.5 - k.cy) / k.fy
     out = np.zeros(empty.shape, dtype=bool)
 
     def hits(t, dxs, dyr):
@@ -232,6 +233,9 @@ class Renderer:
         self.last_render_s = 0.0
         self.fill_ground = bool(fill_ground)
         self.last_ground = ""           # the last render's ground: 'filled' (computed) or 'drawn' (rasterised)
+        #: a :class:`~scmp_sim.sim.render_split.SplitRender` sharing the city look's frames with a
+        #: helper process (None: every frame rendered here; see :meth:`split_with`)
+        self.split = None
 
     def __repr__(self) -> str:
         return f"Renderer({self.name!r}, requested {self.requested!r})"
@@ -281,6 +285,8 @@ class Renderer:
         the 'city' look always has its ground computed (materials, grain, shadows:
         :meth:`_render_city`)."""
         if getattr(scene, "look", "plain") == "city":
+            if self.split is not None and self.split.state != "closed":
+                return self.split.render(self, scene, position, rotation, intrinsics, uav_pose, True)
             return self._render_city(scene, position, rotation, intrinsics, uav_pose, True)
         colour = self._ground_colour(scene, position, intrinsics, fill_ground)
         if colour is None:
@@ -315,7 +321,22 @@ class Renderer:
         fill = ground_mask(intrinsics, position, rotation, scene.ground_extent(), zbuf >= 1.0)
         return self._paint(rgba, fill, colour)
 
-    def _render_city(self, scene: CityScene, position, rotation, k: CameraIntrinsics, uav_pose, segmentation: bool):
+    def render_rows(self, scene: CityScene, position, rotation, k: CameraIntrinsics, rows: tuple[int, int],
+                    uav_pose=None, segmentation: bool = True):
+        """Rows ``[r0, r1)`` of the 'city' look frame :meth:`render` gives for ``k``: (rgb, depth,
+        seg) of shape (r1 - r0, W): the band's own pinhole camera (the principal point moved up
+        by r0), so each pixel samples the ray it samples in the whole frame; the sky's gradient
+        runs over the whole frame's rows. With an even ``r0`` the rows are those of the whole
+        frame to the bit (TinyRenderer's, the ground's and the look's pass: it marches shadows on
+        even rows of the band and fills the others in). What :mod:`scmp_sim.sim.render_split`
+        splits a frame into."""
+        r0, r1 = int(rows[0]), int(rows[1])
+        if not 0 <= r0 < r1 <= k.height:
+            raise ValueError(f"rows must lie within 0..{k.height} with r0 < r1, got {rows!r}")
+        return self._render_city(scene, position, rotation, k, uav_pose, segmentation, rows=(r0, r1))
+
+    def _render_city(self, scene: CityScene, position, rotation, k: CameraIntrinsics, uav_pose, segmentation: bool,
+                     rows: tuple[int, int] | None = None):
         """A frame of a 'city' look scene: buildings, trees and the UAV rasterised (the bodies
         out of view hidden first, :meth:`CityScene.cull`; the city look has no ground slab); each empty pixel whose ray meets the ground (:func:`ground_mask`)
         coloured from the ground cover under this light (material colour with a fixed grain,
@@ -324,7 +345,10 @@ class Renderer:
         height raster (:func:`~scmp_sim.sim.look.city_look.shadow_mask`) and darkened by
         ``shadow_strength`` where something stands in the way. Returns (rgb, depth, seg); seg is
         None when ``segmentation`` is False (then the UAV's own pixels cannot be told and take
-        shadows too: the chase view's M100 may darken under a roof's shadow, as it would)."""
+        shadows too: the chase view's M100 may darken under a roof's shadow, as it would).
+        ``rows``: (r0, r1), render only those rows of the frame of ``k`` (TinyRenderer through the
+        band's own pinhole camera, the principal point moved up by r0; the ground, the look's
+        pass and the sky's gradient from each pixel's row in the whole frame)."""
         look = scene.city_look
         rw = self._world(scene)
         light = scene.ground_rgb(rw.kind, self.light_direction, False)
@@ -332,26 +356,28 @@ class Renderer:
             light = np.array([200, 200, 200], dtype=np.uint8)
         eye = np.asarray(position, dtype=float).reshape(3)
         rot = _off_vertical(rotation) if rw.kind != "egl" else np.asarray(rotation, dtype=float).reshape(3, 3)
-        scene.cull(rw.kind, eye, rot, k)
-        rgba, zbuf, seg_raw = self.render_raw(scene, eye, rot, k, uav_pose, segmentation=segmentation)
+        r0, r1 = rows or (0, k.height)
+        band = k if (r0, r1) == (0, k.height) else replace(k, height=r1 - r0, cy=k.cy - r0)
+        scene.cull(rw.kind, eye, rot, band)
+        rgba, zbuf, seg_raw = self.render_raw(scene, eye, rot, band, uav_pose, segmentation=segmentation)
         seg = scene.segmentation_to_buildings(seg_raw, rw.kind) if segmentation else None
         depth = linearise_depth(zbuf, k.near, k.far)
         empty = zbuf >= 1.0
         depth[empty] = np.inf
         fill = np.zeros(empty.shape, dtype=bool)
         if eye[2] > k.near:
-            fill, gdepth = ground_mask(k, eye, rot, scene.ground_extent(), empty, with_depth=True)
+            fill, gdepth = ground_mask(k, eye, rot, scene.ground_extent(), empty, with_depth=True, row0=r0)
             depth[fill] = gdepth[fill]
             if seg is not None:
                 seg[fill] = GROUND
         rgb = np.ascontiguousarray(rgba[..., :3])
         skip = (seg == UAV) if seg is not None else np.zeros(depth.shape, dtype=bool)
-        compose(look, rgb, depth, fill, skip, eye, rot, k, light, self.light_direction)
+        compose(look, rgb, depth, fill, skip, eye, rot, k, light, self.light_direction, row0=r0)
         sky = ~np.isfinite(depth)
         if seg is not None:
             sky &= seg != UAV
         if sky.any():                   # a clear sky: blue overhead, paler toward the horizon
-            t = np.clip((np.arange(rgb.shape[0], dtype=np.float32) + 0.5) / rgb.shape[0], 0.0, 1.0)[:, None]
+            t = np.clip((np.arange(r0, r1, dtype=np.float32) + 0.5) / k.height, 0.0, 1.0)[:, None]
             grad = (SKY_TOP[None, :] * (1 - t) + SKY_HORIZON[None, :] * t).astype(np.uint8)
             rows = np.nonzero(sky)[0]
             rgb[sky] = grad[rows]

@@ -22,8 +22,8 @@ Commands block, stepping the simulation, until done or ``timeout_s`` of simulate
 
 Imports: numpy, pybullet, :mod:`scmp_sim.vehicle` (the protocol, the camera-mode table),
 :mod:`scmp_sim.world` (city, grid, meshes) and this package's fastloop, airframe, clearance,
-camera (the renderer), controller, dynamics, gimbal, render_backend (``quiet_native_output``)
-and scene.
+camera (the renderer), controller, dynamics, gimbal, render_backend (``quiet_native_output``),
+render_split (a frame's rows shared with a helper process) and scene; :mod:`scmp_sim.threads`.
 """
 
 from __future__ import annotations
@@ -34,6 +34,7 @@ from typing import Callable, Sequence
 import numpy as np
 import pybullet as p
 
+from .. import threads
 from ..vehicle import CameraFrame, Listeners, VehicleError, VehicleEvent, VehicleState, fly_to_cell
 from ..vehicle.camera_modes import body_relative_yaw_deg, camera_mode
 from ..world.city import City
@@ -47,6 +48,7 @@ from .controller import FlightController
 from .dynamics import RotorDynamics, Wind, configure_body, read_state
 from .gimbal import Gimbal
 from .render_backend import quiet_native_output
+from .render_split import ReplicaSpec, SplitRender
 from .scene import CityScene
 
 URDF = ASSETS / "m100_flight.urdf"  # the airframe without gimbal links: the gimbal is kinematic
@@ -66,14 +68,17 @@ class SimVehicle:
     renderer: 'auto' | 'tiny' | 'egl'; resolution: camera frame size (default params);
     control_hz: controller rate (default the physics rate, 240 Hz; a divisor such as 60 runs
     PyBullet's substeps under one control step: faster, less accurate; 'bullet' integrator only);
-    integrator: 'compiled' (default) or 'bullet', see the module docstring.
+    integrator: 'compiled' (default) or 'bullet', see the module docstring; split_render: render
+    each camera frame with a helper process (:mod:`scmp_sim.sim.render_split`), None (default):
+    where the process's thread policy gives it more than one core (:mod:`scmp_sim.threads`) and
+    the city look renders on TinyRenderer.
     """
 
     def __init__(self, city: City, mesh_set, grid: GridMap | None = None, start: Sequence[float] | None = None,
                  cruise_speed: float = 5.0, airframe: Airframe | None = None, wind: Wind | None = None,
                  renderer: str | None = None, resolution: tuple[int, int] | None = None,
                  start_cell: Sequence[int] | None = None, control_hz: int | None = None,
-                 integrator: str = "compiled") -> None:
+                 integrator: str = "compiled", split_render: bool | None = None) -> None:
         self.airframe = airframe or load_airframe()
         self.grid = grid
         self.cruise_speed = float(cruise_speed)
@@ -115,6 +120,11 @@ class SimVehicle:
         self.gimbal = Gimbal(self.airframe)
         self.wind = wind
         self.renderer = Renderer(renderer)
+        if split_render is None:
+            split_render = threads.POLICY is not None and threads.POLICY.parallel
+        if split_render and self.renderer.name == "tiny" and self.scene.look == "city":
+            self.renderer.split = SplitRender(ReplicaSpec(city, mesh_set, {}, self.renderer.name,
+                                                          tuple(self.renderer.light_direction)))
         self.resolution = tuple(resolution) if resolution else tuple(self.airframe.camera.sim_resolution)
         self._hfov = self.airframe.camera.hfov_wide_deg
         self.t = 0.0
@@ -472,6 +482,8 @@ class SimVehicle:
 
     def close(self) -> None:
         try:
+            if self.renderer.split is not None:
+                self.renderer.split.close()
             self.scene.close()
         finally:
             if p.isConnected(self.client):

@@ -201,7 +201,7 @@ def _blocked(x, y, z, top, coarse, blk, x0, y0, cell, ux, uy, uz, hmax):   # pra
 
 
 @numba.njit(parallel=True, cache=True)
-def _compose(rgb, depth, fill, skip, eye, rot, fx, fy, cx, cy, mats, gx0, gy0, gcell, palette, soft, grain, seed,
+def _compose(rgb, depth, fill, skip, eye, rot, fx, fy, cx, cy, v0, mats, gx0, gy0, gcell, palette, soft, grain, seed,
              light, top, coarse, blk, hx0, hy0, hcell, sun, shadows, strength, default_mat):   # pragma: no cover - numba
     h, w = depth.shape
     gny, gnx = mats.shape
@@ -218,7 +218,7 @@ def _compose(rgb, depth, fill, skip, eye, rot, fx, fy, cx, cy, mats, gx0, gy0, g
     pts = np.empty((h, w, 3), dtype=np.float64)
     ok = np.zeros((h, w), dtype=np.bool_)
     for v in numba.prange(h):
-        ry = (v + 0.5 - cy) / fy
+        ry = (v + v0 + 0.5 - cy) / fy          # v0: the first row's index in the whole frame
         for u in range(w):
             d = depth[v, u]
             if not math.isfinite(d) or skip[v, u]:
@@ -291,20 +291,23 @@ def _compose(rgb, depth, fill, skip, eye, rot, fx, fy, cx, cy, mats, gx0, gy0, g
 
 
 def compose(look: "CityLook", rgb: np.ndarray, depth: np.ndarray, fill: np.ndarray, skip: np.ndarray, eye, rot,
-            k, light_rgb, sun) -> None:
+            k, light_rgb, sun, row0: int = 0) -> None:
     """In place on ``rgb`` (uint8 HxWx3): the ground pixels ``fill`` coloured from the ground cover
     (the material a little off the point, by smooth noise of up to 0.3 m, so that edges between
     materials do not follow the raster's steps; its colour with a fixed grain of smooth 0.3 m and
     4 m noise, times ``light_rgb``:
     what the renderer gives a white level surface under this light, 0..255), then every pixel
     with a finite depth but ``skip`` darkened by ``look.shadow_strength`` where the ray toward
-    ``sun`` meets the height raster (as :func:`shadow_mask`). One numba pass over the frame."""
+    ``sun`` meets the height raster (as :func:`shadow_mask`). One numba pass over the frame.
+    ``row0``: the arrays are rows ``row0..`` of a frame of intrinsics ``k`` (a band of it, see
+    ``scmp_sim.sim.render_split``): each pixel's ray is computed from its row in that frame,
+    to the bit as the whole frame computes it."""
     g, hr = look.ground, look.heights
     soft = np.zeros(len(look.ground_colours), dtype=np.bool_)
     soft[look._soft_ids] = True
     _compose(rgb, np.ascontiguousarray(depth, dtype=np.float32), np.ascontiguousarray(fill), np.ascontiguousarray(skip),
              np.asarray(eye, dtype=np.float64).reshape(3), np.ascontiguousarray(rot, dtype=np.float64).reshape(3, 3),
-             float(k.fx), float(k.fy), float(k.cx), float(k.cy), g.materials, float(g.origin[0]), float(g.origin[1]),
+             float(k.fx), float(k.fy), float(k.cx), float(k.cy), int(row0), g.materials, float(g.origin[0]), float(g.origin[1]),
              float(g.cell_m), np.ascontiguousarray(look.ground_colours, dtype=np.float64), soft, float(look.grain),
              int(look.seed) & 0xFFFFFF, np.asarray(light_rgb, dtype=np.float64).reshape(3), hr.top, hr.coarse, int(hr.block),
              float(hr.origin[0]), float(hr.origin[1]), float(hr.cell_m),
