@@ -209,6 +209,8 @@ def _parse_contracts(text: str, modules) -> list[Contract]:
         for clause in (c.strip() for c in _strip_reasons(cell).split(";")):
             if clause == "stdlib only":
                 stdlib_only = True
+            elif clause == "nothing of the project":
+                pass                                   # third-party and stdlib only: nothing to allow
             elif clause.startswith("everything but "):
                 denied = names(clause[len("everything but "):])
                 allowed |= {r for r in everything if not any(_covers(d, r) for d in denied)}

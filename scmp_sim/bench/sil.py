@@ -163,9 +163,7 @@ def _fly_children(args, env_extra: dict, runs: list[tuple[int | None, set | None
 
 def thread_table(args) -> dict:
     """Real-time factors per setting: alone (all cores), alone on core 0, two side by side."""
-    from scmp_sim.threads import cores_available
-
-    have = cores_available()
+    have = threads.cores_available()
     res = {}
     for label, env in SETTINGS:
         log(f"  thread table, {label}: alone ...")
