@@ -352,11 +352,16 @@ class GridWorld:
     def in_bounds(self, c: Sequence[int]) -> bool:
         return all(0 <= int(c[i]) < self.obstacles.shape[i] for i in range(3))
 
+    def blocked_endpoints(self) -> list["BlockedEndpoint"]:
+        """The start and goal cells that are obstacles, each with the nearest free cell."""
+        return [BlockedEndpoint(name, c, "is inside an obstacle", nearest_free_cell(self.obstacles, c))
+                for name, c in (("start", self.start), ("goal", self.goal)) if self.obstacles[c]]
+
     def check_endpoints(self) -> None:
-        """Raise PlannerInputError if start or goal is inside an obstacle."""
-        for name, c in (("start", self.start), ("goal", self.goal)):
-            if self.obstacles[c]:
-                raise PlannerInputError(f"world: {name} {c} is inside an obstacle")
+        """Raise PlannerInputError if start or goal is inside an obstacle (naming the nearest
+        free cell)."""
+        for b in self.blocked_endpoints():
+            raise PlannerInputError(f"world: {b.message()}")
 
     def with_regions(self, mask: np.ndarray) -> "GridWorld":
         """The same world keeping only the regions where ``mask`` is True (e.g. the prior map)."""
@@ -377,6 +382,53 @@ class GridWorld:
             self.start, self.goal, self.risk_classes,
             None if self.stencils is None else self.stencils.extended(k),
         )
+
+
+def nearest_free_cell(obstacles: np.ndarray, cell: Sequence[int]) -> Cell | None:
+    """The free cell (not in ``obstacles``, a boolean (X, Y, Z) grid) nearest to ``cell``: on
+    ``cell``'s own layer if that layer has one (a mission keeps its flight height), else on any
+    layer; nearest in straight-line distance (cells), ties to the lowest (x, y, z). ``cell``
+    itself when it is free; None when no cell of the grid is free."""
+    obs = np.asarray(obstacles, dtype=bool)
+    c = np.asarray(cell, dtype=np.int64)
+    k = int(np.clip(c[2], 0, obs.shape[2] - 1))
+    layer = np.argwhere(~obs[:, :, k])
+    if len(layer):
+        free = np.column_stack([layer, np.full(len(layer), k, dtype=np.int64)])
+    else:
+        free = np.argwhere(~obs)
+        if not len(free):
+            return None
+    d2 = np.sum((free - c) ** 2, axis=1)
+    best = free[int(np.argmin(d2))]   # argwhere is in (x, y, z) order: the first minimum is the lowest
+    return (int(best[0]), int(best[1]), int(best[2]))
+
+
+@dataclass(frozen=True)
+class BlockedEndpoint:
+    """A start or goal cell that is not free to fly. what: ``"start"`` or ``"goal"``; cell:
+    the (x, y, z) cell; cause: why, as a clause after the cell (``"is inside an obstacle"``, or a
+    world layer's account naming the building); nearest_free: the free cell nearest to it (same
+    layer first, :func:`nearest_free_cell`), None if the grid has none."""
+
+    what: str
+    cell: Cell
+    cause: str
+    nearest_free: Cell | None
+
+    def suggestion(self, key: str | None = None) -> str:
+        """What to do instead: the nearest free cell (and, given ``key``, the setting to change,
+        e.g. ``grid.start``)."""
+        f = self.nearest_free
+        if f is None:
+            return "no cell of the grid is free"
+        where = "on the same layer" if f[2] == self.cell[2] else f"on layer {f[2]} (layer {self.cell[2]} has none)"
+        fix = f": set {key} = [{f[0]}, {f[1]}, {f[2]}]" if key else ""
+        return f"nearest free cell {f} {where}{fix}"
+
+    def message(self, key: str | None = None) -> str:
+        """One line: the cell, the cause and :meth:`suggestion`."""
+        return f"{self.what} {self.cell} {self.cause}; {self.suggestion(key)}"
 
 
 def manhattan(a: Sequence[int], b: Sequence[int]) -> int:

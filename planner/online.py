@@ -56,9 +56,14 @@ class Mission:
     #: Cells the offline reference path must pass through, in order (e.g. an operator's
     #: straight-line survey route, as in the paper's field test); empty: free reference.
     via: tuple[tuple[int, int, int], ...] = ()
+    #: True: a mission only to be described (``scmp-sim world info`` of a world whose start or
+    #: goal is not free, to show what to fix): start and goal are not checked here, and
+    #: :func:`reference_plan` refuses it with the endpoint check's one line.
+    describe_only: bool = False
 
     def __post_init__(self) -> None:
-        self.world.check_endpoints()
+        if not self.describe_only:
+            self.world.check_endpoints()
         for c in self.via:
             if not self.world.in_bounds(c):
                 raise PlannerInputError(f"mission: via cell {tuple(c)} lies outside the grid {self.world.shape}")
@@ -179,6 +184,8 @@ def reference_plan(mission: Mission, knowledge: Knowledge) -> Plan | Infeasible:
     With ``mission.via`` the path is solved leg by leg through the via cells; each leg may use
     the budget left after the Manhattan distance of the legs after it.
     """
+    if mission.describe_only:
+        mission.world.check_endpoints()
     cost = knowledge.cost_nominal()
     w = mission.world
     if not mission.via:

@@ -84,7 +84,7 @@ def test_world_errors_are_one_line(tmp_path):
     bad = tmp_path / "w.toml"
     bad.write_text('[source]\nkind = "boxes"\n[[source.boxes]]\nmin = [0, 0]\nmax = [20, 20]\nheight = 9\n'
                    'class = "dense"\n[grid]\nshape = [5, 5, 2]\norigin = [0.0, 0.0]\nstart = [1, 1, 0]\n')
-    r = run("world", "info", str(bad))
+    r = run("plan", str(bad))
     assert r.returncode == 2 and "start (1, 1, 0) is inside building box/0" in r.stderr
     assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
 
@@ -93,10 +93,17 @@ def test_world_errors_are_one_line(tmp_path):
                                            ("goal_in_building", "goal (0, 1, 0) is inside building box/0")])
 def test_bad_world_files_in_corpus(name, needle):
     path = ROOT / "tests" / "data" / "bad" / f"{name}.toml"
-    for cmd in (("world", "info"), ("plan",)):
-        r = run(*cmd, str(path))
-        assert r.returncode == 2 and needle in r.stderr and str(path) in r.stderr
-        assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
+    r = run("plan", str(path))
+    assert r.returncode == 2 and needle in r.stderr and str(path) in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
+    # `world info` still describes the world, marks the endpoint and says what to do instead (exit 1)
+    r = run("world", "info", str(path))
+    assert r.returncode == 1, r.stderr
+    what = name.split("_")[0]
+    assert f"{what} " in r.stdout and "(NOT FREE)" in r.stdout and "occupied cells" in r.stdout
+    marked = [line for line in r.stdout.splitlines() if line.startswith("  NOT FREE: ")]
+    assert len(marked) == 1 and needle in marked[0] and f"set grid.{what} = [" in marked[0], r.stdout
+    assert r.stderr.startswith("scmp-sim: warning: ") and needle in r.stderr and "Traceback" not in r.stderr
 
 
 @needs_portland

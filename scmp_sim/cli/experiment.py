@@ -28,6 +28,7 @@ from pathlib import Path
 from planner.online import PLANNERS
 
 from scmp_sim.cli import options
+from scmp_sim.cli.worlds import load_world, print_world_warnings
 from scmp_sim.command_defaults import (ABLATION, CITY_EXPERIMENT, CITY_SIM_PLANNERS, GRID_EXPERIMENT,
                                        SIM_EXPERIMENT)
 from scmp_sim.errors import UserError
@@ -41,7 +42,6 @@ from scmp_sim.experiments.profiles import label as profile_label
 from scmp_sim.experiments.profiles import load_profiles, resolve
 from scmp_sim.resources import data_dir as resolve_data_dir
 from scmp_sim.sensing.factory import PERCEPTIONS
-from scmp_sim.world.defaults import load_world
 from scmp_sim.world.risk_model import RISK_MODELS
 
 #: The experiment names: the paper's (EXPERIMENTS), the Table I ablation and the city experiment.
@@ -231,6 +231,7 @@ def cmd_experiment_city(args) -> int:
         from scmp_sim.experiments.workers import cached_world  # trimesh via world.mesh: keep `--help` fast
 
         sc = cached_world(w, args.data_dir, risk_model)   # one line, before anything runs; the driver reuses it
+        print_world_warnings(sc)
         if sc.city is None or sc.grid is None:
             raise UserError(f"--worlds: {w} is a pure grid world with no city (experiment city needs buildings)")
     jobs = args.jobs if args.jobs and args.jobs > 0 else (os.cpu_count() or 1)

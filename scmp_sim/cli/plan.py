@@ -16,10 +16,10 @@ from planner.exact import Infeasible
 from planner.online import PLANNERS, Knowledge, make_planner, reference_plan, solve_full
 
 from scmp_sim.cli import options
+from scmp_sim.cli.worlds import load_world
 from scmp_sim.command_defaults import PLAN
 from scmp_sim.errors import UserError
 from scmp_sim.experiments.city import seconds_at_levels
-from scmp_sim.world.defaults import load_world
 
 
 def _fmt_path(cells: np.ndarray, modes: np.ndarray, nominal: int) -> str:

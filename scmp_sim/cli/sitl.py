@@ -12,8 +12,8 @@ import argparse
 import time
 
 from scmp_sim.cli import options
+from scmp_sim.cli.worlds import load_world
 from scmp_sim.errors import UserError
-from scmp_sim.world.defaults import load_world
 
 
 def cmd_sitl(args) -> int:

@@ -1,4 +1,9 @@
-"""``scmp-sim world info|map|build WORLD``: look at a world, draw its grid, build its meshes."""
+"""``scmp-sim world info|map|build WORLD``: look at a world, draw its grid, build its meshes.
+
+These commands describe a world even when its mission cannot fly: a start or goal that is not
+free (inside a building, or in a cell a building reaches into) is marked in the description and
+on the map, with its cause and the nearest free cell, and ``info`` and ``map`` then exit with 1
+(0: the world is fine; 2: it cannot be loaded at all)."""
 
 from __future__ import annotations
 
@@ -14,15 +19,22 @@ from shapely.geometry.polygon import orient
 from planner.online import Knowledge, reference_plan
 
 from scmp_sim.cli import options
+from scmp_sim.cli.worlds import load_world, warn
 from scmp_sim.errors import UserError
 from scmp_sim.outputs.viewer.areas import AREA_ALPHA_MAP, AREA_LABEL, CLASS_RGB, area_rgb, polygon_parts, scenario_areas
 from scmp_sim.world.city import BuildingClass
 from scmp_sim.world.grid import CODE
-from scmp_sim.world.scenario import Scenario, load_scenario
+from scmp_sim.world.scenario import Scenario
 
 
 def _load(args) -> Scenario:
-    return load_scenario(args.world, args.data_dir)
+    """The world of ``args``, loaded to be described: blocked endpoints are kept, not refused."""
+    return load_world(args.world, args.data_dir, check_endpoints=False)
+
+
+def _blocked_status(sc: Scenario) -> int:
+    """The exit status of ``info`` / ``map``: 1 when the mission's start or goal is not free."""
+    return 1 if sc.blocked_endpoints else 0
 
 
 def describe(sc: Scenario) -> str:
@@ -51,7 +63,7 @@ def describe(sc: Scenario) -> str:
         if reasons:
             lines.append("  ignored: " + ", ".join(f"{k or 'unspecified'} {v}" for k, v in sorted(reasons.items())))
         if sc.warnings:
-            lines.append(f"  import warnings: {len(sc.warnings)} (first: {sc.warnings[0]})")
+            lines.append(f"  import warnings: {len(sc.warnings)} (each on stderr; first: {sc.warnings[0]})")
     if sc.grid is not None:
         g = sc.grid
         st = g.stats()
@@ -68,9 +80,14 @@ def describe(sc: Scenario) -> str:
                      f"{st['cells_partly_covered']} more cells a building reaches into (not free to fly)")
     else:
         lines.append(f"  grid {w.shape}: {int(w.obstacles.sum())} obstacle cells, {w.n_regions} private regions")
-    lines.append(f"  mission: start {w.start} goal {w.goal}, T_b {b.t_b:g} T_plan {b.t_plan:g} eta {b.eta:g}, "
+    blocked = {x.what: x for x in sc.blocked_endpoints}
+    mark = {k: " (NOT FREE)" if k in blocked else "" for k in ("start", "goal")}
+    lines.append(f"  mission: start {w.start}{mark['start']} goal {w.goal}{mark['goal']}, T_b {b.t_b:g} "
+                 f"T_plan {b.t_plan:g} eta {b.eta:g}, "
                  f"R {sc.view_radius:g}, {w.n_regions} regions ({int(sc.prior.sum())} known before flight), "
                  f"cruise {sc.cruise_speed:g} m/s ({sc.step_seconds:g} s a step)")
+    for x in blocked.values():
+        lines.append(f"  NOT FREE: {x.message(f'grid.{x.what}')}")
     lines.append("  " + risk_line(sc))
     return "\n".join(lines)
 
@@ -92,8 +109,9 @@ def risk_line(sc: Scenario) -> str:
 
 
 def cmd_info(args) -> int:
-    print(describe(_load(args)))
-    return 0
+    sc = _load(args)
+    print(describe(sc))
+    return _blocked_status(sc)
 
 
 #: RGB per class code, light (low) to dark (tall) ends: residential reds, obstacles blues
@@ -211,12 +229,23 @@ def draw_map(sc: Scenario, *, path: bool = False, private_areas: bool = True):
             print(f"scmp-sim: warning: private areas not drawn ({type(e).__name__}: {e})", file=sys.stderr)
     ax.set_xlim(-0.5, X - 0.5)
     ax.set_ylim(-0.5, Y - 0.5)
-    if path:
+    blocked = {x.what: x for x in sc.blocked_endpoints}
+    if path and blocked:
+        warn(f"{sc.source}: no reference path drawn: the {' and the '.join(blocked)} {'are' if len(blocked) > 1 else 'is'}"
+             " not free")
+    elif path:
         ref = reference_plan(sc.mission, Knowledge(w, sc.mission.camera, sc.prior))
         if getattr(ref, "feasible", False):
             ax.plot(ref.path[:, 0], ref.path[:, 1], color="black", lw=1.5, label="reference path", zorder=3)
-    ax.plot(*w.start[:2], marker="o", color="gold", mec="black", ms=10, ls="none", label=f"start {w.start}", zorder=4)
-    ax.plot(*w.goal[:2], marker="*", color="gold", mec="black", ms=14, ls="none", label=f"goal {w.goal}", zorder=4)
+    for what, cell, marker, ms in (("start", w.start, "o", 10), ("goal", w.goal, "*", 14)):
+        ax.plot(*cell[:2], marker=marker, color="gold", mec="black", ms=ms, ls="none",
+                label=f"{what} {cell}" + (" NOT FREE" if what in blocked else ""), zorder=4)
+        if what in blocked:
+            ax.plot(*cell[:2], marker="x", color="red", mew=2.5, ms=ms + 4, ls="none", zorder=5)
+            free = blocked[what].nearest_free
+            if free is not None:
+                ax.plot(*free[:2], marker=marker, mfc="none", mec="red", mew=1.5, ms=ms, ls="none",
+                        label=f"nearest free cell {free}", zorder=5)
     handles = [Patch(color=_COLOURS[CODE[c]][1], label=c.value) for c in
                (BuildingClass.SPARSE, BuildingClass.MEDIUM, BuildingClass.DENSE, BuildingClass.OBSTACLE)]
     if n_areas:
@@ -246,7 +275,7 @@ def cmd_map(args) -> int:
     finally:
         plt.close(fig)
     print(f"wrote {out}")
-    return 0
+    return _blocked_status(sc)
 
 
 def cmd_build(args) -> int:
@@ -275,7 +304,8 @@ def register(sub) -> None:
         q.add_argument("world", help="a world name under worlds/ (e.g. portland-gateway-100) or a path")
         options.data_dir(q)
 
-    q = wsub.add_parser("info", help="counts per class, heights, grid occupancy, lambdas")
+    q = wsub.add_parser("info", help="counts per class, heights, grid occupancy, lambdas; a start or goal that is "
+                                     "not free is marked (exit 1)")
     common(q)
     q.set_defaults(func=cmd_info)
     q = wsub.add_parser("map", help="top-down grid map (PNG, or SVG / PDF by the file name) with start, goal, classes and private areas")

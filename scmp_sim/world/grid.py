@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 
-from planner.model import DEFAULT_RISK_CLASSES, GridWorld, RiskClass
+from planner.model import DEFAULT_RISK_CLASSES, BlockedEndpoint, GridWorld, RiskClass, nearest_free_cell
 
 from .city import BuildingClass, City, WorldDataError
 from .geo import GeoFrame
@@ -132,22 +132,74 @@ class GridMap:
         e, n = self.frame.to_local(lon, lat)
         return self.local_to_cell(np.stack([e, n, np.asarray(alt, dtype=np.float64) - self.frame.alt], axis=-1))
 
-    # --- planner world -----------------------------------------------------------------------
-    def grid_world(self, start, goal, risk_classes: tuple[RiskClass, ...] = DEFAULT_RISK_CLASSES) -> GridWorld:
-        """The planner's GridWorld: O = all building cells; residential cells = region centres.
+    # --- what blocks a cell ------------------------------------------------------------------
+    def cell_cover(self, cell) -> list[tuple[int, float, bool]]:
+        """The buildings that make ``cell`` (x, y, z) an obstacle: (index into city.buildings,
+        m2 of the cell's square its footprint covers, whether it covers the cell's centre) for
+        each building whose layers (discretise's rule) include the cell's and whose footprint
+        overlaps the square by more than ``PARTIAL_OVERLAP_M2``; largest cover first."""
+        i, j, k = (int(v) for v in cell)
+        cs = self.spec.cell_size
+        e0, n0 = self.spec.origin
+        sq = shapely.box(e0 + i * cs, n0 + j * cs, e0 + (i + 1) * cs, n0 + (j + 1) * cs)
+        centre = (e0 + (i + 0.5) * cs, n0 + (j + 0.5) * cs)
+        out = []
+        for bi, b in enumerate(self.city.buildings):
+            k0, k1 = _layers(b, cs, self.shape[2])
+            if b.cls is BuildingClass.IGNORED or not k0 <= k <= k1 or not b.footprint.intersects(sq):
+                continue
+            a = float(b.footprint.intersection(sq).area)
+            if a > PARTIAL_OVERLAP_M2:
+                out.append((bi, a, bool(shapely.contains_xy(b.footprint, *centre))))
+        return sorted(out, key=lambda t: (not t[2], -t[1]))
 
-        Raises WorldDataError naming the building if start or goal lies inside one.
+    def blocked_endpoint(self, what: str, cell) -> BlockedEndpoint | None:
+        """Why ``cell`` (a start or goal, ``what``) is not free to fly, or None if it is: the
+        building whose footprint covers the cell's centre, or the buildings that reach into it
+        (how many m2 of the cell, and the flight-clearance rule of the module docstring), with
+        the nearest free cell (same layer first)."""
+        c = tuple(int(v) for v in cell)
+        if not self.obstacles[c]:
+            return None
+        cs = self.spec.cell_size
+        cell_m2 = cs * cs
+        cover = self.cell_cover(c)
+        b = int(self.cell_building[c])
+        if b >= 0:
+            bld = self.city.buildings[b]
+            a = next((x[1] for x in cover if x[0] == b), cell_m2)
+            cause = (f"is inside building {bld.source_id} ({bld.cls.value}, {bld.height:.1f} m): its footprint covers "
+                     f"the cell's centre ({a:.0f} of the cell's {cell_m2:.0f} m2)")
+        else:
+            one = len(cover) == 1
+            parts = [f"{self.city.buildings[bi].source_id} ({self.city.buildings[bi].cls.value}, "
+                     f"{self.city.buildings[bi].height:.1f} m{'' if one else f', {a:.0f} m2'})" for bi, a, _ in cover]
+            names = " and ".join(parts[:2]) + (f" and {len(parts) - 2} more" if len(parts) > 2 else "")
+            total = sum(a for _, a, _ in cover)
+            cause = (f"is not free: building{'' if one else 's'} {names} cover{'s' if one else ''} "
+                     f"{total:.0f} m2 ({100 * total / cell_m2:.0f} %) of the {cell_m2:.0f} m2 cell but not its centre; "
+                     f"by the flight-clearance rule a cell a building reaches into (by more than "
+                     f"{PARTIAL_OVERLAP_M2:g} m2, in a layer its height spans) is not free to fly, so that paths keep "
+                     f"half a cell ({cs / 2:g} m) from walls")
+        return BlockedEndpoint(what, c, cause, nearest_free_cell(self.obstacles, c))
+
+    # --- planner world -----------------------------------------------------------------------
+    def grid_world(self, start, goal, risk_classes: tuple[RiskClass, ...] = DEFAULT_RISK_CLASSES, *,
+                   check: bool = True) -> GridWorld:
+        """The planner's GridWorld: O = all building cells and the cells buildings reach into;
+        residential cells = region centres.
+
+        Raises WorldDataError if start or goal lies outside the grid, or (``check``) is not free
+        to fly: :meth:`blocked_endpoint`'s line, with the fix (``grid.start = [...]``).
         """
         names = [rc.name for rc in risk_classes]
         for what, c in (("start", start), ("goal", goal)):
             c = tuple(int(v) for v in c)
             if not all(0 <= c[i] < self.shape[i] for i in range(3)):
                 raise WorldDataError(f"{what} {c} lies outside the grid {self.shape}")
-            b = int(self.cell_building[c])
-            if b >= 0:
-                bld = self.city.buildings[b]
-                raise WorldDataError(f"{what} {c} is inside building {bld.source_id} ({bld.cls.value}, "
-                                     f"{bld.height:.1f} m)")
+            blocked = self.blocked_endpoint(what, c) if check else None
+            if blocked is not None:
+                raise WorldDataError(blocked.message(f"grid.{what}"))
         centres, classes = [], []
         for cls in (BuildingClass.SPARSE, BuildingClass.MEDIUM, BuildingClass.DENSE):
             idx = np.argwhere(self.cell_class == CODE[cls])
@@ -160,6 +212,12 @@ class GridMap:
         c = np.concatenate(centres) if centres else np.zeros((0, 3), dtype=np.int64)
         k = np.concatenate(classes) if classes else np.zeros(0, dtype=np.int64)
         return GridWorld(self.obstacles, c, k, tuple(start), tuple(goal), risk_classes)
+
+
+def _layers(b, cs: float, z: int) -> tuple[int, int]:
+    """The first and last grid layer building ``b`` occupies: floor(base / cs) up to
+    ceil((base + height) / cs) - 1, clipped to the grid's ``z`` layers (last < first: none)."""
+    return max(int(math.floor(b.base / cs)), 0), min(int(math.ceil((b.base + b.height) / cs)) - 1, z - 1)
 
 
 def discretise(city: City, spec: GridSpec) -> GridMap:
@@ -189,8 +247,7 @@ def discretise(city: City, spec: GridSpec) -> GridMap:
         xs = e0 + (ii + 0.5) * cs
         ys = n0 + (jj + 0.5) * cs
         inside = shapely.contains_xy(b.footprint, xs, ys)
-        k0 = max(int(math.floor(b.base / cs)), 0)
-        k1 = min(int(math.ceil((b.base + b.height) / cs)) - 1, Z - 1)
+        k0, k1 = _layers(b, cs, Z)
         if k1 < k0:
             continue
         # cells it reaches into (any cell of the bbox, one more ring for the rounding above)

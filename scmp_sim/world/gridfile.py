@@ -54,8 +54,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from planner.generate import prior_mask, random_world
-from planner.model import (DEFAULT_RISK_CLASSES, CameraConfig, CameraMode, GridWorld, PlannerInputError,
-                           TimeBudget, manhattan, risk_classes_from_mapping)
+from planner.model import (DEFAULT_RISK_CLASSES, BlockedEndpoint, CameraConfig, CameraMode, GridWorld,
+                           PlannerInputError, TimeBudget, manhattan, nearest_free_cell, risk_classes_from_mapping)
 from planner.online import Mission
 
 from scmp_sim.schema import ANY_NUMBER, BOOLEAN, INTEGER, NUMBER, STRING, Table, TableArray, array_of, check, one_of
@@ -95,6 +95,8 @@ class GridMission:
     prior: np.ndarray
     view_radius: float
     source: str
+    #: start / goal cells that are not free (only when parsed with ``check_endpoints=False``)
+    blocked: tuple[BlockedEndpoint, ...] = ()
 
 
 def _cells(value, what: str, shape) -> np.ndarray:
@@ -144,16 +146,20 @@ def camera_from_table(cam) -> CameraConfig:
     return CameraConfig(modes, mnames.index(nominal))
 
 
-def parse_grid_mission(data: dict, source: str = "<mission>") -> GridMission:
+def parse_grid_mission(data: dict, source: str = "<mission>", check_endpoints: bool = True) -> GridMission:
+    """A grid file's parsed TOML -> :class:`GridMission`. A start or goal that is an obstacle
+    is a one-line GridFileError naming the entry that makes it one and the nearest free cell;
+    with ``check_endpoints`` False it is kept in ``GridMission.blocked`` instead and the mission
+    is only to be described (``Mission.describe_only``)."""
     try:
-        return _parse(data, source)
+        return _parse(data, source, check_endpoints)
     except PlannerInputError as e:
         raise GridFileError(f"{source}: {e}") from None
     except GridFileError as e:
         raise GridFileError(f"{source}: {e}") from None
 
 
-def _parse(data: dict, source: str) -> GridMission:
+def _parse(data: dict, source: str, check_endpoints: bool = True) -> GridMission:
     # after the check every table present is a table and every value has its declared type;
     # below: required keys, array lengths, integrality and ranges
     check(data, GRID_FILE, error=GridFileError)
@@ -163,8 +169,8 @@ def _parse(data: dict, source: str) -> GridMission:
     shape = tuple(grid.get("shape", ()))
     if len(shape) != 3 or min(shape) < 1:
         raise GridFileError("grid.shape must be three positive integers")
-    start = tuple(_cells(grid.get("start", [0, 0, 0]), "grid.start", shape)[0])
-    goal = tuple(_cells(grid.get("goal", [k - 1 for k in shape]), "grid.goal", shape)[0])
+    start = tuple(int(v) for v in _cells(grid.get("start", [0, 0, 0]), "grid.start", shape)[0])
+    goal = tuple(int(v) for v in _cells(grid.get("goal", [k - 1 for k in shape]), "grid.goal", shape)[0])
 
     classes = risk_classes_from_doc(data)
     names = [c.name for c in classes]
@@ -215,7 +221,30 @@ def _parse(data: dict, source: str) -> GridMission:
 
     camera = camera_from_table(data.get("camera"))
 
+    blocked = tuple(BlockedEndpoint(what, c, f"is inside an obstacle: {_obstacle_entry(c, grid, data)}",
+                                    nearest_free_cell(obstacles, c))
+                    for what, c in (("start", start), ("goal", goal)) if obstacles[c])
+    if blocked and check_endpoints:
+        raise GridFileError(blocked[0].message(f"grid.{blocked[0].what}"))
     world = GridWorld(obstacles, np.array(centres, dtype=np.int64).reshape(-1, 3),
                       np.array(cls, dtype=np.int64), start, goal, classes)
-    mission = Mission(world, budget, camera)
-    return GridMission(mission, np.array(known, dtype=bool), view_radius, source)
+    mission = Mission(world, budget, camera, describe_only=bool(blocked))
+    return GridMission(mission, np.array(known, dtype=bool), view_radius, source, blocked)
+
+
+def _obstacle_entry(cell: tuple, grid: dict, data: dict) -> str:
+    """Which entry of a grid file makes ``cell`` an obstacle: a ``grid.obstacles`` cell, a
+    ``grid.obstacle_boxes`` box, a region's building centre, else the ``[random]`` draw."""
+    obs = _cells(grid.get("obstacles", []), "grid.obstacles", None)
+    hit = np.flatnonzero(np.all(obs == np.array(cell), axis=1)) if len(obs) else []
+    if len(hit):
+        return f"grid.obstacles[{int(hit[0])}] lists it"
+    for k, box in enumerate(grid.get("obstacle_boxes", [])):
+        b = np.asarray(box, dtype=np.int64).reshape(2, 3)
+        if np.all(np.minimum(b[0], b[1]) <= cell) and np.all(cell <= np.maximum(b[0], b[1])):
+            return f"grid.obstacle_boxes[{k}] {list(box)} holds it"
+    for k, r in enumerate(data.get("regions", [])):
+        if r.get("building", True) and tuple(_cells(r["centre"], "", None)[0]) == tuple(cell):
+            return f"it is the centre of regions[{k}], a building (building = true)"
+    return "the [random] draw put one there"
+

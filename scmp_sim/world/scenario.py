@@ -76,7 +76,7 @@ import numpy as np
 import shapely
 
 from planner.generate import prior_mask, random_world
-from planner.model import CameraConfig, CameraMode, GridWorld, PlannerInputError, TimeBudget, manhattan
+from planner.model import BlockedEndpoint, CameraConfig, CameraMode, GridWorld, PlannerInputError, TimeBudget, manhattan
 from planner.online import Mission
 
 from scmp_sim.resources import WORLDS_DIR, data_dir
@@ -159,6 +159,10 @@ class Scenario:
     camera_risk: object | None = None
     #: the camera model's build (stencils, private areas, seconds, cache hit), if it plans
     camera_build: object | None = None
+    #: the start / goal cells that are not free to fly, each with its cause and the nearest free
+    #: cell: only a world loaded with ``check_endpoints=False`` (``world info``, ``world map``) has
+    #: any, and its mission is then only to be described (``Mission.describe_only``)
+    blocked_endpoints: tuple[BlockedEndpoint, ...] = ()
 
     @property
     def step_seconds(self) -> float:
@@ -219,11 +223,16 @@ def _cell(t: dict, key: str, default) -> tuple[int, int, int]:
     return tuple(v)  # type: ignore[return-value]
 
 
-def load_scenario(world: str | Path, data: str | Path | None = None, risk_model: str | None = None) -> Scenario:
+def load_scenario(world: str | Path, data: str | Path | None = None, risk_model: str | None = None, *,
+                  check_endpoints: bool = True) -> Scenario:
+    """The world ``world`` (a name under worlds/ or a path) with its data files under ``data``
+    (default ``$SCMP_DATA_DIR``); ``risk_model`` and ``check_endpoints`` as in
+    :func:`scenario_from_dict`. Bad input is a one-line WorldDataError naming the world file."""
     path = resolve_world(world)
     doc = read_toml(path, WorldDataError)
     try:
-        return scenario_from_dict(doc, path.stem, str(path), data_dir(data), risk_model=risk_model)
+        return scenario_from_dict(doc, path.stem, str(path), data_dir(data), risk_model=risk_model,
+                                  check_endpoints=check_endpoints)
     except (WorldDataError, PlannerInputError, ValueError) as e:
         msg = str(e)
         raise WorldDataError(msg if msg.startswith(str(path)) else f"{path}: {msg}") from None
@@ -281,11 +290,13 @@ def _boxes_city(src: dict, frame: GeoFrame, name: str) -> City:
 
 
 def scenario_from_dict(doc: dict, name: str, source: str, ddir: Path | None,
-                       risk_model: str | None = None) -> Scenario:
+                       risk_model: str | None = None, *, check_endpoints: bool = True) -> Scenario:
     """A world file's parsed TOML (or the same as a dict) -> :class:`Scenario`. ``source`` names
     the file in messages; ``ddir``: the data directory for osm/geojson files; ``risk_model``
     overrides the file's ``[risk] model`` (``--risk-model``). The document is checked against
-    :func:`world_schema` of its kind first."""
+    :func:`world_schema` of its kind first. A start or goal that is not free to fly is a
+    one-line error naming the cause and the nearest free cell; with ``check_endpoints`` False
+    the world is loaded all the same, to be described (``Scenario.blocked_endpoints``)."""
     src = doc.get("source", {})
     if not isinstance(src, dict):   # read before the schema check, which depends on the kind
         raise WorldDataError("[source] must be a table")
@@ -314,10 +325,11 @@ def scenario_from_dict(doc: dict, name: str, source: str, ddir: Path | None,
             raise WorldDataError(f"the {model_name} risk model needs a city (buildings and their yards); "
                                  f"a grid world has cells only: use {cityless}")
         try:
-            gm = parse_grid_mission(doc, source)
+            gm = parse_grid_mission(doc, source, check_endpoints)
         except GridFileError as e:
             raise WorldDataError(str(e)) from None
-        return Scenario(name, kind, source, description, gm.mission, gm.prior, gm.view_radius, 10.0, 5.0)
+        return Scenario(name, kind, source, description, gm.mission, gm.prior, gm.view_radius, 10.0, 5.0,
+                        blocked_endpoints=gm.blocked)
 
     g = doc.get("grid", {})
     m = doc.get("mission", {})
@@ -386,7 +398,9 @@ def scenario_from_dict(doc: dict, name: str, source: str, ddir: Path | None,
     if kind != "random" and not city.modelled():
         raise WorldDataError("the world has no buildings to fly among")
     classes = risk_classes_from_doc(doc)
-    world = gmap.grid_world(start, goal, classes)
+    world = gmap.grid_world(start, goal, classes, check=check_endpoints)
+    blocked = tuple(b for b in (gmap.blocked_endpoint("start", start), gmap.blocked_endpoint("goal", goal))
+                    if b is not None)
     d = manhattan(start, goal)
     budget = TimeBudget(_num(m, "t_b", d * 32 / 27, "mission", lo=0.0), _num(m, "delta", 0.125, "mission", lo=0.0),
                         _num(m, "eta", 1.0, "mission"))
@@ -403,7 +417,8 @@ def scenario_from_dict(doc: dict, name: str, source: str, ddir: Path | None,
     via_v = m.get("reference_via", [])
     if not all(len(c) == 3 for c in via_v):
         raise WorldDataError("mission.reference_via must be a list of [x, y, z] cells")
-    mission = Mission(world, budget, camera, tuple(tuple(int(v) for v in c) for c in via_v))
+    mission = Mission(world, budget, camera, tuple(tuple(int(v) for v in c) for c in via_v),
+                      describe_only=bool(blocked))
     er = _num(m, "exploration_rate", 0.5, "mission")
     prior = prior_mask(np.random.default_rng(seed), world.n_regions, er)
     view_radius = _num(m, "view_radius", 3.0, "mission", lo=0.0)
@@ -411,7 +426,7 @@ def scenario_from_dict(doc: dict, name: str, source: str, ddir: Path | None,
     if speed <= 0:
         raise WorldDataError(f"mission.cruise_speed must be > 0 m/s, got {speed:g}")
     return Scenario(name, kind, source, description, mission, prior, view_radius, cell, speed, city, gmap, warnings,
-                    model_name, camera_risk, build)
+                    model_name, camera_risk, build, blocked)
 
 
 def camera_model_config():
