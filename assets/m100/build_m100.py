@@ -29,11 +29,11 @@ import numpy as np
 import trimesh
 
 HERE = Path(__file__).resolve().parent
-try:
-    from scmp_sim.sim.airframe import load_airframe
-except ImportError:  # run from a checkout without the package installed
-    sys.path.insert(0, str(HERE.parents[1]))
-    from scmp_sim.sim.airframe import load_airframe
+# this checkout's package, not another one installed: the script builds from the params.toml rules
+# of the code beside it
+sys.path.insert(0, str(HERE.parents[1]))
+from scmp_sim.errors import USER_ERRORS  # noqa: E402
+from scmp_sim.sim.airframe import load_airframe  # noqa: E402
 
 URDF_NAME = "m100.urdf"
 FLIGHT_URDF_NAME = "m100_flight.urdf"
@@ -296,6 +296,9 @@ def build_urdf(af, flight: bool = False) -> str:
 
 
 def build(out_dir: Path, params: Path | None = None) -> list[Path]:
+    """Write the URDFs and meshes of ``params`` (default assets/m100/params.toml) into
+    ``out_dir``; the file is read and checked first (a one-line WorldDataError), so a bad one
+    writes nothing."""
     af = load_airframe(params) if params else load_airframe()
     out_dir = Path(out_dir)
     (out_dir / MESH_DIR).mkdir(parents=True, exist_ok=True)
@@ -318,7 +321,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=HERE, help="output folder (default: assets/m100)")
     ap.add_argument("--params", type=Path, default=None, help="parameter file (default: assets/m100/params.toml)")
     args = ap.parse_args(argv)
-    for p in build(args.out, args.params):
+    try:
+        written = build(args.out, args.params)
+    except USER_ERRORS as e:   # a bad params.toml: one line naming the value and the rule, nothing written
+        print(f"{ap.prog}: error: {e}", file=sys.stderr)
+        return 2
+    for p in written:
         print(f"{p}  {p.stat().st_size} B")
     return 0
 

@@ -24,7 +24,7 @@ from pathlib import Path
 
 from ..resources import M100_DIR, M100_PARAMS
 from ..schema import INTEGER, NUMBER, STRING, Table, Value, array_of, check
-from ..vehicle.camera_modes import CAMERA_MODES, PRIVACY, read_params
+from ..vehicle.camera_modes import CAMERA_MODES, PRIVACY, CameraModeError, load_camera_modes, read_params
 from ..world.city import WorldDataError
 
 ASSETS = M100_DIR
@@ -146,7 +146,9 @@ PARAMS_SCHEMA = Table({**{name: Table({f.name: _TOML_TYPES[str(f.type)] for f in
 
 def load_airframe(path: str | Path = PARAMS_FILE) -> Airframe:
     """Parse params.toml (read once per path by :func:`~scmp_sim.vehicle.camera_modes.read_params`);
-    an unreadable file, or a missing, unknown or malformed table or field, is a one-line WorldDataError."""
+    an unreadable file, a missing, unknown or malformed table or field, or a physically impossible
+    value (:func:`physical_problem`; a camera mode the gimbal or lens cannot take) is a one-line
+    WorldDataError naming the file, the value and the rule."""
     p = Path(path)
     doc = read_params(p, WorldDataError)
     check(doc, PARAMS_SCHEMA, file=str(p), error=WorldDataError)
@@ -168,6 +170,112 @@ def load_airframe(path: str | Path = PARAMS_FILE) -> Airframe:
             if isinstance(v, float) and not math.isfinite(v):
                 raise WorldDataError(f"{p}: [{name}] {f} must be finite")
     a = Airframe(source=str(p), **parts)
-    if a.body.mass_kg <= 0 or a.rotor.thrust_coefficient <= 0 or a.thrust_to_weight <= 1.0:
-        raise WorldDataError(f"{p}: the airframe cannot hover (mass, thrust coefficient or max rotor speed)")
+    problem = physical_problem(a)
+    if problem is None:
+        try:
+            problem = _mode_problem(a, load_camera_modes(p))
+        except CameraModeError as e:
+            raise WorldDataError(str(e)) from None
+    if problem is not None:
+        raise WorldDataError(f"{p}: {problem}")
     return a
+
+
+def _rule(table: str, key: str, value, rule: str) -> str:
+    """One line: ``[table] key = value`` and the rule it breaks."""
+    v = f"{value:g}" if isinstance(value, float) else (list(value) if isinstance(value, tuple) else value)
+    return f"[{table}] {key} = {v} breaks the rule: {rule}"
+
+
+def physical_problem(a: Airframe) -> str | None:
+    """The first physical impossibility of airframe ``a`` as one line naming the value and the
+    rule (``[body] mass_kg = -1 breaks the rule: must be > 0 kg``), or None. The rules: masses,
+    lengths, inertias, rotor constants, speeds, rates and clip planes positive where a zero or
+    negative value has no physical meaning; a rigid body's principal moments (each at most the
+    sum of the other two); the X quad the mixer flies (4 rotors, the wheelbase twice the arm,
+    propellers that do not overlap); maximum thrust above the weight (else it cannot hover);
+    ordered ranges (min below max: rotor speeds, gimbal angles, zoom, clip planes)."""
+    b, r, ae, c, g, cam = a.body, a.rotor, a.aero, a.controller, a.gimbal, a.camera
+    positive = (("body", b, ("mass_kg", "kg"), ("wheelbase_m", "m"), ("arm_length_m", "m"), ("ixx_kg_m2", "kg m2"),
+                 ("iyy_kg_m2", "kg m2"), ("izz_kg_m2", "kg m2"), ("landing_gear_height_m", "m")),
+                ("rotor", r, ("propeller_diameter_m", "m"), ("thrust_coefficient", "N/(rad/s)^2"),
+                 ("moment_constant_m", "m"), ("max_speed_rad_s", "rad/s"), ("time_constant_up_s", "s"),
+                 ("time_constant_down_s", "s")),
+                ("aero", ae, ("max_speed_m_s", "m/s"), ("max_ascent_m_s", "m/s"), ("max_descent_m_s", "m/s")),
+                ("controller", c, ("max_yaw_rate_deg_s", "deg/s"), ("physics_hz", "Hz")),
+                ("gimbal", g, ("max_rate_deg_s", "deg/s")),
+                ("camera", cam, ("hfov_wide_deg", "deg"), ("hfov_tele_deg", "deg"), ("sensor_width_mm", "mm"),
+                 ("focal_wide_mm", "mm"), ("focal_tele_mm", "mm"), ("near_m", "m")))
+    for table, obj, *keys in positive:
+        for key, unit in keys:
+            if not getattr(obj, key) > 0:
+                return _rule(table, key, getattr(obj, key), f"must be > 0 {unit}")
+    if b.max_takeoff_mass_kg < b.mass_kg:
+        return _rule("body", "max_takeoff_mass_kg", b.max_takeoff_mass_kg,
+                     f"must be >= [body] mass_kg ({b.mass_kg:g} kg)")
+    if min(b.centre_size_m) <= 0:
+        return _rule("body", "centre_size_m", b.centre_size_m, "every side must be > 0 m")
+    moments = {"ixx_kg_m2": b.ixx_kg_m2, "iyy_kg_m2": b.iyy_kg_m2, "izz_kg_m2": b.izz_kg_m2}
+    for key, v in moments.items():
+        rest = [k for k in moments if k != key]
+        if v > moments[rest[0]] + moments[rest[1]]:
+            return _rule("body", key, v, f"a principal moment of inertia is at most the sum of the other two "
+                                         f"({rest[0]} + {rest[1]} = {moments[rest[0]] + moments[rest[1]]:g} kg m2)")
+    if r.count != 4 or r.layout.upper() != "X":
+        return _rule("rotor", "count" if r.count != 4 else "layout", r.count if r.count != 4 else r.layout,
+                     'the flight controller mixes an X quad: count = 4, layout = "X"')
+    if abs(b.arm_length_m - b.wheelbase_m / 2) > 0.01 * b.wheelbase_m:
+        return _rule("body", "arm_length_m", b.arm_length_m, f"an X quad's arm is half its diagonal wheelbase "
+                                                            f"([body] wheelbase_m / 2 = {b.wheelbase_m / 2:g} m)")
+    spacing = b.arm_length_m * math.sqrt(2.0)
+    if r.propeller_diameter_m >= spacing:
+        return _rule("rotor", "propeller_diameter_m", r.propeller_diameter_m,
+                     f"neighbouring propellers must not overlap: less than the rotor spacing arm_length_m x sqrt(2) "
+                     f"= {spacing:.3f} m")
+    if not 0 <= r.min_speed_rad_s < r.max_speed_rad_s:
+        return _rule("rotor", "min_speed_rad_s", r.min_speed_rad_s,
+                     f"must be >= 0 and below max_speed_rad_s ({r.max_speed_rad_s:g} rad/s)")
+    thrust = r.count * r.thrust_coefficient * r.max_speed_rad_s ** 2
+    if thrust <= a.weight_n:
+        return (f"the airframe cannot hover: the maximum thrust count x thrust_coefficient x max_speed_rad_s^2 = "
+                f"{r.count} x {r.thrust_coefficient:g} x {r.max_speed_rad_s:g}^2 = {thrust:.1f} N must exceed the "
+                f"weight [body] mass_kg x g = {b.mass_kg:g} x {GRAVITY:g} = {a.weight_n:.1f} N "
+                "(raise [rotor] max_speed_rad_s or thrust_coefficient, or lower the mass)")
+    if min(ae.linear_drag_n_per_m_s) < 0:
+        return _rule("aero", "linear_drag_n_per_m_s", ae.linear_drag_n_per_m_s, "drag must be >= 0 N/(m/s)")
+    if not 0 < c.max_tilt_deg < 90:
+        return _rule("controller", "max_tilt_deg", c.max_tilt_deg, "must be in (0, 90) deg (at 90 the thrust "
+                                                                   "has nothing left to hold the height)")
+    if g.mass_kg < 0:
+        return _rule("gimbal", "mass_kg", g.mass_kg, "must be >= 0 kg")
+    for lo, hi, bound in (("pitch_min_deg", "pitch_max_deg", 180.0), ("yaw_min_deg", "yaw_max_deg", 360.0)):
+        vlo, vhi = getattr(g, lo), getattr(g, hi)
+        if not -bound <= vlo < vhi <= bound:
+            return _rule("gimbal", lo, vlo, f"must be below {hi} ({vhi:g} deg), both within +-{bound:g} deg")
+    if cam.hfov_tele_deg > cam.hfov_wide_deg or cam.hfov_wide_deg >= 180:
+        return _rule("camera", "hfov_tele_deg", cam.hfov_tele_deg,
+                     f"0 < hfov_tele_deg <= hfov_wide_deg ({cam.hfov_wide_deg:g}) < 180 deg")
+    if cam.focal_tele_mm < cam.focal_wide_mm:
+        return _rule("camera", "focal_tele_mm", cam.focal_tele_mm,
+                     f"must be >= focal_wide_mm ({cam.focal_wide_mm:g} mm): the zoom's long end")
+    if cam.far_m <= cam.near_m:
+        return _rule("camera", "far_m", cam.far_m, f"must exceed near_m ({cam.near_m:g} m)")
+    for key, res in (("resolutions", cam.resolutions), ("sim_resolution", (cam.sim_resolution,))):
+        if any(min(wh) < 1 for wh in res):
+            return _rule("camera", key, cam.resolutions if key == "resolutions" else cam.sim_resolution,
+                         "every [width, height] must be >= 1 px")
+    return None
+
+
+def _mode_problem(a: Airframe, modes: dict) -> str | None:
+    """A camera mode the gimbal and lens cannot take (pitch outside the gimbal's range, focal
+    length outside the zoom's), as one line, or None."""
+    g, cam = a.gimbal, a.camera
+    for name, m in modes.items():
+        if not g.pitch_min_deg <= m.pitch_deg <= g.pitch_max_deg:
+            return _rule(f"camera_modes.{name}", "pitch_deg", m.pitch_deg, f"the gimbal pitches within [gimbal] "
+                                                                           f"{g.pitch_min_deg:g}..{g.pitch_max_deg:g} deg")
+        if not cam.focal_wide_mm - 1e-9 <= m.focal_length_mm <= cam.focal_tele_mm + 1e-9:
+            return _rule(f"camera_modes.{name}", "focal_length_mm", m.focal_length_mm,
+                         f"the lens zooms within [camera] {cam.focal_wide_mm:g}..{cam.focal_tele_mm:g} mm")
+    return None
