@@ -27,6 +27,7 @@ imports it but the commands, benchmarks and experiments.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 
 from scmp_sim import command_defaults
@@ -50,7 +51,8 @@ class RunSpec:
     lower case); a bad name is a one-line :class:`~scmp_sim.errors.UserError`.
 
     planner: scmp | pp | sc | exact | exact-nocam; perception: yolo | oracle; link: sim |
-    mavlink, with ``connect`` / ``video`` / ``signing_key`` for MAVLink; ``cache_dir``,
+    mavlink, with ``connect`` / ``video`` / ``signing_key`` / ``connect_timeout_s`` (seconds to
+    wait for the first heartbeat; default the vehicle's, 15 s) for MAVLink; ``cache_dir``,
     ``control_hz`` (a divisor of the 240 Hz physics), ``renderer`` for the simulator;
     ``weights`` / ``conf`` for YOLO; ``view_radius`` (cells) for the oracle (default the
     world's); ``seed`` draws the prior map, ``exploration_rate`` its share (default the world's).
@@ -66,6 +68,7 @@ class RunSpec:
     connect: str | None = None
     video: str | None = None
     signing_key: str | None = None
+    connect_timeout_s: float | None = None
     cache_dir: str | None = None
     control_hz: int | None = None
     renderer: str | None = None
@@ -82,6 +85,12 @@ class RunSpec:
         object.__setattr__(self, "link", LINKS.canonical(self.link))
         if self.signing_key and not LINKS.capabilities(self.link).needs_connect:
             raise UserError("--signing-key is for --link mavlink")
+        if self.connect_timeout_s is not None:
+            if not LINKS.capabilities(self.link).needs_connect:
+                raise UserError(f"--connect-timeout is for --link mavlink (a link that connects); --link {self.link} "
+                                "does not connect")
+            if not (math.isfinite(self.connect_timeout_s) and self.connect_timeout_s > 0):
+                raise UserError(f"--connect-timeout must be > 0 s, got {self.connect_timeout_s:g}")
         if self.control_hz is not None and (self.control_hz < 1 or 240 % self.control_hz):
             raise UserError(f"--control-hz must divide the 240 Hz physics rate, got {self.control_hz}")
         if self.exploration_rate is not None and not (0.0 <= self.exploration_rate <= 1.0):
@@ -119,6 +128,8 @@ def make_run_vehicle(scenario, spec: RunSpec, mesh_set=None):
     if LINKS.capabilities(spec.link).sim_options:
         check_flyable(scenario)
     kw = {"signing_key": spec.signing_key} if spec.signing_key else {}
+    if spec.connect_timeout_s is not None:
+        kw["connect_timeout_s"] = spec.connect_timeout_s
     if mesh_set is not None:
         kw["mesh_set"] = mesh_set
     return open_vehicle(spec.link, scenario, connect=spec.connect, video=spec.video, cache_dir=spec.cache_dir,

@@ -176,3 +176,45 @@ def test_output_path_outside_out_needs_its_directory(flag, tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and flag in err[0] and "Traceback" not in err[0], err
     assert not (out / "flight_log.jsonl").exists() and (out / "f").read_text() == "keep me"
+
+
+def test_interrupted_run_keeps_what_it_wrote(tmp_path):
+    # Ctrl-C in flight: exit 130, and the output folder the run made keeps its flight log (only a run
+    # that fails before writing anything takes its folder back: tests/test_bad_input_corpus.py)
+    out = tmp_path / "made" / "here"
+    log = out / "flight_log.jsonl"
+    p = subprocess.Popen([sys.executable, "-m", "scmp_sim.cli", "run", "random-10", "--perception", "oracle",
+                          "--out", str(out), "--no-progress", "--no-html", "--no-video"],
+                         env=_env(tmp_path), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        end = time.time() + 120
+        while time.time() < end and p.poll() is None:
+            if log.exists() and log.read_bytes().count(b'"kind":"step"') >= 2:
+                break
+            time.sleep(0.02)
+        assert p.poll() is None, "the run ended before it could be interrupted"
+        os.kill(p.pid, signal.SIGINT)
+        _, err = p.communicate(timeout=60)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 130, err
+    assert "scmp-sim: interrupted" in err and "Traceback" not in err
+    kinds = [json.loads(line)["kind"] for line in log.read_bytes().splitlines()]
+    assert kinds[0] == "run_started" and "step" in kinds
+
+
+def test_made_dirs_takes_back_only_empty_folders_it_made(tmp_path):
+    from scmp_sim.outputs.files import MadeDirs, pick_out_dir
+
+    before = tmp_path / "was-here"
+    before.mkdir()
+    made = MadeDirs()
+    d = pick_out_dir(str(before / "a" / "b"), "x", False, made)
+    assert d.is_dir() and made.made == [before / "a", before / "a" / "b"]
+    (before / "a" / "keep.txt").write_text("written")
+    assert made.discard_empty() == [before / "a" / "b"]          # b was empty; a holds a file
+    assert (before / "a" / "keep.txt").read_text() == "written" and before.is_dir()
+    made2 = MadeDirs()
+    pick_out_dir(str(before), "x", False, made2)                  # it existed: nothing to take back
+    assert made2.made == [] and made2.discard_empty() == [] and before.is_dir()

@@ -21,8 +21,17 @@ from scmp_sim.errors import USER_ERRORS, UserError
 __all__ = ["UserError", "build_parser", "main"]
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """argparse whose errors (a missing argument, an invalid choice, ``--runs abc``) are one line
+    on stderr, ``scmp-sim run: error: <what>; see scmp-sim run --help``, exit code 2, as every
+    other bad input (argparse's own prints the usage first)."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message}; see {self.prog} --help\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="scmp-sim", description=__doc__.splitlines()[0])
+    p = OneLineParser(prog="scmp-sim", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for command in (run, plan, experiment, bench, world, perception, sitl):
         command.register(sub)

@@ -91,3 +91,10 @@ def link(p, family: AxisDefaults) -> None:
     """``--link NAME``: how the mission reaches its aircraft (:data:`scmp_sim.links.LINKS`)."""
     p.add_argument("--link", default=family.link, metavar="NAME",
                    help=f"{LINKS.help_text()} (default {family.link}); the same mission code on every link")
+
+
+def connect_timeout(p) -> None:
+    """``--connect-timeout S``: how long a MAVLink link waits for the vehicle's first heartbeat."""
+    p.add_argument("--connect-timeout", type=float, default=None, metavar="S",
+                   help="--link mavlink: seconds to wait for the vehicle's first heartbeat before giving up "
+                        "(default 15)")

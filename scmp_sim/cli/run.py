@@ -29,14 +29,14 @@ import sys
 from pathlib import Path
 
 from scmp_sim.cli import options
+from scmp_sim.cli.worlds import load_world
 from scmp_sim.command_defaults import FLIGHT
 from scmp_sim.errors import UserError
 from scmp_sim.mission.config import MissionConfig
-from scmp_sim.outputs.files import HTML_NAME, LOG_NAME, VIDEO_NAME, pick_out_dir
+from scmp_sim.outputs.files import HTML_NAME, LOG_NAME, VIDEO_NAME, MadeDirs, pick_out_dir
 from scmp_sim.outputs.flightlog import FlightLog
 from scmp_sim.outputs.progress import Progress
 from scmp_sim.outputs.report import ReportCollector, screen_summary, write_privacy_report, write_summary
-from scmp_sim.world.defaults import load_world
 
 
 def _check_options(args) -> None:
@@ -58,28 +58,39 @@ def _check_options(args) -> None:
             raise UserError(f"{flag}: directory {parent} {what} (only directories under --out are created)")
 
 
-def _make_parents(paths: dict[str, Path | None]) -> None:
-    """Create the directories of output files (``--html``/``--record`` under ``--out``); a
-    one-line UserError naming the flag if one cannot be made (a file in the way)."""
+def _make_parents(paths: dict[str, Path | None], made: MadeDirs) -> None:
+    """Create the directories of output files (``--html``/``--record`` under ``--out``, recorded
+    in ``made``); a one-line UserError naming the flag if one cannot be made (a file in the way)."""
     for flag, path in paths.items():
         if path is None or path.parent.is_dir():
             continue
         try:
-            path.parent.mkdir(parents=True, exist_ok=True)
+            made.make(path.parent)
         except OSError as e:
             raise UserError(f"{flag}: cannot create the directory {path.parent}: {e.strerror or e}") from None
 
 
 def cmd_run(args) -> int:
+    """``scmp-sim run``; a run that fails before writing anything takes back the output
+    directories it made (:class:`MadeDirs`), one that fails after writing keeps what it wrote."""
+    made = MadeDirs()
+    try:
+        return _run(args, made)
+    except BaseException:
+        made.discard_empty()
+        raise
+
+
+def _run(args, made: MadeDirs) -> int:
     # the flying machinery (pybullet, numba, trimesh, pymavlink, cv2) loads only when a run starts:
     # every `scmp-sim` command builds this parser
     from scmp_sim.assembly import RunSpec, assemble_run, check_flyable, make_run_perception
     from scmp_sim.outputs.video import VideoRecorder
     from scmp_sim.outputs.viewer.html import HtmlRecorder
-    from scmp_sim.sim.chase import chase_camera
 
     spec = RunSpec(planner=args.planner, perception=args.perception, link=args.link, connect=args.connect,
-                   video=args.video, signing_key=args.signing_key, cache_dir=args.cache_dir,
+                   video=args.video, signing_key=args.signing_key, connect_timeout_s=args.connect_timeout,
+                   cache_dir=args.cache_dir,
                    control_hz=args.control_hz, renderer=args.renderer, weights=args.weights, seed=args.seed,
                    exploration_rate=args.exploration_rate,
                    config=MissionConfig(couple_camera=not args.decouple_camera, pose_hz=args.pose_hz))
@@ -88,10 +99,10 @@ def cmd_run(args) -> int:
     check_flyable(sc)
     name = f"{sc.name}-{spec.planner.lower()}-{spec.perception}-seed{args.seed}"
     perception = make_run_perception(sc, spec)
-    out = pick_out_dir(args.out, name, args.force)
+    out = pick_out_dir(args.out, name, args.force, made)
     html_path = Path(args.html) if args.html else (None if args.no_html else out / HTML_NAME)
     video_path = Path(args.record) if args.record else (None if args.no_video else out / VIDEO_NAME)
-    _make_parents({"--html": html_path, "--record": video_path})
+    _make_parents({"--html": html_path, "--record": video_path}, made)
     if args.meshcat:
         # meshcat (zmq, tornado): heavy, only for a live view
         from scmp_sim.outputs.viewer.meshcat_view import MeshcatView
@@ -99,6 +110,10 @@ def cmd_run(args) -> int:
     files = [out / LOG_NAME]
     collector = ReportCollector()
     with assemble_run(sc, spec, perception=perception) as run:
+        # pybullet (via the chase camera): heavy, and it prints a banner on stderr when imported, so it
+        # loads once the vehicle is open: an error before then is one line
+        from scmp_sim.sim.chase import chase_camera
+
         run.subscribe(FlightLog(out / LOG_NAME))
         run.subscribe(collector)
         if html_path is not None:
@@ -149,6 +164,7 @@ def register(sub) -> None:
                         "http://127.0.0.1:5800/video.mjpg); yolo needs it, the oracle flies without it on the pose "
                         "from telemetry")
     p.add_argument("--signing-key", default=None, help="--link mavlink: MAVLink 2 signing key file")
+    options.connect_timeout(p)
     p.add_argument("--headless", action="store_true", help="no live view (the default without --meshcat)")
     p.add_argument("--meshcat", action="store_true", help="live meshcat view in the browser")
     p.add_argument("--host", default="127.0.0.1", help="meshcat server interface (default 127.0.0.1 only)")

@@ -12,13 +12,14 @@
 * :func:`quiet_native_output`: what native code prints to fds 1 and 2 (the EGL plugin's GL
   banner, PyBullet's mesh-merge lines) sent to /dev/null; :func:`disconnect`: a PyBullet client
   (render or physics) disconnected, one already gone ignored.
-* :class:`RendererError`: a renderer that was asked for cannot be used (one line).
+* :class:`RendererError`: a renderer that was asked for cannot be used, or is no renderer's name
+  (one line; a :class:`scmp_sim.vehicle.VehicleError`, so the command line prints it as one).
 
 Why a module of its own: :mod:`scmp_sim.sim.scene` makes render clients (EGL plugin, renderer
 choice) and :mod:`scmp_sim.sim.camera` renders a scene's clients; both import this, so the camera
 may import the scene without an import loop.
 
-Imports: pybullet and the standard library only.
+Imports: pybullet, the standard library and :mod:`scmp_sim.vehicle` (VehicleError).
 """
 
 from __future__ import annotations
@@ -32,11 +33,13 @@ import sys
 
 import pybullet as p
 
+from ..vehicle import VehicleError
+
 RENDERERS = ("tiny", "egl")
 
 
-class RendererError(RuntimeError):
-    """A renderer that was asked for cannot be used (one line)."""
+class RendererError(VehicleError):
+    """A renderer that was asked for cannot be used, or an unknown renderer name (one line)."""
 
 
 def egl_plugin_path() -> str | None:
@@ -169,7 +172,8 @@ def resolve_renderer(kind: str | None = None) -> str:
     if k in RENDERERS:
         return k
     if k != "auto":
-        raise ValueError(f"renderer must be 'tiny', 'egl' or 'auto', got {kind!r}")
+        where = "--renderer" if kind else "$SCMP_RENDERER"
+        raise RendererError(f"{where} must be tiny, egl or auto, got {kind or os.environ.get('SCMP_RENDERER')!r}")
     return "egl" if egl_is_hardware() else "tiny"
 
 
