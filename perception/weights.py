@@ -144,9 +144,11 @@ def save_weights(path: str | Path, model: torch.nn.Module | dict, config: Detect
 
 def _first_line(e: BaseException) -> str:
     text = re.sub(r"\x1b\[[0-9;]*m", "", str(e))
-    m = re.search(r"WeightsUnpickler error: ([^\n]*)", text)
+    m = re.search(r"WeightsUnpickler error:\s*([^\n]*)", text)   # the reason may follow on the next line
     if m:   # weights_only refused something: name what, not torch's advice
         what = m.group(1).split(" Please use")[0].strip()
+        if not what or what.startswith("Unsupported operand"):   # bytes that are no pickle at all
+            return f"no pickled data in it ({what or 'unreadable'})"
         return f"holds objects other than tensors and plain data: {what[:160]}"
     lines = [ln.strip() for ln in text.strip().splitlines() if ln.strip()]
     msg = lines[0] if lines else ""

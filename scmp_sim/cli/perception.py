@@ -142,9 +142,17 @@ def cmd_detect(args) -> int:
 
     from perception.detector import Detector
 
-    img = cv2.imread(str(args.image), cv2.IMREAD_COLOR)
+    image = Path(args.image)
+    if not image.is_file():
+        raise UserError(f"{image}: {'not a file' if image.exists() else 'no such image file'}")
+    level = cv2.utils.logging.getLogLevel()
+    cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)   # its own log lines: the one below says it
+    try:
+        img = cv2.imread(str(image), cv2.IMREAD_COLOR)
+    finally:
+        cv2.utils.logging.setLogLevel(level)
     if img is None:
-        raise UserError(f"{args.image}: not an image file OpenCV can read")
+        raise UserError(f"{image}: not an image file OpenCV can read")
     det = Detector(args.weights, conf=args.conf)
     found = det.detect(img, channels="bgr")
     for d in found:
