@@ -9,8 +9,8 @@ import pytest
 
 from planner.generate import prior_mask, random_world
 from planner.model import (CameraConfig, CameraMode, GridWorld, PlannerInputError, RiskClass, TimeBudget,
-                           risk_classes_from_mapping)
-from planner.online import Mission, make_planner
+                           nearest_free_cell, risk_classes_from_mapping)
+from planner.online import Knowledge, Mission, make_planner, reference_plan
 
 
 def _raises(match, fn, *args, **kwargs):
@@ -39,6 +39,31 @@ def test_endpoint_inside_obstacle(which, cell):
     world = _world(obstacles=obs)
     msg = _raises(which, Mission, world, TimeBudget(9))
     assert "obstacle" in msg and str(cell) in msg
+
+
+def test_blocked_endpoint_names_the_nearest_free_cell():
+    obs = np.zeros((4, 4, 2), bool)
+    obs[0:2, 0:2, 0] = True                        # start (0, 0, 0) in a 2x2 block on layer 0
+    msg = _raises("start", Mission, _world(obstacles=obs, goal=(3, 3, 1)), TimeBudget(12))
+    assert msg == "world: start (0, 0, 0) is inside an obstacle; nearest free cell (0, 2, 0) on the same layer"
+    obs[:, :, 0] = True                            # the whole layer: the nearest free cell is above
+    assert nearest_free_cell(obs, (1, 1, 0)) == (1, 1, 1)
+    assert "nearest free cell (0, 0, 1) on layer 1 (layer 0 has none)" in _raises(
+        "start", Mission, _world(obstacles=obs, goal=(3, 3, 1)), TimeBudget(12))
+    assert nearest_free_cell(np.ones((2, 2, 2), bool), (0, 0, 0)) is None
+    assert nearest_free_cell(obs, (2, 3, 1)) == (2, 3, 1)     # a free cell is its own nearest
+
+
+def test_describe_only_mission_is_built_but_not_planned():
+    obs = np.zeros((4, 4, 4), bool)
+    obs[0, 0, 0] = True
+    world = _world(obstacles=obs)
+    [b] = world.blocked_endpoints()
+    assert (b.what, b.cell, b.nearest_free) == ("start", (0, 0, 0), (0, 1, 0))
+    assert b.message("grid.start").endswith("set grid.start = [0, 1, 0]")
+    m = Mission(world, TimeBudget(9), describe_only=True)       # e.g. for `scmp-sim world info`
+    with pytest.raises(PlannerInputError, match=r"start \(0, 0, 0\) is inside an obstacle"):
+        reference_plan(m, Knowledge(world, m.camera))
 
 
 def test_endpoint_outside_grid_or_malformed():

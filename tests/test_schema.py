@@ -332,6 +332,55 @@ def test_params_toml_mutations_through_load_camera_modes(tmp_path, name, old, ne
     _one_line_error(lambda: load_camera_modes(p), CameraModeError, f"{p.resolve()}: ", pattern)
 
 
+@pytest.mark.parametrize("name, old, new, pattern", [
+    ("mass", "mass_kg = 2.355", "mass_kg = 0.0", r"\[body\] mass_kg = 0 breaks the rule: must be > 0 kg"),
+    ("mtow", "max_takeoff_mass_kg = 3.6", "max_takeoff_mass_kg = 2.0",
+     r"\[body\] max_takeoff_mass_kg = 2 breaks the rule: must be >= \[body\] mass_kg \(2\.355 kg\)"),
+    ("inertia", "ixx_kg_m2 = 0.155", "ixx_kg_m2 = -0.155", r"\[body\] ixx_kg_m2 = -0\.155 breaks the rule: must be > 0"),
+    ("box", "centre_size_m = [0.28, 0.28, 0.09]", "centre_size_m = [0.28, 0.0, 0.09]",
+     r"\[body\] centre_size_m = \[0\.28, 0\.0, 0\.09\] breaks the rule: every side must be > 0 m"),
+    ("arm", "arm_length_m = 0.325", "arm_length_m = 0.5",
+     r"\[body\] arm_length_m = 0\.5 breaks the rule: an X quad's arm is half its diagonal wheelbase "
+     r"\(\[body\] wheelbase_m / 2 = 0\.325 m\)"),
+    ("count", "count = 4", "count = 6", r"\[rotor\] count = 6 breaks the rule: the flight controller mixes an X quad"),
+    ("props", "propeller_diameter_m = 0.3302", "propeller_diameter_m = 0.5",
+     r"\[rotor\] propeller_diameter_m = 0\.5 breaks the rule: neighbouring propellers must not overlap: less than "
+     r"the rotor spacing arm_length_m x sqrt\(2\) = 0\.460 m"),
+    ("kf", "thrust_coefficient = 1.84858e-5", "thrust_coefficient = 0.0",
+     r"\[rotor\] thrust_coefficient = 0 breaks the rule: must be > 0 N/\(rad/s\)\^2"),
+    ("idle", "min_speed_rad_s = 0.0", "min_speed_rad_s = 900.0",
+     r"\[rotor\] min_speed_rad_s = 900 breaks the rule: must be >= 0 and below max_speed_rad_s \(838 rad/s\)"),
+    ("hover", "thrust_coefficient = 1.84858e-5", "thrust_coefficient = 5e-6",
+     r"the airframe cannot hover: the maximum thrust count x thrust_coefficient x max_speed_rad_s\^2 = 4 x 5e-06 x "
+     r"838\^2 = 14\.0 N must exceed the weight \[body\] mass_kg x g = 2\.355 x 9\.81 = 23\.1 N"),
+    ("lag", "time_constant_up_s = 0.0125", "time_constant_up_s = 0.0", r"\[rotor\] time_constant_up_s = 0 breaks"),
+    ("drag", "linear_drag_n_per_m_s = [0.95, 0.95, 1.4]", "linear_drag_n_per_m_s = [0.95, -0.95, 1.4]",
+     r"\[aero\] linear_drag_n_per_m_s = .* breaks the rule: drag must be >= 0"),
+    ("tilt", "max_tilt_deg = 35.0", "max_tilt_deg = 90.0", r"\[controller\] max_tilt_deg = 90 breaks the rule: must be "
+                                                           r"in \(0, 90\) deg"),
+    ("hz", "physics_hz = 240", "physics_hz = 0", r"\[controller\] physics_hz = 0 breaks the rule: must be > 0 Hz"),
+    ("pitch", "pitch_max_deg = 30.0", "pitch_max_deg = -95.0",
+     r"\[gimbal\] pitch_min_deg = -90 breaks the rule: must be below pitch_max_deg \(-95 deg\)"),
+    ("zoom", "focal_tele_mm = 13.6", "focal_tele_mm = 2.0",
+     r"\[camera\] focal_tele_mm = 2 breaks the rule: must be >= focal_wide_mm \(3\.9 mm\)"),
+    ("clip", "far_m = 500.0", "far_m = 0.05", r"\[camera\] far_m = 0\.05 breaks the rule: must exceed near_m \(0\.1 m\)"),
+    ("sim-res", "sim_resolution = [416, 416]", "sim_resolution = [416, 0]",
+     r"\[camera\] sim_resolution = \[416, 0\] breaks the rule: every \[width, height\] must be >= 1 px"),
+    ("mode-pitch", "pitch_deg = 30.0", "pitch_deg = 31.0",
+     r"\[camera_modes\.privacy\] pitch_deg = 31 breaks the rule: the gimbal pitches within \[gimbal\] -90\.\.30 deg"),
+    ("mode-focal", "focal_length_mm = 3.9\nresolution = [416, 234]", "focal_length_mm = 20.0\nresolution = [416, 234]",
+     r"\[camera_modes\.reduced\] focal_length_mm = 20 breaks the rule: the lens zooms within \[camera\] 3\.9\.\.13\.6 mm"),
+])
+def test_params_toml_physical_rules(tmp_path, name, old, new, pattern):
+    """A physically impossible params.toml is one line naming the file, the value and the rule
+    (issue 24; before, a negative mass was "the airframe cannot hover" and a mode beyond the
+    gimbal's stops was accepted)."""
+    from scmp_sim.sim.airframe import load_airframe
+
+    p = _params(tmp_path, name, old, new)
+    _one_line_error(lambda: load_airframe(p), WorldDataError, f"{p}: ", pattern)
+
+
 def test_shipped_params_load():
     from scmp_sim.sim.airframe import load_airframe
     from scmp_sim.vehicle.camera_modes import load_camera_modes

@@ -114,3 +114,42 @@ def test_portland_world_info_and_plan():
     r = run("plan", "portland-gateway-50", "--data-dir", str(DATA), "--planner", "SC-MP")
     assert r.returncode == 0, r.stderr
     assert "SC-MP: reached" in r.stdout
+
+
+def test_world_info_and_map_mark_a_grid_world_start_in_an_obstacle(tmp_path):
+    w = tmp_path / "g.toml"
+    w.write_text("[grid]\nshape = [4, 4, 2]\nstart = [0, 0, 0]\ngoal = [3, 3, 1]\nobstacle_boxes = [[0, 0, 0, 1, 1, 0]]\n")
+    r = run("world", "info", str(w))
+    assert r.returncode == 1, r.stderr
+    assert "mission: start (0, 0, 0) (NOT FREE) goal (3, 3, 1)" in r.stdout and "4 obstacle cells" in r.stdout
+    want = ("start (0, 0, 0) is inside an obstacle: grid.obstacle_boxes[0] [0, 0, 0, 1, 1, 0] holds it; nearest free "
+            "cell (0, 2, 0) on the same layer: set grid.start = [0, 2, 0]")
+    assert f"  NOT FREE: {want}" in r.stdout
+    assert r.stderr.strip() == f"scmp-sim: warning: {w}: the mission cannot fly: {want}"
+    r = run("plan", str(w))
+    assert r.returncode == 2 and r.stderr.strip() == f"scmp-sim: error: {w}: {want}"
+    out = tmp_path / "m.png"
+    r = run("world", "map", str(w), "-o", str(out), "--path")
+    assert r.returncode == 1 and out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "no reference path drawn: the start is not free" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_map_crosses_out_a_partly_covered_start_and_rings_the_free_cell():
+    from scmp_sim.cli.world import draw_map
+    from scmp_sim.world.city import WorldDataError
+    from scmp_sim.world.scenario import scenario_from_dict
+
+    doc = {"source": {"kind": "boxes", "boxes": [{"min": [0.0, 0.0], "max": [4.5, 10.0], "height": 9.0},
+                                                 {"min": [20.0, 20.0], "max": [30.0, 30.0], "height": 9.0,
+                                                  "class": "sparse"}]},
+           "grid": {"cell_size": 10.0, "shape": [5, 5, 2], "origin": [0.0, 0.0], "start": [0, 0, 0], "goal": [4, 4, 0]}}
+    with pytest.raises(WorldDataError, match=r"covers 45 m2 \(45 %\) of the 100 m2 cell but not its centre"):
+        scenario_from_dict(doc, "p", "<p>", None)
+    sc = scenario_from_dict(doc, "p", "<p>", None, check_endpoints=False)
+    [b] = sc.blocked_endpoints
+    assert (b.what, b.cell, b.nearest_free) == ("start", (0, 0, 0), (0, 1, 0))
+    assert sc.grid.cell_cover((0, 0, 0)) == [(0, pytest.approx(45.0), False)]
+    assert sc.mission.describe_only
+    fig = draw_map(sc)
+    labels = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+    assert "start (0, 0, 0) NOT FREE" in labels and "nearest free cell (0, 1, 0)" in labels
