@@ -13,7 +13,8 @@
   banner, PyBullet's mesh-merge lines) sent to /dev/null; :func:`disconnect`: a PyBullet client
   (render or physics) disconnected, one already gone ignored.
 * :class:`RendererError`: a renderer that was asked for cannot be used, or is no renderer's name
-  (one line; a :class:`scmp_sim.vehicle.VehicleError`, so the command line prints it as one).
+  (:class:`UnknownRenderer`); one line, a :class:`scmp_sim.vehicle.VehicleError`, so the command
+  line prints it as one.
 
 Why a module of its own: :mod:`scmp_sim.sim.scene` makes render clients (EGL plugin, renderer
 choice) and :mod:`scmp_sim.sim.camera` renders a scene's clients; both import this, so the camera
@@ -40,6 +41,10 @@ RENDERERS = ("tiny", "egl")
 
 class RendererError(VehicleError):
     """A renderer that was asked for cannot be used, or an unknown renderer name (one line)."""
+
+
+class UnknownRenderer(RendererError, ValueError):
+    """A renderer name that is none of tiny, egl, auto (a ValueError too, as a bad value)."""
 
 
 def egl_plugin_path() -> str | None:
@@ -173,7 +178,7 @@ def resolve_renderer(kind: str | None = None) -> str:
         return k
     if k != "auto":
         where = "--renderer" if kind else "$SCMP_RENDERER"
-        raise RendererError(f"{where} must be tiny, egl or auto, got {kind or os.environ.get('SCMP_RENDERER')!r}")
+        raise UnknownRenderer(f"{where} must be tiny, egl or auto, got {kind or os.environ.get('SCMP_RENDERER')!r}")
     return "egl" if egl_is_hardware() else "tiny"
 
 
