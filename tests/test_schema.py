@@ -324,6 +324,8 @@ def test_params_toml_mutations_through_load_airframe(tmp_path, name, old, new, p
      r"camera_modes\.reduced\.resolution must be \[width, height\] pixels > 0, got \[416, 0\]"),
     ("m-table", "[camera_modes.privacy]", "[camera_mode.privacy]",
      r"unknown table \[camera_mode\].*did you mean \[camera_modes\]\?"),
+    ("m-beyond-gimbal", "pitch_deg = -90.0", "pitch_deg = -100.0",
+     r"\[camera_modes\.nominal\] pitch_deg = -100 breaks the rule: the gimbal pitches within \[gimbal\] -90\.\.30 deg"),
 ])
 def test_params_toml_mutations_through_load_camera_modes(tmp_path, name, old, new, pattern):
     from scmp_sim.vehicle.camera_modes import CameraModeError, load_camera_modes
@@ -336,7 +338,8 @@ def test_params_toml_mutations_through_load_camera_modes(tmp_path, name, old, ne
     ("mass", "mass_kg = 2.355", "mass_kg = 0.0", r"\[body\] mass_kg = 0 breaks the rule: must be > 0 kg"),
     ("mtow", "max_takeoff_mass_kg = 3.6", "max_takeoff_mass_kg = 2.0",
      r"\[body\] max_takeoff_mass_kg = 2 breaks the rule: must be >= \[body\] mass_kg \(2\.355 kg\)"),
-    ("inertia", "ixx_kg_m2 = 0.155", "ixx_kg_m2 = -0.155", r"\[body\] ixx_kg_m2 = -0\.155 breaks the rule: must be > 0"),
+    ("inertia", "ixx_kg_m2 = 0.155", "ixx_kg_m2 = -0.155",
+     r"\[body\] ixx_kg_m2 = -0\.155 breaks the rule: must be > 0"),
     ("box", "centre_size_m = [0.28, 0.28, 0.09]", "centre_size_m = [0.28, 0.0, 0.09]",
      r"\[body\] centre_size_m = \[0\.28, 0\.0, 0\.09\] breaks the rule: every side must be > 0 m"),
     ("arm", "arm_length_m = 0.325", "arm_length_m = 0.5",
@@ -363,7 +366,8 @@ def test_params_toml_mutations_through_load_camera_modes(tmp_path, name, old, ne
      r"\[gimbal\] pitch_min_deg = -90 breaks the rule: must be below pitch_max_deg \(-95 deg\)"),
     ("zoom", "focal_tele_mm = 13.6", "focal_tele_mm = 2.0",
      r"\[camera\] focal_tele_mm = 2 breaks the rule: must be >= focal_wide_mm \(3\.9 mm\)"),
-    ("clip", "far_m = 500.0", "far_m = 0.05", r"\[camera\] far_m = 0\.05 breaks the rule: must exceed near_m \(0\.1 m\)"),
+    ("clip", "far_m = 500.0", "far_m = 0.05",
+     r"\[camera\] far_m = 0\.05 breaks the rule: must exceed near_m \(0\.1 m\)"),
     ("sim-res", "sim_resolution = [416, 416]", "sim_resolution = [416, 0]",
      r"\[camera\] sim_resolution = \[416, 0\] breaks the rule: every \[width, height\] must be >= 1 px"),
     ("mode-pitch", "pitch_deg = 30.0", "pitch_deg = 31.0",

@@ -231,8 +231,8 @@ def draw_map(sc: Scenario, *, path: bool = False, private_areas: bool = True):
     ax.set_ylim(-0.5, Y - 0.5)
     blocked = {x.what: x for x in sc.blocked_endpoints}
     if path and blocked:
-        warn(f"{sc.source}: no reference path drawn: the {' and the '.join(blocked)} {'are' if len(blocked) > 1 else 'is'}"
-             " not free")
+        verb = "are" if len(blocked) > 1 else "is"
+        warn(f"{sc.source}: no reference path drawn: the {' and the '.join(blocked)} {verb} not free")
     elif path:
         ref = reference_plan(sc.mission, Knowledge(w, sc.mission.camera, sc.prior))
         if getattr(ref, "feasible", False):

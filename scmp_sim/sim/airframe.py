@@ -24,7 +24,8 @@ from pathlib import Path
 
 from ..resources import M100_DIR, M100_PARAMS
 from ..schema import INTEGER, NUMBER, STRING, Table, Value, array_of, check
-from ..vehicle.camera_modes import CAMERA_MODES, PRIVACY, CameraModeError, load_camera_modes, read_params
+from ..vehicle.camera_modes import (CAMERA_MODES, PRIVACY, CameraModeError, broken_rule, load_camera_modes,
+                                    read_params)
 from ..world.city import WorldDataError
 
 ASSETS = M100_DIR
@@ -171,20 +172,13 @@ def load_airframe(path: str | Path = PARAMS_FILE) -> Airframe:
                 raise WorldDataError(f"{p}: [{name}] {f} must be finite")
     a = Airframe(source=str(p), **parts)
     problem = physical_problem(a)
-    if problem is None:
-        try:
-            problem = _mode_problem(a, load_camera_modes(p))
-        except CameraModeError as e:
-            raise WorldDataError(str(e)) from None
     if problem is not None:
         raise WorldDataError(f"{p}: {problem}")
+    try:   # the camera modes within the gimbal's and the lens's reach (checked where the modes are read)
+        load_camera_modes(p)
+    except CameraModeError as e:
+        raise WorldDataError(str(e)) from None
     return a
-
-
-def _rule(table: str, key: str, value, rule: str) -> str:
-    """One line: ``[table] key = value`` and the rule it breaks."""
-    v = f"{value:g}" if isinstance(value, float) else (list(value) if isinstance(value, tuple) else value)
-    return f"[{table}] {key} = {v} breaks the rule: {rule}"
 
 
 def physical_problem(a: Airframe) -> str | None:
@@ -209,32 +203,33 @@ def physical_problem(a: Airframe) -> str | None:
     for table, obj, *keys in positive:
         for key, unit in keys:
             if not getattr(obj, key) > 0:
-                return _rule(table, key, getattr(obj, key), f"must be > 0 {unit}")
+                return broken_rule(table, key, getattr(obj, key), f"must be > 0 {unit}")
     if b.max_takeoff_mass_kg < b.mass_kg:
-        return _rule("body", "max_takeoff_mass_kg", b.max_takeoff_mass_kg,
-                     f"must be >= [body] mass_kg ({b.mass_kg:g} kg)")
+        return broken_rule("body", "max_takeoff_mass_kg", b.max_takeoff_mass_kg,
+                           f"must be >= [body] mass_kg ({b.mass_kg:g} kg)")
     if min(b.centre_size_m) <= 0:
-        return _rule("body", "centre_size_m", b.centre_size_m, "every side must be > 0 m")
+        return broken_rule("body", "centre_size_m", b.centre_size_m, "every side must be > 0 m")
     moments = {"ixx_kg_m2": b.ixx_kg_m2, "iyy_kg_m2": b.iyy_kg_m2, "izz_kg_m2": b.izz_kg_m2}
     for key, v in moments.items():
         rest = [k for k in moments if k != key]
-        if v > moments[rest[0]] + moments[rest[1]]:
-            return _rule("body", key, v, f"a principal moment of inertia is at most the sum of the other two "
-                                         f"({rest[0]} + {rest[1]} = {moments[rest[0]] + moments[rest[1]]:g} kg m2)")
+        both = moments[rest[0]] + moments[rest[1]]
+        if v > both:
+            return broken_rule("body", key, v, f"a principal moment of inertia is at most the sum of the other two "
+                                               f"({rest[0]} + {rest[1]} = {both:g} kg m2)")
     if r.count != 4 or r.layout.upper() != "X":
-        return _rule("rotor", "count" if r.count != 4 else "layout", r.count if r.count != 4 else r.layout,
-                     'the flight controller mixes an X quad: count = 4, layout = "X"')
+        return broken_rule("rotor", "count" if r.count != 4 else "layout", r.count if r.count != 4 else r.layout,
+                           'the flight controller mixes an X quad: count = 4, layout = "X"')
     if abs(b.arm_length_m - b.wheelbase_m / 2) > 0.01 * b.wheelbase_m:
-        return _rule("body", "arm_length_m", b.arm_length_m, f"an X quad's arm is half its diagonal wheelbase "
-                                                            f"([body] wheelbase_m / 2 = {b.wheelbase_m / 2:g} m)")
+        return broken_rule("body", "arm_length_m", b.arm_length_m, f"an X quad's arm is half its diagonal wheelbase "
+                                                                  f"([body] wheelbase_m / 2 = {b.wheelbase_m / 2:g} m)")
     spacing = b.arm_length_m * math.sqrt(2.0)
     if r.propeller_diameter_m >= spacing:
-        return _rule("rotor", "propeller_diameter_m", r.propeller_diameter_m,
-                     f"neighbouring propellers must not overlap: less than the rotor spacing arm_length_m x sqrt(2) "
-                     f"= {spacing:.3f} m")
+        return broken_rule("rotor", "propeller_diameter_m", r.propeller_diameter_m,
+                           "neighbouring propellers must not overlap: less than the rotor spacing arm_length_m x "
+                           f"sqrt(2) = {spacing:.3f} m")
     if not 0 <= r.min_speed_rad_s < r.max_speed_rad_s:
-        return _rule("rotor", "min_speed_rad_s", r.min_speed_rad_s,
-                     f"must be >= 0 and below max_speed_rad_s ({r.max_speed_rad_s:g} rad/s)")
+        return broken_rule("rotor", "min_speed_rad_s", r.min_speed_rad_s,
+                           f"must be >= 0 and below max_speed_rad_s ({r.max_speed_rad_s:g} rad/s)")
     thrust = r.count * r.thrust_coefficient * r.max_speed_rad_s ** 2
     if thrust <= a.weight_n:
         return (f"the airframe cannot hover: the maximum thrust count x thrust_coefficient x max_speed_rad_s^2 = "
@@ -242,40 +237,26 @@ def physical_problem(a: Airframe) -> str | None:
                 f"weight [body] mass_kg x g = {b.mass_kg:g} x {GRAVITY:g} = {a.weight_n:.1f} N "
                 "(raise [rotor] max_speed_rad_s or thrust_coefficient, or lower the mass)")
     if min(ae.linear_drag_n_per_m_s) < 0:
-        return _rule("aero", "linear_drag_n_per_m_s", ae.linear_drag_n_per_m_s, "drag must be >= 0 N/(m/s)")
+        return broken_rule("aero", "linear_drag_n_per_m_s", ae.linear_drag_n_per_m_s, "drag must be >= 0 N/(m/s)")
     if not 0 < c.max_tilt_deg < 90:
-        return _rule("controller", "max_tilt_deg", c.max_tilt_deg, "must be in (0, 90) deg (at 90 the thrust "
-                                                                   "has nothing left to hold the height)")
+        return broken_rule("controller", "max_tilt_deg", c.max_tilt_deg, "must be in (0, 90) deg (at 90 the thrust "
+                                                                         "has nothing left to hold the height)")
     if g.mass_kg < 0:
-        return _rule("gimbal", "mass_kg", g.mass_kg, "must be >= 0 kg")
+        return broken_rule("gimbal", "mass_kg", g.mass_kg, "must be >= 0 kg")
     for lo, hi, bound in (("pitch_min_deg", "pitch_max_deg", 180.0), ("yaw_min_deg", "yaw_max_deg", 360.0)):
         vlo, vhi = getattr(g, lo), getattr(g, hi)
         if not -bound <= vlo < vhi <= bound:
-            return _rule("gimbal", lo, vlo, f"must be below {hi} ({vhi:g} deg), both within +-{bound:g} deg")
+            return broken_rule("gimbal", lo, vlo, f"must be below {hi} ({vhi:g} deg), both within +-{bound:g} deg")
     if cam.hfov_tele_deg > cam.hfov_wide_deg or cam.hfov_wide_deg >= 180:
-        return _rule("camera", "hfov_tele_deg", cam.hfov_tele_deg,
-                     f"0 < hfov_tele_deg <= hfov_wide_deg ({cam.hfov_wide_deg:g}) < 180 deg")
+        return broken_rule("camera", "hfov_tele_deg", cam.hfov_tele_deg,
+                           f"0 < hfov_tele_deg <= hfov_wide_deg ({cam.hfov_wide_deg:g}) < 180 deg")
     if cam.focal_tele_mm < cam.focal_wide_mm:
-        return _rule("camera", "focal_tele_mm", cam.focal_tele_mm,
-                     f"must be >= focal_wide_mm ({cam.focal_wide_mm:g} mm): the zoom's long end")
+        return broken_rule("camera", "focal_tele_mm", cam.focal_tele_mm,
+                           f"must be >= focal_wide_mm ({cam.focal_wide_mm:g} mm): the zoom's long end")
     if cam.far_m <= cam.near_m:
-        return _rule("camera", "far_m", cam.far_m, f"must exceed near_m ({cam.near_m:g} m)")
+        return broken_rule("camera", "far_m", cam.far_m, f"must exceed near_m ({cam.near_m:g} m)")
     for key, res in (("resolutions", cam.resolutions), ("sim_resolution", (cam.sim_resolution,))):
         if any(min(wh) < 1 for wh in res):
-            return _rule("camera", key, cam.resolutions if key == "resolutions" else cam.sim_resolution,
-                         "every [width, height] must be >= 1 px")
-    return None
-
-
-def _mode_problem(a: Airframe, modes: dict) -> str | None:
-    """A camera mode the gimbal and lens cannot take (pitch outside the gimbal's range, focal
-    length outside the zoom's), as one line, or None."""
-    g, cam = a.gimbal, a.camera
-    for name, m in modes.items():
-        if not g.pitch_min_deg <= m.pitch_deg <= g.pitch_max_deg:
-            return _rule(f"camera_modes.{name}", "pitch_deg", m.pitch_deg, f"the gimbal pitches within [gimbal] "
-                                                                           f"{g.pitch_min_deg:g}..{g.pitch_max_deg:g} deg")
-        if not cam.focal_wide_mm - 1e-9 <= m.focal_length_mm <= cam.focal_tele_mm + 1e-9:
-            return _rule(f"camera_modes.{name}", "focal_length_mm", m.focal_length_mm,
-                         f"the lens zooms within [camera] {cam.focal_wide_mm:g}..{cam.focal_tele_mm:g} mm")
+            return broken_rule("camera", key, cam.resolutions if key == "resolutions" else cam.sim_resolution,
+                               "every [width, height] must be >= 1 px")
     return None

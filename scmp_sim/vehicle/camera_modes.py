@@ -13,7 +13,8 @@ replay and the camera risk model read it from here, and a vehicle looks a mode u
 :func:`camera_mode`. The table is checked against
 :data:`CAMERA_MODES` (every mode needs ``pitch_deg``, ``focal_length_mm`` and ``resolution``;
 ``yaw_deg`` defaults to 0, ``ws`` to none; any other key is an error naming the nearest known one;
-a non-positive focal length or resolution is a one-line error).
+a non-positive focal length or resolution, or a pitch or focal length the file's own gimbal
+(``[gimbal]`` pitch range) or lens (``[camera]`` zoom range) cannot take, is a one-line error).
 
 Imports: the standard library, :mod:`scmp_sim.errors`, :mod:`scmp_sim.resources`,
 :mod:`scmp_sim.schema`.
@@ -204,6 +205,9 @@ def _load(path: str) -> tuple[tuple[str, CameraModeSetting], ...]:
         f = float(t["focal_length_mm"])
         if not f > 0:
             raise CameraModeError(f"{where}.focal_length_mm must be > 0 mm, got {f:g}")
+        reach = _beyond_reach(name, float(t["pitch_deg"]), f, doc)
+        if reach:
+            raise CameraModeError(f"{path}: {reach}")
         res = t["resolution"]
         if len(res) != 2 or min(res) < 1:
             raise CameraModeError(f"{where}.resolution must be [width, height] pixels > 0, got {res!r}")
@@ -214,6 +218,37 @@ def _load(path: str) -> tuple[tuple[str, CameraModeSetting], ...]:
                                             (int(res[0]), int(res[1])), float(sensor),
                                             None if ws is None else float(ws))))
     return tuple(out)
+
+
+def broken_rule(table: str, key: str, value, rule: str) -> str:
+    """One line of a physically impossible parameter: ``[table] key = value breaks the rule:
+    <rule>`` (the airframe's checks, :func:`scmp_sim.sim.airframe.physical_problem`, word theirs
+    so too)."""
+    v = f"{value:g}" if isinstance(value, float) else (list(value) if isinstance(value, tuple) else value)
+    return f"[{table}] {key} = {v} breaks the rule: {rule}"
+
+
+def _range(table: dict, lo: str, hi: str) -> tuple[float, float] | None:
+    """``(table[lo], table[hi])`` when both are numbers (the airframe's own check words any other
+    case), else None."""
+    a, b = table.get(lo), table.get(hi)
+    ok = all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in (a, b))
+    return (float(a), float(b)) if ok else None
+
+
+def _beyond_reach(name: str, pitch_deg: float, focal_mm: float, doc: dict) -> str | None:
+    """Why mode ``name`` is one the gimbal and lens of the same file cannot take (its pitch
+    outside ``[gimbal]`` pitch_min_deg..pitch_max_deg, its focal length outside ``[camera]``
+    focal_wide_mm..focal_tele_mm), one line; None when it can (or the file gives no range)."""
+    g = _range(doc.get("gimbal", {}), "pitch_min_deg", "pitch_max_deg")
+    if g and not g[0] <= pitch_deg <= g[1]:
+        return broken_rule(f"camera_modes.{name}", "pitch_deg", pitch_deg,
+                           f"the gimbal pitches within [gimbal] {g[0]:g}..{g[1]:g} deg")
+    z = _range(doc.get("camera", {}), "focal_wide_mm", "focal_tele_mm")
+    if z and not z[0] - 1e-9 <= focal_mm <= z[1] + 1e-9:
+        return broken_rule(f"camera_modes.{name}", "focal_length_mm", focal_mm,
+                           f"the lens zooms within [camera] {z[0]:g}..{z[1]:g} mm")
+    return None
 
 
 def camera_mode(name: str, path: Path = M100_PARAMS, error: type[Exception] = CameraModeError) -> CameraModeSetting:
