@@ -28,9 +28,10 @@ imports it but the commands, benchmarks and experiments.
 from __future__ import annotations
 
 import math
+import functools
 from dataclasses import dataclass, field, replace
 
-from scmp_sim import command_defaults
+from scmp_sim import command_defaults, threads
 from scmp_sim.errors import UserError
 from scmp_sim.links import LINKS, open_vehicle
 from scmp_sim.mission.config import MissionConfig, MissionResult, planner_name
@@ -41,7 +42,7 @@ from scmp_sim.sensing.factory import check_perception, kind_needs_images, make_p
 from scmp_sim.vehicle import has_camera
 
 __all__ = ["LINKS", "Run", "RunSpec", "assemble_run", "check_flyable", "make_exposure_meter", "make_run_perception",
-           "make_run_vehicle", "open_vehicle"]
+           "make_run_vehicle", "open_vehicle", "video_recorder"]
 
 
 @dataclass(frozen=True)
@@ -108,6 +109,40 @@ class RunSpec:
 
     def with_(self, **changes) -> "RunSpec":
         return replace(self, **changes)
+
+
+def _video_in_child(spec, path, kw: dict):
+    """In a video process: the chase camera over a replica of the vehicle's scene, and the recorder."""
+    # pybullet, numba (the replica scene) and imageio-ffmpeg: heavy, in the video process only
+    from scmp_sim.outputs.video import VideoRecorder
+    from scmp_sim.sim.chase import ChaseCamera
+    from scmp_sim.sim.render_split import build_replica
+
+    scene, renderer = build_replica(spec)
+    return VideoRecorder(path, chase=ChaseCamera(scene, renderer), **kw)
+
+
+def video_recorder(vehicle, path, *, separate: bool | None = None, **kw):
+    """The run video's subscriber for ``vehicle`` (``kw`` go to
+    :class:`~scmp_sim.outputs.video.VideoRecorder`: fps, size, ...): with the chase view of a
+    simulated vehicle (none for a MAVLink aircraft). ``separate`` (default: where the thread
+    policy gives this process more than one core, :mod:`scmp_sim.threads`): the recorder and its
+    chase view run in a process of their own over a replica of the vehicle's scene
+    (:class:`~scmp_sim.outputs.subscriber_process.SubscriberProcess`), beside the flight
+    instead of after every pose of it: the same video, the chase view rendered by the same
+    scene from the same poses."""
+    # pybullet (the chase camera) and imageio-ffmpeg (the recorder): heavy, only when a run records
+    from scmp_sim.outputs.subscriber_process import SubscriberProcess
+    from scmp_sim.outputs.video import VideoRecorder
+    from scmp_sim.sim.chase import chase_camera
+    from scmp_sim.sim.render_split import replica_of
+
+    scene, renderer = getattr(vehicle, "scene", None), getattr(vehicle, "renderer", None)
+    if separate is None:
+        separate = threads.POLICY is not None and threads.POLICY.parallel
+    if not separate or scene is None or renderer is None:
+        return VideoRecorder(path, chase=chase_camera(vehicle), **kw)
+    return SubscriberProcess(functools.partial(_video_in_child, replica_of(scene, renderer), path, kw), "video")
 
 
 def check_flyable(scenario) -> None:

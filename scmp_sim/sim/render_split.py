@@ -59,20 +59,36 @@ class ReplicaSpec:
     light_direction: tuple[float, float, float]
 
 
-def _helper(conn, spec: ReplicaSpec) -> None:
-    """The helper process: build the replica, then render the bands it is sent until told to stop."""
-    threads.apply(1)
+def build_replica(spec: ReplicaSpec):
+    """(scene, renderer): a CityScene of ``spec`` in this process, with its own physics client and
+    its render client started, and a Renderer of the spec's kind and light: the replica a helper
+    process renders with (frame bands here, the run video's chase view in
+    :func:`scmp_sim.assembly.video_recorder`)."""
     # pybullet and numba (the scene, the renderer, the city look): heavy, in the helper only
     import pybullet as p
 
     from .camera import Renderer
     from .scene import CityScene
 
+    client = p.connect(p.DIRECT)
+    scene = CityScene(spec.city, spec.mesh_set, client, **spec.scene_kw)
+    renderer = Renderer(spec.renderer, light_direction=spec.light_direction)
+    scene.render_world(renderer.name)
+    return scene, renderer
+
+
+def replica_of(scene, renderer) -> ReplicaSpec:
+    """The spec a helper rebuilds ``scene`` and ``renderer`` from (the default scene keywords:
+    the simulator's own scene)."""
+    return ReplicaSpec(scene.city, scene.mesh_set, {"look": scene.look, "look_seed": scene.look_seed},
+                       renderer.name, tuple(renderer.light_direction))
+
+
+def _helper(conn, spec: ReplicaSpec) -> None:
+    """The helper process: build the replica, then render the bands it is sent until told to stop."""
+    threads.apply(1)
     try:
-        client = p.connect(p.DIRECT)
-        scene = CityScene(spec.city, spec.mesh_set, client, **spec.scene_kw)
-        renderer = Renderer(spec.renderer, light_direction=spec.light_direction)
-        scene.render_world(renderer.name)
+        scene, renderer = build_replica(spec)
         conn.send(("ready", renderer.name))
     except Exception as e:                       # the parent renders whole frames instead
         conn.send(("failed", f"{type(e).__name__}: {e}"))

@@ -48,7 +48,7 @@ from .controller import FlightController
 from .dynamics import RotorDynamics, Wind, configure_body, read_state
 from .gimbal import Gimbal
 from .render_backend import quiet_native_output
-from .render_split import ReplicaSpec, SplitRender
+from .render_split import SplitRender, replica_of
 from .scene import CityScene
 
 URDF = ASSETS / "m100_flight.urdf"  # the airframe without gimbal links: the gimbal is kinematic
@@ -123,8 +123,7 @@ class SimVehicle:
         if split_render is None:
             split_render = threads.POLICY is not None and threads.POLICY.parallel
         if split_render and self.renderer.name == "tiny" and self.scene.look == "city":
-            self.renderer.split = SplitRender(ReplicaSpec(city, mesh_set, {}, self.renderer.name,
-                                                          tuple(self.renderer.light_direction)))
+            self.renderer.split = SplitRender(replica_of(self.scene, self.renderer))
         self.resolution = tuple(resolution) if resolution else tuple(self.airframe.camera.sim_resolution)
         self._hfov = self.airframe.camera.hfov_wide_deg
         self.t = 0.0
