@@ -17,12 +17,12 @@ import pybullet as p
 import pytest
 from test_video import world  # noqa: F401  (the synthetic-50 city scene, city look, one per module)
 
-from scmp_sim.sim.camera import Renderer, camera_intrinsics, ground_mask
+from scmp_sim.sim.camera import Renderer, camera_intrinsics, empty_pixels, ground_mask, sky_rows
 from scmp_sim.sim.chase import ChaseCamera, ChaseSettings, look_at
 from scmp_sim.sim.gimbal import gimbal_rotation, quat_to_matrix
 from scmp_sim.sim.scene import GROUND_RGBA, CityScene
 from scmp_sim.vehicle import CameraIntrinsics
-from scmp_sim.vehicle.segmentation import GROUND
+from scmp_sim.vehicle.segmentation import GROUND, SKY
 from scmp_sim.world.mesh import build_meshes
 from scmp_sim.world.scenario import load_scenario
 
@@ -156,3 +156,49 @@ def test_ground_mask_row_path_equals_the_per_pixel_path():
         assert not (m1 & ~empty).any()
         hit += int(m1.sum())
     assert hit > 0
+
+
+@pytest.mark.parametrize("near,far", [(0.5, 300.0), (0.2, 300.0), (0.1, 100.0), (0.1, 500.0), (0.5, 2000.0)])
+def test_the_city_look_finds_the_empty_pixels_at_any_near_and_far(world, near, far):
+    """TinyRenderer's cleared z-buffer reads 1 give or take two float32 steps, by near and far
+    (0.99999994 at the chase view's 0.5 / 300 m): the city look takes the pixels where nothing
+    was drawn from PyBullet's segmentation (empty_pixels), so at every pair of planes the sky is
+    exactly there (infinite depth, segmentation SKY, the sky colour) and the ground is computed
+    below the horizon."""
+    sc, scene = world
+    b = sc.city.bounds()
+    eye = np.array([(b[0] + b[2]) / 2, (b[1] + b[3]) / 2, 12.0])
+    rot = look_at(eye, eye + np.array([30.0, 10.0, 2.0]))          # across the city, the horizon in view
+    k = CameraIntrinsics.from_fov(96, 72, 60.0, near=near, far=far)
+    r = Renderer("tiny")
+    rgb, depth, seg = r.render(scene, eye, rot, k)
+    _, zbuf, seg_raw = r.render_raw(scene, eye, rot, k)      # the same bodies culled as render's
+    nothing = empty_pixels(seg_raw)
+    assert nothing.any() and (~nothing).any()
+    assert np.all(np.abs(zbuf[nothing].astype(np.float64) - 1.0) < 1e-6)
+    sky = ~np.isfinite(depth)
+    assert np.array_equal(sky, seg == SKY)
+    assert sky[: k.height // 4].all()                       # looking 4 deg up: the top rows are sky
+    assert (seg == GROUND).sum() > 0.08 * seg.size          # and the ground is there below the horizon
+    assert np.array_equal(rgb[sky], sky_rows(k.height)[np.nonzero(sky)[0]])
+    assert not sky[seg_raw >= 0].any()                      # what was drawn keeps its depth
+
+
+def test_sky_is_painted_in_the_compose_pass(world):
+    """The city look paints each pixel of infinite depth with its row's sky colour in the same
+    numba pass as the ground (sky_rows: SKY_TOP at the top to SKY_HORIZON at the bottom): the
+    picture a separate numpy pass over the sky pixels gave; the ground is not painted sky."""
+    sc, scene = world
+    b = sc.city.bounds()
+    r = Renderer("tiny")
+    for z, target in ((15.0, (40.0, 0.0, -2.0)), (40.0, (10.0, 30.0, -20.0))):
+        eye = np.array([(b[0] + b[2]) / 2, (b[1] + b[3]) / 2, z])
+        rot = look_at(eye, eye + np.array(target))
+        k = CameraIntrinsics.from_fov(120, 90, 70.0, near=0.5, far=300.0)
+        rgb, depth, seg = r.render(scene, eye, rot, k)
+        sky = ~np.isfinite(depth)
+        grad = sky_rows(k.height)
+        assert sky.sum() > 300 and np.array_equal(rgb[sky], grad[np.nonzero(sky)[0]])
+        ground = seg == GROUND
+        as_sky = np.all(rgb == grad[:, None, :], axis=2) & ground
+        assert ground.sum() > 1000 and as_sky.sum() < 0.01 * ground.sum()

@@ -50,6 +50,14 @@ SKY_TOP = np.array([120.0, 165.0, 220.0], dtype=np.float32)
 SKY_HORIZON = np.array([205.0, 218.0, 230.0], dtype=np.float32)
 
 
+
+def sky_rows(height: int) -> np.ndarray:
+    """uint8 (height, 3): the city look's sky colour of each image row, SKY_TOP at the top edge
+    to SKY_HORIZON at the bottom edge (linear in the row's centre, px)."""
+    t = np.clip((np.arange(height, dtype=np.float32) + 0.5) / height, 0.0, 1.0)[:, None]
+    return (SKY_TOP[None, :] * (1 - t) + SKY_HORIZON[None, :] * t).astype(np.uint8)
+
+
 # --- intrinsics -------------------------------------------------------------------------------
 
 def _camera_params(params):
@@ -148,8 +156,24 @@ def _off_vertical(rotation) -> np.ndarray:
     return r @ np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
 
 
+#: PyBullet's segmentation value of a pixel where nothing was drawn (the cleared buffer).
+NOTHING_DRAWN = -1
+
+
+def empty_pixels(seg_raw: np.ndarray) -> np.ndarray:
+    """Boolean HxW: the pixels where nothing was drawn, from PyBullet's raw segmentation buffer
+    (:meth:`Renderer.render_raw` with segmentation; TinyRenderer writes it in the same depth test
+    as the z-buffer). Why not ``zbuffer >= 1``: TinyRenderer returns its cleared z-buffer as 1
+    give or take two float32 steps, depending on near and far (0.99999994 at 0.5 / 300 m, the
+    chase view's planes; 0.99999988 at 0.1 / 100; exactly 1 at the Z3's 0.1 / 500), and a frame
+    whose sky reads 0.99999994 would be taken for geometry at the far plane (no ground cover, no
+    sky). Asking for the segmentation costs TinyRenderer no measurable time."""
+    return np.asarray(seg_raw) == NOTHING_DRAWN
+
+
 def linearise_depth(zbuffer: np.ndarray, near: float, far: float) -> np.ndarray:
-    """PyBullet / OpenGL z-buffer values in [0, 1] -> metres along the optical axis; 1 -> inf."""
+    """PyBullet / OpenGL z-buffer values in [0, 1] -> metres along the optical axis; 1 -> inf
+    (see :func:`empty_pixels` for the pixels where nothing was drawn at any near and far)."""
     d = np.asarray(zbuffer, dtype=np.float64)
     with np.errstate(divide="ignore"):
         z = far * near / (far - (far - near) * d)
@@ -333,10 +357,12 @@ class Renderer:
         eye = np.asarray(position, dtype=float).reshape(3)
         rot = _off_vertical(rotation) if rw.kind != "egl" else np.asarray(rotation, dtype=float).reshape(3, 3)
         scene.cull(rw.kind, eye, rot, k)
-        rgba, zbuf, seg_raw = self.render_raw(scene, eye, rot, k, uav_pose, segmentation=segmentation)
+        # PyBullet's segmentation says where nothing was drawn (empty_pixels); the chase view
+        # (segmentation False) gets it too but maps no building index
+        rgba, zbuf, seg_raw = self.render_raw(scene, eye, rot, k, uav_pose, segmentation=True)
         seg = scene.segmentation_to_buildings(seg_raw, rw.kind) if segmentation else None
         depth = linearise_depth(zbuf, k.near, k.far)
-        empty = zbuf >= 1.0
+        empty = empty_pixels(seg_raw)
         depth[empty] = np.inf
         fill = np.zeros(empty.shape, dtype=bool)
         if eye[2] > k.near:
@@ -346,18 +372,11 @@ class Renderer:
                 seg[fill] = GROUND
         rgb = np.ascontiguousarray(rgba[..., :3])
         skip = (seg == UAV) if seg is not None else np.zeros(depth.shape, dtype=bool)
-        compose(look, rgb, depth, fill, skip, eye, rot, k, light, self.light_direction)
-        sky = ~np.isfinite(depth)
-        if seg is not None:
-            sky &= seg != UAV
-        if sky.any():                   # a clear sky: blue overhead, paler toward the horizon
-            t = np.clip((np.arange(rgb.shape[0], dtype=np.float32) + 0.5) / rgb.shape[0], 0.0, 1.0)[:, None]
-            grad = (SKY_TOP[None, :] * (1 - t) + SKY_HORIZON[None, :] * t).astype(np.uint8)
-            rows = np.nonzero(sky)[0]
-            rgb[sky] = grad[rows]
-        out = rgb
+        # every pixel of infinite depth is sky (the UAV's own pixels always have a depth), painted
+        # in compose's pass: a clear sky, blue overhead, paler toward the horizon
+        compose(look, rgb, depth, fill, skip, eye, rot, k, light, self.light_direction, sky=sky_rows(k.height))
         self.last_ground = "filled"
-        return out, depth, seg
+        return rgb, depth, seg
 
     def _ground_colour(self, scene: CityScene, position, k: CameraIntrinsics, fill_ground: bool | None):
         """The ground's one colour if this render fills the ground in, else None (and

@@ -202,7 +202,8 @@ def _blocked(x, y, z, top, coarse, blk, x0, y0, cell, ux, uy, uz, hmax):   # pra
 
 @numba.njit(parallel=True, cache=True)
 def _compose(rgb, depth, fill, skip, eye, rot, fx, fy, cx, cy, mats, gx0, gy0, gcell, palette, soft, grain, seed,
-             light, top, coarse, blk, hx0, hy0, hcell, sun, shadows, strength, default_mat):   # pragma: no cover - numba
+             light, top, coarse, blk, hx0, hy0, hcell, sun, shadows, strength, default_mat, sky,
+             paint_sky):   # pragma: no cover - numba
     h, w = depth.shape
     gny, gnx = mats.shape
     hor = math.sqrt(sun[0] * sun[0] + sun[1] * sun[1])
@@ -221,7 +222,12 @@ def _compose(rgb, depth, fill, skip, eye, rot, fx, fy, cx, cy, mats, gx0, gy0, g
         ry = (v + 0.5 - cy) / fy
         for u in range(w):
             d = depth[v, u]
-            if not math.isfinite(d) or skip[v, u]:
+            if not math.isfinite(d):
+                if paint_sky:
+                    for k in range(3):
+                        rgb[v, u, k] = sky[v, k]
+                continue
+            if skip[v, u]:
                 continue
             rx = (u + 0.5 - cx) / fx
             px = eye[0] + d * (rot[0, 0] * rx + rot[0, 1] * ry + rot[0, 2])
@@ -291,15 +297,19 @@ def _compose(rgb, depth, fill, skip, eye, rot, fx, fy, cx, cy, mats, gx0, gy0, g
 
 
 def compose(look: "CityLook", rgb: np.ndarray, depth: np.ndarray, fill: np.ndarray, skip: np.ndarray, eye, rot,
-            k, light_rgb, sun) -> None:
+            k, light_rgb, sun, sky: np.ndarray | None = None) -> None:
     """In place on ``rgb`` (uint8 HxWx3): the ground pixels ``fill`` coloured from the ground cover
     (the material a little off the point, by smooth noise of up to 0.3 m, so that edges between
     materials do not follow the raster's steps; its colour with a fixed grain of smooth 0.3 m and
     4 m noise, times ``light_rgb``:
     what the renderer gives a white level surface under this light, 0..255), then every pixel
     with a finite depth but ``skip`` darkened by ``look.shadow_strength`` where the ray toward
-    ``sun`` meets the height raster (as :func:`shadow_mask`). One numba pass over the frame."""
+    ``sun`` meets the height raster (as :func:`shadow_mask`). ``sky``: uint8 (H, 3), each row's
+    sky colour, given to every pixel of infinite depth (in the same pass: a numpy mask and
+    gather over the frame cost as much again as the ground). One numba pass over the frame."""
     g, hr = look.ground, look.heights
+    paint_sky = sky is not None
+    sky = np.ascontiguousarray(sky, dtype=np.uint8).reshape(-1, 3) if paint_sky else np.zeros((1, 3), dtype=np.uint8)
     soft = np.zeros(len(look.ground_colours), dtype=np.bool_)
     soft[look._soft_ids] = True
     _compose(rgb, np.ascontiguousarray(depth, dtype=np.float32), np.ascontiguousarray(fill), np.ascontiguousarray(skip),
@@ -309,7 +319,7 @@ def compose(look: "CityLook", rgb: np.ndarray, depth: np.ndarray, fill: np.ndarr
              int(look.seed) & 0xFFFFFF, np.asarray(light_rgb, dtype=np.float64).reshape(3), hr.top, hr.coarse, int(hr.block),
              float(hr.origin[0]), float(hr.origin[1]), float(hr.cell_m),
              np.asarray(sun, dtype=np.float64).reshape(3) / max(1e-12, float(np.linalg.norm(sun))),
-             bool(look.shadows), float(look.shadow_strength), int(MATERIALS.index("grass")))
+             bool(look.shadows), float(look.shadow_strength), int(MATERIALS.index("grass")), sky, paint_sky)
 
 
 @dataclass(eq=False)
