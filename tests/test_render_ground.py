@@ -88,7 +88,7 @@ def test_chase_view_fills_the_ground_and_matches_a_full_render(request, look):
         a = rng.uniform(-math.pi, math.pi)
         sample = type("S", (), dict(t=0.0, position=pos, velocity=np.array([5 * math.cos(a), 5 * math.sin(a), 0.0]),
                                     attitude=np.array([0.0, 0.0, 0.0, 1.0])))()
-        chase = ChaseCamera(scene, chase_r, size=(160, 180), settings=ChaseSettings(ring=False))
+        chase = ChaseCamera(scene, chase_r, size=(160, 180), settings=ChaseSettings(ring=False, render_scale=1.0))
         img = chase(sample)
         assert chase_r.last_ground == "filled" and img.shape == (180, 160, 3)
         eye, rot = ChaseCamera(scene, full_r, size=(160, 180)).pose(sample)

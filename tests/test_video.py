@@ -1,5 +1,6 @@
 """The run video (scmp_sim.outputs.video.VideoRecorder) and the chase camera (scmp_sim.sim.chase): an
-H.264 MP4 that decodes with the expected frame count and size, chase view | onboard view.
+H.264 MP4 that decodes with the expected frame count and size (1280 x 720 by default), chase view
+(the city look: sky gradient, ground cover) | onboard view, the HUD drawn at the frame's scale.
 
 Events: a grid-level SC-MP flight of the real synthetic-50 world (scmp_sim.mission.replay);
 onboard frames rendered by the simulator's camera over the real city at the flown poses, with
@@ -18,11 +19,11 @@ import pytest
 
 from perception.api import BoxDetection
 from scmp_sim.mission.events import FrameCaptured
-from scmp_sim.sim.camera import Renderer, camera_frame, camera_intrinsics
-from scmp_sim.sim.chase import ChaseCamera, look_at
+from scmp_sim.sim.camera import Renderer, camera_frame, camera_intrinsics, sky_rows
+from scmp_sim.sim.chase import ChaseCamera, ChaseSettings, look_at
 from scmp_sim.sim.gimbal import gimbal_rotation, quat_to_matrix
 from scmp_sim.sim.scene import CityScene
-from scmp_sim.outputs.video import VideoRecorder, timelapse
+from scmp_sim.outputs.video import VIDEO_SIZE, VideoRecorder, timelapse
 from scmp_sim.mission.replay import grid_events
 from scmp_sim.world.mesh import build_meshes
 from scmp_sim.world.scenario import load_scenario
@@ -73,13 +74,17 @@ def _decode(path):
 
 
 def test_video_chase_and_onboard(world, tmp_path):
+    """The default video: 1280 x 720 H.264, the chase view (rendered at 320 x 360, shown at
+    640 x 720) beside the onboard view, one frame per pose."""
     sc, scene = world
     events = _with_frames(sc, scene, list(grid_events(sc, "SC-MP", pose_hz=2.0, max_steps=8)))
     poses = [e for e in events if e.kind == "pose"]
     fps = 5
-    chase = ChaseCamera(scene, "tiny", size=(320, 360))
+    chase = ChaseCamera(scene, "tiny")
     path = tmp_path / "run.mp4"
-    rec = VideoRecorder(path, chase=chase, fps=fps, size=(640, 360))
+    rec = VideoRecorder(path, chase=chase, fps=fps)
+    assert rec.size == VIDEO_SIZE == (1280, 720)
+    assert chase.size == (640, 720) and chase.render_size == (320, 360)
     for ev in events:
         rec.on_event(ev)
     rec.close()
@@ -89,15 +94,105 @@ def test_video_chase_and_onboard(world, tmp_path):
     reader = imageio_ffmpeg.read_frames(str(path))
     meta = next(reader)
     reader.close()
-    assert meta["codec"].startswith("h264") and tuple(meta["size"]) == (640, 360)
+    assert meta["codec"].startswith("h264") and tuple(meta["size"]) == (1280, 720)
     frames = _decode(path)
     assert len(frames) == expected
-    assert all(f.shape == (360, 640, 3) for f in frames)
+    assert all(f.shape == (720, 1280, 3) for f in frames)
     last = frames[-1]
-    left, right = last[30:-20, :320], last[30:-20, 321:]
+    left, right = last[60:-40, :640], last[60:-40, 642:]
     assert left.std() > 10, "chase view is flat"
     assert right.std() > 5 and abs(right.mean() - 24) > 5, "onboard view missing"
     assert path.stat().st_size < 5e6
+
+
+def _chase_sample(pos, heading_rad):
+    return type("S", (), dict(t=0.0, position=np.asarray(pos, dtype=float),
+                              velocity=5.0 * np.array([math.cos(heading_rad), math.sin(heading_rad), 0.0]),
+                              attitude=np.array([0.0, 0.0, 0.0, 1.0])))()
+
+
+def _greenish(img):
+    """Pixels whose green channel leads red and blue by 10 or more (lawns, grass, tree crowns)."""
+    c = img.astype(int)
+    return (c[..., 1] > c[..., 0] + 10) & (c[..., 1] > c[..., 2] + 10)
+
+
+def test_chase_view_has_the_city_look(world):
+    """The chase view shows what the onboard camera shows: the sky gradient above the city (not
+    TinyRenderer's white), and the ground cover below it (lawns among streets and driveways; not
+    one flat grey), along an SC-MP flight. At the chase camera's own near / far planes (0.5 /
+    300 m) TinyRenderer's cleared depth reads 0.99999994 rather than 1, and every empty pixel
+    used to be taken for geometry at the far plane: white sky, no ground."""
+    sc, scene = world
+    poses = [e for e in grid_events(sc, "SC-MP", pose_hz=1.0, max_steps=24) if e.kind == "pose"][4::6]
+    chase = ChaseCamera(scene, "tiny", settings=ChaseSettings(ring=False))
+    assert (chase.intrinsics.near, chase.intrinsics.far) == (0.5, 300.0)
+    sky = sky_rows(chase.render_size[1]).astype(int)
+    green, colours = [], []
+    for pose in poses:
+        img = chase(pose)
+        assert img.shape == (720, 640, 3)
+        # the top rows: the sky gradient's blue, scaled up from the 360 rendered rows
+        top = img[:20].reshape(-1, 3).astype(int)
+        assert np.abs(np.median(top, axis=0) - sky[:10].mean(axis=0)).max() < 12, np.median(top, axis=0)
+        assert not (img > 245).all(axis=2).any(), "TinyRenderer's white background shows"
+        low = img[480:]                              # the bottom third: the ground near the UAV
+        green.append(_greenish(low).mean())
+        colours.append(len(np.unique(low.reshape(-1, 3) // 8, axis=0)))
+    assert len(poses) >= 3
+    # a flat grey ground in a plain render has a handful of shades and no green
+    assert np.mean(green) > 0.1 and max(green) > 0.2, green
+    assert min(colours) > 60 and np.median(colours) > 100, colours
+
+
+def test_chase_render_scale_is_checked_and_one_renders_every_pixel(world):
+    sc, scene = world
+    with pytest.raises(ValueError):
+        ChaseCamera(scene, "tiny", settings=ChaseSettings(render_scale=0.0))
+    with pytest.raises(ValueError):
+        ChaseCamera(scene, "tiny", settings=ChaseSettings(render_scale=1.5))
+    full = ChaseCamera(scene, "tiny", size=(160, 180), settings=ChaseSettings(render_scale=1.0))
+    assert full.render_size == full.size == (160, 180)
+    half = ChaseCamera(scene, "tiny", size=(160, 180), settings=ChaseSettings(ring=False))
+    b = sc.city.bounds()
+    sample = _chase_sample([(b[0] + b[2]) / 2, (b[1] + b[3]) / 2, 15.0], 0.3)
+    a, h = full(sample), half(sample)
+    assert a.shape == h.shape == (180, 160, 3)
+    # the same picture, half the detail: close on average
+    assert np.abs(a.astype(int) - h.astype(int)).mean() < 20
+
+
+def test_hud_is_drawn_at_the_frames_scale(world, tmp_path):
+    """The HUD's layout scales with the frame's height: at 1280 x 720 the top bar is 44 px, its
+    text twice the height and stroke of the 640 x 360 frame's, in the same place relative to
+    the frame; the bottom label and the onboard caption are drawn."""
+    sc, scene = world
+    events = _with_frames(sc, scene, list(grid_events(sc, "SC-MP", pose_hz=2.0, max_steps=2)))
+    pose = [e for e in events if e.kind == "pose"][-1]
+    spans = {}
+    for size in ((640, 360), (1280, 720)):
+        rec = VideoRecorder(tmp_path / "hud.mp4", size=size)
+        for ev in events:
+            if ev.kind != "pose":
+                rec.on_event(ev)
+        img = rec.compose(pose)
+        w, h = size
+        s = h // 360
+        bar = img[:22 * s, : w // 2].astype(int)
+        lit = bar.min(axis=2) > 200                          # the white status line
+        assert (np.abs(bar[~lit] - 20) < 100).mean() > 0.9      # on the dark bar
+        rows = np.nonzero(lit.any(axis=1))[0]
+        cols = np.nonzero(lit.any(axis=0))[0]
+        spans[h] = (rows.max() - rows.min() + 1, cols.max() - cols.min() + 1)
+        assert (img[22 * s] != 20).any(axis=-1).mean() > 0.5   # below the bar: the picture
+        label = img[h - 24 * s:h, : w // 4].min(axis=2) > 200  # "SC-MP | world", bottom left
+        assert label.mean() > 0.02
+        caption = img[h - 24 * s:h, w // 2 + 4:].min(axis=2) > 200    # the onboard caption line
+        assert caption.mean() > 0.01
+        rec.close()
+    (h1, w1), (h2, w2) = spans[360], spans[720]
+    assert 1.7 < h2 / h1 < 2.3 and 1.8 < w2 / w1 < 2.2, spans
+    assert h2 >= 14, "the status line is too small to read at 720 px"
 
 
 def test_video_map_view_without_chase(world, tmp_path):
@@ -167,7 +262,10 @@ def test_video_renders_the_chase_view_once_per_frame_at_the_panel_size(world, tm
     assert len(frames) == rec.frames_written == chase.frames == len(poses) == expected
     assert meta["fps"] == 2.0                          # chase renders per simulated second = the file's fps
     assert abs(meta["duration"] - expected / 2.0) < 0.6  # plays in (simulated) real time
-    assert chase.size == (240, 270) and (chase.intrinsics.width, chase.intrinsics.height) == (240, 270)
+    # shown at the panel's size, rendered at half of it each way (render_scale 0.5) and scaled up
+    assert chase.size == (240, 270) and chase.render_size == (120, 135)
+    assert (chase.intrinsics.width, chase.intrinsics.height) == (120, 135)
+    assert (chase.view_intrinsics.width, chase.view_intrinsics.height) == (240, 270)
     assert chase(poses[-1]).shape == (270, 240, 3)
     assert rec.rate == 2.0 and rec.frames_composed == expected
     assert rec.panels_drawn == len(shown) > 0

@@ -10,10 +10,12 @@ caches an earlier run left (the mesh cache, numba's compiled flight loop):
   flight, the outputs), with a clock at each step and timers around the parts of every planning
   step. *previous* is the same code rendering and recording as commit cf313ce did: the
   renderer rasterises the ground (``Renderer.fill_ground = False``) in the onboard frames and in
-  the chase view, whose ``PreviousChaseCamera`` also computes depth and segmentation it does not
-  use; ``PreviousVideoRecorder`` writes 10 frames per simulated second from the 5 Hz poses
-  (each picture twice) and redraws the onboard panel for every frame. Both fly the same mission
-  (checked: status, steps, flown cells, PR, frames, detections).
+  the chase view, whose ``PreviousChaseCamera`` renders at the 320 x 360 it was made with (no
+  smaller internal size) and also computes depth and segmentation it does not use;
+  ``PreviousVideoRecorder`` writes a 640 x 360 file with plain ``veryfast`` x264 at 10 frames
+  per simulated second from the 5 Hz poses (each picture twice) and redraws the onboard panel
+  for every frame. *current* writes the 1280 x 720 video ``scmp-sim run`` writes. Both fly the
+  same mission (checked: status, steps, flown cells, PR, frames, detections).
 * **command**: the real ``scmp-sim run --no-progress`` in a subprocess, its wall time from
   spawn to exit and its first planning step (the first ``frame`` line of its flight log, which
   is flushed line by line, polled every 10 ms).
@@ -36,6 +38,7 @@ import argparse
 import hashlib
 import json
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -67,12 +70,15 @@ def _previous_classes():
     import numpy as np
 
     from scmp_sim.outputs.video import VideoRecorder
-    from scmp_sim.sim.chase import ChaseCamera
+    from scmp_sim.sim.chase import ChaseCamera, ChaseSettings
 
     class PreviousChaseCamera(ChaseCamera):
         """The chase view as cf313ce rendered it: ``Renderer.render`` (the ground rasterised, depth
-        linearised, segmentation mapped), at the size it was made with (the recorder's ``resize``
-        is ignored: cf313ce's recorder resized the picture instead)."""
+        linearised, segmentation mapped), at the size it was made with, every pixel rendered (the
+        recorder's ``resize`` is ignored: cf313ce's recorder resized the picture instead)."""
+
+        def __init__(self, scene, renderer, size) -> None:
+            super().__init__(scene, renderer, size=size, settings=ChaseSettings(render_scale=1.0))
 
         def resize(self, size) -> None:
             if not hasattr(self, "intrinsics"):
@@ -92,11 +98,12 @@ def _previous_classes():
             return img
 
     class PreviousVideoRecorder(VideoRecorder):
-        """The recorder as cf313ce ran it: ``fps`` frames per simulated second whatever the pose
-        rate (repeating pictures), the onboard panel redrawn for every frame."""
+        """The recorder as cf313ce ran it: 640 x 360, plain ``veryfast``, ``fps`` frames per
+        simulated second whatever the pose rate (repeating pictures), the onboard panel redrawn
+        for every frame."""
 
         def __init__(self, *a, **kw) -> None:
-            super().__init__(*a, match_pose_rate=False, **kw)
+            super().__init__(*a, size=(640, 360), x264_params=(), match_pose_rate=False, **kw)
 
         def compose(self, pose):
             self._panel = None
@@ -199,9 +206,11 @@ def _child(mode: str, out_dir: Path, t_spawn: float, quick: bool) -> dict:
                    Progress(int(sc.mission.budget.t_plan), "bench", enabled=False)]
     with assemble_run(sc, spec, perception=per, vehicle=vehicle, subscribers=subscribers) as run:
         marks("mission_start")
+        kids0 = _children_cpu_s()
         res = run.fly()
         marks("mission_end")
     marks("closed")
+    encoder_cpu_s = _children_cpu_s() - kids0          # the video's ffmpeg, waited for when the file closed
     write_summary(out_dir, res.summary)
     write_privacy_report(out_dir, collector.records)
     marks("end")
@@ -218,7 +227,10 @@ def _child(mode: str, out_dir: Path, t_spawn: float, quick: bool) -> dict:
             "renderer_start_s": float(load.get(f"render:{raw.renderer.name}", 0.0)),
             "observe_s": per.observe_s, "plan_s": s["plan_time_mean_s"] * max(1, s["frames"]),
             "video_s": video_t.s, "video_close_s": video_t.close_s, "chase_s": timed_chase.s,
+            "encoder_cpu_s": encoder_cpu_s,
             "chase_renders": timed_chase.calls, "chase_size": list(getattr(chase, "size", (0, 0))),
+            "chase_render_size": list(getattr(chase, "render_size", getattr(chase, "size", (0, 0)))),
+            "video_size": list(rec.size),
             "onboard_panels": rec.panels_drawn,
             "video_frames": rec.frames_written, "video_rate": rec.rate,
             "html_s": html_t.s, "html_close_s": html_t.close_s, "log_s": log_t.s + coll_t.s,
@@ -226,6 +238,14 @@ def _child(mode: str, out_dir: Path, t_spawn: float, quick: bool) -> dict:
         "renderer": raw.renderer.name,
         "video_bytes": (out_dir / VIDEO_NAME).stat().st_size if (out_dir / VIDEO_NAME).exists() else 0,
     }
+
+
+def _children_cpu_s() -> float:
+    """CPU seconds (user + system) of this process's finished, waited-for children: during the
+    flight the only one is the video's ffmpeg, which encodes in its own process (on the other
+    core, or beside the mission on the same one), so its time is not in the video row."""
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
 
 
 class _TimedChase:
@@ -359,6 +379,7 @@ def _rows(runs: dict[str, list[dict]]) -> dict[str, dict[str, float]]:
             "closing": m("closed") - m("mission_end"), "outputs": m("end") - m("closed"),
             "capture": part("capture_s"), "observe": part("observe_s"), "plan": part("plan_s"),
             "video": part("video_s"), "chase": part("chase_s"), "html": part("html_s"), "log": part("log_s"),
+            "encoder_cpu": part("encoder_cpu_s"),
             "html_close": part("html_close_s"), "video_close": part("video_close_s"),
             "chase_renders": part("chase_renders"), "video_frames": part("video_frames"),
             "video_rate": part("video_rate"), "captures": part("captures"),
@@ -366,6 +387,8 @@ def _rows(runs: dict[str, list[dict]]) -> dict[str, dict[str, float]]:
         }
         row["flying"] = row["mission"] - sum(row[k] for k in ("capture", "observe", "plan", "video", "html", "log"))
         row["chase_ms"] = 1000 * row["chase"] / max(1.0, row["chase_renders"])
+        for key in ("video_size", "chase_render_size"):       # the same in every run of a mode
+            row[key] = "x".join(str(int(v)) for v in rs[0]["parts"].get(key, (0, 0)))
         row["capture_ms"] = 1000 * row["capture"] / max(1.0, row["captures"])
         out[mode] = row
     return out
@@ -468,8 +491,13 @@ def _section(rows, commands, cold, same, runs, quick, repeats, loads) -> list[st
               line("video", "video", what="chase view + composing + encoding"),
               line("... of which the chase view", "chase"),
               line("chase view per render", "chase_ms", fmt="{:.1f} ms"),
+              line("video encoder (ffmpeg), CPU", "encoder_cpu", what="x264 in its own process: CPU seconds, "
+                                                                      "not in the rows above"),
               line("chase renders", "chase_renders", fmt="{:.0f}"),
               line("video frames written", "video_frames", fmt="{:.0f}"),
+              line("video frame size", "video_size", fmt="{}", what="width x height, px"),
+              line("chase view rendered at", "chase_render_size", fmt="{}",
+                   what="px, scaled up to its panel (half the video's width, its height)"),
               line("video frame rate", "video_rate", fmt="{:g} fps"),
               line("HTML view (collecting)", "html"),
               line("flight log + report", "log")]

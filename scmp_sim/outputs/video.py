@@ -23,11 +23,18 @@ the left panel's size (a chase camera with a ``resize`` method is told that size
 * a HUD (cv2.putText, the Hershey fonts built into OpenCV: nothing to download): simulated
   time, risk accrued, camera mode, planner phase, the run's planner and world, and the DORI
   level of the onboard frame shown (FrameExposed: its ``top_level``, ``none`` below every level;
-  absent for a frame not measured), top right over the onboard view.
+  absent for a frame not measured), top right over the onboard view. Its layout is drawn for a
+  360 px high frame and scaled with the height (``ui``: 2 at the default 1280 x 720, font scale
+  and stroke width both doubled), so that it reads the same at any size.
 
 Encoding: imageio-ffmpeg's bundled ffmpeg with libx264 (OpenCV's wheel cannot write H.264
-here), yuv420p, CRF ``crf`` (default 27: a few hundred kB per minute of this content),
-``+faststart`` so browsers start playing before the file is loaded. Sizes must be even.
+here), yuv420p, CRF ``crf`` (27), preset ``veryfast`` with the diamond motion search and
+one-step subpixel refinement (``X264_PARAMS``: ``me=dia:subme=1``), ``+faststart`` so browsers
+start playing before the file is loaded. Why those: at 1280 x 720 x264 costs four times what it
+did at 640 x 360, and in its own process it shares the same two cores; on frames of the main job
+``me=dia:subme=1`` took about a quarter less CPU than plain ``veryfast`` for 5 % more bytes
+(``superfast``: a third less CPU but 80 % more bytes; ``ultrafast`` 2.6 times the bytes). The
+frames are handed to ffmpeg's pipe as they are (no bytes copy). Sizes must be even.
 """
 
 from __future__ import annotations
@@ -48,6 +55,12 @@ from scmp_sim.outputs.viewer.scene3d import PlanTracker
 #: Detection names drawn red: the detector's private classes and the generic names.
 RESIDENTIAL = PRIVATE_CLASSES | {"private", "residential"}
 FONT = 0  # cv2.FONT_HERSHEY_SIMPLEX
+#: The run video's frame (width, height px): chase view | onboard view, 640 x 720 each.
+VIDEO_SIZE = (1280, 720)
+#: x264 settings (see the module doc: chosen for encoding time and file size at 1280 x 720).
+CRF = 27
+PRESET = "veryfast"
+X264_PARAMS = ("-x264-params", "me=dia:subme=1")
 #: HUD colour of a frame's DORI level (RGB): green none, yellow to red as the level rises;
 #: another level name is drawn red.
 DORI_COLOURS = {"none": (120, 220, 120), "detect": (250, 220, 90), "observe": (250, 170, 60),
@@ -64,10 +77,12 @@ class VideoRecorder:
     (PoseSample) -> RGB uint8 image or None (with a ``resize((w, h))`` method it is asked for the
     left panel's size); fps: frames per simulated second, at most the run's pose rate unless
     ``match_pose_rate`` is False (``rate``: the one written); size: (width, height) of the whole
-    frame, both even."""
+    frame in px, both even (default 1280 x 720: two 640 x 720 panels); crf, preset, x264_params:
+    the encoder's settings (see the module doc)."""
 
-    def __init__(self, path, chase: Callable | None = None, fps: float = 10, size: tuple[int, int] = (640, 360),
-                 *, crf: int = 27, preset: str = "veryfast", match_pose_rate: bool = True) -> None:
+    def __init__(self, path, chase: Callable | None = None, fps: float = 10, size: tuple[int, int] = VIDEO_SIZE,
+                 *, crf: int = CRF, preset: str = PRESET, x264_params: tuple[str, ...] = X264_PARAMS,
+                 match_pose_rate: bool = True) -> None:
         w, h = (int(size[0]), int(size[1]))
         if w < 64 or h < 64 or w % 2 or h % 2:
             raise ValueError(f"video size must be even and at least 64x64, got {size!r}")
@@ -81,8 +96,12 @@ class VideoRecorder:
         self.size = (w, h)
         self.crf = int(crf)
         self.preset = preset
+        self.x264_params = tuple(x264_params)     # extra ffmpeg output options (``X264_PARAMS``)
         self.left_w = (w // 2) & ~1
         self.right_w = w - self.left_w
+        #: HUD scale: the layout is drawn for a 360 px high frame (fonts, strokes, offsets)
+        self.ui = h / 360.0
+        self.stroke = max(1, int(round(self.ui)))      # text and line width, px
         if chase is not None and callable(getattr(chase, "resize", None)):
             chase.resize((self.left_w, h))
         self.frames_written = 0
@@ -142,9 +161,8 @@ class VideoRecorder:
         frame = self.compose(ev)
         self.frames_composed += 1
         w = self._open()
-        data = frame.tobytes()
         while self.frames_written < due:
-            w.send(data)
+            w.send(frame)              # written to ffmpeg's pipe as it is (C-contiguous), no bytes copy
             self.frames_written += 1
 
     def _open(self):
@@ -154,7 +172,7 @@ class VideoRecorder:
             self._writer = imageio_ffmpeg.write_frames(
                 str(self.path), self.size, fps=self.rate, codec="libx264", pix_fmt_in="rgb24",
                 pix_fmt_out="yuv420p", quality=None, macro_block_size=2, ffmpeg_log_level="error",
-                output_params=["-crf", str(self.crf), "-preset", self.preset, "-movflags", "+faststart"])
+                output_params=["-crf", str(self.crf), "-preset", self.preset, *self.x264_params, "-movflags", "+faststart"])
             self._writer.send(None)
         return self._writer
 
@@ -163,7 +181,7 @@ class VideoRecorder:
         """The (H, W, 3) RGB frame for a pose (chase or map | onboard, HUD)."""
         cv2 = _cv2()
         w, h = self.size
-        out = np.zeros((h, w, 3), dtype=np.uint8)
+        out = np.empty((h, w, 3), dtype=np.uint8)      # every pixel is written below
         left = None
         if self.chase is not None:
             try:
@@ -177,26 +195,31 @@ class VideoRecorder:
         if left.shape[:2] != (h, self.left_w):
             left = cv2.resize(left, (self.left_w, h), interpolation=cv2.INTER_AREA)
         out[:, :self.left_w] = left[..., :3]
-        out[:, self.left_w:] = self._onboard_view(pose)
+        self._onboard_into(out, pose)
         cv2.line(out, (self.left_w, 0), (self.left_w, h - 1), (255, 255, 255), 1)
         self._hud(out, pose)
         return out
 
-    def _onboard_view(self, pose) -> np.ndarray:
-        w, h = self.right_w, self.size[1]
+    def _u(self, v: float) -> int:
+        """``v`` px of the 360 px high layout at this frame's size (px)."""
+        return int(round(v * self.ui))
+
+    def _onboard_into(self, out: np.ndarray, pose) -> None:
+        """The right panel into the frame ``out``: the onboard panel of the frame shown (drawn once
+        per onboard frame, :meth:`_onboard_panel`), then this pose's caption line on top."""
+        x0, h = self.left_w, self.size[1]
         if self._onboard is None:
-            panel = np.full((h, w, 3), 24, dtype=np.uint8)
-            self._text(panel, "onboard camera: no frame yet", (8, h // 2), 0.45, (200, 200, 200))
-            return panel
+            out[:, x0:] = 24
+            self._text(out, "onboard camera: no frame yet", (x0 + self._u(8), h // 2), 0.45, (200, 200, 200))
+            return
         rgb, dets, t = self._onboard
         if self._panel is None or self._panel[1] is not self._onboard:
             self._panel = (self._onboard_panel(rgb, dets), self._onboard)
             self.panels_drawn += 1
-        panel = self._panel[0].copy()
+        out[:, x0:] = self._panel[0]
         age = float(pose.t) - t
-        self._text(panel, f"onboard  pitch {math.degrees(float(pose.gimbal_pitch)):+.0f} deg  "
-                          f"{len(dets)} det  frame -{age:.1f} s", (6, h - 8), 0.38, (230, 230, 230))
-        return panel
+        self._text(out, f"onboard  pitch {math.degrees(float(pose.gimbal_pitch)):+.0f} deg  "
+                        f"{len(dets)} det  frame -{age:.1f} s", (x0 + self._u(6), h - self._u(8)), 0.38, (230, 230, 230))
 
     def _onboard_panel(self, rgb, dets) -> np.ndarray:
         """The onboard panel of one frame: the image letterboxed, its boxes, the title (all but
@@ -205,21 +228,24 @@ class VideoRecorder:
         w, h = self.right_w, self.size[1]
         panel = np.full((h, w, 3), 24, dtype=np.uint8)
         fh, fw = rgb.shape[:2]
-        s = min(w / fw, (h - 40) / fh)
+        top, bottom = self._u(24), self._u(16)       # the HUD bar above, the caption line below
+        s = min(w / fw, (h - top - bottom) / fh)
         nw, nh = max(1, int(fw * s)), max(1, int(fh * s))
-        x0, y0 = (w - nw) // 2, 24 + (h - 40 - nh) // 2
+        x0, y0 = (w - nw) // 2, top + (h - top - bottom - nh) // 2
+        # INTER_AREA averages when shrinking; enlarging (a 416 px frame in a 640 px panel) it
+        # would repeat pixels, so bilinear there
         panel[y0:y0 + nh, x0:x0 + nw] = cv2.resize(np.ascontiguousarray(rgb[..., :3]), (nw, nh),
-                                                   interpolation=cv2.INTER_AREA)
+                                                   interpolation=cv2.INTER_AREA if s < 1 else cv2.INTER_LINEAR)
         for d in dets:
             x1, y1, x2, y2 = (float(getattr(d, a)) for a in ("x1", "y1", "x2", "y2"))
             name = str(getattr(d, "name", "") or getattr(d, "cls", ""))
             col = (255, 60, 40) if name in RESIDENTIAL else (60, 140, 255)
             p1 = (int(x0 + x1 * s), int(y0 + y1 * s))
             p2 = (int(x0 + x2 * s), int(y0 + y2 * s))
-            cv2.rectangle(panel, p1, p2, col, 1, cv2.LINE_AA)
+            cv2.rectangle(panel, p1, p2, col, self.stroke, cv2.LINE_AA)
             label = f"{name} {float(getattr(d, 'score', 1.0)):.2f}"
-            self._text(panel, label, (p1[0], max(10, p1[1] - 3)), 0.33, col)
-        self._text(panel, "onboard gimbal camera", (6, 36), 0.38, (255, 255, 255))
+            self._text(panel, label, (p1[0], max(self._u(10), p1[1] - self._u(3))), 0.33, col)
+        self._text(panel, "onboard gimbal camera", (self._u(6), self._u(36)), 0.38, (255, 255, 255))
         return panel
 
     def _map_view(self, pose) -> np.ndarray:
@@ -227,13 +253,14 @@ class VideoRecorder:
         cv2 = _cv2()
 
         w, h = self.left_w, self.size[1]
+        u = self._u
         ev = self.started
         if ev is None:
             return np.full((h, w, 3), 40, dtype=np.uint8)
         frame = s3.GridFrame.of(ev)
         lo, hi = frame.extent()
-        sc = min((w - 16) / max(hi[0] - lo[0], 1e-6), (h - 56) / max(hi[1] - lo[1], 1e-6))
-        ox, oy = (w - sc * (hi[0] - lo[0])) / 2, 40 + (h - 56 - sc * (hi[1] - lo[1])) / 2
+        sc = min((w - u(16)) / max(hi[0] - lo[0], 1e-6), (h - u(56)) / max(hi[1] - lo[1], 1e-6))
+        ox, oy = (w - sc * (hi[0] - lo[0])) / 2, u(40) + (h - u(56) - sc * (hi[1] - lo[1])) / 2
 
         def px(xy) -> np.ndarray:
             xy = np.asarray(xy, dtype=float).reshape(-1, 2)
@@ -250,54 +277,59 @@ class VideoRecorder:
         ref = self._tracker.reference if self._tracker else []
         if len(ref) > 1:
             pts = np.round(px([frame.centre(c)[:2] for c in ref]) * 4).astype(np.int32)
-            cv2.polylines(img, [pts], False, s3.PATH_COLOURS["reference"], 1, cv2.LINE_AA, shift=2)
+            cv2.polylines(img, [pts], False, s3.PATH_COLOURS["reference"], self.stroke, cv2.LINE_AA, shift=2)
         if self._tracker is not None:
             for a, b, lab in self._tracker.edges():
                 if lab == "reference":
                     continue
                 p = np.round(px([frame.centre(a)[:2], frame.centre(b)[:2]]) * 4).astype(np.int32)
-                cv2.line(img, tuple(p[0]), tuple(p[1]), s3.PATH_COLOURS.get(lab, (150, 0, 200)), 2, cv2.LINE_AA,
-                         shift=2)
+                cv2.line(img, tuple(p[0]), tuple(p[1]), s3.PATH_COLOURS.get(lab, (150, 0, 200)), 2 * self.stroke,
+                         cv2.LINE_AA, shift=2)
         q = px(np.asarray(pose.position, dtype=float)[:2])[0]
         v = np.asarray(pose.velocity, dtype=float)
         yaw = math.atan2(v[1], v[0]) if math.hypot(v[0], v[1]) > 0.3 else 0.0
-        tip = q + 9 * np.array([math.cos(yaw), -math.sin(yaw)])
-        cv2.circle(img, (int(q[0]), int(q[1])), 5, (255, 200, 0), -1, cv2.LINE_AA)
-        cv2.circle(img, (int(q[0]), int(q[1])), 5, (0, 0, 0), 1, cv2.LINE_AA)
-        cv2.line(img, (int(q[0]), int(q[1])), (int(tip[0]), int(tip[1])), (0, 0, 0), 2, cv2.LINE_AA)
-        self._text(img, "map (no chase view)", (6, 36), 0.38, (255, 255, 255))
+        tip = q + u(9) * np.array([math.cos(yaw), -math.sin(yaw)])
+        cv2.circle(img, (int(q[0]), int(q[1])), u(5), (255, 200, 0), -1, cv2.LINE_AA)
+        cv2.circle(img, (int(q[0]), int(q[1])), u(5), (0, 0, 0), self.stroke, cv2.LINE_AA)
+        cv2.line(img, (int(q[0]), int(q[1])), (int(tip[0]), int(tip[1])), (0, 0, 0), 2 * self.stroke, cv2.LINE_AA)
+        self._text(img, "map (no chase view)", (u(6), u(36)), 0.38, (255, 255, 255))
         return img
 
     def _text(self, img, s: str, org, scale: float, colour, box: bool = True) -> None:
-        """Text at ``org`` (baseline left), on a dark box so it reads over any picture."""
+        """Text at ``org`` (baseline left, px), on a dark box so it reads over any picture;
+        ``scale``: the font scale of the 360 px high layout (times ``ui`` here)."""
         cv2 = _cv2()
         x, y = int(org[0]), int(org[1])
+        scale *= self.ui
         if box:
-            (tw, th), base = cv2.getTextSize(s, FONT, scale, 1)
-            x0, y0, x1, y1 = max(0, x - 2), max(0, y - th - 3), min(img.shape[1], x + tw + 2), min(img.shape[0], y + base + 1)
+            (tw, th), base = cv2.getTextSize(s, FONT, scale, self.stroke)
+            pad = self._u(2)
+            x0, y0 = max(0, x - pad), max(0, y - th - self._u(3))
+            x1, y1 = min(img.shape[1], x + tw + pad), min(img.shape[0], y + base + self._u(1))
             img[y0:y1, x0:x1] = (img[y0:y1, x0:x1].astype(np.uint16) // 4).astype(np.uint8)
-        cv2.putText(img, s, (x, y), FONT, scale, tuple(int(c) for c in colour), 1, cv2.LINE_AA)
+        cv2.putText(img, s, (x, y), FONT, scale, tuple(int(c) for c in colour), self.stroke, cv2.LINE_AA)
 
     def _hud(self, img, pose) -> None:
 
         w, h = self.size
-        img[:22] = 20
+        u = self._u
+        img[:u(22)] = 20
         phase = str(pose.phase)
         pcol = s3.PATH_COLOURS.get(s3.PHASE_LABEL.get(phase, phase), (200, 200, 200))
         pcol = {(0, 0, 0): (230, 230, 230), (0, 0, 255): (110, 150, 255)}.get(tuple(pcol), pcol)
         self._text(img, f"t {float(pose.t):6.1f} s   risk {float(pose.risk):.3f}   camera {pose.camera_mode}",
-                   (6, 15), 0.45, (255, 255, 255), box=False)
-        self._text(img, f"phase {phase}", (w - 140, 15), 0.45, pcol, box=False)
+                   (u(6), u(15)), 0.45, (255, 255, 255), box=False)
+        self._text(img, f"phase {phase}", (w - u(140), u(15)), 0.45, pcol, box=False)
         if self.dori is not None:
             cv2 = _cv2()
             txt = f"DORI {self.dori}"
-            (tw, _), _ = cv2.getTextSize(txt, FONT, 0.45, 1)
+            (tw, _), _ = cv2.getTextSize(txt, FONT, 0.45 * self.ui, self.stroke)
             col = DORI_COLOURS.get(self.dori, (255, 80, 60))
-            self._text(img, txt, (w - tw - 8, 38), 0.45, col)
+            self._text(img, txt, (w - tw - u(8), u(38)), 0.45, col)
         ev = self.started
         if ev is not None:
             label = f"{ev.planner} | {ev.world}" + (f" | {self.status}" if self.status else "")
-            self._text(img, label, (6, h - 8), 0.38, (255, 255, 255))
+            self._text(img, label, (u(6), h - u(8)), 0.38, (255, 255, 255))
 
     # --- lifetime -------------------------------------------------------------------------------
     def close(self) -> None:
@@ -316,10 +348,11 @@ class VideoRecorder:
         self.close()
 
 
-def timelapse(src, dst, factor: float = 4.0, crf: int = 27) -> Path:
+def timelapse(src, dst, factor: float = 4.0, crf: int = 27, preset: str = "veryfast") -> Path:
     """Re-encode the MP4 ``src`` into ``dst`` played ``factor`` times faster at the same frame
-    rate (ffmpeg drops the frames in between), H.264 again: how the demo clips in videos/ are
-    made short from full ``--record`` flights."""
+    rate (ffmpeg drops the frames in between), H.264 again (CRF ``crf``, x264 preset ``preset``:
+    a slower preset spends encoding time for a smaller file at the same quality): how the demo
+    clips in videos/ are made short from full ``--record`` flights."""
 
 
     if not factor >= 1.0:
@@ -328,7 +361,7 @@ def timelapse(src, dst, factor: float = 4.0, crf: int = 27) -> Path:
     dst.parent.mkdir(parents=True, exist_ok=True)
     cmd = [imageio_ffmpeg.get_ffmpeg_exe(), "-y", "-loglevel", "error", "-i", str(src), "-an",
            "-vf", f"setpts=PTS/{float(factor):g}", "-c:v", "libx264", "-pix_fmt", "yuv420p", "-crf", str(int(crf)),
-           "-preset", "veryfast", "-movflags", "+faststart", str(dst)]
+           "-preset", str(preset), "-movflags", "+faststart", str(dst)]
     r = subprocess.run(cmd, capture_output=True, text=True, check=False)
     if r.returncode != 0:
         raise RuntimeError(f"ffmpeg failed on {src}: {r.stderr.strip()[-300:]}")

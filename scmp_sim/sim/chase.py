@@ -6,11 +6,15 @@ same TinyRenderer / EGL client as the onboard camera, not a second copy of the c
 already holds the UAV's visual body (a centre box and two arm bars, ``CityScene.set_uav_pose``):
 the chase camera poses it at the sample's position and attitude before rendering, so the UAV
 appears as itself, in the simulator's own lighting. It asks for the RGB alone
-(:meth:`~scmp_sim.sim.camera.Renderer.render_rgb`: no depth, no segmentation, the ground filled
-in rather than rasterised), at the size it is shown (the video recorder calls :meth:`ChaseCamera.resize`
-with its left panel's size). Since the M100 is only 0.65 m across, the camera follows close
-(``distance_m`` 8 m behind, ``height_m`` 3 m above, looking at a point ``lead_m`` 6 m ahead) and
-also draws a thin ring around the UAV's image position, so it stays findable at 320 px.
+(:meth:`~scmp_sim.sim.camera.Renderer.render_rgb`: no segmentation), which in the city look is
+the onboard camera's picture: ground cover, trees, sun shadows and the sky gradient, composed
+by the same pass from the chase camera's own pose and intrinsics. It renders at
+``render_scale`` of the size it is shown (half each way by default: 320 x 360 for the video's
+640 x 720 panel; the video recorder calls :meth:`ChaseCamera.resize` with its left panel's
+size) and scales the picture up (see :meth:`ChaseCamera.resize` for why). Since the M100 is
+only 0.65 m across, the camera follows close (``distance_m`` 8 m behind, ``height_m`` 3 m
+above, looking at a point ``lead_m`` 6 m ahead) and also draws a thin ring around the UAV's
+image position, so it stays findable.
 
 Heading: along the horizontal velocity when faster than 0.5 m/s, else the body yaw; turned
 toward the new heading at most ``max_turn_deg_s`` per simulated second, so the camera does not
@@ -40,8 +44,8 @@ class ChaseSettings:
     max_turn_deg_s: float = 90.0
     ring: bool = True
     far_m: float = 300.0     # city look's draw distance (m): beyond it the sky. The city look culls what lies farther
-                             # and computes no ground there: over the embedded city a 320x360 chase render
-                             # took 18.6 ms with a 2 km far plane, 12.8 ms with 300 m (same machine, one run)
+                             # and computes no ground there
+    render_scale: float = 0.5  # rendered pixels per shown pixel along each axis (see ChaseCamera.resize)
 
 
 def look_at(eye, target, up=(0.0, 0.0, 1.0)) -> np.ndarray:
@@ -63,12 +67,13 @@ def _yaw_of(q) -> float:
 
 
 class ChaseCamera:
-    """``ChaseCamera(scene, renderer=None, size=(320, 360))``; call it with a PoseSample (or
+    """``ChaseCamera(scene, renderer=None, size=(640, 720))``; call it with a PoseSample (or
     anything with ``t``, ``position``, ``velocity``, ``attitude``) to get an RGB uint8 image of
-    shape (size[1], size[0], 3). renderer: a :class:`~scmp_sim.sim.camera.Renderer`, a kind
-    ('tiny', 'egl', 'auto') or None ($SCMP_RENDERER / auto)."""
+    shape (size[1], size[0], 3), rendered at ``render_size`` (see :meth:`resize`). renderer: a
+    :class:`~scmp_sim.sim.camera.Renderer`, a kind ('tiny', 'egl', 'auto') or None
+    ($SCMP_RENDERER / auto)."""
 
-    def __init__(self, scene, renderer=None, size: tuple[int, int] = (320, 360),
+    def __init__(self, scene, renderer=None, size: tuple[int, int] = (640, 720),
                  settings: ChaseSettings | None = None) -> None:
 
         self.scene = scene
@@ -81,14 +86,26 @@ class ChaseCamera:
         self.last_render_s = 0.0
 
     def resize(self, size: tuple[int, int]) -> None:
-        """Render at ``size`` (width, height) px from now on (the video recorder asks for its
-        panel's size, so that no frame is rendered larger than it is shown)."""
+        """Show ``size`` (width, height) px from now on (the video recorder asks for its panel's
+        size). The city is rendered at ``settings.render_scale`` of it along each axis
+        (``render_size``, at least 16 px a side; ``intrinsics`` are the rendered ones) and scaled
+        up bilinearly to ``size``; the ring is drawn on the shown picture (``view_intrinsics``),
+        so it stays a thin sharp line. Why: a frame's cost grows with its pixels (TinyRenderer's
+        fill, and the city look's ground and shadow pass per pixel): over the main job's poses a
+        640 x 720 render costs 4 to 5 times a 320 x 360 one, for a picture that the bilinear
+        step keeps smooth (TinyRenderer draws no texture detail finer than a few pixels here)."""
         w, h = int(size[0]), int(size[1])
         if w < 16 or h < 16:
             raise ValueError(f"chase view size must be at least 16x16 px, got {size!r}")
+        sc = float(self.settings.render_scale)
+        if not 0.0 < sc <= 1.0:
+            raise ValueError(f"chase render_scale must be in (0, 1], got {sc!r}")
         self.size = (w, h)
+        self.render_size = (max(16, int(round(w * sc))), max(16, int(round(h * sc))))
         far = self.settings.far_m if getattr(self.scene, "look", "plain") == "city" else 2000.0   # the plain look as it was
-        self.intrinsics = CameraIntrinsics.from_fov(w, h, self.settings.hfov_deg, near=0.5, far=far)
+        hfov = self.settings.hfov_deg
+        self.intrinsics = CameraIntrinsics.from_fov(*self.render_size, hfov, near=0.5, far=far)
+        self.view_intrinsics = CameraIntrinsics.from_fov(w, h, hfov, near=0.5, far=far)
 
     def heading(self, sample) -> float:
         """The camera's heading (rad, ENU, 0 = east) for this sample, rate-limited."""
@@ -121,23 +138,26 @@ class ChaseCamera:
         img = self.renderer.render_rgb(self.scene, eye, rot, self.intrinsics, uav_pose=(pos, att))
         self.last_render_s = self.renderer.last_render_s
         self.frames += 1
+        if self.render_size != self.size:
+            img = cv2.resize(img, self.size, interpolation=cv2.INTER_LINEAR)
         if self.settings.ring:
             self._ring(img, eye, rot, pos)
         return img
 
     def _ring(self, img: np.ndarray, eye, rot, pos) -> None:
-
-        k = self.intrinsics
+        """A yellow ring about 0.9 m around the UAV's image position, 1 px wide per 360 px of height."""
+        k = self.view_intrinsics
         c = rot.T @ (pos - eye)
         if c[2] <= 0.1:
             return
         u, v = k.fx * c[0] / c[2] + k.cx, k.fy * c[1] / c[2] + k.cy
         r = max(6, int(round(k.fx * 0.9 / c[2])))     # about 0.9 m around the frame centre
         if -r <= u < k.width + r and -r <= v < k.height + r:
-            cv2.circle(img, (int(round(u)), int(round(v))), r, (255, 215, 0), 1, cv2.LINE_AA)
+            cv2.circle(img, (int(round(u)), int(round(v))), r, (255, 215, 0), max(1, round(k.height / 360)),
+                       cv2.LINE_AA)
 
 
-def chase_camera(vehicle, size: tuple[int, int] = (320, 360)) -> ChaseCamera | None:
+def chase_camera(vehicle, size: tuple[int, int] = (640, 720)) -> ChaseCamera | None:
     """The chase view of a simulated vehicle (its scene and renderer), or None for a vehicle
     without a scene (a real aircraft over MAVLink): what ``scmp-sim run --record`` asks for."""
     scene = getattr(vehicle, "scene", None)
