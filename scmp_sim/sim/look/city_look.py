@@ -156,8 +156,7 @@ def _shadow_points(pts, top, coarse, blk, x0, y0, cell, sun, out):   # pragma: n
 
 @numba.njit(inline="always")
 def _hash01(ix, iy, salt):   # pragma: no cover - numba
-    """A fixed pseudo-random value in [-1, 1] for an integer cell (the same integer hash as
-    :func:`_cell_noise`)."""
+    """A fixed pseudo-random value in [-1, 1] for an integer cell (ix, iy) and a salt."""
     h = (np.int64(ix) * np.int64(73856093)) ^ (np.int64(iy) * np.int64(19349663)) ^ (np.int64(salt) * np.int64(83492791))
     h = (h ^ (h >> np.int64(13))) * np.int64(1274126177)
     h = h ^ (h >> np.int64(16))
@@ -165,16 +164,24 @@ def _hash01(ix, iy, salt):   # pragma: no cover - numba
 
 
 @numba.njit(inline="always")
-def _smooth01(x, y, scale, salt):   # pragma: no cover - numba
-    """Value noise in [-1, 1]: the cell hash on a ``scale`` m lattice, bilinearly blended."""
+def _smooth01_row(x, y, scale, salt, cache, k):   # pragma: no cover - numba
+    """Value noise in [-1, 1] at (x, y) m: the cell hash on a ``scale`` m lattice, bilinearly
+    blended (smoothstep weights), the lattice cell's four hashes kept in row ``k`` of ``cache``
+    (float64 (n, 6): ix, iy, then the four hashes; NaN: none yet) while neighbouring pixels of an
+    image row fall in the same cell. Why: a ground pixel covers a few cm to a few dm, a lattice
+    cell 0.3 to 4 m, so most pixels repeat their neighbour's hashes, which were most of the
+    ground's cost; the arithmetic is the same, so are the pixels."""
     fx, fy = x / scale, y / scale
     ix, iy = math.floor(fx), math.floor(fy)
     tx, ty = fx - ix, fy - iy
     tx, ty = tx * tx * (3 - 2 * tx), ty * ty * (3 - 2 * ty)
-    a = _hash01(ix, iy, salt)
-    b = _hash01(ix + 1, iy, salt)
-    c = _hash01(ix, iy + 1, salt)
-    d = _hash01(ix + 1, iy + 1, salt)
+    if cache[k, 0] != ix or cache[k, 1] != iy:
+        cache[k, 0], cache[k, 1] = ix, iy
+        cache[k, 2] = _hash01(ix, iy, salt)
+        cache[k, 3] = _hash01(ix + 1, iy, salt)
+        cache[k, 4] = _hash01(ix, iy + 1, salt)
+        cache[k, 5] = _hash01(ix + 1, iy + 1, salt)
+    a, b, c, d = cache[k, 2], cache[k, 3], cache[k, 4], cache[k, 5]
     return (a * (1 - tx) + b * tx) * (1 - ty) + (c * (1 - tx) + d * tx) * ty
 
 
@@ -220,6 +227,7 @@ def _compose(rgb, depth, fill, skip, eye, rot, fx, fy, cx, cy, mats, gx0, gy0, g
     ok = np.zeros((h, w), dtype=np.bool_)
     for v in numba.prange(h):
         ry = (v + 0.5 - cy) / fy
+        cache = np.full((4, 6), np.nan)           # this row's lattice cells of the four noises
         for u in range(w):
             d = depth[v, u]
             if not math.isfinite(d):
@@ -238,16 +246,16 @@ def _compose(rgb, depth, fill, skip, eye, rot, fx, fy, cx, cy, mats, gx0, gy0, g
             if fill[v, u]:
                 # the material at a point moved by up to 0.3 m of smooth noise: edges between
                 # materials wander as real ones do instead of following the raster's 0.5 m steps
-                jx = 0.3 * _smooth01(px, py, 0.8, seed + 3)
-                jy = 0.3 * _smooth01(px, py, 0.8, seed + 4)
+                jx = 0.3 * _smooth01_row(px, py, 0.8, seed + 3, cache, 0)
+                jy = 0.3 * _smooth01_row(px, py, 0.8, seed + 4, cache, 1)
                 c = int(math.floor((px + jx - gx0) / gcell))
                 r = int(math.floor((py + jy - gy0) / gcell))
                 m = default_mat
                 if c >= 0 and r >= 0 and c < gnx and r < gny:
                     m = mats[r, c]
                 pts[v, u, 0], pts[v, u, 1] = px + jx, py + jy     # shadow edges on the ground wander too
-                fine = _smooth01(px, py, 0.3, seed + 1)
-                patch = _smooth01(px, py, 4.0, seed + 2)
+                fine = _smooth01_row(px, py, 0.3, seed + 1, cache, 2)
+                patch = _smooth01_row(px, py, 4.0, seed + 2, cache, 3)
                 g = 1.0 + grain * fine + (1.6 if soft[m] else 0.4) * grain * patch
                 for k in range(3):
                     val = palette[m, k] * g
