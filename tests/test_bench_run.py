@@ -24,6 +24,12 @@ def test_bench_run_quick_measures_both_code_paths(tmp_path):
         assert row in text, row
     # the previous path writes 10 fps from 5 Hz poses (each picture twice); this one the pose rate
     assert "| video frame rate | 10 fps | 5 fps |" in text
+    # ... and 640x360 with the chase view rendered at its panel's size; this one 1280x720 with
+    # the chase view rendered at half its 640x720 panel each way
+    assert "| video frame size | 640x360 | 1280x720 |" in text
+    assert "| chase view rendered at | 320x360 | 320x360 |" in text
+    enc = next(ln for ln in text.splitlines() if ln.startswith("| video encoder (ffmpeg), CPU |")).split("|")
+    assert all(float(c.strip().rstrip(" s")) > 0 for c in enc[2:4])
     frames = next(ln for ln in text.splitlines() if ln.startswith("| video frames written |")).split("|")
     renders = next(ln for ln in text.splitlines() if ln.startswith("| chase renders |")).split("|")
     prev_frames, cur_frames = int(frames[2]), int(frames[3])

@@ -28,8 +28,10 @@ the cache, the PyBullet scene, the compiled loop's clearance map); take-off, in 
 camera frame starts the renderer's client; the first planning step (the first frame through
 perception). Per step (sums over the flight): flying (physics, controller, events: the rest),
 camera frames (``capture``), perception (``observe``), planning, the video (chase view render,
-composing, encoding: ffmpeg's pipe), the HTML view (collecting; writing it is in the closing
-row), the flight log and report collectors.
+composing, handing frames to ffmpeg's pipe; the chase view also in CPU seconds of this thread),
+the HTML view (collecting; writing it is in the closing row), the flight log and report
+collectors; and the CPU seconds of the video's ffmpeg, which encodes in a process of its own
+(x264 at 1280 x 720 costs about as much CPU as the chase view, beside the mission).
 """
 
 from __future__ import annotations
@@ -227,7 +229,7 @@ def _child(mode: str, out_dir: Path, t_spawn: float, quick: bool) -> dict:
             "renderer_start_s": float(load.get(f"render:{raw.renderer.name}", 0.0)),
             "observe_s": per.observe_s, "plan_s": s["plan_time_mean_s"] * max(1, s["frames"]),
             "video_s": video_t.s, "video_close_s": video_t.close_s, "chase_s": timed_chase.s,
-            "encoder_cpu_s": encoder_cpu_s,
+            "chase_cpu_s": timed_chase.cpu_s, "encoder_cpu_s": encoder_cpu_s,
             "chase_renders": timed_chase.calls, "chase_size": list(getattr(chase, "size", (0, 0))),
             "chase_render_size": list(getattr(chase, "render_size", getattr(chase, "size", (0, 0)))),
             "video_size": list(rec.size),
@@ -249,19 +251,23 @@ def _children_cpu_s() -> float:
 
 
 class _TimedChase:
-    """The chase callable with its calls timed; ``resize`` passes through."""
+    """The chase callable with its calls timed: wall seconds ``s`` and this thread's CPU seconds
+    ``cpu_s`` (the render's own work, which other processes on a shared machine do not inflate
+    as much as they do the wall time); ``resize`` passes through."""
 
     def __init__(self, inner) -> None:
         self.inner = inner
         self.s = 0.0
+        self.cpu_s = 0.0
         self.calls = 0
 
     def __call__(self, sample):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         try:
             return self.inner(sample)
         finally:
             self.s += time.perf_counter() - t0
+            self.cpu_s += time.thread_time() - c0
             self.calls += 1
 
     def resize(self, size) -> None:
@@ -379,7 +385,7 @@ def _rows(runs: dict[str, list[dict]]) -> dict[str, dict[str, float]]:
             "closing": m("closed") - m("mission_end"), "outputs": m("end") - m("closed"),
             "capture": part("capture_s"), "observe": part("observe_s"), "plan": part("plan_s"),
             "video": part("video_s"), "chase": part("chase_s"), "html": part("html_s"), "log": part("log_s"),
-            "encoder_cpu": part("encoder_cpu_s"),
+            "encoder_cpu": part("encoder_cpu_s"), "chase_cpu": part("chase_cpu_s"),
             "html_close": part("html_close_s"), "video_close": part("video_close_s"),
             "chase_renders": part("chase_renders"), "video_frames": part("video_frames"),
             "video_rate": part("video_rate"), "captures": part("captures"),
@@ -387,6 +393,7 @@ def _rows(runs: dict[str, list[dict]]) -> dict[str, dict[str, float]]:
         }
         row["flying"] = row["mission"] - sum(row[k] for k in ("capture", "observe", "plan", "video", "html", "log"))
         row["chase_ms"] = 1000 * row["chase"] / max(1.0, row["chase_renders"])
+        row["chase_cpu_ms"] = 1000 * row["chase_cpu"] / max(1.0, row["chase_renders"])
         for key in ("video_size", "chase_render_size"):       # the same in every run of a mode
             row[key] = "x".join(str(int(v)) for v in rs[0]["parts"].get(key, (0, 0)))
         row["capture_ms"] = 1000 * row["capture"] / max(1.0, row["captures"])
@@ -449,8 +456,8 @@ def _section(rows, commands, cold, same, runs, quick, repeats, loads) -> list[st
              f"1-minute load average {min(loads):.1f} to {max(loads):.1f} during the runs "
              "(the machine is shared: compare the columns, measured side by side)",
              f"- previous = commit cf313ce's rendering and video (the ground rasterised in every frame, the chase "
-             f"view with depth and segmentation, 10 fps from 5 Hz poses, the onboard panel redrawn per frame); "
-             f"current = this code. Same mission in "
+             f"view with depth and segmentation at 320x360, a 640x360 file at 10 fps from 5 Hz poses, the onboard "
+             f"panel redrawn per frame); current = this code (1280x720 at the pose rate). Same mission in "
              f"every run, the command's included (status, steps, flown cells, PR, frames, detections): "
              f"**{'yes' if same else 'NO'}**", ""]
     if commands:
@@ -491,6 +498,8 @@ def _section(rows, commands, cold, same, runs, quick, repeats, loads) -> list[st
               line("video", "video", what="chase view + composing + encoding"),
               line("... of which the chase view", "chase"),
               line("chase view per render", "chase_ms", fmt="{:.1f} ms"),
+              line("... its CPU time per render", "chase_cpu_ms", fmt="{:.1f} ms",
+                   what="this thread's, with NUMBA_NUM_THREADS=1 all of it"),
               line("video encoder (ffmpeg), CPU", "encoder_cpu", what="x264 in its own process: CPU seconds, "
                                                                       "not in the rows above"),
               line("chase renders", "chase_renders", fmt="{:.0f}"),
