@@ -145,21 +145,25 @@ def test_chase_view_has_the_city_look(world):
     assert min(colours) > 60 and np.median(colours) > 100, colours
 
 
-def test_chase_render_scale_is_checked_and_one_renders_every_pixel(world):
+def test_chase_render_scale_is_checked_and_the_half_render_is_the_full_one_scaled(world):
+    """render_scale outside (0, 1] is refused; 1 renders every shown pixel; the default half
+    render, scaled up, is the full render's picture: within 8 of it on average (0..255), and
+    closer to it than the full render moved by 6 px is (a misplaced or mis-scaled picture is not)."""
     sc, scene = world
     with pytest.raises(ValueError):
         ChaseCamera(scene, "tiny", settings=ChaseSettings(render_scale=0.0))
     with pytest.raises(ValueError):
         ChaseCamera(scene, "tiny", settings=ChaseSettings(render_scale=1.5))
     full = ChaseCamera(scene, "tiny", size=(160, 180), settings=ChaseSettings(render_scale=1.0))
-    assert full.render_size == full.size == (160, 180)
-    half = ChaseCamera(scene, "tiny", size=(160, 180), settings=ChaseSettings(ring=False))
-    b = sc.city.bounds()
-    sample = _chase_sample([(b[0] + b[2]) / 2, (b[1] + b[3]) / 2, 15.0], 0.3)
-    a, h = full(sample), half(sample)
-    assert a.shape == h.shape == (180, 160, 3)
-    # the same picture, half the detail: close on average
-    assert np.abs(a.astype(int) - h.astype(int)).mean() < 20
+    half = ChaseCamera(scene, "tiny", size=(160, 180))
+    assert full.render_size == full.size == half.size == (160, 180) and half.render_size == (80, 90)
+    poses = [e for e in grid_events(sc, "SC-MP", pose_hz=1.0, max_steps=24) if e.kind == "pose"][4::6]
+    for pose in poses:
+        a, h = full(pose).astype(int), half(pose).astype(int)
+        assert a.shape == h.shape == (180, 160, 3)
+        d = np.abs(a - h).mean()
+        assert d < 8
+        assert d < 0.7 * min(np.abs(a[:, 6:] - h[:, :-6]).mean(), np.abs(a[6:] - h[:-6]).mean())
 
 
 def test_hud_is_drawn_at_the_frames_scale(world, tmp_path):
