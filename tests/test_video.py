@@ -103,6 +103,12 @@ def test_video_chase_and_onboard(world, tmp_path):
     assert left.std() > 10, "chase view is flat"
     assert right.std() > 5 and abs(right.mean() - 24) > 5, "onboard view missing"
     assert path.stat().st_size < 5e6
+    # the colours come through the YUV 4:2:0 frames made here (BT.601 studio range, as ffmpeg
+    # reads them): the decoded last chase panel is the composed one (2.8 on average at CRF 27,
+    # the same as from RGB frames), no channel shifted on average beyond the codec's 1.2
+    composed = rec.compose(poses[-1])[:, :640].astype(float)
+    diff = last[:, :640].astype(float) - composed
+    assert np.abs(diff).mean() < 5 and np.abs(diff.reshape(-1, 3).mean(axis=0)).max() < 2.5, diff.reshape(-1, 3).mean(axis=0)
 
 
 def _chase_sample(pos, heading_rad):

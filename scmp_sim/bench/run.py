@@ -12,9 +12,9 @@ caches an earlier run left (the mesh cache, numba's compiled flight loop):
   renderer rasterises the ground (``Renderer.fill_ground = False``) in the onboard frames and in
   the chase view, whose ``PreviousChaseCamera`` renders at the 320 x 360 it was made with (no
   smaller internal size) and also computes depth and segmentation it does not use;
-  ``PreviousVideoRecorder`` writes a 640 x 360 file with plain ``veryfast`` x264 at 10 frames
-  per simulated second from the 5 Hz poses (each picture twice) and redraws the onboard panel
-  for every frame. *current* writes the 1280 x 720 video ``scmp-sim run`` writes. Both fly the
+  ``PreviousVideoRecorder`` writes a 640 x 360 file with plain ``veryfast`` x264 (RGB frames to
+  ffmpeg) at 10 frames per simulated second from the 5 Hz poses (each picture twice) and
+  redraws the onboard panel for every frame. *current* writes the 1280 x 720 video ``scmp-sim run`` writes. Both fly the
   same mission (checked: status, steps, flown cells, PR, frames, detections).
 * **command**: the real ``scmp-sim run --no-progress`` in a subprocess, its wall time from
   spawn to exit and its first planning step (the first ``frame`` line of its flight log, which
@@ -100,12 +100,12 @@ def _previous_classes():
             return img
 
     class PreviousVideoRecorder(VideoRecorder):
-        """The recorder as cf313ce ran it: 640 x 360, plain ``veryfast``, ``fps`` frames per
+        """The recorder as cf313ce ran it: 640 x 360, plain ``veryfast`` from RGB, ``fps`` frames per
         simulated second whatever the pose rate (repeating pictures), the onboard panel redrawn
         for every frame."""
 
         def __init__(self, *a, **kw) -> None:
-            super().__init__(*a, size=(640, 360), x264_params=(), match_pose_rate=False, **kw)
+            super().__init__(*a, size=(640, 360), x264_params=(), yuv_in_process=False, match_pose_rate=False, **kw)
 
         def compose(self, pose):
             self._panel = None

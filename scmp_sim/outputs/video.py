@@ -34,7 +34,10 @@ start playing before the file is loaded. Why those: at 1280 x 720 x264 costs fou
 did at 640 x 360, and in its own process it shares the same two cores; on frames of the main job
 ``me=dia:subme=1`` took about a quarter less CPU than plain ``veryfast`` for 5 % more bytes
 (``superfast``: a third less CPU but 80 % more bytes; ``ultrafast`` 2.6 times the bytes). The
-frames are handed to ffmpeg's pipe as they are (no bytes copy). Sizes must be even.
+frames are converted to x264's YUV 4:2:0 here (``cv2.cvtColor``, BT.601 studio range, as
+ffmpeg converts RGB by default) and handed to ffmpeg's pipe as they are (no bytes copy): at
+1280 x 720 that is 1.2 ms of this process against 3.4 ms less for ffmpeg's conversion and half
+the bytes through the pipe (same file size). Sizes must be even.
 """
 
 from __future__ import annotations
@@ -78,11 +81,12 @@ class VideoRecorder:
     left panel's size); fps: frames per simulated second, at most the run's pose rate unless
     ``match_pose_rate`` is False (``rate``: the one written); size: (width, height) of the whole
     frame in px, both even (default 1280 x 720: two 640 x 720 panels); crf, preset, x264_params:
-    the encoder's settings (see the module doc)."""
+    the encoder's settings; yuv_in_process: hand ffmpeg YUV 4:2:0 frames converted here rather
+    than RGB (see the module doc)."""
 
     def __init__(self, path, chase: Callable | None = None, fps: float = 10, size: tuple[int, int] = VIDEO_SIZE,
                  *, crf: int = CRF, preset: str = PRESET, x264_params: tuple[str, ...] = X264_PARAMS,
-                 match_pose_rate: bool = True) -> None:
+                 yuv_in_process: bool = True, match_pose_rate: bool = True) -> None:
         w, h = (int(size[0]), int(size[1]))
         if w < 64 or h < 64 or w % 2 or h % 2:
             raise ValueError(f"video size must be even and at least 64x64, got {size!r}")
@@ -97,6 +101,7 @@ class VideoRecorder:
         self.crf = int(crf)
         self.preset = preset
         self.x264_params = tuple(x264_params)     # extra ffmpeg output options (``X264_PARAMS``)
+        self.yuv_in_process = bool(yuv_in_process)  # frames to ffmpeg as YUV 4:2:0 (see the module doc)
         self.left_w = (w // 2) & ~1
         self.right_w = w - self.left_w
         #: HUD scale: the layout is drawn for a 360 px high frame (fonts, strokes, offsets)
@@ -161,6 +166,8 @@ class VideoRecorder:
         frame = self.compose(ev)
         self.frames_composed += 1
         w = self._open()
+        if self.yuv_in_process:        # x264's own 4:2:0 planes (BT.601, studio range: what ffmpeg makes of rgb24)
+            frame = cv2.cvtColor(frame, cv2.COLOR_RGB2YUV_I420)
         while self.frames_written < due:
             w.send(frame)              # written to ffmpeg's pipe as it is (C-contiguous), no bytes copy
             self.frames_written += 1
@@ -170,7 +177,8 @@ class VideoRecorder:
 
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._writer = imageio_ffmpeg.write_frames(
-                str(self.path), self.size, fps=self.rate, codec="libx264", pix_fmt_in="rgb24",
+                str(self.path), self.size, fps=self.rate, codec="libx264",
+                pix_fmt_in="yuv420p" if self.yuv_in_process else "rgb24",
                 pix_fmt_out="yuv420p", quality=None, macro_block_size=2, ffmpeg_log_level="error",
                 output_params=["-crf", str(self.crf), "-preset", self.preset, *self.x264_params, "-movflags", "+faststart"])
             self._writer.send(None)
