@@ -227,6 +227,22 @@ def test_video_map_view_without_chase(world, tmp_path):
     assert abs(n - expected / 4) <= 2, (n, expected)
 
 
+def test_an_encoder_failure_is_raised_in_the_runs_thread(world, tmp_path):
+    """The pipe to ffmpeg is fed from the recorder's own thread; when ffmpeg fails (here its file
+    is /dev/full: no space left), the error comes out of a later on_event in the caller's thread
+    (the event bus then detaches the recorder and keeps the error), not lost in the thread."""
+    sc, _ = world
+    events = list(grid_events(sc, "SC-MP", pose_hz=5.0, max_steps=20))
+    target = tmp_path / "full.mp4"
+    target.symlink_to("/dev/full")
+    rec = VideoRecorder(target, size=(320, 180))
+    with pytest.raises(OSError):
+        for ev in events:
+            rec.on_event(ev)
+        rec.close()
+    assert rec.frames_written > 0
+
+
 def test_video_size_is_checked(tmp_path):
     with pytest.raises(ValueError):
         VideoRecorder(tmp_path / "x.mp4", size=(641, 360))

@@ -34,16 +34,20 @@ start playing before the file is loaded. Why those: at 1280 x 720 x264 costs fou
 did at 640 x 360, and in its own process it shares the same two cores; on frames of the main job
 ``me=dia:subme=1`` took about a quarter less CPU than plain ``veryfast`` for 5 % more bytes
 (``superfast``: a third less CPU but 80 % more bytes; ``ultrafast`` 2.6 times the bytes). The
-frames are converted to x264's YUV 4:2:0 here (``cv2.cvtColor``, BT.601 studio range, as
-ffmpeg converts RGB by default) and handed to ffmpeg's pipe as they are (no bytes copy): at
-1280 x 720 that is 1.2 ms of this process against 3.4 ms less for ffmpeg's conversion and half
-the bytes through the pipe (same file size). Sizes must be even.
+frames are converted to x264's YUV 4:2:0 in this process (``cv2.cvtColor``, BT.601 studio
+range, as ffmpeg converts RGB by default) and handed to ffmpeg's pipe as they are (no bytes
+copy), both in a thread of the recorder's own (``_PipeFeeder``: cv2 and the pipe's write release
+the GIL, and the write waits whenever x264 is behind): at 1280 x 720 the conversion is 1.2 ms
+against 3.4 ms less for ffmpeg's own and half the bytes through the pipe (same file size), and
+the run's thread only composes. Sizes must be even.
 """
 
 from __future__ import annotations
 
 import math
+import queue
 import subprocess
+import threading
 from pathlib import Path
 from typing import Callable
 
@@ -73,6 +77,57 @@ DORI_COLOURS = {"none": (120, 220, 120), "detect": (250, 220, 90), "observe": (2
 def _cv2():
 
     return cv2
+
+
+class _PipeFeeder:
+    """Feeds ffmpeg's stdin (an imageio-ffmpeg ``write_frames`` generator, primed) from a thread
+    of its own: each queued picture is converted to YUV 4:2:0 (when ``yuv``) and written
+    ``count`` times. Why a thread: the conversion (cv2) and the pipe's write both release the
+    GIL, and a write waits whenever x264 is behind, so the run's thread hands a picture over and
+    goes back to the mission (at most ``depth`` pictures queued, 2.7 MB each at 1280 x 720).
+    The first error (ffmpeg gone) is kept; later pictures are dropped and :meth:`check` or
+    :meth:`close` raise it in the caller's thread."""
+
+    def __init__(self, writer, yuv: bool, depth: int = 4) -> None:
+        self.writer = writer
+        self.yuv = bool(yuv)
+        self.error: BaseException | None = None
+        self._q: queue.Queue = queue.Queue(maxsize=depth)
+        self._thread = threading.Thread(target=self._run, name="video-pipe", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while True:
+            item = self._q.get()
+            if item is None:
+                return
+            if self.error is not None:
+                continue                   # ffmpeg failed: drain, so that put() never blocks
+            frame, count = item
+            try:
+                if self.yuv:               # x264's own planes (BT.601 studio range: what ffmpeg makes of rgb24)
+                    frame = cv2.cvtColor(frame, cv2.COLOR_RGB2YUV_I420)
+                for _ in range(count):
+                    self.writer.send(frame)    # written as it is (C-contiguous): no bytes copy
+            except BaseException as e:     # noqa: BLE001 - raised in the caller's thread by check()
+                self.error = e
+
+    def check(self) -> None:
+        """Raise the writer's error, if any, here."""
+        if self.error is not None:
+            raise self.error
+
+    def put(self, frame: np.ndarray, count: int) -> None:
+        """Queue ``frame`` (never touched again by the caller) to be written ``count`` times."""
+        self.check()
+        self._q.put((frame, int(count)))
+
+    def close(self) -> None:
+        """Write what is queued, finish the file (ffmpeg exits), raise a kept error."""
+        self._q.put(None)
+        self._thread.join()
+        self.writer.close()
+        self.check()
 
 
 class VideoRecorder:
@@ -163,25 +218,24 @@ class VideoRecorder:
         due = int(math.floor((t - self.t0) * self.rate + 1e-6)) + 1
         if due <= self.frames_written:
             return
+        if self._writer is not None:
+            self._writer.check()           # ffmpeg failed on an earlier picture: say so now
         frame = self.compose(ev)
         self.frames_composed += 1
-        w = self._open()
-        if self.yuv_in_process:        # x264's own 4:2:0 planes (BT.601, studio range: what ffmpeg makes of rgb24)
-            frame = cv2.cvtColor(frame, cv2.COLOR_RGB2YUV_I420)
-        while self.frames_written < due:
-            w.send(frame)              # written to ffmpeg's pipe as it is (C-contiguous), no bytes copy
-            self.frames_written += 1
+        self._open().put(frame, due - self.frames_written)
+        self.frames_written = due
 
     def _open(self):
         if self._writer is None:
 
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._writer = imageio_ffmpeg.write_frames(
+            gen = imageio_ffmpeg.write_frames(
                 str(self.path), self.size, fps=self.rate, codec="libx264",
                 pix_fmt_in="yuv420p" if self.yuv_in_process else "rgb24",
                 pix_fmt_out="yuv420p", quality=None, macro_block_size=2, ffmpeg_log_level="error",
                 output_params=["-crf", str(self.crf), "-preset", self.preset, *self.x264_params, "-movflags", "+faststart"])
-            self._writer.send(None)
+            gen.send(None)
+            self._writer = _PipeFeeder(gen, self.yuv_in_process)
         return self._writer
 
     # --- drawing --------------------------------------------------------------------------------
@@ -346,8 +400,8 @@ class VideoRecorder:
             return
         self.closed = True
         if self._writer is not None:
-            self._writer.close()
-            self._writer = None
+            w, self._writer = self._writer, None
+            w.close()
 
     def __enter__(self) -> "VideoRecorder":
         return self
