@@ -156,8 +156,7 @@ def _shadow_points(pts, top, coarse, blk, x0, y0, cell, sun, out):   # pragma: n
 
 @numba.njit(inline="always")
 def _hash01(ix, iy, salt):   # pragma: no cover - numba
-    """A fixed pseudo-random value in [-1, 1] for an integer cell (the same integer hash as
-    :func:`_cell_noise`)."""
+    """A fixed pseudo-random value in [-1, 1] for an integer cell (ix, iy) and a salt."""
     h = (np.int64(ix) * np.int64(73856093)) ^ (np.int64(iy) * np.int64(19349663)) ^ (np.int64(salt) * np.int64(83492791))
     h = (h ^ (h >> np.int64(13))) * np.int64(1274126177)
     h = h ^ (h >> np.int64(16))
@@ -165,16 +164,24 @@ def _hash01(ix, iy, salt):   # pragma: no cover - numba
 
 
 @numba.njit(inline="always")
-def _smooth01(x, y, scale, salt):   # pragma: no cover - numba
-    """Value noise in [-1, 1]: the cell hash on a ``scale`` m lattice, bilinearly blended."""
+def _smooth01_row(x, y, scale, salt, cache, k):   # pragma: no cover - numba
+    """Value noise in [-1, 1] at (x, y) m: the cell hash on a ``scale`` m lattice, bilinearly
+    blended (smoothstep weights), the lattice cell's four hashes kept in row ``k`` of ``cache``
+    (float64 (n, 6): ix, iy, then the four hashes; NaN: none yet) while neighbouring pixels of an
+    image row fall in the same cell. Why: a ground pixel covers a few cm to a few dm, a lattice
+    cell 0.3 to 4 m, so most pixels repeat their neighbour's hashes, which were most of the
+    ground's cost; the arithmetic is the same, so are the pixels."""
     fx, fy = x / scale, y / scale
     ix, iy = math.floor(fx), math.floor(fy)
     tx, ty = fx - ix, fy - iy
     tx, ty = tx * tx * (3 - 2 * tx), ty * ty * (3 - 2 * ty)
-    a = _hash01(ix, iy, salt)
-    b = _hash01(ix + 1, iy, salt)
-    c = _hash01(ix, iy + 1, salt)
-    d = _hash01(ix + 1, iy + 1, salt)
+    if cache[k, 0] != ix or cache[k, 1] != iy:
+        cache[k, 0], cache[k, 1] = ix, iy
+        cache[k, 2] = _hash01(ix, iy, salt)
+        cache[k, 3] = _hash01(ix + 1, iy, salt)
+        cache[k, 4] = _hash01(ix, iy + 1, salt)
+        cache[k, 5] = _hash01(ix + 1, iy + 1, salt)
+    a, b, c, d = cache[k, 2], cache[k, 3], cache[k, 4], cache[k, 5]
     return (a * (1 - tx) + b * tx) * (1 - ty) + (c * (1 - tx) + d * tx) * ty
 
 
@@ -202,7 +209,8 @@ def _blocked(x, y, z, top, coarse, blk, x0, y0, cell, ux, uy, uz, hmax):   # pra
 
 @numba.njit(parallel=True, cache=True)
 def _compose(rgb, depth, fill, skip, eye, rot, fx, fy, cx, cy, v0, mats, gx0, gy0, gcell, palette, soft, grain, seed,
-             light, top, coarse, blk, hx0, hy0, hcell, sun, shadows, strength, default_mat):   # pragma: no cover - numba
+             light, top, coarse, blk, hx0, hy0, hcell, sun, shadows, strength, default_mat, sky,
+             paint_sky):   # pragma: no cover - numba
     h, w = depth.shape
     gny, gnx = mats.shape
     hor = math.sqrt(sun[0] * sun[0] + sun[1] * sun[1])
@@ -219,9 +227,15 @@ def _compose(rgb, depth, fill, skip, eye, rot, fx, fy, cx, cy, v0, mats, gx0, gy
     ok = np.zeros((h, w), dtype=np.bool_)
     for v in numba.prange(h):
         ry = (v + v0 + 0.5 - cy) / fy          # v0: the first row's index in the whole frame
+        cache = np.full((4, 6), np.nan)           # this row's lattice cells of the four noises
         for u in range(w):
             d = depth[v, u]
-            if not math.isfinite(d) or skip[v, u]:
+            if not math.isfinite(d):
+                if paint_sky:
+                    for k in range(3):
+                        rgb[v, u, k] = sky[v, k]
+                continue
+            if skip[v, u]:
                 continue
             rx = (u + 0.5 - cx) / fx
             px = eye[0] + d * (rot[0, 0] * rx + rot[0, 1] * ry + rot[0, 2])
@@ -232,16 +246,16 @@ def _compose(rgb, depth, fill, skip, eye, rot, fx, fy, cx, cy, v0, mats, gx0, gy
             if fill[v, u]:
                 # the material at a point moved by up to 0.3 m of smooth noise: edges between
                 # materials wander as real ones do instead of following the raster's 0.5 m steps
-                jx = 0.3 * _smooth01(px, py, 0.8, seed + 3)
-                jy = 0.3 * _smooth01(px, py, 0.8, seed + 4)
+                jx = 0.3 * _smooth01_row(px, py, 0.8, seed + 3, cache, 0)
+                jy = 0.3 * _smooth01_row(px, py, 0.8, seed + 4, cache, 1)
                 c = int(math.floor((px + jx - gx0) / gcell))
                 r = int(math.floor((py + jy - gy0) / gcell))
                 m = default_mat
                 if c >= 0 and r >= 0 and c < gnx and r < gny:
                     m = mats[r, c]
                 pts[v, u, 0], pts[v, u, 1] = px + jx, py + jy     # shadow edges on the ground wander too
-                fine = _smooth01(px, py, 0.3, seed + 1)
-                patch = _smooth01(px, py, 4.0, seed + 2)
+                fine = _smooth01_row(px, py, 0.3, seed + 1, cache, 2)
+                patch = _smooth01_row(px, py, 4.0, seed + 2, cache, 3)
                 g = 1.0 + grain * fine + (1.6 if soft[m] else 0.4) * grain * patch
                 for k in range(3):
                     val = palette[m, k] * g
@@ -291,18 +305,22 @@ def _compose(rgb, depth, fill, skip, eye, rot, fx, fy, cx, cy, v0, mats, gx0, gy
 
 
 def compose(look: "CityLook", rgb: np.ndarray, depth: np.ndarray, fill: np.ndarray, skip: np.ndarray, eye, rot,
-            k, light_rgb, sun, row0: int = 0) -> None:
+            k, light_rgb, sun, sky: np.ndarray | None = None, row0: int = 0) -> None:
     """In place on ``rgb`` (uint8 HxWx3): the ground pixels ``fill`` coloured from the ground cover
     (the material a little off the point, by smooth noise of up to 0.3 m, so that edges between
     materials do not follow the raster's steps; its colour with a fixed grain of smooth 0.3 m and
     4 m noise, times ``light_rgb``:
     what the renderer gives a white level surface under this light, 0..255), then every pixel
     with a finite depth but ``skip`` darkened by ``look.shadow_strength`` where the ray toward
-    ``sun`` meets the height raster (as :func:`shadow_mask`). One numba pass over the frame.
+    ``sun`` meets the height raster (as :func:`shadow_mask`). ``sky``: uint8 (H, 3), each row's
+    sky colour, given to every pixel of infinite depth (in the same pass: a numpy mask and
+    gather over the frame cost as much again as the ground). One numba pass over the frame.
     ``row0``: the arrays are rows ``row0..`` of a frame of intrinsics ``k`` (a band of it, see
     ``scmp_sim.sim.render_split``): each pixel's ray is computed from its row in that frame,
-    to the bit as the whole frame computes it."""
+    to the bit as the whole frame computes it; ``sky`` holds the band's rows."""
     g, hr = look.ground, look.heights
+    paint_sky = sky is not None
+    sky = np.ascontiguousarray(sky, dtype=np.uint8).reshape(-1, 3) if paint_sky else np.zeros((1, 3), dtype=np.uint8)
     soft = np.zeros(len(look.ground_colours), dtype=np.bool_)
     soft[look._soft_ids] = True
     _compose(rgb, np.ascontiguousarray(depth, dtype=np.float32), np.ascontiguousarray(fill), np.ascontiguousarray(skip),
@@ -312,7 +330,7 @@ def compose(look: "CityLook", rgb: np.ndarray, depth: np.ndarray, fill: np.ndarr
              int(look.seed) & 0xFFFFFF, np.asarray(light_rgb, dtype=np.float64).reshape(3), hr.top, hr.coarse, int(hr.block),
              float(hr.origin[0]), float(hr.origin[1]), float(hr.cell_m),
              np.asarray(sun, dtype=np.float64).reshape(3) / max(1e-12, float(np.linalg.norm(sun))),
-             bool(look.shadows), float(look.shadow_strength), int(MATERIALS.index("grass")))
+             bool(look.shadows), float(look.shadow_strength), int(MATERIALS.index("grass")), sky, paint_sky)
 
 
 @dataclass(eq=False)
