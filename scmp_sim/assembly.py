@@ -54,7 +54,9 @@ class RunSpec:
     planner: scmp | pp | sc | exact | exact-nocam; perception: yolo | oracle; link: sim |
     mavlink, with ``connect`` / ``video`` / ``signing_key`` / ``connect_timeout_s`` (seconds to
     wait for the first heartbeat; default the vehicle's, 15 s) for MAVLink; ``cache_dir``,
-    ``control_hz`` (a divisor of the 240 Hz physics), ``renderer`` for the simulator;
+    ``control_hz`` (a divisor of the 240 Hz physics), ``renderer``, ``split_render`` (camera
+    frames rendered with a helper process; None: where the thread policy gives more than one
+    core, :class:`~scmp_sim.sim.vehicle.SimVehicle`) for the simulator;
     ``weights`` / ``conf`` for YOLO; ``view_radius`` (cells) for the oracle (default the
     world's); ``seed`` draws the prior map, ``exploration_rate`` its share (default the world's).
 
@@ -73,6 +75,7 @@ class RunSpec:
     cache_dir: str | None = None
     control_hz: int | None = None
     renderer: str | None = None
+    split_render: bool | None = None
     weights: str | None = None
     conf: float | None = None
     view_radius: float | None = None
@@ -168,7 +171,7 @@ def make_run_vehicle(scenario, spec: RunSpec, mesh_set=None):
     if mesh_set is not None:
         kw["mesh_set"] = mesh_set
     return open_vehicle(spec.link, scenario, connect=spec.connect, video=spec.video, cache_dir=spec.cache_dir,
-                        control_hz=spec.control_hz, renderer=spec.renderer, **kw)
+                        control_hz=spec.control_hz, renderer=spec.renderer, split_render=spec.split_render, **kw)
 
 
 def make_exposure_meter(scenario) -> ExposureMeter | None:

@@ -27,7 +27,7 @@ from scmp_sim.vehicle import VehicleError
 #: Options that only the simulator takes; dropped for a link whose vehicle is not the simulator
 #: (``LinkTraits.sim_options`` False) so a caller can pass the same options to every link.
 SIM_ONLY_OPTIONS = ("cache_dir", "control_hz", "renderer", "integrator", "resolution", "wind", "airframe",
-                    "mesh_set")
+                    "mesh_set", "split_render")
 
 
 @dataclass(frozen=True)

@@ -28,6 +28,7 @@ import math
 import sys
 from pathlib import Path
 
+from scmp_sim import threads
 from scmp_sim.cli import options
 from scmp_sim.cli.worlds import load_world
 from scmp_sim.command_defaults import FLIGHT
@@ -84,8 +85,7 @@ def cmd_run(args) -> int:
 def _run(args, made: MadeDirs) -> int:
     # the flying machinery (pybullet, numba, trimesh, pymavlink, cv2) loads only when a run starts:
     # every `scmp-sim` command builds this parser
-    from scmp_sim.assembly import RunSpec, assemble_run, check_flyable, make_run_perception
-    from scmp_sim.outputs.video import VideoRecorder
+    from scmp_sim.assembly import RunSpec, assemble_run, check_flyable, make_run_perception, video_recorder
     from scmp_sim.outputs.viewer.html import HtmlRecorder
 
     spec = RunSpec(planner=args.planner, perception=args.perception, link=args.link, connect=args.connect,
@@ -103,6 +103,12 @@ def _run(args, made: MadeDirs) -> int:
     html_path = Path(args.html) if args.html else (None if args.no_html else out / HTML_NAME)
     video_path = Path(args.record) if args.record else (None if args.no_video else out / VIDEO_NAME)
     _make_parents({"--html": html_path, "--record": video_path}, made)
+    # with more than one core, the video and its chase view get a process of their own beside the
+    # flight, and the flight's frames are rendered here whole (a frame helper beside them would
+    # make three busy processes on two cores)
+    video_apart = video_path is not None and threads.POLICY is not None and threads.POLICY.parallel
+    if video_apart:
+        spec = spec.with_(split_render=False)
     if args.meshcat:
         # meshcat (zmq, tornado): heavy, only for a live view
         from scmp_sim.outputs.viewer.meshcat_view import MeshcatView
@@ -110,17 +116,13 @@ def _run(args, made: MadeDirs) -> int:
     files = [out / LOG_NAME]
     collector = ReportCollector()
     with assemble_run(sc, spec, perception=perception) as run:
-        # pybullet (via the chase camera): heavy, and it prints a banner on stderr when imported, so it
-        # loads once the vehicle is open: an error before then is one line
-        from scmp_sim.sim.chase import chase_camera
-
         run.subscribe(FlightLog(out / LOG_NAME))
         run.subscribe(collector)
         if html_path is not None:
             run.subscribe(HtmlRecorder(html_path, private_areas=sc.private_areas()))
             files.append(html_path)
         if video_path is not None:
-            run.subscribe(VideoRecorder(video_path, chase=chase_camera(run.vehicle), fps=10))
+            run.subscribe(video_recorder(run.vehicle, video_path, separate=video_apart, fps=10))
             files.append(video_path)
         view = None
         if args.meshcat:
