@@ -229,6 +229,13 @@ def test_pixels_unproject_onto_their_building(down_frame):
 
 
 def test_horizon_frame_sky_on_top_ground_below(city_scene, airframe):
+    """A level camera 60 m up: sky above the horizon, the ground below it (on the ground plane),
+    nothing of the sky below the far plane's dip. What share of the view below the horizon is
+    ground rather than buildings and trees depends on the city and its look seed: measured
+    (densest spot, AMD EPYC Zen 3; the same under NUMBA_CPU_NAME=generic, which does not touch
+    the mask) over look seeds 0-7, below the dip: portland-gateway-100 0.76-0.79, synthetic-100
+    0.60-0.62; the bottom 10 rows alone 0.64-0.72 and 0.45-0.50 (a bound there of 0.5 failed
+    on synthetic-100). Asserted: >= 0.4 below the dip (0.2 under the least measured)."""
     _, scene = city_scene
     g = Gimbal(airframe)
     g.set_angles(0.0, 0.0)
@@ -238,11 +245,17 @@ def test_horizon_frame_sky_on_top_ground_below(city_scene, airframe):
     _, depth, seg = Renderer("tiny").render(scene, pos, rot, k)
     assert np.allclose(rot[:, 2], [1, 0, 0]) and np.allclose(rot[:, 1], [0, 0, -1])   # forward = east, down
     assert (seg[:10] == SKY).all() and np.isinf(depth[:10]).all()
-    assert (seg[-10:] == GROUND).mean() > 0.5 and not (seg[-10:] == SKY).any()
+    assert not (seg[-10:] == SKY).any()
     # the horizon: rows above the centre see sky only, ground appears below the far-plane dip
     dip = math.degrees(math.atan(pos[2] / k.far))
     row = int(k.cy + k.fy * math.tan(math.radians(dip))) + 2
     assert (seg[: int(k.cy) - 1] == SKY).all() and (seg[row:] != SKY).mean() > 0.99
+    # the ground: below the horizon only, on the ground plane, most of what lies below the dip
+    vs, us = np.nonzero(seg == GROUND)
+    assert vs.min() > k.cy
+    ray_z = (rot @ np.stack([(us + 0.5 - k.cx) / k.fx, (vs + 0.5 - k.cy) / k.fy, np.ones(len(us))]))[2]
+    assert np.abs(pos[2] + depth[vs, us] * ray_z).max() < 0.01
+    assert (seg[row:] == GROUND).mean() >= 0.4
 
 
 def test_uav_is_minus_three(city_scene, airframe):
