@@ -40,6 +40,9 @@ def _b(fp, h, cls, sid, reason=""):
 
 #: Three houses and a duplex west of a crossing, an apartment block north-east, a tall commercial
 #: building south-east (the easternmost thing: the shadow test's sun comes from the east), a shed.
+#: The city look's numba pixel pass: .ci/run runs these again as a plainer CPU computes.
+pytestmark = pytest.mark.numerics
+
 HAND = (
     _b(box(-50, 10, -38, 20), 6.0, BuildingClass.SPARSE, "house-1"),       # 0
     _b(box(-30, 10, -18, 20), 6.5, BuildingClass.SPARSE, "house-2"),       # 1

@@ -28,6 +28,8 @@ from perception.train import TrainError, train
 from perception.weights import MAGIC, WeightsError, load_model, load_weights, save_weights, tensor_sha256
 
 NAMES = ("sparse", "medium", "dense", "commercial")
+#: torch's kernels: .ci/run runs these again as a plainer CPU computes (pyproject.toml).
+pytestmark = pytest.mark.numerics
 # per class: BGR colour and side range in pixels (at 96 px images)
 KINDS = (((60, 60, 210), (6, 10)), ((60, 190, 60), (10, 16)), ((210, 90, 40), (16, 26)), ((40, 200, 230), (26, 40)))
 

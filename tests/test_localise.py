@@ -511,6 +511,7 @@ GOAL_MEDIAN_M, GOAL_P95_M = 5.0, 10.0
 SYNTHETIC_ANY_RANGE_P95_M = 17.0
 
 
+@pytest.mark.numerics
 def test_localisation_on_rendered_frames(rendered, record_property):
     """The issue's goal (issue 5) on rendered Portland frames from 30-60 m: median <= 5 m, p95
     <= 10 m, over the boxes the detector is trained to find (its label rule, LabelRule(): >= 400
@@ -567,6 +568,7 @@ def test_localisation_on_rendered_frames(rendered, record_property):
     assert n_none <= 0.1 * n_all, stats
 
 
+@pytest.mark.numerics
 def test_detector_perception_on_rendered_frames(rendered):
     """The whole pipeline with a ground-truth 'detector' (boxes from the mask, clipped at the
     border as a detector's are) over one straight flight line at 25 m: confirmed private tracks

@@ -204,6 +204,7 @@ def finetuned(tmp_path_factory):
     return data, run, counts, seconds, buf.getvalue()
 
 
+@pytest.mark.numerics
 def test_train_from_the_shipped_weights_writes_a_run(finetuned):
     from perception.weights import config_differences, load_weights
 
@@ -247,6 +248,7 @@ def test_train_from_the_shipped_weights_writes_a_run(finetuned):
 MIN_MAP_GAIN = 0.05
 
 
+@pytest.mark.numerics
 def test_calibrate_on_the_selection_split_then_eval_on_test(finetuned, tmp_path, capsys):
     """Calibrate on the fine-tuned file writes the highest threshold that reaches a target it can
     reach (the private recall it has at the grid's lowest threshold, whatever that is on this

@@ -23,6 +23,8 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+#: torch and the renderer (slow: not in .ci/run's second, portable pass).
+pytestmark = pytest.mark.numerics
 WEIGHTS = ROOT / "perception" / "weights" / "buildings.pt"
 FRAMES = 300
 SEED = 20261212          # not a seed of the shipped train (0) or val (1, 2) splits

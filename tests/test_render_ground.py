@@ -26,6 +26,9 @@ from scmp_sim.vehicle.segmentation import GROUND
 from scmp_sim.world.mesh import build_meshes
 from scmp_sim.world.scenario import load_scenario
 
+#: The renderer's ground pass: .ci/run runs these again as a plainer CPU computes (pyproject.toml).
+pytestmark = pytest.mark.numerics
+
 
 @pytest.fixture(scope="module")
 def plain_world():

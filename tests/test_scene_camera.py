@@ -36,6 +36,8 @@ from scmp_sim.world.mesh import build_meshes
 from scmp_sim.world.scenario import load_scenario
 
 REPO = Path(__file__).resolve().parents[1]
+#: The renderer's frames: .ci/run runs these again as a plainer CPU computes (pyproject.toml).
+pytestmark = pytest.mark.numerics
 
 
 from shared_worlds import city_world, data_dir  # noqa: E402
