@@ -498,8 +498,11 @@ def quantile_goal_missed(errs, bound: float, q: float, conf: float = 0.99) -> tu
 #: parts of buildings and so move the boxes: a far larger change than a CPU's last bits):
 #: portland-gateway-100, detectable boxes at any range: 393-411 boxes, median 1.34-1.50 m, p95
 #: 7.5-8.8 m (3.4-4.5 % over 10 m; the first 24 frames alone: p95 4.9-7.2 m); within 150 m:
-#: median 1.27-1.42 m, p95 4.4-5.6 m. Over 96 frames (look seed 0): p95 7.8 m, its 95 % interval
-#: 6.6-9.2 m: the goal is met, without much to spare.
+#: median 1.27-1.42 m, p95 4.4-5.6 m. The look a CPU without FMA draws for look seed 0 (libm's
+#: last bits move a few footprint vertices, and the look is seeded by a hash of the footprints;
+#: GLIBC_TUNABLES=glibc.cpu.hwcaps=-AVX2,-FMA,-AVX,-AVX512F, as .ci/run's second pass sets it):
+#: 395 boxes, p95 9.0 m (within 150 m 4.7 m). Over 96 frames (look seed 0): p95 7.8 m, its 95 %
+#: interval 6.6-9.2 m: the goal is met, without much to spare.
 #: synthetic-100 (the fallback without the Portland data; the goal was set on Portland): within
 #: 150 m median 1.05-1.24 m, p95 4.3-4.8 m; at any range the goal is NOT met: p95 12.4-14.0 m
 #: (6.6-8.0 % over 10 m); over 96 frames 14.8 m, 95 % interval 13.1-17.5 m. The error grows

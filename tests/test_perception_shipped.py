@@ -36,9 +36,17 @@ SEED = 20261212          # not a seed of the shipped train (0) or val (1, 2) spl
 #: private recall >= 0.95) is NOT met (the model card says why); the floors catch a regression
 #: of this file. Medium (duplexes, house-sized) gets no floor: the detector calls most of them
 #: houses.
+#: These frames (seed 20261212), measured on an AMD EPYC Zen 3, in two city looks: this CPU's
+#: and the one a CPU without FMA draws (GLIBC_TUNABLES=glibc.cpu.hwcaps=-AVX2,-FMA,-AVX,-AVX512F:
+#: libm's last bits move 11 Portland footprint vertices by < 1e-9 m, and the look's trees and
+#: ground are seeded by a hash of the footprints): mAP@0.5 0.505 / 0.517, private recall 0.907 /
+#: 0.905, AP@0.5 sparse 0.835 / 0.837, dense 0.387 / 0.415, commercial 0.729 / 0.734 (the same
+#: to 3 digits under NUMBA_CPU_NAME=generic ATEN_CPU_CAPABILITY=default ONEDNN_MAX_CPU_ISA=SSE41);
+#: colours permuted: mAP@0.5 within 0.010 / 0.009. Each floor lies at least twice the two looks'
+#: difference under the lower of them; dense was 0.38, 0.007 under this CPU's 0.387, now 0.33.
 FLOOR_MAP50 = 0.45
 FLOOR_PRIVATE_RECALL = 0.87
-FLOOR_CLASS_AP50 = {"sparse": 0.75, "dense": 0.38, "commercial": 0.60}
+FLOOR_CLASS_AP50 = {"sparse": 0.75, "dense": 0.33, "commercial": 0.60}
 
 
 def _eval(tmp, colours: str):

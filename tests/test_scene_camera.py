@@ -235,9 +235,10 @@ def test_horizon_frame_sky_on_top_ground_below(city_scene, airframe):
     nothing of the sky below the far plane's dip. What share of the view below the horizon is
     ground rather than buildings and trees depends on the city and its look seed: measured
     (densest spot, AMD EPYC Zen 3; the same under NUMBA_CPU_NAME=generic, which does not touch
-    the mask) over look seeds 0-7, below the dip: portland-gateway-100 0.76-0.79, synthetic-100
-    0.60-0.62; the bottom 10 rows alone 0.64-0.72 and 0.45-0.50 (a bound there of 0.5 failed
-    on synthetic-100). Asserted: >= 0.4 below the dip (0.2 under the least measured)."""
+    the mask) over look seeds 0-7, below the dip: portland-gateway-100 0.76-0.79 (0.77 in the
+    look a CPU without FMA draws, see tests/test_localise.py), synthetic-100 0.60-0.62; the
+    bottom 10 rows alone 0.64-0.72 and 0.45-0.50 (a bound there of 0.5 failed on synthetic-100).
+    Asserted: >= 0.4 below the dip (0.2 under the least measured)."""
     _, scene = city_scene
     g = Gimbal(airframe)
     g.set_angles(0.0, 0.0)
