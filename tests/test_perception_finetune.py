@@ -238,13 +238,14 @@ def test_train_from_the_shipped_weights_writes_a_run(finetuned):
 
 #: What a fine-tune must show on these 16 frames is better boxes on frames it never saw, not a
 #: given recall: the private recall that 4 optimiser steps reach on 3 selection frames hangs on
-#: the last bits of torch's kernels. Measured on an AMD EPYC Zen 3 (AVX2), training seeds 0-5 (a
-#: far larger change than a CPU's last bits; seed 0 is the test's, and gives the same numbers to
-#: 3 digits under ATEN_CPU_CAPABILITY=default and ONEDNN_MAX_CPU_ISA=SSE41): selection private
-#: recall at the lowest threshold 0.14-0.79 (seed 0: 3 of 14; 8 of 14 on the Xeon the test was
-#: first written on, which a fixed target of 0.5 needed); test mAP@0.5 0.31-0.66 against the
-#: shipped file's 0.37 (no gain for 3 seeds); test mAP@0.5:0.95 0.23-0.33 against 0.10, the
-#: gain this test asserts (>= MIN_MAP_GAIN, 0.05: under half the least measured, 0.13).
+#: the last bits of torch's kernels. Measured on an AMD EPYC Zen 3 (AVX2) over training seeds 0-5
+#: (a far larger change than a CPU's last bits; seed 0 is the test's: under ATEN_CPU_CAPABILITY=
+#: default ONEDNN_MAX_CPU_ISA=SSE41 its numbers move by < 0.006 and its calibrated threshold from
+#: 0.03 to 0.02): selection private recall at the lowest threshold 0.14-0.79 (seed 0: 3 of 14;
+#: the fixed target 0.5 this test had needed the 8 of 14 measured where it was written); test
+#: mAP@0.5 0.31-0.66 against the shipped file's 0.37 (the +0.1 gain once asserted: 3 of 6 seeds);
+#: test mAP@0.5:0.95 0.23-0.33 against 0.10, the gain asserted here (>= MIN_MAP_GAIN, 0.05: under
+#: half the least measured gain, 0.13).
 MIN_MAP_GAIN = 0.05
 
 
