@@ -69,3 +69,62 @@ def test_a_subscriber_that_cannot_be_built_says_why():
     with pytest.raises(RuntimeError, match=r"video \(in its own process\): could not start: OSError: no such device"):
         sp.close()
     sp.close()                      # a second close does nothing
+
+
+class _WithHelper:
+    """A subscriber with a process of its own (as the run video's chase view has its render helper)."""
+
+    def __init__(self) -> None:
+        import multiprocessing
+        ctx = multiprocessing.get_context("spawn")
+        self.parent, child = ctx.Pipe()
+        self.helper = ctx.Process(target=_echo, args=(child,), daemon=True)
+        self.helper.start()
+        self.seen = []
+
+    def on_event(self, ev) -> None:
+        self.parent.send(ev)
+        self.seen.append(self.parent.recv())
+
+    def close(self) -> None:
+        self.parent.send(None)
+        self.helper.join(timeout=10)
+        if self.seen != list(range(5)):
+            raise ValueError(f"the helper echoed {self.seen}")
+
+
+def _echo(conn) -> None:
+    while (msg := conn.recv()) is not None:
+        conn.send(msg)
+
+
+def test_a_child_subscriber_may_have_a_process_of_its_own():
+    sp = SubscriberProcess(_WithHelper, "helper")
+    for i in range(5):
+        sp.on_event(i)
+    sp.close()                      # raises if the helper could not start or echoed wrongly
+
+
+_UNREAD = """
+import sys, time
+from scmp_sim.outputs.subscriber_process import SubscriberProcess
+from tests.test_subscriber_process import _broken
+sp = SubscriberProcess(_broken, "video")
+for _ in range(400):
+    sp.on_event(b"x" * 100_000)     # 40 MB the child will never read
+try:
+    sp.close()
+except RuntimeError as e:
+    print("closed:", e)
+"""
+
+
+def test_a_run_whose_child_subscriber_failed_still_exits():
+    # events the failed child never read must not hold the parent at exit (a queue's feeder thread
+    # waits to flush them otherwise: the main job once hung there for ten minutes)
+    import subprocess
+    import sys
+    root = Path(__file__).resolve().parents[1]
+    done = subprocess.run([sys.executable, "-c", _UNREAD], cwd=root, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr[-500:]
+    assert "closed: video (in its own process): could not start: OSError: no such device" in done.stdout

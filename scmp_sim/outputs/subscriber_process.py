@@ -33,6 +33,10 @@ CLOSE_TIMEOUT_S = 600.0
 def _serve(events, replies, factory: Callable[[], object]) -> None:
     """The child: build the subscriber, feed it every event until ``None``, close it, reply."""
     threads.apply(1)
+    # the child is daemonic (it goes with the parent, whatever ends that), which multiprocessing
+    # takes to forbid children of its own; a subscriber may need one (the run video's chase view
+    # shares its frames' rows with a render helper, itself daemonic: it goes with this child)
+    multiprocessing.current_process().daemon = False
     errors: list[str] = []
     try:
         sub = factory()
@@ -107,6 +111,9 @@ class SubscriberProcess:
                     problem = detail
                     break
         finally:
+            if problem:
+                # the child may have left events unread: do not wait at exit to flush them into it
+                self._events.cancel_join_thread()
             self._proc.join(timeout=10.0)
             if self._proc.is_alive():
                 self._proc.terminate()
