@@ -9,6 +9,11 @@ start their pools, which they do when first used, so it is set here, first.
 
 import os
 
+#: The environment as this process was given it, before the thread policy wrote to it (the
+#: pools' sizes, OMP_WAIT_POLICY): what a benchmark hands a child that is to run under another
+#: setting (``bench sil``'s thread table), so the child does not inherit this process's policy.
+ENV_AT_IMPORT: dict[str, str] = dict(os.environ)
+
 if os.environ.get("SCMP_THREAD_POLICY", "").strip().lower() != "none":
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 

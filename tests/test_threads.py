@@ -19,6 +19,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 PROBE = """
 import json, os, sys
+import scmp_sim
 from scmp_sim import threads
 n = None if sys.argv[1] == "all" else int(sys.argv[1])
 pol = threads.apply(n)
@@ -28,7 +29,8 @@ threads.size_numba(); threads.size_torch(); threads.size_blas()
 blas = [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]
 print(json.dumps({"policy": pol.threads, "numba": numba.get_num_threads(), "torch": torch.get_num_threads(),
                   "blas": blas, "torch_threads": threads.torch_threads(1), "omp_wait": os.environ.get("OMP_WAIT_POLICY"),
-                  "env": {k: os.environ.get(k) for k in threads.POOL_ENV}}))
+                  "env": {k: os.environ.get(k) for k in threads.POOL_ENV},
+                  "given": {k: scmp_sim.ENV_AT_IMPORT.get(k) for k in threads.POOL_ENV + ("OMP_WAIT_POLICY",)}}))
 """
 
 
@@ -48,6 +50,9 @@ def test_one_thread_sizes_every_pool():
     assert got["blas"] and all(n == 1 for n in got["blas"])
     assert all(v == "1" for v in got["env"].values())
     assert got["omp_wait"] == "PASSIVE"          # idle OpenMP threads sleep (set by importing scmp_sim)
+    # what a benchmark hands a child to run under another setting: the environment as given,
+    # without this process's policy (bench sil's "previous" children inherited it once)
+    assert all(v is None for v in got["given"].values())
 
 
 def test_all_cores_is_what_the_process_may_use():

@@ -30,6 +30,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from scmp_sim.bench.report import bench_world, emit_section, log, section_head
+import scmp_sim
 from scmp_sim import threads
 from scmp_sim.errors import UserError
 from scmp_sim.outputs.flightlog import FlightLog
@@ -145,7 +146,9 @@ def _affinity(cores):
 def _fly_children(args, env_extra: dict, runs: list[tuple[int | None, set | None]]) -> list[dict]:
     """Fly one mission per (threads, cores) of ``runs`` at the same time, each in a fresh
     process; their bench_sil results."""
-    env = {**os.environ, **env_extra}
+    # the user's environment, not this process's: it has applied its own thread policy
+    # (POOL_ENV, OMP_WAIT_POLICY), which the previous setting's children must not inherit
+    env = {**scmp_sim.ENV_AT_IMPORT, **env_extra}
     with tempfile.TemporaryDirectory() as d:
         procs = []
         for i, (n, cores) in enumerate(runs):
