@@ -293,6 +293,10 @@ class GridWorld:
     region_classes: int array (N,), index into ``risk_classes`` for each region.
     stencils: the regions' risk stencils when a risk model other than eq (1)'s spheres is used
     (:class:`RegionStencils`, one per region); None: the sphere model from ``risk_classes``.
+    cost_stencils: per-region costs of the drone's mere presence near a region that do not depend
+    on the camera mode (the noise model of ``scmp_sim.world.noise``: sound above the limit at the
+    region's yard, low overflight), one values row; every mode's field gets them added, so
+    every planner optimises J = risk + cost unchanged. None: no such cost (the paper's).
     """
 
     obstacles: np.ndarray
@@ -302,6 +306,7 @@ class GridWorld:
     goal: Cell
     risk_classes: tuple[RiskClass, ...] = DEFAULT_RISK_CLASSES
     stencils: RegionStencils | None = None
+    cost_stencils: RegionStencils | None = None
 
     def __post_init__(self) -> None:
         obs = np.asarray(self.obstacles)
@@ -340,6 +345,12 @@ class GridWorld:
                 raise PlannerInputError("world: stencils must be a RegionStencils table")
             if self.stencils.n_regions != len(centres):
                 raise PlannerInputError(f"world: {len(centres)} regions but stencils for {self.stencils.n_regions}")
+        if self.cost_stencils is not None:
+            if not isinstance(self.cost_stencils, RegionStencils) or len(self.cost_stencils.modes) != 1:
+                raise PlannerInputError("world: cost_stencils must be a RegionStencils table with one values row")
+            if self.cost_stencils.n_regions != len(centres):
+                raise PlannerInputError(f"world: {len(centres)} regions but cost stencils for "
+                                        f"{self.cost_stencils.n_regions}")
 
     @property
     def shape(self) -> tuple[int, int, int]:
@@ -370,6 +381,7 @@ class GridWorld:
             self.obstacles, self.region_centres[mask], self.region_classes[mask],
             self.start, self.goal, self.risk_classes,
             None if self.stencils is None else self.stencils.subset(mask),
+            None if self.cost_stencils is None else self.cost_stencils.subset(mask),
         )
 
     def with_extra_regions(self, centres, classes) -> "GridWorld":
@@ -381,6 +393,7 @@ class GridWorld:
             self.obstacles, np.concatenate([self.region_centres, c]), np.concatenate([self.region_classes, k]),
             self.start, self.goal, self.risk_classes,
             None if self.stencils is None else self.stencils.extended(k),
+            None if self.cost_stencils is None else self.cost_stencils.extended(k),
         )
 
 

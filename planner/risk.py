@@ -155,9 +155,21 @@ def inside_mask(world: GridWorld, camera: CameraConfig) -> np.ndarray:
     return out > 0
 
 
+def cost_field(world: GridWorld, region_ids: np.ndarray | None = None) -> np.ndarray:
+    """The world's mode-independent presence cost alone (``world.cost_stencils``, e.g. noise),
+    summed over ``region_ids`` (default all): (X, Y, Z) float64, zeros when the world has none.
+    ``true_fields`` minus this is the risk model's own field (the camera risk alone)."""
+    out = np.zeros(world.shape, dtype=np.float64)
+    if world.cost_stencils is not None:
+        ids = np.arange(world.n_regions) if region_ids is None else region_ids
+        add_stencils(out, world.cost_stencils, 0, world.region_centres, ids)
+    return out
+
+
 class CellContributions:
     """Which true regions put how much risk on each cell, per camera mode: the per-region split
-    of eq (2)'s inner sum (stencil worlds; a sphere world goes through :func:`sphere_stencils`).
+    of eq (2)'s inner sum (stencil worlds; a sphere world goes through :func:`sphere_stencils`);
+    the risk model's own terms only (a world's cost stencils are not part of the split).
 
     Built once per world (sorted by cell), so :meth:`at` is two binary searches."""
 
@@ -200,6 +212,7 @@ class RiskMap:
         self._rows = None if st is None else [st.row(m.name) for m in camera.modes]
         if st is not None:  # per-region extent of the stencils, for box_of
             self._ext = st.extent
+        self._cost = world.cost_stencils   # mode-independent presence costs, added to every mode's field
         if known is not None:
             self.add(np.flatnonzero(known))
 
@@ -216,6 +229,8 @@ class RiskMap:
                                 self.world.risk_classes, mode.ws)
                 else:
                     add_stencils(self.fields[k], self.world.stencils, self._rows[k], self.world.region_centres, new)
+                if self._cost is not None:
+                    add_stencils(self.fields[k], self._cost, 0, self.world.region_centres, new)
             self.version += 1
         return new
 
@@ -225,7 +240,20 @@ class RiskMap:
         return self.fields[self.camera.nominal]
 
     def box_of(self, region_ids: np.ndarray) -> tuple[slice, slice, slice]:
-        """The smallest box of cells holding every stencil of the given regions."""
+        """The smallest box of cells holding every stencil of the given regions (their cost
+        stencils included)."""
+        box = self._risk_box(region_ids)
+        if self._cost is None:
+            return box
+        ids = np.asarray(region_ids, dtype=np.int64)
+        c = self.world.region_centres[ids]
+        lo_c, hi_c = self._cost.extent
+        lo = np.maximum((c + lo_c[ids]).min(axis=0), 0)
+        hi = np.minimum((c + hi_c[ids]).max(axis=0) + 1, self.world.shape)
+        return tuple(slice(min(b.start, int(a)), max(b.stop, int(e)))  # type: ignore[return-value]
+                     for b, a, e in zip(box, lo, hi))
+
+    def _risk_box(self, region_ids: np.ndarray) -> tuple[slice, slice, slice]:
         ids = np.asarray(region_ids, dtype=np.int64)
         c = self.world.region_centres[ids]
         if self._rows is not None:

@@ -24,12 +24,16 @@ class AxisDefaults:
     """One command family's defaults. planners: what it flies unless ``--planner(s)`` says
     otherwise (the first is the single planner of a one-planner command); perception, link: the
     same for ``--perception`` / ``--link`` (None: the family takes no such option); risk_model:
-    ``--risk-model``'s default (None: the world file's ``[risk] model``)."""
+    ``--risk-model``'s default (None: the world file's ``[risk] model``); noise_model:
+    ``--noise-model``'s default (None: the risk model's, ``scmp_sim.world.noise.default_noise_model``:
+    the spherical noise model wherever the risk model is one of yards, the camera model, none under
+    the paper's sphere model)."""
 
     planners: tuple[str, ...]
     perception: str | None = None
     link: str | None = None
     risk_model: str | None = None
+    noise_model: str | None = None
 
     @property
     def planner(self) -> str:
@@ -46,10 +50,10 @@ PLAN = AxisDefaults(planners=("SC-MP",))
 
 #: ``experiment table1|table2|fig3``: the paper's Section V.B planners and EXACT as the upper
 #: reference, on random voxel worlds, which have no yards: the paper's sphere model only.
-GRID_EXPERIMENT = AxisDefaults(planners=("SC", "PP", "SC-MP", "EXACT"), risk_model="sphere")
+GRID_EXPERIMENT = AxisDefaults(planners=("SC", "PP", "SC-MP", "EXACT"), risk_model="sphere", noise_model="none")
 
 #: ``experiment ablation``: the paper's three methods (EXACT is no part of Table I).
-ABLATION = AxisDefaults(planners=("SC", "PP", "SC-MP"), risk_model="sphere")
+ABLATION = AxisDefaults(planners=("SC", "PP", "SC-MP"), risk_model="sphere", noise_model="none")
 
 #: ``experiment NAME --sim``: each grid episode's mission flown in the simulator. The oracle
 #: senses as the grid model does, so the comparison isolates physics and the camera coupling
@@ -57,10 +61,11 @@ ABLATION = AxisDefaults(planners=("SC", "PP", "SC-MP"), risk_model="sphere")
 SIM_EXPERIMENT = AxisDefaults(planners=("SC", "PP", "SC-MP", "EXACT"), perception="oracle", link="sim")
 
 #: ``experiment city``: real cities under the camera risk model (what the gimbal camera resolves
-#: of each yard), all four planners on the grid; ``--sim K`` flies SC-MP and PP with the shipped
+#: of each yard) and the noise model (what residents hear at it: issue 25's new defaults), all four
+#: planners on the grid; ``--sim K`` flies SC-MP and PP with the shipped
 #: detector, the product's own loop, beside them.
 CITY_EXPERIMENT = AxisDefaults(planners=("SC", "PP", "SC-MP", "EXACT"), perception="yolo", link="sim",
-                               risk_model="camera")
+                               risk_model="camera", noise_model="spherical")
 CITY_SIM_PLANNERS = ("SC-MP", "PP")
 
 #: Every family, by the name tests and help texts use.

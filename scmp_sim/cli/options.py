@@ -20,6 +20,8 @@ from scmp_sim.command_defaults import AxisDefaults
 from scmp_sim.links import LINKS
 from scmp_sim.resources import CACHE_DIR_ENV, DATA_DIR_ENV
 from scmp_sim.sensing.factory import PERCEPTIONS
+from scmp_sim.vehicle.acoustics import TIMES_OF_DAY
+from scmp_sim.world.noise import NOISE_MODELS
 from scmp_sim.world.risk_model import DEFAULT_RISK_MODEL, RISK_MODELS
 
 
@@ -76,6 +78,30 @@ def risk_model(p, family: AxisDefaults | None = None, default_text: str | None =
     text = default_text or (default if default else f"the world file's [risk] model, else {DEFAULT_RISK_MODEL}")
     p.add_argument("--risk-model", default=default, metavar="NAME",
                    help=f"privacy risk model: {RISK_MODELS.help_text()}; default: {text}")
+
+
+def noise(p, family: AxisDefaults | None = None) -> None:
+    """``--noise-model NAME`` (:data:`scmp_sim.world.noise.NOISE_MODELS`; default
+    ``family.noise_model``, None: the risk model's), ``--noise-weight W`` (the noise cost's
+    weight in the objective, >= 0; default params.toml [noise] weight) and ``--time-of-day
+    day|night`` (the limit; default the world's [mission] time_of_day, else day). Checked where
+    they are used (the registry's and the world's one-line errors)."""
+    default = family.noise_model if family is not None else None
+    text = default or "spherical where the risk model is camera, none under sphere"
+    p.add_argument("--noise-model", default=default, metavar="NAME",
+                   help=f"what the drone's presence at a yard costs: {NOISE_MODELS.help_text()}; default: {text}")
+    p.add_argument("--noise-weight", type=float, default=None, metavar="W",
+                   help="weight of the noise cost in the objective J = risk + W * noise (>= 0; default "
+                        "assets/m100/params.toml [noise] weight)")
+    p.add_argument("--time-of-day", default=None, metavar="|".join(TIMES_OF_DAY),
+                   help="picks the noise limit (Portland: 55 dBA by day, 50 at night); default the world's "
+                        "[mission] time_of_day, else day")
+
+
+def noise_kwargs(args) -> dict:
+    """The noise settings of parsed ``args`` as :func:`scmp_sim.world.defaults.load_world` takes them."""
+    return {"noise_model": getattr(args, "noise_model", None), "noise_weight": getattr(args, "noise_weight", None),
+            "time_of_day": getattr(args, "time_of_day", None)}
 
 
 def planner(p, family: AxisDefaults, extra: str = "") -> None:

@@ -14,12 +14,15 @@ import numpy as np
 from planner.episode import GroundTruth, run_episode
 from planner.exact import Infeasible
 from planner.online import PLANNERS, Knowledge, make_planner, reference_plan, solve_full
+from planner.risk import cost_field, true_fields
 
 from scmp_sim.cli import options
 from scmp_sim.cli.worlds import load_world
 from scmp_sim.command_defaults import PLAN
 from scmp_sim.errors import UserError
 from scmp_sim.experiments.city import seconds_at_levels
+from scmp_sim.vehicle.acoustics import load_noise
+from scmp_sim.world.noise import noise_stencils
 
 
 def _fmt_path(cells: np.ndarray, modes: np.ndarray, nominal: int) -> str:
@@ -30,8 +33,36 @@ def _fmt_path(cells: np.ndarray, modes: np.ndarray, nominal: int) -> str:
     return " ".join(parts)
 
 
+def noise_line(sc, mission, cells: np.ndarray, modes: np.ndarray) -> str:
+    """The flown path's noise and altitude: seconds with some yard above the noise limit, the
+    risk model's own risk and the noise cost apart, and the share of steps on each layer."""
+    cells = np.asarray(cells, dtype=np.int64).reshape(-1, 3)
+    w = mission.world
+    z = np.bincount(cells[:, 2], minlength=w.shape[2]) if len(cells) else np.zeros(w.shape[2], int)
+    prof = " ".join(f"{k}:{100 * v / max(len(cells), 1):.0f}%" for k, v in enumerate(z) if v)
+    nb = sc.noise_build
+    priced = nb is not None
+    if nb is None and sc.grid is not None:   # not planned with: measured all the same (the same model, weight 0)
+        h = np.array([rc.h for rc in w.risk_classes])
+        nb = noise_stencils(sc.grid, w.region_centres, w.region_classes, h, sc.private_areas(), load_noise(),
+                            sc.time_of_day, 0.0, sc.step_seconds)
+    if nb is None:
+        return f"noise model {sc.noise_model}; altitude profile (share of steps per layer) {prof}"
+    cost = cost_field(w)
+    risk_all = true_fields(w, mission.camera)
+    f = cells.T
+    noise_cost = float(np.sum(cost[f[0], f[1], f[2]])) if len(cells) else 0.0
+    risk_alone = float(np.sum(risk_all[modes, f[0], f[1], f[2]] - cost[f[0], f[1], f[2]])) if len(cells) else 0.0
+    lim = f"{nb.limit_dba:g} dBA {nb.time_of_day}, {nb.rated_limit_dba:g} rated"
+    return (f"noise ({sc.noise_model}{'' if priced else ', not planned with'}, limit {lim}): "
+            f"{nb.seconds_above_limit(cells, sc.step_seconds):.0f}"
+            f" s with a yard above the limit, noise cost {noise_cost:.3f} (weight {nb.weight:g}), risk alone {risk_alone:.3f}; "
+            f"altitude profile (share of steps per layer) {prof}")
+
+
 def cmd_plan(args) -> int:
-    sc = load_world(args.mission, args.data_dir, args.seed, flight=False, risk_model=args.risk_model)
+    sc = load_world(args.mission, args.data_dir, args.seed, flight=False, risk_model=args.risk_model,
+                    **options.noise_kwargs(args))
     mission = sc.mission
     view_radius = sc.view_radius if args.view_radius is None else args.view_radius
     if view_radius < 0:
@@ -78,6 +109,7 @@ def cmd_plan(args) -> int:
             secs = seconds_at_levels(build.levels, r.path, r.modes, sc.step_seconds, len(levels))
             print(f"  seconds with a yard in view at each DORI level (camera model; flight {r.steps * sc.step_seconds:.0f} s): "
                   + ", ".join(f"{n} {v:.0f}" for n, v in zip(levels, secs)))
+        print("  " + noise_line(sc, mission, r.path[1:], r.modes[1:]))
     if args.json:
         doc = {"mission": sc.source, "reference": ref.path.tolist(),
                "results": [{**r.metrics(), "path": r.path.tolist(), "modes": r.modes.tolist()} for r in results]}
@@ -93,6 +125,7 @@ def register(sub) -> None:
                        description=__doc__.splitlines()[0])
     options.world_arg(p, dest="mission")
     options.risk_model(p, PLAN)
+    options.noise(p, PLAN)
     options.data_dir(p)
     p.add_argument("--gps", action="store_true", help="also print the reference waypoints as lat/lon/alt")
     options.planner(p, PLAN, "(s), comma-separated, or 'all'")

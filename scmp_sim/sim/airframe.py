@@ -26,6 +26,7 @@ from ..resources import M100_DIR, M100_PARAMS
 from ..schema import INTEGER, NUMBER, STRING, Table, Value, array_of, check
 from ..vehicle.camera_modes import (CAMERA_MODES, PRIVACY, CameraModeError, broken_rule, load_camera_modes,
                                     read_params)
+from ..vehicle.acoustics import NOISE
 from ..world.city import WorldDataError
 
 ASSETS = M100_DIR
@@ -142,7 +143,7 @@ _TABLES = (("body", Body), ("rotor", Rotor), ("aero", Aero), ("controller", Cont
 #: The whole of params.toml: one table per dataclass (its fields, typed), and [camera_modes].
 PARAMS_SCHEMA = Table({**{name: Table({f.name: _TOML_TYPES[str(f.type)] for f in dc_fields(cls)})
                           for name, cls in _TABLES},
-                       "camera_modes": CAMERA_MODES, "privacy": PRIVACY})
+                       "camera_modes": CAMERA_MODES, "privacy": PRIVACY, "noise": NOISE})
 
 
 def load_airframe(path: str | Path = PARAMS_FILE) -> Airframe:

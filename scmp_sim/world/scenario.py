@@ -54,6 +54,7 @@ obstacle_density?``)::
     exploration_rate = 0.5    # ER: share of regions known before flight
     seed = 0                  # draws the prior map
     cruise_speed = 5.0        # m/s; one step = cell_size / cruise_speed seconds
+    time_of_day = "day"       # day | night: the noise limit (scmp_sim.world.noise; --time-of-day)
     reference_via = [[5, 5, 2]]   # cells the offline reference must pass through (default none)
 
     [camera]                  # as in scmp_sim/world/gridfile.py
@@ -88,6 +89,8 @@ from scmp_sim.world.geojson import load_geojson
 from scmp_sim.world.grid import GridMap, GridSpec, discretise
 from scmp_sim.world.gridfile import (CAMERA, GRID_FILE, RISK_CLASSES, GridFileError, camera_from_table,
                                      parse_grid_mission, risk_classes_from_doc)
+from scmp_sim.vehicle.acoustics import DEFAULT_TIME_OF_DAY, NoiseParamError, check_time_of_day, load_noise
+from scmp_sim.world.noise import NOISE_MODELS, default_noise_model
 from scmp_sim.world.presence import check_presence
 from scmp_sim.world.private_areas import cached_private_areas
 from scmp_sim.world.risk_model import DEFAULT_RISK_MODEL, RISK_MODELS, CameraRisk
@@ -116,7 +119,7 @@ CITY_GRID = Table({"cell_size": NUMBER, "shape": array_of(INTEGER), "centre": ar
                    "origin": array_of(NUMBER), "start": _CELL, "goal": _CELL})
 FRAME = Table({"lat": NUMBER, "lon": NUMBER, "alt": NUMBER})
 MISSION = Table({"t_b": NUMBER, "delta": NUMBER, "eta": NUMBER, "view_radius": NUMBER, "exploration_rate": NUMBER,
-                 "seed": INTEGER, "cruise_speed": NUMBER,
+                 "seed": INTEGER, "cruise_speed": NUMBER, "time_of_day": STRING,
                  "reference_via": array_of(array_of(INTEGER), "an array of [x, y, z] cells")})
 #: [risk]: which risk model the planner plans against, and the camera model's constants
 #: (defaults: assets/m100/params.toml [privacy]).
@@ -163,6 +166,12 @@ class Scenario:
     #: cell: only a world loaded with ``check_endpoints=False`` (``world info``, ``world map``) has
     #: any, and its mission is then only to be described (``Mission.describe_only``)
     blocked_endpoints: tuple[BlockedEndpoint, ...] = ()
+    #: the noise model planned with (a name of scmp_sim.world.noise.NOISE_MODELS), the mission's
+    #: time of day (its limit) and the model's build (scmp_sim.world.noise.NoiseBuild: the
+    #: planner's cost stencils, the terms alone, the level field), None for ``none``
+    noise_model: str = "none"
+    time_of_day: str = DEFAULT_TIME_OF_DAY
+    noise_build: object | None = None
 
     @property
     def step_seconds(self) -> float:
@@ -224,7 +233,8 @@ def _cell(t: dict, key: str, default) -> tuple[int, int, int]:
 
 
 def load_scenario(world: str | Path, data: str | Path | None = None, risk_model: str | None = None, *,
-                  check_endpoints: bool = True) -> Scenario:
+                  check_endpoints: bool = True, noise_model: str | None = None, noise_weight: float | None = None,
+                  time_of_day: str | None = None) -> Scenario:
     """The world ``world`` (a name under worlds/ or a path) with its data files under ``data``
     (default ``$SCMP_DATA_DIR``); ``risk_model`` and ``check_endpoints`` as in
     :func:`scenario_from_dict`. Bad input is a one-line WorldDataError naming the world file."""
@@ -232,7 +242,8 @@ def load_scenario(world: str | Path, data: str | Path | None = None, risk_model:
     doc = read_toml(path, WorldDataError)
     try:
         return scenario_from_dict(doc, path.stem, str(path), data_dir(data), risk_model=risk_model,
-                                  check_endpoints=check_endpoints)
+                                  check_endpoints=check_endpoints, noise_model=noise_model,
+                                  noise_weight=noise_weight, time_of_day=time_of_day)
     except (WorldDataError, PlannerInputError, ValueError) as e:
         msg = str(e)
         raise WorldDataError(msg if msg.startswith(str(path)) else f"{path}: {msg}") from None
@@ -290,13 +301,19 @@ def _boxes_city(src: dict, frame: GeoFrame, name: str) -> City:
 
 
 def scenario_from_dict(doc: dict, name: str, source: str, ddir: Path | None,
-                       risk_model: str | None = None, *, check_endpoints: bool = True) -> Scenario:
+                       risk_model: str | None = None, *, check_endpoints: bool = True,
+                       noise_model: str | None = None, noise_weight: float | None = None,
+                       time_of_day: str | None = None) -> Scenario:
     """A world file's parsed TOML (or the same as a dict) -> :class:`Scenario`. ``source`` names
     the file in messages; ``ddir``: the data directory for osm/geojson files; ``risk_model``
     overrides the file's ``[risk] model`` (``--risk-model``). The document is checked against
     :func:`world_schema` of its kind first. A start or goal that is not free to fly is a
     one-line error naming the cause and the nearest free cell; with ``check_endpoints`` False
-    the world is loaded all the same, to be described (``Scenario.blocked_endpoints``)."""
+    the world is loaded all the same, to be described (``Scenario.blocked_endpoints``).
+    ``noise_model`` (``--noise-model``; default :func:`scmp_sim.world.noise.default_noise_model`
+    of the risk model: on where it needs a city), ``noise_weight`` (``--noise-weight``; default
+    params.toml [noise] weight) and ``time_of_day`` (``--time-of-day``, over ``[mission]
+    time_of_day``, default day) set the noise model."""
     src = doc.get("source", {})
     if not isinstance(src, dict):   # read before the schema check, which depends on the kind
         raise WorldDataError("[source] must be a table")
@@ -318,8 +335,22 @@ def scenario_from_dict(doc: dict, name: str, source: str, ddir: Path | None,
         raise WorldDataError(f"{where} {model_name!r} is not one of {', '.join(RISK_MODELS)}"
                              f"{RISK_MODELS.hint(model_name)}")
     model_name, traits = model.name, model.capabilities
+    noise_entry = NOISE_MODELS.find(noise_model or default_noise_model(traits.needs_city))
+    if noise_entry is None:
+        raise WorldDataError(NOISE_MODELS.unknown_message(noise_model))
+    if noise_weight is not None and not (np.isfinite(noise_weight) and noise_weight >= 0):
+        raise WorldDataError(f"--noise-weight must be a finite number >= 0, got {noise_weight:g}")
+    try:
+        tod = check_time_of_day(time_of_day, "--time-of-day") if time_of_day is not None else \
+            check_time_of_day(doc.get("mission", {}).get("time_of_day", DEFAULT_TIME_OF_DAY), "mission.time_of_day")
+    except NoiseParamError as e:
+        raise WorldDataError(str(e)) from None
 
     if kind == "grid":
+        if noise_entry.capabilities.needs_city:
+            raise WorldDataError(f"the {noise_entry.name} noise model needs a city (buildings and their yards); "
+                                 f"a grid world has cells only: use --noise-model "
+                                 f"{', '.join(n for n in NOISE_MODELS if not NOISE_MODELS[n].capabilities.needs_city)}")
         if traits.needs_city:
             cityless = ", ".join(m for m in RISK_MODELS if not RISK_MODELS[m].capabilities.needs_city)
             raise WorldDataError(f"the {model_name} risk model needs a city (buildings and their yards); "
@@ -329,7 +360,7 @@ def scenario_from_dict(doc: dict, name: str, source: str, ddir: Path | None,
         except GridFileError as e:
             raise WorldDataError(str(e)) from None
         return Scenario(name, kind, source, description, gm.mission, gm.prior, gm.view_radius, 10.0, 5.0,
-                        blocked_endpoints=gm.blocked)
+                        blocked_endpoints=gm.blocked, noise_model=noise_entry.name, time_of_day=tod)
 
     g = doc.get("grid", {})
     m = doc.get("mission", {})
@@ -414,6 +445,24 @@ def scenario_from_dict(doc: dict, name: str, source: str, ddir: Path | None,
     if build is not None:
         world = GridWorld(world.obstacles, world.region_centres, world.region_classes, world.start, world.goal,
                           world.risk_classes, build.stencils)
+    speed = _num(m, "cruise_speed", 5.0, "mission")
+    if speed <= 0:
+        raise WorldDataError(f"mission.cruise_speed must be > 0 m/s, got {speed:g}")
+    noise_build = None
+    if noise_entry.capabilities.prices_presence:
+        try:
+            noise_params = load_noise()
+        except NoiseParamError as e:
+            raise WorldDataError(str(e)) from None
+        if build is not None:
+            areas = build.areas
+        else:
+            yard = camera_risk.privacy.yard_m if camera_risk is not None else load_privacy().yard_m
+            areas = cached_private_areas(gmap, yard)
+        noise_build = noise_entry(gmap, world, areas, noise_params, tod, noise_weight, cell / speed)
+    if noise_build is not None:
+        world = GridWorld(world.obstacles, world.region_centres, world.region_classes, world.start, world.goal,
+                          world.risk_classes, world.stencils, noise_build.stencils)
     via_v = m.get("reference_via", [])
     if not all(len(c) == 3 for c in via_v):
         raise WorldDataError("mission.reference_via must be a list of [x, y, z] cells")
@@ -422,11 +471,8 @@ def scenario_from_dict(doc: dict, name: str, source: str, ddir: Path | None,
     er = _num(m, "exploration_rate", 0.5, "mission")
     prior = prior_mask(np.random.default_rng(seed), world.n_regions, er)
     view_radius = _num(m, "view_radius", 3.0, "mission", lo=0.0)
-    speed = _num(m, "cruise_speed", 5.0, "mission")
-    if speed <= 0:
-        raise WorldDataError(f"mission.cruise_speed must be > 0 m/s, got {speed:g}")
     return Scenario(name, kind, source, description, mission, prior, view_radius, cell, speed, city, gmap, warnings,
-                    model_name, camera_risk, build, blocked)
+                    model_name, camera_risk, build, blocked, noise_entry.name, tod, noise_build)
 
 
 def camera_model_config():
