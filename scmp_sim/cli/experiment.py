@@ -42,6 +42,7 @@ from scmp_sim.experiments.profiles import label as profile_label
 from scmp_sim.experiments.profiles import load_profiles, resolve
 from scmp_sim.resources import data_dir as resolve_data_dir
 from scmp_sim.sensing.factory import PERCEPTIONS
+from scmp_sim.world.noise import NOISE_MODELS
 from scmp_sim.world.risk_model import RISK_MODELS
 
 #: The experiment names: the paper's (EXPERIMENTS), the Table I ablation and the city experiment.
@@ -118,6 +119,7 @@ def cmd_experiment(args) -> int:
         raise UserError(f"--risk-model {args.risk_model} needs a city (buildings and their yards); {args.name} draws "
                         "random voxel worlds with none: use it with --sim --worlds CITY, or run `scmp-sim experiment "
                         "city`")
+    _check_no_noise(args, f"{args.name} draws random voxel worlds")
     if args.worlds:
         raise UserError("--worlds needs --sim (the grid experiment draws random worlds)")
     if args.layer is not None:
@@ -150,6 +152,7 @@ def cmd_experiment_ablation(args) -> int:
                         "--risk-model camera)")
     if args.profile or args.set:
         raise UserError("experiment ablation runs every profile variant itself (no --profile or --set)")
+    _check_no_noise(args, "experiment ablation flies the paper's grid worlds")
     runs = _check_runs(args.runs if args.runs is not None else GRID_DEFAULT_RUNS)
     jobs = args.jobs if args.jobs and args.jobs > 0 else (os.cpu_count() or 1)
     planners = _planners(args, ABLATION)
@@ -182,6 +185,9 @@ def cmd_experiment_sim(args) -> int:
     if args.coupling not in COUPLINGS:
         raise UserError(f"--coupling must be on, off or both, got {args.coupling!r}")
     planners = _planners(args, SIM_EXPERIMENT)
+    if any(v is not None for v in options.noise_kwargs(args).values()):
+        raise UserError("--noise-model, --noise-weight and --time-of-day are for experiment city (the table "
+                        "experiments' --sim missions fly the worlds' own noise model)")
     for w in worlds:
         sc = load_world(w, args.data_dir, risk_model=args.risk_model)   # fails fast, one line, before anything flies
         if sc.city is None:
@@ -226,20 +232,47 @@ def cmd_experiment_city(args) -> int:
     perception = perceptions[0]
     planners = _planners(args, CITY_EXPERIMENT)
     risk_model = RISK_MODELS.canonical(args.risk_model or CITY_EXPERIMENT.risk_model)
+    noise = options.noise_kwargs(args)
+    if noise["noise_model"] is None and not args.risk_model:
+        noise["noise_model"] = CITY_EXPERIMENT.noise_model
     worlds, notes = _city_worlds(args)
     for w in worlds:
         from scmp_sim.experiments.workers import cached_world  # trimesh via world.mesh: keep `--help` fast
 
-        sc = cached_world(w, args.data_dir, risk_model)   # one line, before anything runs; the driver reuses it
+        sc = cached_world(w, args.data_dir, risk_model, noise)   # one line, before anything runs; the driver reuses it
         print_world_warnings(sc)
         if sc.city is None or sc.grid is None:
             raise UserError(f"--worlds: {w} is a pure grid world with no city (experiment city needs buildings)")
     jobs = args.jobs if args.jobs and args.jobs > 0 else (os.cpu_count() or 1)
     opts = _sweep_options(args, jobs)
-    out = Path(args.out) if args.out else Path("out") / ("city" if risk_model == CITY_EXPERIMENT.risk_model
-                                                         else f"city-{risk_model}")
+    out = Path(args.out) if args.out else Path("out") / (("city" if risk_model == CITY_EXPERIMENT.risk_model
+                                                          else f"city-{risk_model}") + _noise_suffix(sc, args))
     return _print(city_experiment(worlds, runs, args.seed, planners, risk_model, args.data_dir, args.cache_dir, out,
-                                  opts, sim_runs=sim, perception=perception, notes=notes, layer=args.layer))
+                                  opts, sim_runs=sim, perception=perception, notes=notes, layer=args.layer,
+                                  noise=noise))
+
+
+def _noise_suffix(sc, args) -> str:
+    """The output folder's suffix for noise settings other than the defaults (so that runs with
+    another noise model, weight or time of day never resume each other's episodes)."""
+    parts = []
+    if args.noise_model is not None:
+        parts.append(f"noise-{sc.noise_model}")
+    if args.noise_weight is not None:
+        parts.append(f"w{args.noise_weight:g}")
+    if args.time_of_day is not None:
+        parts.append(sc.time_of_day)
+    return "".join(f"-{p}" for p in parts)
+
+
+def _check_no_noise(args, what: str) -> None:
+    """The grid experiments' random voxel worlds have no yards: a noise model that prices presence
+    there, or a weight or time of day for one, is a one-line error."""
+    if args.noise_model is not None and NOISE_MODELS.get(args.noise_model).capabilities.needs_city:
+        raise UserError(f"--noise-model {args.noise_model} needs a city (buildings and their yards); {what}, which have none: "
+                        f"use --noise-model {', '.join(n for n in NOISE_MODELS if not NOISE_MODELS[n].capabilities.needs_city)}")
+    if args.noise_weight is not None or args.time_of_day is not None:
+        raise UserError(f"--noise-weight and --time-of-day are for a noise model with yards; {what}, which have none")
 
 
 def register(sub) -> None:
@@ -268,9 +301,10 @@ def register(sub) -> None:
                                          f"{','.join(CITY_EXPERIMENT.planners)})")
     options.risk_model(p, None, f"{GRID_EXPERIMENT.risk_model} for table1/table2/fig3 (a model that needs a city: "
                                 f"with --sim only), {CITY_EXPERIMENT.risk_model} for city, the world file's with --sim")
+    options.noise(p, None)
     p.add_argument("--out", default=None,
                    help="output folder (default out/<name>; --sim: out/<name>-sim; city --risk-model sphere: "
-                        "out/city-sphere)")
+                        "out/city-sphere; city with noise settings: -noise-NAME, -wW, -night appended)")
     options.no_progress(p)
     p.add_argument("--sim", nargs="?", const="on", default=None, type=_sim_arg, metavar="K",
                    help="fly the conditions in the full simulation (physics + camera + perception) on --worlds, "

@@ -281,13 +281,14 @@ def sim_experiment(name: str, worlds: list[str], runs: int, seed: int, planners:
 def city_experiment(worlds: list[str], runs: int, seed: int, planners: tuple[str, ...], risk_model: str,
                     data_dir: str | None, cache_dir: str | None, out: Path, opts: SweepOptions, sim_runs: int = 0,
                     perception: str = "yolo", notes: dict[str, str] | None = None,
-                    layer: int | None = None) -> ExperimentOutput:
+                    layer: int | None = None, noise: dict | None = None) -> ExperimentOutput:
     """``experiment city``: on each world, ``runs`` start/goal pairs each with its own prior map
     (:mod:`scmp_sim.experiments.city`), every planner on each under ``risk_model``; with
     ``sim_runs`` K > 0 the first K pairs of each world are also flown in the SIL loop (SC-MP and
     PP, ``perception``) beside their grid episodes. ``notes``: per world name, text appended to
     its table title (e.g. the embedded city standing in for missing data); ``layer``: the grid
-    layer the pairs are flown on (None: each world's own start layer). The worlds are loaded
+    layer the pairs are flown on (None: each world's own start layer); ``noise``: the noise
+    settings (:func:`~scmp_sim.experiments.workers.cached_world`; None: the risk model's). The worlds are loaded
     here first (a one-line error before anything runs), which also builds and disk-caches their
     stencils and DORI level fields once, so that pool workers only read the cache."""
     # the worker caches import trimesh (scmp_sim.world.mesh): only for the city experiment
@@ -298,7 +299,7 @@ def city_experiment(worlds: list[str], runs: int, seed: int, planners: tuple[str
     info = []
     name_notes: dict[str, str] = {}
     for w in worlds:
-        sc = cached_world(w, data_dir, risk_model)
+        sc = cached_world(w, data_dir, risk_model, noise)
         level_names(sc)
         cached_levels(sc)
         pairs[w] = draw_pairs(sc, seed, runs, layer)
@@ -307,16 +308,18 @@ def city_experiment(worlds: list[str], runs: int, seed: int, planners: tuple[str
         info.append({"world": w, "name": sc.name, "shape": list(sc.mission.world.shape),
                      "regions": int(sc.mission.world.n_regions), "exploration_rate": exploration_rate(sc),
                      "view_radius": float(sc.view_radius), "step_seconds": float(sc.step_seconds),
+                     "noise_model": sc.noise_model, "time_of_day": sc.time_of_day,
                      "pairs": [p.as_json() for p in pairs[w]]})
-    tasks = city_tasks(pairs, data_dir, risk_model, seed, planners, layer)
+    tasks = city_tasks(pairs, data_dir, risk_model, seed, planners, layer, noise)
     sim_planners = CITY_SIM_PLANNERS
     if sim_runs > 0:
         tasks += city_sim_tasks({w: ps[:sim_runs] for w, ps in pairs.items()}, data_dir, cache_dir, risk_model, seed,
-                                sim_planners, perception, SIM_CONTROL_HZ, layer)
+                                sim_planners, perception, SIM_CONTROL_HZ, layer, noise)
     sw = run_tasks(tasks, out, opts)
     rows, rep = sw.rows, sw.report
     summary = summarise_city(rows)
-    meta = {"experiment": "city", "risk_model": risk_model, "worlds": info, "runs": runs, "seed": seed,
+    meta = {"experiment": "city", "risk_model": risk_model, "noise": {k: v for k, v in (noise or {}).items() if v is not None},
+            "worlds": info, "runs": runs, "seed": seed,
             "layer": layer,
             "planners": list(planners), "sim_runs": sim_runs, "sim_planners": list(sim_planners) if sim_runs else [],
             "perception": perception if sim_runs else None, "episodes": len(rows), "failed": rep.failed_episodes,

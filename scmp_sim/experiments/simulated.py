@@ -93,11 +93,12 @@ def summarise_sim(rows: list[dict]) -> list[dict]:
 
 
 def city_sim_task(world: str, data_dir: str | None, cache_dir: str | None, risk_model: str, pair: Pair, seed: int,
-                  planner: str, perception: str, control_hz: int) -> list[dict]:
+                  planner: str, perception: str, control_hz: int, noise: dict | None = None) -> list[dict]:
     """One SIL mission of a city pair (see the module docstring) and its grid episode: two rows,
     ``mode`` ``grid-paired`` and ``sim``. The mission flies the pair's start/goal and budget, the
-    prior map of the grid episode (``run_mission(seed=prior_seed)`` with the world's ER)."""
-    sc = cached_world(world, data_dir, risk_model)
+    prior map of the grid episode (``run_mission(seed=prior_seed)`` with the world's ER); ``noise``:
+    the noise settings (:func:`~scmp_sim.experiments.workers.cached_world`)."""
+    sc = cached_world(world, data_dir, risk_model, noise)
     levels = cached_levels(sc)
     g = run_city_pair(sc, cached_truth(sc), levels, risk_model, pair, seed, (planner,))[0]
     g["mode"] = "grid-paired"

@@ -124,16 +124,17 @@ def run_sim_task(params: dict) -> list[dict]:
 
 
 def city_tasks(worlds: dict[str, list[Pair]], data_dir: str | None, risk_model: str, seed: int,
-               planners: tuple[str, ...], layer: int | None = None) -> list[Task]:
+               planners: tuple[str, ...], layer: int | None = None, noise: dict | None = None) -> list[Task]:
     """One task per (world, pair): every planner on the pair and its prior map. ``worlds`` maps a
-    world name (as --worlds gives it) to its drawn pairs; ``layer``: --layer (None: the worlds' own)."""
+    world name (as --worlds gives it) to its drawn pairs; ``layer``: --layer (None: the worlds' own);
+    ``noise``: the noise settings (:func:`scmp_sim.experiments.workers.cached_world`)."""
     tasks = []
     for w, pairs in worlds.items():
         for pr in pairs:
             eps = tuple(city_episode_id(w, risk_model, pr.index, p, seed, layer) for p in planners)
             tasks.append(Task("city-pair", {"world": w, "data_dir": data_dir, "risk_model": risk_model,
                                             "seed": int(seed), "pair": pr.as_json(), "planners": list(planners),
-                                            "layer": layer}, eps))
+                                            "layer": layer, "noise": dict(noise or {})}, eps))
     return tasks
 
 
@@ -143,7 +144,7 @@ def run_city_task(params: dict) -> list[dict]:
     # scmp_sim.world.mesh (trimesh) through the worker caches: only for city tasks
     from scmp_sim.experiments.workers import cached_levels, cached_truth, cached_world
 
-    sc = cached_world(params["world"], params["data_dir"], params["risk_model"])
+    sc = cached_world(params["world"], params["data_dir"], params["risk_model"], params.get("noise"))
     pair = Pair.from_json(params["pair"])
     rows = run_city_pair(sc, cached_truth(sc), cached_levels(sc), params["risk_model"], pair, params["seed"],
                          tuple(params["planners"]))
@@ -154,7 +155,7 @@ def run_city_task(params: dict) -> list[dict]:
 
 def city_sim_tasks(worlds: dict[str, list[Pair]], data_dir: str | None, cache_dir: str | None, risk_model: str,
                    seed: int, planners: tuple[str, ...], perception: str, control_hz: int,
-                   layer: int | None = None) -> list[Task]:
+                   layer: int | None = None, noise: dict | None = None) -> list[Task]:
     """One task per (world, pair, planner) SIL mission (two records: its grid episode and the mission)."""
     tasks = []
     for w, pairs in worlds.items():
@@ -164,7 +165,7 @@ def city_sim_tasks(worlds: dict[str, list[Pair]], data_dir: str | None, cache_di
                 tasks.append(Task("city-sim", {"world": w, "data_dir": data_dir, "cache_dir": cache_dir,
                                                "risk_model": risk_model, "seed": int(seed), "pair": pr.as_json(),
                                                "planner": p, "perception": perception, "control_hz": control_hz,
-                                               "layer": layer},
+                                               "layer": layer, "noise": dict(noise or {})},
                                   (eid + "/grid", eid + "/sim")))
     return tasks
 
@@ -177,7 +178,7 @@ def run_city_sim_task(params: dict) -> list[dict]:
 
     rows = city_sim_task(params["world"], params["data_dir"], params["cache_dir"], params["risk_model"],
                          Pair.from_json(params["pair"]), params["seed"], params["planner"], params["perception"],
-                         params["control_hz"])
+                         params["control_hz"], noise=params.get("noise"))
     eid = city_sim_episode_id(params["world"], params["risk_model"], params["pair"]["index"], params["planner"],
                               params["perception"], params["seed"], params.get("layer"))
     by_mode = {r["mode"]: r for r in rows}

@@ -33,12 +33,15 @@ _LEVELS: dict = {}
 LOADS = {"worlds": 0, "meshes": 0, "detectors": 0}
 
 
-def cached_world(world: str, data_dir: str | None, risk_model: str | None = None):
+def cached_world(world: str, data_dir: str | None, risk_model: str | None = None, noise: dict | None = None):
     """The Scenario of ``world`` (a name under worlds/ or a file; 'default' the embedded flight
-    default) under ``risk_model`` (None: the world file's), imported once per process."""
-    key = (world, data_dir, risk_model)
+    default) under ``risk_model`` (None: the world file's) and the noise settings ``noise``
+    (``noise_model``, ``noise_weight``, ``time_of_day`` of ``load_world``; None or absent keys: the
+    defaults), imported once per process."""
+    noise = {k: v for k, v in (noise or {}).items() if v is not None}
+    key = (world, data_dir, risk_model, tuple(sorted(noise.items())))
     if key not in _WORLDS:
-        _WORLDS[key] = load_world(world, data_dir, risk_model=risk_model)
+        _WORLDS[key] = load_world(world, data_dir, risk_model=risk_model, **noise)
         LOADS["worlds"] += 1
     return _WORLDS[key]
 
