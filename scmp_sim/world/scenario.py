@@ -347,14 +347,14 @@ def scenario_from_dict(doc: dict, name: str, source: str, ddir: Path | None,
         raise WorldDataError(str(e)) from None
 
     if kind == "grid":
-        if noise_entry.capabilities.needs_city:
-            raise WorldDataError(f"the {noise_entry.name} noise model needs a city (buildings and their yards); "
-                                 f"a grid world has cells only: use --noise-model "
-                                 f"{', '.join(n for n in NOISE_MODELS if not NOISE_MODELS[n].capabilities.needs_city)}")
         if traits.needs_city:
             cityless = ", ".join(m for m in RISK_MODELS if not RISK_MODELS[m].capabilities.needs_city)
             raise WorldDataError(f"the {model_name} risk model needs a city (buildings and their yards); "
                                  f"a grid world has cells only: use {cityless}")
+        if noise_entry.capabilities.needs_city:
+            raise WorldDataError(f"the {noise_entry.name} noise model needs a city (buildings and their yards); "
+                                 f"a grid world has cells only: use --noise-model "
+                                 f"{', '.join(n for n in NOISE_MODELS if not NOISE_MODELS[n].capabilities.needs_city)}")
         try:
             gm = parse_grid_mission(doc, source, check_endpoints)
         except GridFileError as e:
