@@ -26,7 +26,7 @@ from ..resources import M100_DIR, M100_PARAMS
 from ..schema import INTEGER, NUMBER, STRING, Table, Value, array_of, check
 from ..vehicle.camera_modes import (CAMERA_MODES, PRIVACY, CameraModeError, broken_rule, load_camera_modes,
                                     read_params)
-from ..vehicle.acoustics import NOISE
+from ..vehicle.acoustics import NOISE, NoiseParamError, load_noise
 from ..world.city import WorldDataError
 
 ASSETS = M100_DIR
@@ -178,6 +178,10 @@ def load_airframe(path: str | Path = PARAMS_FILE) -> Airframe:
     try:   # the camera modes within the gimbal's and the lens's reach (checked where the modes are read)
         load_camera_modes(p)
     except CameraModeError as e:
+        raise WorldDataError(str(e)) from None
+    try:   # the [noise] values against their rules (scmp_sim.vehicle.acoustics.noise_problem)
+        load_noise(p)
+    except NoiseParamError as e:
         raise WorldDataError(str(e)) from None
     return a
 
