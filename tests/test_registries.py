@@ -42,6 +42,7 @@ from scmp_sim.sensing.factory import PERCEPTIONS, load_model, make_perception
 from scmp_sim.sensing.oracle import OraclePerception
 from scmp_sim.vehicle import Vehicle, VehicleError, has_camera
 from scmp_sim.world.city import WorldDataError
+from scmp_sim.world.noise import NOISE_MODELS
 from scmp_sim.world.presence import PRESENCE_MODELS
 from scmp_sim.world.risk_model import RISK_MODELS, risk_model_traits
 from scmp_sim.world.scenario import load_scenario, scenario_from_dict
@@ -55,6 +56,7 @@ AXES = {
     "sensing model": (SENSING_MODELS, ("planner/sensing.py",)),
     "risk model": (RISK_MODELS, ("scmp_sim/world/risk_model.py", "scmp_sim/world/exposure.py")),
     "presence model": (PRESENCE_MODELS, ("scmp_sim/world/presence.py",)),
+    "noise model": (NOISE_MODELS, ("scmp_sim/world/noise.py",)),
     "perception": (PERCEPTIONS, ("scmp_sim/sensing/factory.py", "scmp_sim/sensing/oracle.py")),
     "link": (LINKS, ("scmp_sim/links.py",)),
 }
@@ -153,6 +155,7 @@ def test_command_family_defaults_name_registered_entries():
         assert d.perception is None or d.perception in PERCEPTIONS.names, family
         assert d.link is None or d.link in LINKS.names, family
         assert d.risk_model is None or d.risk_model in RISK_MODELS.names, family
+        assert d.noise_model is None or d.noise_model in NOISE_MODELS.names, family
     assert set(command_defaults.CITY_SIM_PLANNERS) <= set(command_defaults.CITY_EXPERIMENT.planners)
     # the grid experiments fly random voxel worlds, which have no yards
     assert not RISK_MODELS[command_defaults.GRID_EXPERIMENT.risk_model].capabilities.needs_city
@@ -337,6 +340,36 @@ def test_presence_model_contract(name):
         if len(cells):
             assert np.all(np.isinf(fields[:, cells[:, 0], cells[:, 1], cells[:, 2]]))
         assert np.all(np.isinf(fields[:, centre[0], centre[1], centre[2]]))
+
+
+@pytest.mark.parametrize("name", NOISE_MODELS.names)
+def test_noise_model_contract(name):
+    """Every noise model plans on the small city under both risk models: its build (or None) is
+    one cost row per region, >= 0 and finite, and the planners fly J = risk + cost."""
+    entry = NOISE_MODELS[name]
+    traits = entry.capabilities
+    for risk in ("sphere", "camera"):
+        sc = scenario_from_dict(CITY, "registry-city", "<registry test city>", None, risk_model=risk, noise_model=name)
+        w = sc.mission.world
+        assert sc.noise_model == name and (sc.noise_build is not None) == traits.prices_presence
+        if sc.noise_build is not None:
+            st = w.cost_stencils
+            assert st is sc.noise_build.stencils and st.n_regions == w.n_regions and len(st.modes) == 1
+            assert np.all(np.isfinite(st.values)) and np.all(st.values >= 0) and st.values.max() > 0
+            assert sc.noise_build.levels.shape == w.shape
+        else:
+            assert w.cost_stencils is None
+        truth = GroundTruth(sc.mission)
+        for planner in ("SC-MP", "PP"):
+            r = run_episode(sc.mission, PLANNERS[planner](), sc.prior, sc.view_radius, truth, record=True)
+            check_flight(planner, r, sc.mission, truth)
+    grid = load_scenario("grid_detour").source
+    if traits.needs_city:
+        with pytest.raises(WorldDataError) as e:
+            load_scenario(grid, noise_model=name)
+        assert "\n" not in str(e.value) and name in str(e.value) and "needs a city" in str(e.value)
+    else:
+        assert load_scenario(grid, noise_model=name).noise_model == name
 
 
 def test_an_unknown_presence_model_is_one_line():

@@ -189,7 +189,7 @@ def noise_stencils(gmap: GridMap, centres: np.ndarray, classes: np.ndarray, h_of
     if not step_s > 0:
         raise WorldDataError(f"noise: the step must last > 0 s, got {step_s:g}")
     rated = params.rated_limit_dba(tod)
-    reach = max(params.free_distance_m(tod), params.sight_radius_m if params.sight_weight > 0 else 0.0)
+    reach = max(params.free_distance_m(tod), params.sight_radius_m)   # the sight term is kept (parts) at any weight
     h_of_class = np.asarray(h_of_class, dtype=np.float64)
     classes = np.asarray(classes, dtype=np.int64).reshape(-1)
     levels = np.zeros(tuple(gmap.shape), dtype=np.float32)
