@@ -513,6 +513,12 @@ def name_comparisons(path: Path, spellings: set[str]) -> list[str]:
 NOT_AXIS_NAMES = {
     # an experiment row's mode: its grid episode or its SIL mission, not the simulator link
     "scmp_sim/experiments/simulated.py": ("r['mode'] == 'sim'",),
+    # 'none' is also the noise model that prices nothing; these are other settings' 'none':
+    # SCMP_THREAD_POLICY=none (the libraries' own thread pools) and the SITL's failsafe action
+    "scmp_sim/__init__.py": ("os.environ.get('SCMP_THREAD_POLICY', '').strip().lower() != 'none'",),
+    "scmp_sim/threads.py": ("os.environ.get(OFF_ENV, '').strip().lower() != 'none'",),
+    "scmp_sim/mavlink/sitl.py": ("cfg.failsafe_action not in ('rtl', 'land', 'none')", "cfg.failsafe_action == 'none'"),
+    "scmp_sim/mavlink/sitl_flight.py": ("cfg.failsafe_action == 'none'",),
 }
 
 
