@@ -19,6 +19,7 @@ from planner.online import Knowledge, Mission, full_window
 from planner.risk import RiskMap, cost_field, true_fields
 
 from scmp_sim import command_defaults
+from scmp_sim.cli import main
 from scmp_sim.vehicle.acoustics import NoiseParamError, NoiseParams, load_noise, noise_params_from
 from scmp_sim.world.city import WorldDataError
 from scmp_sim.world.noise import (NOISE_MODELS, default_noise_model, house_noise, level_at_nearest_yard, level_dba,
@@ -291,3 +292,34 @@ def test_house_noise_and_the_level_at_the_nearest_yard():
     assert r == 0 and lev == pytest.approx(54.98, abs=0.01)
     lev, r = level_at_nearest_yard((205.0, 30.0, 20.0), areas, p)
     assert r == 2 and lev == pytest.approx(92 - 11 - 20 * math.log10(math.hypot(20.0, 20.0)))
+
+
+# ----------------------------------------------------------------------------- the command line
+
+def test_plan_reports_the_noise_and_the_altitude_profile(tmp_path, capsys, monkeypatch):
+    import json
+
+    monkeypatch.chdir(tmp_path)
+    boxes = "".join(f'[[source.boxes]]\nmin = {b["min"]}\nmax = {b["max"]}\nheight = {b["height"]}\n'
+                    f'class = "{b["class"]}"\n' for b in CITY["source"]["boxes"])
+    g = CITY["grid"]
+    (tmp_path / "w.toml").write_text(
+        f'name = "noise-city"\n[source]\nkind = "boxes"\n{boxes}[grid]\ncell_size = 10.0\nshape = {g["shape"]}\n'
+        f'origin = [0.0, 0.0]\nstart = {g["start"]}\ngoal = {g["goal"]}\n[mission]\nview_radius = 3\n'
+        f'exploration_rate = 0.5\nseed = 1\n')
+    out = {}
+    for nm in ("spherical", "none"):
+        rc = main(["plan", "w.toml", "--risk-model", "sphere", "--noise-model", nm, "--planner", "SC-MP",
+                   "--json", f"{nm}.json"])
+        assert rc == 0
+        out[nm] = json.loads((tmp_path / f"{nm}.json").read_text())["results"][0]
+    text = capsys.readouterr().out
+    assert "noise (spherical, limit 55 dBA day, 50 rated):" in text and "not planned with" in text
+    on, off = out["spherical"], out["none"]
+    for r in (on, off):
+        assert sum(r["altitude_profile"]) == pytest.approx(1.0) and r["limit_dba"] == 55.0
+        assert r["noise_seconds_above_limit"] >= 0
+    assert on["noise_weight"] == load_noise().weight and off["noise_weight"] is None
+    # the objective is risk + noise: the risk alone and the noise cost add up to the episode's PR
+    assert on["risk"] == pytest.approx(on["risk_alone"] + on["noise_cost"])
+    assert off["noise_cost"] == 0.0 and off["risk"] == pytest.approx(off["risk_alone"])

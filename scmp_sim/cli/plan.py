@@ -33,13 +33,17 @@ def _fmt_path(cells: np.ndarray, modes: np.ndarray, nominal: int) -> str:
     return " ".join(parts)
 
 
-def noise_line(sc, mission, cells: np.ndarray, modes: np.ndarray) -> str:
-    """The flown path's noise and altitude: seconds with some yard above the noise limit, the
-    risk model's own risk and the noise cost apart, and the share of steps on each layer."""
+def noise_line(sc, mission, cells: np.ndarray, modes: np.ndarray) -> tuple[str, dict]:
+    """The flown path's noise and altitude (cells and modes entered, the start excluded): seconds
+    with some yard above the noise limit (measured with the spherical model even where the run
+    did not plan with it), the risk model's own risk and the noise cost apart, and the share of
+    steps on each layer; as a line and as a dict for ``--json``."""
     cells = np.asarray(cells, dtype=np.int64).reshape(-1, 3)
     w = mission.world
     z = np.bincount(cells[:, 2], minlength=w.shape[2]) if len(cells) else np.zeros(w.shape[2], int)
-    prof = " ".join(f"{k}:{100 * v / max(len(cells), 1):.0f}%" for k, v in enumerate(z) if v)
+    share = z / max(len(cells), 1)
+    prof = " ".join(f"{k}:{100 * v:.0f}%" for k, v in enumerate(share) if v)
+    doc: dict = {"noise_model": sc.noise_model, "altitude_profile": [float(v) for v in share]}
     nb = sc.noise_build
     priced = nb is not None
     if nb is None and sc.grid is not None:   # not planned with: measured all the same (the same model, weight 0)
@@ -47,17 +51,21 @@ def noise_line(sc, mission, cells: np.ndarray, modes: np.ndarray) -> str:
         nb = noise_stencils(sc.grid, w.region_centres, w.region_classes, h, sc.private_areas(), load_noise(),
                             sc.time_of_day, 0.0, sc.step_seconds)
     if nb is None:
-        return f"noise model {sc.noise_model}; altitude profile (share of steps per layer) {prof}"
+        return f"noise model {sc.noise_model}; altitude profile (share of steps per layer) {prof}", doc
     cost = cost_field(w)
     risk_all = true_fields(w, mission.camera)
     f = cells.T
     noise_cost = float(np.sum(cost[f[0], f[1], f[2]])) if len(cells) else 0.0
     risk_alone = float(np.sum(risk_all[modes, f[0], f[1], f[2]] - cost[f[0], f[1], f[2]])) if len(cells) else 0.0
     lim = f"{nb.limit_dba:g} dBA {nb.time_of_day}, {nb.rated_limit_dba:g} rated"
+    above = nb.seconds_above_limit(cells, sc.step_seconds)
+    doc.update({"time_of_day": nb.time_of_day, "limit_dba": nb.limit_dba, "rated_limit_dba": nb.rated_limit_dba,
+                "noise_seconds_above_limit": above, "noise_cost": noise_cost, "risk_alone": risk_alone,
+                "noise_weight": nb.weight if priced else None})
     return (f"noise ({sc.noise_model}{'' if priced else ', not planned with'}, limit {lim}): "
-            f"{nb.seconds_above_limit(cells, sc.step_seconds):.0f}"
+            f"{above:.0f}"
             f" s with a yard above the limit, noise cost {noise_cost:.3f} (weight {nb.weight:g}), risk alone {risk_alone:.3f}; "
-            f"altitude profile (share of steps per layer) {prof}")
+            f"altitude profile (share of steps per layer) {prof}"), doc
 
 
 def cmd_plan(args) -> int:
@@ -95,7 +103,7 @@ def cmd_plan(args) -> int:
     build = sc.camera_build                  # the camera model's level field: seconds at each DORI level
     if build is not None:
         levels = tuple(sc.camera_risk.privacy.levels)
-    results = []
+    results, noise_docs = [], []
     for p in planners:
         r = run_episode(mission, p, sc.prior, view_radius, truth, record=True)
         results.append(r)
@@ -109,10 +117,13 @@ def cmd_plan(args) -> int:
             secs = seconds_at_levels(build.levels, r.path, r.modes, sc.step_seconds, len(levels))
             print(f"  seconds with a yard in view at each DORI level (camera model; flight {r.steps * sc.step_seconds:.0f} s): "
                   + ", ".join(f"{n} {v:.0f}" for n, v in zip(levels, secs)))
-        print("  " + noise_line(sc, mission, r.path[1:], r.modes[1:]))
+        line, nd = noise_line(sc, mission, r.path[1:], r.modes[1:])
+        noise_docs.append(nd)
+        print("  " + line)
     if args.json:
         doc = {"mission": sc.source, "reference": ref.path.tolist(),
-               "results": [{**r.metrics(), "path": r.path.tolist(), "modes": r.modes.tolist()} for r in results]}
+               "results": [{**r.metrics(), **nd, "path": r.path.tolist(), "modes": r.modes.tolist()}
+                           for r, nd in zip(results, noise_docs)]}
         try:
             Path(args.json).write_text(json.dumps(doc, indent=1))
         except OSError as e:

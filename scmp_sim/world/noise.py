@@ -36,8 +36,9 @@ model above). For the outputs: :func:`house_noise` (per private region, from flo
 the loudest level and the seconds above the limit) and :func:`level_at_nearest_yard` (a HUD's
 number).
 
-Cost: a few shapely distance calls per region, numpy over the layers; portland-gateway-100's
-build takes well under a second, so it is not cached (the private areas it needs are).
+Cost: one shapely distance call per region, numpy over the layers; portland-gateway-100's build
+(1483 regions, 612 k stencil entries) measured 0.66-0.80 s on the shared 2-core machine, so it
+is not cached (the private areas it needs are: 2.4 s cold, shared with the camera model).
 
 Imports: numpy, shapely, :mod:`planner.registry`, :mod:`planner.model`, :mod:`.city`,
 :mod:`.grid`, :mod:`.private_areas`, :mod:`scmp_sim.vehicle.acoustics`.
