@@ -21,8 +21,7 @@ from scmp_sim.cli.worlds import load_world
 from scmp_sim.command_defaults import PLAN
 from scmp_sim.errors import UserError
 from scmp_sim.experiments.city import seconds_at_levels
-from scmp_sim.vehicle.acoustics import load_noise
-from scmp_sim.world.noise import noise_stencils
+from scmp_sim.world.noise import measuring_build
 
 
 def _fmt_path(cells: np.ndarray, modes: np.ndarray, nominal: int) -> str:
@@ -47,9 +46,7 @@ def noise_line(sc, mission, cells: np.ndarray, modes: np.ndarray) -> tuple[str, 
     nb = sc.noise_build
     priced = nb is not None
     if nb is None and sc.grid is not None:   # not planned with: measured all the same (the same model, weight 0)
-        h = np.array([rc.h for rc in w.risk_classes])
-        nb = noise_stencils(sc.grid, w.region_centres, w.region_classes, h, sc.private_areas(), load_noise(),
-                            sc.time_of_day, 0.0, sc.step_seconds)
+        nb = measuring_build(sc.grid, w, sc.private_areas(), sc.time_of_day, sc.step_seconds)
     if nb is None:
         return f"noise model {sc.noise_model}; altitude profile (share of steps per layer) {prof}", doc
     cost = cost_field(w)

@@ -44,8 +44,10 @@ from planner.exact import shortest_free_distance
 from planner.generate import prior_mask
 from planner.model import GridWorld, TimeBudget, manhattan
 from planner.online import Mission, make_planner
+from planner.risk import cost_field
 from scmp_sim.errors import UserError
 from scmp_sim.experiments.grid import grouped, put_ci95
+from scmp_sim.world.noise import measuring_build
 
 #: The worlds flown by default (real Portland, needs the data directory) and the fallback.
 CITY_DEFAULT_WORLDS = ("portland-gateway-100", "portland-gateway-50")
@@ -182,8 +184,46 @@ def pair_mission(scenario, pair: Pair) -> Mission:
     if (pair.start, pair.goal) == (tuple(m.world.start), tuple(m.world.goal)):
         return m
     w = m.world
-    gw = GridWorld(w.obstacles, w.region_centres, w.region_classes, pair.start, pair.goal, w.risk_classes, w.stencils)
+    gw = GridWorld(w.obstacles, w.region_centres, w.region_classes, pair.start, pair.goal, w.risk_classes, w.stencils,
+                   w.cost_stencils)
     return Mission(gw, TimeBudget(pair.t_b, m.budget.delta, m.budget.eta), m.camera)
+
+
+_NOISE: dict[int, tuple[object, object]] = {}
+
+
+def measured_noise(sc):
+    """The scenario's noise build: its own where it plans with one, else the spherical model's
+    measured with weight 0 (the same level field; built once per scenario), None for a grid world."""
+    if sc.noise_build is not None or sc.grid is None:
+        return sc.noise_build
+    hit = _NOISE.get(id(sc))
+    if hit is None or hit[0] is not sc:
+        hit = _NOISE[id(sc)] = (sc, measuring_build(sc.grid, sc.mission.world, sc.private_areas(), sc.time_of_day,
+                                                    float(sc.step_seconds)))
+    return hit[1]
+
+
+def noise_metrics(sc, mission: Mission, cells: np.ndarray, modes: np.ndarray) -> dict:
+    """A flown path's (``cells`` (n+1, 3) start first, as run_episode records them) seconds with
+    some yard above the noise limit (:func:`measured_noise`), noise cost as planned (0 where the
+    run did not plan with noise), mean height (m) and share of steps on each layer."""
+    c = np.asarray(cells, dtype=np.int64).reshape(-1, 3)[1:]
+    nb = measured_noise(sc)
+    out: dict = {}
+    if nb is not None:
+        out["noise_seconds_above_limit"] = nb.seconds_above_limit(c, float(sc.step_seconds))
+    w = mission.world
+    if w.cost_stencils is not None and len(c):
+        out["noise_cost"] = float(np.sum(cost_field(w)[c[:, 0], c[:, 1], c[:, 2]]))
+    else:
+        out["noise_cost"] = 0.0
+    z = w.shape[2]
+    share = np.bincount(c[:, 2], minlength=z) / max(len(c), 1) if len(c) else np.zeros(z)
+    out["height_mean_m"] = float(np.mean((c[:, 2] + 0.5) * sc.cell_size)) if len(c) else 0.0
+    for k in range(z):
+        out[f"layer_share_{k}"] = float(share[k])
+    return out
 
 
 def seconds_at_levels(levels: np.ndarray, cells: np.ndarray, modes: np.ndarray, step_seconds: float,
@@ -251,6 +291,7 @@ def run_city_pair(sc, truth, levels: np.ndarray, risk_model: str, pair: Pair, se
         secs = seconds_at_levels(levels, r.path, r.modes, float(sc.step_seconds), len(names))
         for lv, v in zip(names, secs):
             row[f"seconds_{lv}"] = float(v)
+        row.update(noise_metrics(sc, mission, r.path, r.modes))
         row["detail"] = r.detail
         rows.append(row)
     return rows

@@ -63,7 +63,7 @@ from .grid import GridMap
 from .private_areas import PrivateAreas
 
 __all__ = ["NOISE_MODELS", "NoiseBuild", "NoiseTraits", "default_noise_model", "house_noise",
-           "level_at_nearest_yard", "level_dba", "noise_stencils", "sight_factor"]
+           "level_at_nearest_yard", "level_dba", "measuring_build", "noise_stencils", "sight_factor"]
 
 #: The one row of the planner's cost stencils (mode-independent).
 COST_ROW = "all"
@@ -267,6 +267,13 @@ def default_noise_model(risk_needs_city: bool) -> str:
         if entry.capabilities.prices_presence == bool(risk_needs_city):
             return name
     return NOISE_MODELS.names[0]
+
+
+def measuring_build(gmap: GridMap, world, areas: PrivateAreas, time_of_day: str, step_s: float) -> NoiseBuild:
+    """The first presence-pricing model's build at weight 0 with params.toml's constants: what a
+    run that did not plan with noise is measured with (the same level field and terms)."""
+    entry = next(e for e in NOISE_MODELS.entries() if e.capabilities.prices_presence)
+    return entry(gmap, world, areas, load_noise(), time_of_day, 0.0, step_s)
 
 
 # --- for the outputs -------------------------------------------------------------------------
