@@ -323,3 +323,26 @@ def test_plan_reports_the_noise_and_the_altitude_profile(tmp_path, capsys, monke
     # the objective is risk + noise: the risk alone and the noise cost add up to the episode's PR
     assert on["risk"] == pytest.approx(on["risk_alone"] + on["noise_cost"])
     assert off["noise_cost"] == 0.0 and off["risk"] == pytest.approx(off["risk_alone"])
+
+
+def test_experiment_city_plans_a_pair_with_the_noise_and_reports_it():
+    from planner.episode import GroundTruth
+
+    from scmp_sim.experiments.city import Pair, format_city, pair_mission, run_city_pair, summarise_city
+    from scmp_sim.experiments.workers import cached_levels
+
+    for nm in ("spherical", "none"):
+        sc = _city(risk_model="camera", noise_model=nm)
+        pair = Pair(1, (0, 11, 1), (11, 0, 1), 30.0)
+        m = pair_mission(sc, pair)
+        assert m.world.start == (0, 11, 1) and (m.world.cost_stencils is None) == (nm == "none")
+        rows = run_city_pair(sc, GroundTruth(sc.mission), cached_levels(sc), "camera", pair, 0, ("SC-MP",))
+        r = rows[0]
+        assert r["noise_model"] == nm and r["noise_seconds_above_limit"] >= 0
+        assert sum(r[f"layer_share_{k}"] for k in range(6)) == pytest.approx(1.0)
+        if nm == "none":
+            assert r["noise_cost"] == 0.0
+        else:   # the cost of the cells flown, and the episode's PR holds it
+            assert r["risk"] >= r["noise_cost"] >= 0.0
+        text = format_city(summarise_city(rows), ("SC-MP",))
+        assert f"noise {nm} (day)" in text and "noise s" in text and "height m" in text

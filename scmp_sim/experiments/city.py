@@ -62,6 +62,8 @@ PAIR_TRIES = 400
 #: each DORI level (``seconds_<level>``, added per world from its level names).
 CITY_METRICS = ("risk", "reconfiguration_rate", "replanning_rate", "replan_attempt_rate", "steps", "completion_s",
                 "intrusion_rate", "exposure_rate", "plan_time_mean_s")
+#: The noise model's metrics of a city row (:func:`noise_metrics`), with its ``layer_share_<k>``.
+NOISE_METRICS = ("noise_seconds_above_limit", "noise_cost", "height_mean_m")
 
 
 @dataclass(frozen=True)
@@ -268,7 +270,8 @@ def _base(sc, risk_model: str, pair: Pair, pseed: int, er: float) -> dict:
     return {"world": sc.name, "risk_model": risk_model, "pair": pair.index,
             "start": ",".join(str(v) for v in pair.start), "goal": ",".join(str(v) for v in pair.goal),
             "distance": manhattan(pair.start, pair.goal), "t_b": pair.t_b, "prior_seed": pseed,
-            "exploration_rate": er, "view_radius": float(sc.view_radius), "step_seconds": float(sc.step_seconds)}
+            "exploration_rate": er, "view_radius": float(sc.view_radius), "step_seconds": float(sc.step_seconds),
+            "noise_model": sc.noise_model, "time_of_day": sc.time_of_day}
 
 
 def run_city_pair(sc, truth, levels: np.ndarray, risk_model: str, pair: Pair, seed: int,
@@ -308,8 +311,12 @@ def summarise_city(rows: list[dict]) -> list[dict]:
         s["statuses"] = {st: sum(1 for r in rs if r["status"] == st) for st in sorted({r["status"] for r in rs})}
         # the level names in their order (records come back from results.jsonl with sorted keys)
         s["levels"] = str(rs[0]["levels"]).split(",")
+        for k in ("noise_model", "time_of_day"):     # the noise model planned with (rows of this change on)
+            if k in rs[0]:
+                s[k] = rs[0][k]
         secs = [c for c in rs[0] if c.startswith("seconds_")]
-        for m in ("reached",) + CITY_METRICS + tuple(secs):
+        noise = tuple(c for c in NOISE_METRICS if c in rs[0]) + tuple(c for c in rs[0] if c.startswith("layer_share_"))
+        for m in ("reached",) + CITY_METRICS + tuple(secs) + noise:
             if m not in rs[0]:
                 continue
             # measured vs modelled seconds compare on the path really flown: every mission counts
@@ -331,7 +338,9 @@ def format_city(summary: list[dict], planners: tuple[str, ...], notes: dict[str,
     notes = notes or {}
     lines = ["Real cities: mean ± 95% CI over the reached episodes (reach over all); seconds = flight time during "
              "which some private area was seen at >= that DORI level (camera-model level field, same units under "
-             "either model); PR in the planning model's own units"]
+             "either model); PR in the planning model's own units (risk + noise cost where it plans with noise); "
+             "noise s = flight time with some yard above the noise limit (spherical model, measured under either); "
+             "height m = mean flight height"]
     blocks: dict[tuple, dict] = {}
     for s in summary:
         if s.get("mode", "grid") != "grid":
@@ -341,9 +350,11 @@ def format_city(summary: list[dict], planners: tuple[str, ...], notes: dict[str,
         any_s = next(iter(by.values()))
         lv = any_s["levels"]
         lines.append("")
-        lines.append(f"{world}, {rm} model{notes.get(world, '')}")
-        head = ["planner", "n", "reach %", "PR"] + [f"{v} s" for v in lv] + ["reconf %", "replan %", "steps",
-                                                                              "time s"]
+        nm = f", noise {any_s['noise_model']} ({any_s.get('time_of_day', 'day')})" if "noise_model" in any_s else ""
+        lines.append(f"{world}, {rm} model{nm}{notes.get(world, '')}")
+        noise = "noise_seconds_above_limit" in any_s
+        head = ["planner", "n", "reach %", "PR"] + [f"{v} s" for v in lv] + (["noise s", "height m"] if noise else []) \
+            + ["reconf %", "replan %", "steps", "time s"]
         rows = []
         for p in planners:
             s = by.get(p)
@@ -352,6 +363,8 @@ def format_city(summary: list[dict], planners: tuple[str, ...], notes: dict[str,
             rows.append([p, str(s["n"]), _pm(s["reached"], s["reached_ci95"], 100),
                          _pm(s["risk"], s["risk_ci95"], 1, 2)]
                         + [_pm(s[f"seconds_{v}"], s[f"seconds_{v}_ci95"]) for v in lv]
+                        + ([_pm(s["noise_seconds_above_limit"], s["noise_seconds_above_limit_ci95"]),
+                            _pm(s["height_mean_m"], s["height_mean_m_ci95"], 1, 0)] if noise else [])
                         + [_pm(s["reconfiguration_rate"], s["reconfiguration_rate_ci95"], 100),
                            _pm(s["replanning_rate"], s["replanning_rate_ci95"], 100),
                            _pm(s["steps"], s["steps_ci95"]), _pm(s["completion_s"], s["completion_s_ci95"], 1, 0)])
