@@ -14,9 +14,9 @@ import shapely
 from shapely.geometry import box
 
 from planner.exact import Window, phi, solve
-from planner.model import MOVES, CameraConfig, CameraMode, GridWorld, RegionStencils, RiskClass, TimeBudget
-from planner.online import Knowledge, Mission, full_window
-from planner.risk import RiskMap, cost_field, true_fields
+from planner.model import MOVES, CameraConfig, CameraMode, GridWorld, RegionStencils, TimeBudget
+from planner.online import Knowledge, full_window
+from planner.risk import RiskMap, add_stencils, cost_field, true_fields
 
 from scmp_sim import command_defaults
 from scmp_sim.cli import main
@@ -186,7 +186,6 @@ def test_the_scenario_plans_against_risk_plus_noise_in_every_mode_and_keeps_them
     rm = RiskMap(w, cam)
     rm.add([0])
     one = np.zeros(w.shape)
-    from planner.risk import add_stencils
     add_stencils(one, w.cost_stencils, 0, w.region_centres, [0])
     assert np.all(rm.fields >= one[None] - 1e-12)
     box_ = rm.box_of(np.array([0]))

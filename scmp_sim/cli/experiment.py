@@ -269,8 +269,9 @@ def _check_no_noise(args, what: str) -> None:
     """The grid experiments' random voxel worlds have no yards: a noise model that prices presence
     there, or a weight or time of day for one, is a one-line error."""
     if args.noise_model is not None and NOISE_MODELS.get(args.noise_model).capabilities.needs_city:
-        raise UserError(f"--noise-model {args.noise_model} needs a city (buildings and their yards); {what}, which have none: "
-                        f"use --noise-model {', '.join(n for n in NOISE_MODELS if not NOISE_MODELS[n].capabilities.needs_city)}")
+        cityless = ", ".join(n for n in NOISE_MODELS if not NOISE_MODELS[n].capabilities.needs_city)
+        raise UserError(f"--noise-model {args.noise_model} needs a city (buildings and their yards); {what}, which "
+                        f"have none: use --noise-model {cityless}")
     if args.noise_weight is not None or args.time_of_day is not None:
         raise UserError(f"--noise-weight and --time-of-day are for a noise model with yards; {what}, which have none")
 

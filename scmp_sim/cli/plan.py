@@ -61,7 +61,8 @@ def noise_line(sc, mission, cells: np.ndarray, modes: np.ndarray) -> tuple[str, 
                 "noise_weight": nb.weight if priced else None})
     return (f"noise ({sc.noise_model}{'' if priced else ', not planned with'}, limit {lim}): "
             f"{above:.0f}"
-            f" s with a yard above the limit, noise cost {noise_cost:.3f} (weight {nb.weight:g}), risk alone {risk_alone:.3f}; "
+            f" s with a yard above the limit, noise cost {noise_cost:.3f} (weight {nb.weight:g}), "
+            f"risk alone {risk_alone:.3f}; "
             f"altitude profile (share of steps per layer) {prof}"), doc
 
 
