@@ -314,7 +314,7 @@ def house_noise(positions_m: np.ndarray, dt_s: float, areas: PrivateAreas, param
     the height above ground; dt_s: seconds each position stands for (the sampling interval).
     Returns one dict per region: ``region`` (index), ``noise_max_dba`` (the loudest level at its
     yard, dBA, no tonal penalty; None when no position came within :data:`HOUSE_REACH_M`
-    horizontally or the region has no yard), ``noise_seconds_above_limit`` (seconds with the level
+    horizontally (or the free distance, if that is farther) or the region has no yard), ``noise_seconds_above_limit`` (seconds with the level
     plus the tonal penalty above the limit), ``limit_dba`` (the code's limit at ``time_of_day``)
     and ``rated_limit_dba`` (that less the tonal penalty: the level it is compared with)."""
     p = params or load_noise()
@@ -327,7 +327,8 @@ def house_noise(positions_m: np.ndarray, dt_s: float, areas: PrivateAreas, param
     y = _yards(areas)
     if len(pos) and len(y.index):
         pts = shapely.points(pos[:, 0], pos[:, 1])
-        qi, ti = y.tree.query(pts, predicate="dwithin", distance=HOUSE_REACH_M)
+        reach = max(HOUSE_REACH_M, 1.01 * p.free_distance_m(tod))   # never short of the limit's reach
+        qi, ti = y.tree.query(pts, predicate="dwithin", distance=reach)
         if len(qi):
             dh = shapely.distance(pts[qi], y.polys[ti])
             lev = level_dba(np.sqrt(dh * dh + (pos[qi, 2] - p.receiver_height_m) ** 2), p)
