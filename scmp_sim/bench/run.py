@@ -214,7 +214,7 @@ def _child(mode: str, out_dir: Path, t_spawn: float, quick: bool) -> dict:
     marks("closed")
     encoder_cpu_s = _children_cpu_s() - kids0          # the video's ffmpeg, waited for when the file closed
     write_summary(out_dir, res.summary)
-    write_privacy_report(out_dir, collector.records)
+    write_privacy_report(out_dir, collector.records, sc.private_areas())   # as cmd_run, for the camera page's map
     marks("end")
     s = res.summary
     load = raw.scene.load_times

@@ -38,6 +38,7 @@ from scmp_sim.outputs.files import HTML_NAME, LOG_NAME, VIDEO_NAME, MadeDirs, pi
 from scmp_sim.outputs.flightlog import FlightLog
 from scmp_sim.outputs.progress import Progress
 from scmp_sim.outputs.report import ReportCollector, screen_summary, write_privacy_report, write_summary
+from scmp_sim.world.risk_model import risk_model_traits
 
 
 def _check_options(args) -> None:
@@ -137,7 +138,9 @@ def _run(args, made: MadeDirs) -> int:
             view.hold()
     # leaving the block closed the bus (log flushed, HTML view written, video finished) and the vehicle
     write_summary(out, res.summary)
-    pj, ph = write_privacy_report(out, collector.records)
+    # the yards for the HTML report's map of a model without r_high spheres (the camera model's)
+    areas = None if risk_model_traits(sc.risk_model).r_high_spheres else sc.private_areas()
+    pj, ph = write_privacy_report(out, collector.records, areas)
     files[1:1] = [out / "summary.json", pj, ph]
     files = [f for f in files if f.exists()]
     print(screen_summary(res.summary, out, files))

@@ -32,7 +32,15 @@ true private region of the world it gives:
 above, during which some region was seen at each level or higher). ``exposure`` says whether
 frames were measured, the level names and the method.
 
-:func:`render_html` writes one self-contained page (inline CSS and SVG, no scripts or links).
+:func:`render_html` writes one self-contained page (inline CSS and SVG, no scripts or links) in the
+terms of the model the run planned with (by the registry's capabilities, not its name): with
+r_high spheres (the paper's model) it leads with the time inside them, draws them and lists the
+regions by accrued risk, then distance; without (the camera model) it leads with the seconds some
+yard was in view at each DORI level and the highest px/m, draws the yards (the world's private
+areas, handed in: the log does not hold them) coloured by the highest level reached, and lists
+the houses by exposure (seconds at the finest level reached, then coarser). Noise figures
+(:data:`NOISE_REGION_KEYS` per region, ``totals['noise']``, written by the noise model where a
+run has one) add columns and headline rows under either model, and nothing when absent.
 """
 
 from __future__ import annotations
@@ -317,8 +325,277 @@ def _svg(records: list[dict], report: dict, size: int = 520) -> str:
     return "".join(parts)
 
 
-def render_html(report: dict, records: list[dict] | None = None) -> str:
-    """A self-contained HTML page of the privacy report (and the run's summary)."""
+def render_html(report: dict, records: list[dict] | None = None, private_areas=None) -> str:
+    """A self-contained HTML page of the privacy report (and the run's summary), in the terms of
+    the risk model the run planned with (``totals.risk_model``, by its registry capabilities): a
+    model with r_high spheres (the paper's) leads with the time inside them and draws them; one
+    without (the camera model) leads with the measured seconds a yard was in view at each DORI
+    level and the highest px/m, draws the yards coloured by the worst level reached and sorts the
+    houses by exposure. ``private_areas``: the world's private area per region
+    (:class:`scmp_sim.world.private_areas.PrivateAreas` or a sequence of shapely geometries, ENU
+    m), drawn on the camera page's map; without them (a report rebuilt from a log alone) it marks
+    each region's centre instead. Noise figures (see :data:`NOISE_REGION_KEYS`) are shown when
+    the report holds them, under either model."""
+    if risk_model_traits(report["totals"].get("risk_model")).r_high_spheres:
+        return _render_sphere(report, records)
+    return _render_camera(report, records, private_areas)
+
+
+# ----------------------------------------------------------------------------------- noise
+
+#: Per-region keys of the noise model's figures (dBA, s), when a run's report has them: the
+#: loudest A-weighted level at the region's yard and the time it was above the limit.
+NOISE_REGION_KEYS = ("noise_max_dba", "noise_seconds_above_limit")
+#: Keys of ``totals['noise']``: the model's name, the limit (dBA), the source's sound power level
+#: L_WA (dB), the time of day the limit is for, and the time (s) the nearest yard was above it.
+NOISE_TOTAL_KEYS = ("model", "limit_dba", "source_lwa_db", "time_of_day", "seconds_nearest_yard_above_limit")
+
+
+def _noise_totals(report: dict) -> dict | None:
+    """``totals['noise']`` when the run's report has noise figures, else None."""
+    nz = report["totals"].get("noise")
+    return nz if isinstance(nz, dict) else None
+
+
+def _has_noise_columns(report: dict) -> bool:
+    return any(k in r for r in report["regions"] for k in NOISE_REGION_KEYS)
+
+
+def _num_or_none(x) -> float | None:
+    return float(x) if isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) else None
+
+
+def _limit_label(nz: dict | None) -> str:
+    """'55 dBA, day' from the noise totals (what the seconds above the limit are counted against)."""
+    if nz is None:
+        return "the limit"
+    lim = _num_or_none(nz.get("limit_dba"))
+    tod = nz.get("time_of_day")
+    return (f"{lim:g} dBA" if lim is not None else "the limit") + (f", {html.escape(str(tod))}" if tod else "")
+
+
+def _noise_items(report: dict) -> list[tuple[str, str]]:
+    """The summary table's noise rows (headline figures); none without noise figures."""
+    nz = _noise_totals(report)
+    out: list[tuple[str, str]] = []
+    if nz is not None:
+        s = _num_or_none(nz.get("seconds_nearest_yard_above_limit"))
+        out.append((f"time the nearest yard was above the noise limit ({_limit_label(nz)})",
+                    "–" if s is None else f"{s:.1f} s"))
+    if _has_noise_columns(report):
+        levels = [v for v in (_num_or_none(r.get("noise_max_dba")) for r in report["regions"]) if v is not None]
+        out.append(("loudest drone noise at any yard", f"{max(levels):.1f} dBA" if levels else "–"))
+    if nz is not None:
+        lwa = _num_or_none(nz.get("source_lwa_db"))
+        out.append(("noise model (source sound power L_WA)",
+                    html.escape(str(nz.get("model", "?"))) + ("" if lwa is None else f" ({lwa:.1f} dB)")))
+    return out
+
+
+def _noise_heads(report: dict) -> str:
+    if not _has_noise_columns(report):
+        return ""
+    return f"<th>max noise (dBA)</th><th>s above {_limit_label(_noise_totals(report))}</th>"
+
+
+def _noise_cells(report: dict, r: dict) -> str:
+    if not _has_noise_columns(report):
+        return ""
+    mx, s = _num_or_none(r.get("noise_max_dba")), _num_or_none(r.get("noise_seconds_above_limit"))
+    return (f"<td class='n'>{'–' if mx is None else f'{mx:.1f}'}</td>"
+            f"<td class='n'>{'–' if s is None else f'{s:.1f}'}</td>")
+
+
+# ------------------------------------------------------------------------- camera-model page
+
+#: Fill colours of the yards on the camera page's map by the worst DORI level any frame saw them
+#: at (the video HUD's colours, scmp_sim.outputs.video.DORI_COLOURS, as hex); 'seen' = in some
+#: frame but below the first level; 'unseen' = in no frame.
+DORI_HEX = {"unseen": "#c8ccd4", "seen": "#b9a8e6", "detect": "#fadc5a", "observe": "#faaa3c",
+            "recognise": "#fa6e32", "identify": "#ff3232"}
+
+
+def exposure_order(regions: list[dict], levels: list[str]) -> list[dict]:
+    """The regions sorted most exposed first: by the finest DORI level reached, then the seconds
+    at it, then at each coarser level, then the highest px/m, the seconds above the noise limit
+    (when there) and the index. ``seconds_at_level`` is cumulative (at or above), so a region with
+    more time at identify sorts before one with more time at detect only."""
+    lvl = {lv: k for k, lv in enumerate(levels)}
+
+    def key(r):
+        secs = r.get("seconds_at_level") or {}
+        return (-lvl.get(r.get("top_level"), -1), *(-float(secs.get(lv, 0.0)) for lv in reversed(levels)),
+                -(r.get("max_px_per_m") or 0.0), -(_num_or_none(r.get("noise_seconds_above_limit")) or 0.0),
+                r["index"])
+
+    return sorted(regions, key=key)
+
+
+def _yard_colour(r: dict) -> str:
+    if r.get("top_level"):
+        return DORI_HEX.get(r["top_level"], "#ff3232")
+    return DORI_HEX["seen"] if r.get("frames_seen") else DORI_HEX["unseen"]
+
+
+def _area_list(private_areas) -> list | None:
+    if private_areas is None:
+        return None
+    return list(getattr(private_areas, "polygons", private_areas))
+
+
+def _svg_camera(records: list[dict], report: dict, private_areas, size: int = 520) -> str:
+    """The camera page's map: building footprints, the yards coloured by their worst DORI level
+    (one ``<path class="yard">`` per region with a non-empty private area; least exposed drawn
+    first, so the worst lie on top), the reference path, the flown track and the cells flown
+    with the camera reconfigured. Without the areas, a dot at each seen region's centre."""
+    from scmp_sim.outputs.viewer.areas import polygon_parts   # shapely: only for this page
+
+    rs = next(r for r in records if r.get("kind") == "run_started")
+    shape = rs["grid_shape"]
+    cs = float(rs["cell_size_m"])
+    ox, oy = float(rs["grid_origin"][0]), float(rs["grid_origin"][1])
+    s = size / max(shape[0] * cs, shape[1] * cs)
+
+    def xy(p) -> tuple[float, float]:
+        return (float(p[0]) - ox) * s, size - (float(p[1]) - oy) * s
+
+    def ring(coords) -> str:
+        pts = [xy(c) for c in coords]
+        return "M" + " L".join(f"{x:.1f} {y:.1f}" for x, y in pts) + " Z"
+
+    parts = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{size}" height="{size}" viewBox="0 0 {size} {size}">']
+    for b in rs.get("buildings") or []:
+        fp = b.get("footprint") or []
+        if len(fp) >= 3:
+            parts.append(f'<path d="{ring(fp)}" fill="#e4e7ec" stroke="#98a2b3" stroke-width="0.3"/>')
+    levels = list((report.get("exposure") or {}).get("levels") or [])
+    order = list(reversed(exposure_order(report["regions"], levels)))     # least exposed first
+    areas = _area_list(private_areas)
+    e = html.escape
+    for r in order:
+        col = _yard_colour(r)
+        tip = e(f"region {r['index']} ({r['class']}): {r.get('top_level') or ('seen' if r.get('frames_seen') else 'not seen')}"
+                + (f", max {r['max_px_per_m']:.1f} px/m" if r.get("max_px_per_m") is not None else ""))
+        if areas is not None:
+            geom = areas[r["index"]] if 0 <= r["index"] < len(areas) else None
+            polys = polygon_parts(geom)
+            if not polys:
+                continue
+            tol = 0.4 / s                                   # 0.4 px: invisible, and it keeps the page small
+            d = " ".join(ring(q.exterior.coords) + "".join(" " + ring(h.coords) for h in q.interiors)
+                         for q in (p.simplify(tol, preserve_topology=True) for p in polys) if not q.is_empty)
+            parts.append(f'<path class="yard" data-region="{r["index"]}" d="{d}" fill="{col}" fill-rule="evenodd" '
+                         f'fill-opacity="0.75" stroke="{col}" stroke-width="0.4"><title>{tip}</title></path>')
+        elif r.get("frames_seen"):
+            x, y = xy(r["centre_m"])
+            parts.append(f'<rect class="yard-centre" data-region="{r["index"]}" x="{x - 2:.1f}" y="{y - 2:.1f}" '
+                         f'width="4" height="4" fill="{col}"><title>{tip}</title></rect>')
+    ref = rs.get("reference") or []
+    if ref:
+        pts = " ".join("%.1f,%.1f" % xy([ox + (c[0] + 0.5) * cs, oy + (c[1] + 0.5) * cs]) for c in ref)
+        parts.append(f'<polyline points="{pts}" fill="none" stroke="#000" stroke-width="1" stroke-dasharray="4 3"/>')
+    poses = [r["position"] for r in records if r.get("kind") == "pose"]
+    if poses:
+        pts = " ".join("%.1f,%.1f" % xy(p) for p in poses)
+        parts.append(f'<polyline points="{pts}" fill="none" stroke="#1570ef" stroke-width="1.5"/>')
+    for st in (r for r in records if r.get("kind") == "step" and r.get("mode_index", 0) != 0):
+        x, y = xy(st["position"])
+        parts.append(f'<circle cx="{x:.1f}" cy="{y:.1f}" r="2.5" fill="#12b76a"/>')
+    parts.append("</svg>")
+    return "".join(parts)
+
+
+def _render_camera(report: dict, records: list[dict] | None, private_areas) -> str:
+    """The page of a model without r_high spheres (the camera model): what the camera resolved
+    of each yard, measured frame by frame, leads; the sphere figures are left to the JSON."""
+    e = html.escape
+    run = report["run"]
+    tot = report["totals"]
+    ex = report.get("exposure") or {}
+    levels = list(ex.get("levels") or [])
+    summary = next((r.get("summary") for r in (records or []) if r.get("kind") == "run_ended"), None) or {}
+    status = run.get("status", "")
+    rm = tot.get("risk_model") or "unknown"
+
+    def fmt(x, nd=2) -> str:
+        return "–" if x is None else f"{x:.{nd}f}"
+
+    out = ["<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>",
+           f"<title>Privacy report: {e(str(run.get('world')))} / {e(str(run.get('planner')))}</title>",
+           f"<style>{_CSS}</style></head><body>",
+           f"<h1>Privacy report — {e(str(run.get('world')))}, planner {e(str(run.get('planner')))}</h1>",
+           f"<p>Perception <b>{e(str(run.get('perception')))}</b>, seed {e(str(run.get('seed')))}, status "
+           f"<b class='{'ok' if status == 'goal' else 'bad'}'>{e(str(status))}</b>"
+           + (f" ({e(str(run.get('detail')))})" if run.get("detail") else "") + ". "
+           f"This run planned with the <b>{e(str(rm))}</b> model: what the gimbal camera resolves of each "
+           "house's yard (its private area), in DORI levels (detect, observe, recognise, identify).</p>",
+           "<h2>Summary</h2><table>"]
+    seen = [r for r in report["regions"] if r.get("frames_seen")]
+    items: list[tuple[str, str]] = []
+    if ex.get("measured"):
+        items += [(f"time some yard was in view at {e(lv)} or higher",
+                   f"{tot['seconds_any_region_at_level'][lv]:.1f} s") for lv in levels]
+        top = max(seen, key=lambda r: r["max_px_per_m"] or 0.0, default=None)
+        items.append(("highest pixel density any frame saw a yard at",
+                      "–" if top is None or top["max_px_per_m"] is None
+                      else f"{top['max_px_per_m']:.1f} px/m (region {top['index']})"))
+        items.append(("yards seen in some frame", f"{tot['regions_seen']} of {tot['regions']}"))
+    else:
+        items.append(("time some yard was in view", "no frame was measured"))
+    items += _noise_items(report)
+    items += [("frames measured", str(tot.get("exposure_frames", 0))),
+              (f"accrued privacy risk (PR, the {e(str(rm))} model)", fmt(tot.get("accrued_risk"), 3)),
+              ("private regions in the world", str(tot["regions"])),
+              ("known before flight / detected in flight / never detected",
+               f"{tot['regions_known_before_flight']} / {tot['regions_detected_in_flight']} / "
+               f"{tot['regions_never_detected']}"),
+              ("flight time", fmt(tot.get("flight_time_s"), 1) + " s")]
+    for k in ("steps", "completion_time_s", "intrusion_rate", "exposure_rate", "reconfigurations", "replans",
+              "realtime_factor"):
+        if k in summary:
+            v = summary[k]
+            items.append((k.replace("_", " "), fmt(v, 3) if isinstance(v, float) else e(str(v))))
+    out += [f"<tr><th style='text-align:left'>{k}</th><td class='n'>{v}</td></tr>" for k, v in items]
+    out.append("</table>")
+    if records:
+        legend = " ".join(f"<span style='background:{DORI_HEX[k]};padding:0 .4em'>{e(k)}</span>"
+                          for k in ("unseen", "seen", *levels) if k in DORI_HEX)
+        what = ("the yards (private areas), coloured by the highest DORI level any frame saw them at"
+                if private_areas is not None else
+                "a square at the centre of each yard seen (the world's private areas were not given)")
+        out += ["<h2>Map</h2><p class='muted'>Top-down: grey the buildings, " + what + "; blue the flown track, "
+                "dashed black the reference path, green dots cells flown with the camera reconfigured.</p>",
+                f"<p>{legend}</p>", _svg_camera(records, report, private_areas)]
+    noisy = [r for r in report["regions"] if not r.get("frames_seen")
+             and (_num_or_none(r.get("noise_seconds_above_limit")) or 0.0) > 0]
+    rows = exposure_order(seen + noisy, levels)
+    out += [f"<h2 id='exposure'>Houses by exposure ({len(seen)} of {tot['regions']} seen"
+            + (f", {len(noisy)} more above the noise limit" if noisy else "") + ")</h2>",
+            f"<p class='muted'>{e(ex.get('method', EXPOSURE_METHOD))}. Sorted by the seconds at the finest level "
+            "reached, then at each coarser one. Houses never in a frame are left out here; the JSON report lists "
+            "all.</p>",
+            "<table class='exposure'><tr><th>region</th><th>class</th><th>cell</th><th>top level</th>"
+            + "".join(f"<th>s at &ge; {e(lv)}</th>" for lv in levels)
+            + "<th>max px/m</th><th>frames seen</th>" + _noise_heads(report)
+            + "<th>min distance (m)</th><th>accrued risk</th><th>detected</th></tr>"]
+    for r in rows:
+        px = "–" if r["max_px_per_m"] is None else f"{r['max_px_per_m']:.1f}"
+        risk = "inf" if r["accrued_risk_infinite"] else fmt(r["accrued_risk"], 3)
+        top = r["top_level"] or ("below " + (levels[0] if levels else "any level") if r["frames_seen"] else "not seen")
+        out.append(f"<tr data-region='{r['index']}'><td class='n'>{r['index']}</td><td>{e(r['class'])}</td>"
+                   f"<td>{tuple(r['cell'])}</td><td>{e(top)}</td>"
+                   + "".join(f"<td class='n'>{r['seconds_at_level'].get(lv, 0.0):.1f}</td>" for lv in levels)
+                   + f"<td class='n'>{px}</td><td class='n'>{r['frames_seen']}</td>" + _noise_cells(report, r)
+                   + f"<td class='n'>{fmt(r['min_distance_m'], 1)}</td><td class='n'>{risk}</td>"
+                   f"<td>{e(r['detected'])}</td></tr>")
+    out.append("</table>")
+    out.append(f"<p class='muted'>{e(report['method'])}.</p>")
+    out.append("</body></html>")
+    return "\n".join(out)
+
+
+def _render_sphere(report: dict, records: list[dict] | None) -> str:
+    """The page of a model with r_high spheres (the paper's): it leads with the time inside them."""
     e = html.escape
     run = report["run"]
     tot = report["totals"]
@@ -349,6 +626,7 @@ def render_html(report: dict, records: list[dict] | None = None) -> str:
              ("regions whose r_high sphere the UAV entered or that accrued risk", tot["regions_entered"]),
              ("time inside some r_high sphere", f"{tot['time_inside_any_r_high_s']:.1f} s"),
              ("flight time", fmt(tot.get("flight_time_s"), 1) + " s")]
+    items[5:5] = _noise_items(report)
     for k in ("steps", "completion_time_s", "intrusion_rate", "exposure_rate", "reconfigurations", "replans",
               "realtime_factor"):
         if k in summary:
@@ -364,14 +642,15 @@ def render_html(report: dict, records: list[dict] | None = None) -> str:
             f"<p class='muted'>{e(report['method'])}. Regions never within 2 r_high of the UAV are left out here; "
             "the JSON report lists all.</p>",
             "<table><tr><th>region</th><th>class</th><th>cell</th><th>min distance (m)</th><th>r_high (m)</th>"
-            "<th>time inside r_high (s)</th><th>camera while inside</th><th>accrued risk</th><th>detected</th></tr>"]
+            "<th>time inside r_high (s)</th><th>camera while inside</th><th>accrued risk</th>"
+            + _noise_heads(report) + "<th>detected</th></tr>"]
     for r in rows:
         cam = ", ".join(f"{e(k)} {v:.1f} s" for k, v in r["camera_inside_s"].items()) or "–"
         risk = "inf" if r["accrued_risk_infinite"] else fmt(r["accrued_risk"], 3)
         out.append(f"<tr><td class='n'>{r['index']}</td><td>{e(r['class'])}</td><td>{tuple(r['cell'])}</td>"
                    f"<td class='n'>{fmt(r['min_distance_m'], 1)}</td><td class='n'>{r['r_high_m']:.0f}</td>"
                    f"<td class='n'>{r['time_inside_r_high_s']:.1f}</td><td>{cam}</td><td class='n'>{risk}</td>"
-                   f"<td>{e(r['detected'])}</td></tr>")
+                   + _noise_cells(report, r) + f"<td>{e(r['detected'])}</td></tr>")
     out.append("</table>")
     out += _exposure_html(report)
     out.append("</body></html>")
@@ -441,12 +720,15 @@ def write_summary(out_dir: str | Path, summary: dict) -> Path:
     return p
 
 
-def write_privacy_report(out_dir: str | Path, records: list[dict]) -> tuple[Path, Path]:
+def write_privacy_report(out_dir: str | Path, records: list[dict], private_areas=None) -> tuple[Path, Path]:
+    """``privacy_report.json`` and ``privacy_report.html`` of a run's records; ``private_areas``
+    (the world's, one per region: ``Scenario.private_areas()``) are drawn on the HTML map of a
+    model without r_high spheres (see :func:`render_html`)."""
     rep = privacy_report(records)
     pj = Path(out_dir) / REPORT_JSON
     ph = Path(out_dir) / REPORT_HTML
     _write(pj, json.dumps(rep, indent=1, default=_default))
-    _write(ph, render_html(rep, records))
+    _write(ph, render_html(rep, records, private_areas))
     return pj, ph
 
 
