@@ -572,8 +572,9 @@ def _render_camera(report: dict, records: list[dict] | None, private_areas) -> s
     out += [f"<h2 id='exposure'>Houses by exposure ({len(seen)} of {tot['regions']} seen"
             + (f", {len(noisy)} more above the noise limit" if noisy else "") + ")</h2>",
             f"<p class='muted'>{e(ex.get('method', EXPOSURE_METHOD))}. Sorted by the seconds at the finest level "
-            "reached, then at each coarser one. Houses never in a frame are left out here; the JSON report lists "
-            "all.</p>",
+            "reached, then at each coarser one. Houses never in a frame"
+            + (" nor above the noise limit" if _has_noise_columns(report) else "")
+            + " are left out here; the JSON report lists all.</p>",
             "<table class='exposure'><tr><th>region</th><th>class</th><th>cell</th><th>top level</th>"
             + "".join(f"<th>s at &ge; {e(lv)}</th>" for lv in levels)
             + "<th>max px/m</th><th>frames seen</th>" + _noise_heads(report)
@@ -589,7 +590,9 @@ def _render_camera(report: dict, records: list[dict] | None, private_areas) -> s
                    + f"<td class='n'>{fmt(r['min_distance_m'], 1)}</td><td class='n'>{risk}</td>"
                    f"<td>{e(r['detected'])}</td></tr>")
     out.append("</table>")
-    out.append(f"<p class='muted'>{e(report['method'])}.</p>")
+    out.append("<p class='muted'>min distance: the least distance (m) from the pose samples and cell arrivals "
+               f"to the region's cell centre; accrued risk: the region's share of the {e(str(rm))} model's PR, as the "
+               "mission loop logged it per step. The JSON report holds every figure of every region.</p>")
     out.append("</body></html>")
     return "\n".join(out)
 
