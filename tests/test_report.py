@@ -114,3 +114,46 @@ def test_html_is_self_contained_and_lists_the_regions(run):
     for r in risky:
         assert f"<td class='n'>{r['index']}</td>" in page
     assert render_html(rep, records) == page
+
+
+def test_a_sphere_run_keeps_the_r_high_layout(run):
+    """The paper's model (r_high spheres, by the registry's capabilities): the page leads with PR
+    and the time inside the spheres, draws one r_high circle per region, no yards."""
+    _, _, records, rep, page = run
+    assert rep["totals"]["risk_model"] == "sphere"
+    summary = page.split("<h2>Summary</h2>", 1)[1].split("</table>", 1)[0]
+    heads = re.findall(r"<th style='text-align:left'>(.*?)</th>", summary)
+    assert heads[0] == "accrued privacy risk (PR, eq 2)" and "time inside some r_high sphere" in heads
+    t = rep["totals"]["time_inside_any_r_high_s"]
+    assert f"time inside some r_high sphere</th><td class='n'>{t:.1f} s" in page
+    s = 520 / (max(records[0]["grid_shape"][:2]) * records[0]["cell_size_m"])
+    radii = [float(x) for x in re.findall(r'<circle [^>]*r="([\d.]+)" fill="#[0-9a-f]+" fill-opacity="0.25"', page)]
+    assert radii == [pytest.approx(max(1.5, r["r_high_m"] * s), abs=0.06) for r in rep["regions"]]
+    assert 'class="yard"' not in page and "Houses by exposure" not in page
+    assert "noise" not in page.lower() and "dBA" not in page
+
+
+def test_noise_columns_appear_in_the_sphere_page_only_with_the_keys(run):
+    _, _, records, rep, page = run
+    nrep = json.loads(json.dumps(rep))
+    for r in nrep["regions"]:
+        r["noise_max_dba"] = 50.0 + r["index"] * 1.5
+        r["noise_seconds_above_limit"] = 2.0 * r["index"]
+    nrep["totals"]["noise"] = {"model": "spherical-spreading", "limit_dba": 50.0, "source_lwa_db": 92.2,
+                               "time_of_day": "night", "seconds_nearest_yard_above_limit": 7.25}
+    noisy = render_html(nrep, records)
+    assert "time the nearest yard was above the noise limit (50 dBA, night)</th><td class='n'>7.2 s" in noisy
+    loudest = max(r["noise_max_dba"] for r in nrep["regions"])
+    assert f"loudest drone noise at any yard</th><td class='n'>{loudest:.1f} dBA" in noisy
+    assert "<th>accrued risk</th><th>max noise (dBA)</th><th>s above 50 dBA, night</th><th>detected</th>" in noisy
+    table = noisy.split("<h2>Regions approached", 1)[1]
+    for r in (x for x in nrep["regions"] if (x["accrued_risk"] or 0) > 0):
+        row = re.search(rf"<tr><td class='n'>{r['index']}</td>(.*?)</tr>", table).group(1)
+        assert f"<td class='n'>{r['noise_max_dba']:.1f}</td><td class='n'>{r['noise_seconds_above_limit']:.1f}</td>" \
+            in row
+    # the rest of the page is today's: remove the noise rows and cells and it is the page without the keys
+    bare = re.sub(r"<tr><th style='text-align:left'>(time the nearest yard|loudest drone|noise model)[^\n]*\n", "", noisy)
+    bare = re.sub(r"<th>max noise \(dBA\)</th><th>s above [^<]*</th>", "", bare)
+    bare = re.sub(r"(<td class='n'>[^<]*</td>)<td class='n'>[\d.–]+</td><td class='n'>[\d.–]+</td>(<td>(before|never|t =))",
+                  r"\1\2", bare)
+    assert bare == page

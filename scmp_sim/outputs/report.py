@@ -371,11 +371,12 @@ def _limit_label(nz: dict | None) -> str:
         return "the limit"
     lim = _num_or_none(nz.get("limit_dba"))
     tod = nz.get("time_of_day")
-    return (f"{lim:g} dBA" if lim is not None else "the limit") + (f", {html.escape(str(tod))}" if tod else "")
+    return (f"{lim:g} dBA" if lim is not None else "the limit") + (f", {tod}" if tod else "")
 
 
 def _noise_items(report: dict) -> list[tuple[str, str]]:
-    """The summary table's noise rows (headline figures); none without noise figures."""
+    """The summary table's noise rows (headline figures): (label as text, value as HTML); none
+    without noise figures."""
     nz = _noise_totals(report)
     out: list[tuple[str, str]] = []
     if nz is not None:
@@ -395,7 +396,7 @@ def _noise_items(report: dict) -> list[tuple[str, str]]:
 def _noise_heads(report: dict) -> str:
     if not _has_noise_columns(report):
         return ""
-    return f"<th>max noise (dBA)</th><th>s above {_limit_label(_noise_totals(report))}</th>"
+    return f"<th>max noise (dBA)</th><th>s above {html.escape(_limit_label(_noise_totals(report)))}</th>"
 
 
 def _noise_cells(report: dict, r: dict) -> str:
@@ -542,7 +543,7 @@ def _render_camera(report: dict, records: list[dict] | None, private_areas) -> s
         items.append(("yards seen in some frame", f"{tot['regions_seen']} of {tot['regions']}"))
     else:
         items.append(("time some yard was in view", "no frame was measured"))
-    items += _noise_items(report)
+    items += [(e(k), v) for k, v in _noise_items(report)]
     items += [("frames measured", str(tot.get("exposure_frames", 0))),
               (f"accrued privacy risk (PR, the {e(str(rm))} model)", fmt(tot.get("accrued_risk"), 3)),
               ("private regions in the world", str(tot["regions"])),
