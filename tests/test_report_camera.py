@@ -132,11 +132,14 @@ NOISE = {"model": "spherical-spreading", "limit_dba": 55.0, "source_lwa_db": 92.
 
 
 def with_noise(rep: dict) -> dict:
-    """The report with the noise model's keys: every house a level, some above the limit."""
+    """The report with the noise model's keys: a level per house, some above the limit, and None
+    (the noise model's 'no yard or never near') for every 11th."""
     rep = copy.deepcopy(rep)
     for r in rep["regions"]:
         r["noise_max_dba"] = 40.0 + (r["index"] % 23) + 0.25
         r["noise_seconds_above_limit"] = float(r["index"] % 7) if r["noise_max_dba"] > 55 else 0.0
+        if r["index"] % 11 == 0:
+            r["noise_max_dba"], r["noise_seconds_above_limit"] = None, 0.0
     rep["totals"]["noise"] = dict(NOISE)
     return rep
 
@@ -147,7 +150,7 @@ def test_noise_columns_and_headline_appear_with_the_keys(run):
     page = render_html(nrep, records, sc.private_areas())
     rows = dict(_summary_rows(page))
     assert rows["time the nearest yard was above the noise limit (55 dBA, day)"] == "12.3 s"
-    loudest = max(r["noise_max_dba"] for r in nrep["regions"])
+    loudest = max(r["noise_max_dba"] for r in nrep["regions"] if r["noise_max_dba"] is not None)
     assert rows["loudest drone noise at any yard"] == f"{loudest:.1f} dBA"
     assert rows["noise model (source sound power L_WA)"] == "spherical-spreading (92.2 dB)"
     assert "<th>max noise (dBA)</th><th>s above 55 dBA, day</th>" in page
@@ -162,6 +165,9 @@ def test_noise_columns_and_headline_appear_with_the_keys(run):
     for i in (seen[0], loud_unseen[0]):
         cells = re.findall(r"<td[^>]*>(.*?)</td>", re.search(rf"<tr data-region='{i}'>(.*?)</tr>", table).group(1))
         assert cells[10:12] == [f"{by[i]['noise_max_dba']:.1f}", f"{by[i]['noise_seconds_above_limit']:.1f}"]
+    quiet = next(i for i in seen if by[i]["noise_max_dba"] is None)
+    cells = re.findall(r"<td[^>]*>(.*?)</td>", re.search(rf"<tr data-region='{quiet}'>(.*?)</tr>", table).group(1))
+    assert cells[10:12] == ["–", "0.0"]
     # the DORI headline still leads
     assert _summary_rows(page)[0][0] == "time some yard was in view at detect or higher"
     # per-house keys alone (no totals): the columns and the loudest level, no limit headline
