@@ -152,8 +152,9 @@ def test_noise_columns_appear_in_the_sphere_page_only_with_the_keys(run):
         assert f"<td class='n'>{r['noise_max_dba']:.1f}</td><td class='n'>{r['noise_seconds_above_limit']:.1f}</td>" \
             in row
     # the rest of the page is today's: remove the noise rows and cells and it is the page without the keys
-    bare = re.sub(r"<tr><th style='text-align:left'>(time the nearest yard|loudest drone|noise model)[^\n]*\n", "", noisy)
+    bare = re.sub(r"<tr><th style='text-align:left'>(time the nearest yard|loudest drone|noise model)[^\n]*\n",
+                  "", noisy)
     bare = re.sub(r"<th>max noise \(dBA\)</th><th>s above [^<]*</th>", "", bare)
-    bare = re.sub(r"(<td class='n'>[^<]*</td>)<td class='n'>[\d.–]+</td><td class='n'>[\d.–]+</td>(<td>(before|never|t =))",
-                  r"\1\2", bare)
+    bare = re.sub(r"(<td class='n'>[^<]*</td>)<td class='n'>[\d.–]+</td><td class='n'>[\d.–]+</td>"
+                  r"(<td>(before|never|t =))", r"\1\2", bare)
     assert bare == page

@@ -64,7 +64,8 @@ def test_a_camera_run_leads_with_dori_seconds_and_px_per_m(run):
                        f"{best['max_px_per_m']:.1f} px/m (region {best['index']})")
     # nothing of the sphere model on the page: no r_high, no circles but the reconfigured cells' dots
     assert "r_high" not in page and "sphere" not in page
-    assert re.findall(r'<circle [^>]*r="([\d.]+)"', page) and set(re.findall(r'<circle [^>]*r="([\d.]+)"', page)) == {"2.5"}
+    radii = re.findall(r'<circle [^>]*r="([\d.]+)"', page)
+    assert radii and set(radii) == {"2.5"}
     assert "planned with the <b>camera</b> model" in page
     # nothing about noise without the noise model's figures
     assert "noise" not in page.lower() and "dBA" not in page

@@ -475,7 +475,8 @@ def _svg_camera(records: list[dict], report: dict, private_areas, size: int = 52
     e = html.escape
     for r in order:
         col = _yard_colour(r)
-        tip = e(f"region {r['index']} ({r['class']}): {r.get('top_level') or ('seen' if r.get('frames_seen') else 'not seen')}"
+        worst = r.get("top_level") or ("seen" if r.get("frames_seen") else "not seen")
+        tip = e(f"region {r['index']} ({r['class']}): {worst}"
                 + (f", max {r['max_px_per_m']:.1f} px/m" if r.get("max_px_per_m") is not None else ""))
         if areas is not None:
             geom = areas[r["index"]] if 0 <= r["index"] < len(areas) else None
