@@ -1,8 +1,9 @@
 """Grid-level mission loop and its metrics (the paper's Section V.B).
 
-Each step: sense (the grid sensing model, :mod:`planner.sensing`; by default every private region
-whose centre is within the view radius R, Euclidean in cells, of the UAV becomes known; obstacles
-are known from the start), plan (the planner's
+Each step: sense (the mission's grid sensing model, :mod:`planner.sensing`; the paper's: every
+private region whose centre is within the view radius R, Euclidean in cells, of the UAV becomes
+known; ``camera``: the regions the camera's frame in the mode flown finds; obstacles are known
+from the start), plan (the planner's
 ``step``), then move one cell with the planned camera mode. The loop stops at the goal, when the
 planner aborts (no safe trajectory), on a collision, or after a hard cap of steps.
 
@@ -46,7 +47,7 @@ from .exact import Infeasible
 from .model import GridWorld
 from .online import Knowledge, Mission, OnlinePlanner, StepInfo, Trajectory
 from .risk import inside_mask, true_fields
-from .sensing import DEFAULT_SENSING, make_sensor
+from .sensing import make_sensor
 
 
 @dataclass(frozen=True, eq=False)
@@ -112,15 +113,15 @@ def _loop_back(traj: Trajectory, knowledge: Knowledge) -> Trajectory | None:
 
 def run_episode(mission: Mission, planner: OnlinePlanner, prior: np.ndarray, view_radius: float,
                 truth: GroundTruth | None = None, max_steps: int | None = None,
-                record: bool = False, choices: Choices | None = None, sensing: str = DEFAULT_SENSING) -> EpisodeResult:
+                record: bool = False, choices: Choices | None = None, sensing: str | None = None) -> EpisodeResult:
     """Fly one grid mission with ``planner``; ``prior`` marks the regions known before flight.
     ``choices``: the loop's and the metric's choices (module docstring); ``sensing``: the grid
-    sensing model (:data:`planner.sensing.SENSING_MODELS`; default the paper's view-radius disc)."""
+    sensing model (:data:`planner.sensing.SENSING_MODELS`; None: the mission's, ``mission.sensing``)."""
     ch = choices or Choices()
     world = mission.world
     truth = truth or GroundTruth(mission)
     knowledge = Knowledge(world, mission.camera, prior)
-    sensor = make_sensor(world, view_radius, sensing)
+    sensor = make_sensor(world, view_radius, mission.sensing if sensing is None else sensing)
     nominal = mission.camera.nominal
     cap = max_steps if max_steps is not None else int(4 * mission.budget.t_plan) + 10
 

@@ -285,6 +285,83 @@ class RegionStencils:
 
 
 @dataclass(frozen=True, eq=False)
+class RegionViews:
+    """Which regions a sensing model built from the camera finds from each cell, per camera mode:
+    a sensing model as data (like :class:`RegionStencils` for risk).
+
+    The geometry (what the camera's frame holds of a region's building, occlusion, pixel size in
+    the detector's input) is computed outside the planner (``scmp_sim.world.camera_sensing``) and
+    handed in as this table. For camera mode ``modes[k]`` (by name, in the mission's
+    :class:`CameraConfig` order) and a cell with flat index ``f = np.ravel_multi_index(cell,
+    shape)``, the regions found are ``regions[ptr[k, f]:ptr[k, f + 1]]`` (ascending region
+    indices). ``ptr`` is (K, X*Y*Z + 1) into one shared ``regions`` array, so
+    ``ptr[k, 0]`` is where mode k's block starts. ``n_regions``: the world's region count the
+    table indexes (regions appended later, detections the map lacks, are never in it).
+    """
+
+    modes: tuple[str, ...]
+    shape: tuple[int, int, int]
+    n_regions: int
+    ptr: np.ndarray
+    regions: np.ndarray
+
+    def __post_init__(self) -> None:
+        modes = tuple(str(m) for m in self.modes)
+        if not modes or len(set(modes)) != len(modes):
+            raise PlannerInputError(f"region views: mode names must be distinct and not empty, got {modes}")
+        shape = tuple(int(s) for s in self.shape)
+        if len(shape) != 3 or min(shape) < 1:
+            raise PlannerInputError(f"region views: shape must be three positive integers, got {self.shape!r}")
+        ncell = shape[0] * shape[1] * shape[2]
+        ptr = np.asarray(self.ptr, dtype=np.int64)
+        reg = np.asarray(self.regions, dtype=np.int64).reshape(-1)
+        if ptr.shape != (len(modes), ncell + 1):
+            raise PlannerInputError(f"region views: ptr must be (modes, cells + 1) = {(len(modes), ncell + 1)}, "
+                                    f"got {ptr.shape}")
+        if np.any(np.diff(ptr, axis=1) < 0) or (len(modes) and (ptr[0, 0] != 0 or ptr[-1, -1] != len(reg))) \
+                or np.any(ptr[1:, 0] != ptr[:-1, -1]):
+            raise PlannerInputError("region views: ptr must not decrease, and its blocks must tile regions")
+        n = int(self.n_regions)
+        if n < 0 or (len(reg) and (reg.min() < 0 or reg.max() >= n)):
+            raise PlannerInputError(f"region views: region indices must lie in [0, {n})")
+        for a in (ptr, reg):
+            a.setflags(write=False)
+        object.__setattr__(self, "modes", modes)
+        object.__setattr__(self, "shape", shape)
+        object.__setattr__(self, "n_regions", n)
+        object.__setattr__(self, "ptr", ptr)
+        object.__setattr__(self, "regions", reg)
+
+    def found(self, mode: int, flat: int) -> np.ndarray:
+        """The regions found from flat cell ``flat`` in mode index ``mode`` (a view, ascending)."""
+        return self.regions[self.ptr[mode, flat]:self.ptr[mode, flat + 1]]
+
+    def subset(self, mask_or_ids) -> "RegionViews":
+        """The table of the given regions (a bool mask over regions or indices), renumbered in
+        that order (what :meth:`GridWorld.with_regions` keeps)."""
+        a = np.asarray(mask_or_ids)
+        ids = np.flatnonzero(a) if a.dtype == bool else a.astype(np.int64).reshape(-1)
+        new = np.full(self.n_regions, -1, dtype=np.int64)
+        new[ids] = np.arange(len(ids))
+        mapped = new[self.regions]
+        keep = mapped >= 0
+        owner = np.repeat(np.arange(self.ptr.size - len(self.modes)), np.diff(self.ptr, axis=1).reshape(-1))
+        K, C = self.ptr.shape[0], self.ptr.shape[1] - 1
+        counts = np.bincount(owner[keep], minlength=K * C).reshape(K, C)
+        ptr = np.concatenate([[0], np.cumsum(counts.reshape(-1))])
+        ptr = np.concatenate([ptr[k * C:(k + 1) * C + 1][None] for k in range(K)]) if K else ptr[None]
+        # within one (mode, cell) the renumbered regions keep ascending order only if ids do
+        m, o = mapped[keep], owner[keep]
+        order = np.lexsort((m, o))
+        return RegionViews(self.modes, self.shape, len(ids), ptr, m[order])
+
+    def extended(self, n_more: int) -> "RegionViews":
+        """The same table for a world with ``n_more`` regions appended (never found by it)."""
+        return self if n_more <= 0 else RegionViews(self.modes, self.shape, self.n_regions + int(n_more),
+                                                    self.ptr, self.regions)
+
+
+@dataclass(frozen=True, eq=False)
 class GridWorld:
     """A 3D grid world: obstacles O, private-region centres C with their classes, p_s and p_e.
 
@@ -293,6 +370,9 @@ class GridWorld:
     region_classes: int array (N,), index into ``risk_classes`` for each region.
     stencils: the regions' risk stencils when a risk model other than eq (1)'s spheres is used
     (:class:`RegionStencils`, one per region); None: the sphere model from ``risk_classes``.
+    views: what a data-driven sensing model finds from each cell in each camera mode
+    (:class:`RegionViews`, e.g. the camera model's, ``planner.sensing``); None: none given (the
+    view-radius model needs none).
     """
 
     obstacles: np.ndarray
@@ -302,6 +382,7 @@ class GridWorld:
     goal: Cell
     risk_classes: tuple[RiskClass, ...] = DEFAULT_RISK_CLASSES
     stencils: RegionStencils | None = None
+    views: RegionViews | None = None
 
     def __post_init__(self) -> None:
         obs = np.asarray(self.obstacles)
@@ -340,6 +421,12 @@ class GridWorld:
                 raise PlannerInputError("world: stencils must be a RegionStencils table")
             if self.stencils.n_regions != len(centres):
                 raise PlannerInputError(f"world: {len(centres)} regions but stencils for {self.stencils.n_regions}")
+        if self.views is not None:
+            if not isinstance(self.views, RegionViews):
+                raise PlannerInputError("world: views must be a RegionViews table")
+            if self.views.n_regions != len(centres) or self.views.shape != tuple(obs.shape):
+                raise PlannerInputError(f"world: {len(centres)} regions on a {obs.shape} grid but views for "
+                                        f"{self.views.n_regions} on {self.views.shape}")
 
     @property
     def shape(self) -> tuple[int, int, int]:
@@ -370,6 +457,7 @@ class GridWorld:
             self.obstacles, self.region_centres[mask], self.region_classes[mask],
             self.start, self.goal, self.risk_classes,
             None if self.stencils is None else self.stencils.subset(mask),
+            None if self.views is None else self.views.subset(mask),
         )
 
     def with_extra_regions(self, centres, classes) -> "GridWorld":
@@ -381,6 +469,7 @@ class GridWorld:
             self.obstacles, np.concatenate([self.region_centres, c]), np.concatenate([self.region_classes, k]),
             self.start, self.goal, self.risk_classes,
             None if self.stencils is None else self.stencils.extended(k),
+            None if self.views is None else self.views.extended(len(k)),
         )
 
 

@@ -44,6 +44,7 @@ from .exact import Infeasible, Plan, Window, phi, solve
 from .model import CameraConfig, GridWorld, PlannerInputError, TimeBudget, manhattan
 from .registry import Registry
 from .risk import RiskMap
+from .sensing import DEFAULT_SENSING
 
 
 @dataclass(frozen=True, eq=False)
@@ -60,6 +61,10 @@ class Mission:
     #: goal is not free, to show what to fix): start and goal are not checked here, and
     #: :func:`reference_plan` refuses it with the endpoint check's one line.
     describe_only: bool = False
+    #: The grid sensing model the mission senses with (a name of
+    #: :data:`planner.sensing.SENSING_MODELS`): what :func:`planner.episode.run_episode` and the
+    #: oracle use unless told otherwise; the world layer sets it (``camera`` under the camera model).
+    sensing: str = DEFAULT_SENSING
 
     def __post_init__(self) -> None:
         if not self.describe_only:

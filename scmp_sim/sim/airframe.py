@@ -24,7 +24,7 @@ from pathlib import Path
 
 from ..resources import M100_DIR, M100_PARAMS
 from ..schema import INTEGER, NUMBER, STRING, Table, Value, array_of, check
-from ..vehicle.camera_modes import (CAMERA_MODES, PRIVACY, CameraModeError, broken_rule, load_camera_modes,
+from ..vehicle.camera_modes import (CAMERA_MODES, PRIVACY, SENSING, CameraModeError, broken_rule, load_camera_modes,
                                     read_params)
 from ..world.city import WorldDataError
 
@@ -142,7 +142,8 @@ _TABLES = (("body", Body), ("rotor", Rotor), ("aero", Aero), ("controller", Cont
 #: The whole of params.toml: one table per dataclass (its fields, typed), and [camera_modes].
 PARAMS_SCHEMA = Table({**{name: Table({f.name: _TOML_TYPES[str(f.type)] for f in dc_fields(cls)})
                           for name, cls in _TABLES},
-                       "camera_modes": CAMERA_MODES, "privacy": PRIVACY})
+                       "camera_modes": CAMERA_MODES, "privacy": PRIVACY,
+                       "sensing": SENSING})
 
 
 def load_airframe(path: str | Path = PARAMS_FILE) -> Airframe:

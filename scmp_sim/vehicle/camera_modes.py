@@ -133,6 +133,47 @@ def _load_privacy(path: str) -> PrivacyParams:
     return PrivacyParams().replace(table, f"{path}: [privacy]")
 
 
+#: ``[sensing]``: the camera sensing model's constants (scmp_sim.world.camera_sensing).
+SENSING = Table({"min_pixels": NUMBER, "min_surface_fraction": NUMBER, "detector_width_px": INTEGER})
+
+
+@dataclass(frozen=True)
+class SensingParams:
+    """The camera sensing model's constants (params.toml ``[sensing]``): a region becomes
+    detectable from a cell in a mode when at least ``min_surface_fraction`` (0..1) of its
+    building's surface (roof and walls) is in the mode's frame and unoccluded, and the building is
+    at least ``min_pixels`` px across in the detector's input, the mode's recorded frame scaled to
+    ``detector_width_px`` px wide (the detector's input width). N and f_min are estimates until
+    the detector's calibration measures them."""
+
+    min_pixels: float = 10.0
+    min_surface_fraction: float = 0.1
+    detector_width_px: int = 416
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.min_pixels) and self.min_pixels > 0):
+            raise CameraModeError(f"sensing: min_pixels must be > 0 px, got {self.min_pixels:g}")
+        if not (math.isfinite(self.min_surface_fraction) and 0 < self.min_surface_fraction <= 1):
+            raise CameraModeError(f"sensing: min_surface_fraction must be in (0, 1], got {self.min_surface_fraction:g}")
+        if not self.detector_width_px >= 1:
+            raise CameraModeError(f"sensing: detector_width_px must be >= 1 px, got {self.detector_width_px}")
+
+
+def load_sensing(path: Path = M100_PARAMS) -> SensingParams:
+    """``[sensing]`` of params.toml (defaults where it is absent); a bad table is one line."""
+    return _load_sensing(str(Path(path).resolve()))
+
+
+@lru_cache(maxsize=8)
+def _load_sensing(path: str) -> SensingParams:
+    table = read_params(path).get("sensing", {})
+    check(table, SENSING, where="sensing", file=path, error=CameraModeError)
+    try:
+        return SensingParams(**{k: (int(v) if k == "detector_width_px" else float(v)) for k, v in table.items()})
+    except CameraModeError as e:
+        raise CameraModeError(f"{path}: [sensing] {str(e).removeprefix('sensing: ')}") from None
+
+
 #: The Z3's sensor width (mm) when params.toml's [camera] does not give one: a 1/2.3" type sensor,
 #: 6.17 x 4.55 mm (the type's standard active area).
 DEFAULT_SENSOR_WIDTH_MM = 6.17
