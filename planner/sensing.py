@@ -91,7 +91,8 @@ class ViewsSensor:
 
 
 #: The grid sensing models: factory(world, view_radius) -> GridSensor.
-SENSING_MODELS: Registry[SensingTraits] = Registry("sensing model", PlannerInputError, capabilities=SensingTraits)
+SENSING_MODELS: Registry[SensingTraits] = Registry("sensing model", PlannerInputError, "--sensing",
+                                                    capabilities=SensingTraits)
 SENSING_MODELS.register("radius", RadiusSensor, "every region whose centre is within the view radius R, in every "
                         "mode (the paper's grid model)", aliases=("disc",),
                         capabilities=SensingTraits(uses_camera_mode=False))

@@ -1,8 +1,9 @@
 """The default entry of every extension axis, per command family: the one place they are set.
 
-An axis (planner, perception kind, link, risk model) is a registry owned by its layer
-(:data:`planner.online.PLANNERS`, :data:`scmp_sim.sensing.factory.PERCEPTIONS`,
-:data:`scmp_sim.assembly.LINKS`, :data:`scmp_sim.world.risk_model.RISK_MODELS`). What a command
+An axis (planner, perception kind, link, risk model, grid sensing model) is a registry owned by
+its layer (:data:`planner.online.PLANNERS`, :data:`scmp_sim.sensing.factory.PERCEPTIONS`,
+:data:`scmp_sim.assembly.LINKS`, :data:`scmp_sim.world.risk_model.RISK_MODELS`,
+:data:`planner.sensing.SENSING_MODELS`). What a command
 uses when its option is not given is chosen here, per family of commands, with the reason; the
 commands, the experiments and the benchmarks read it from here, and tests/test_registries.py
 checks that every name below resolves in its registry. A world file's own default (its ``[risk]
@@ -24,12 +25,14 @@ class AxisDefaults:
     """One command family's defaults. planners: what it flies unless ``--planner(s)`` says
     otherwise (the first is the single planner of a one-planner command); perception, link: the
     same for ``--perception`` / ``--link`` (None: the family takes no such option); risk_model:
-    ``--risk-model``'s default (None: the world file's ``[risk] model``)."""
+    ``--risk-model``'s default (None: the world file's ``[risk] model``); sensing: ``--sensing``'s
+    default (None: the world file's ``[mission] sensing``, else its risk model's)."""
 
     planners: tuple[str, ...]
     perception: str | None = None
     link: str | None = None
     risk_model: str | None = None
+    sensing: str | None = None
 
     @property
     def planner(self) -> str:
@@ -45,11 +48,12 @@ FLIGHT = AxisDefaults(planners=("SC-MP",), perception="yolo", link="sim")
 PLAN = AxisDefaults(planners=("SC-MP",))
 
 #: ``experiment table1|table2|fig3``: the paper's Section V.B planners and EXACT as the upper
-#: reference, on random voxel worlds, which have no yards: the paper's sphere model only.
-GRID_EXPERIMENT = AxisDefaults(planners=("SC", "PP", "SC-MP", "EXACT"), risk_model="sphere")
+#: reference, on random voxel worlds, which have no yards: the paper's sphere model and its
+#: view-radius sensing only (the paper-code profile too).
+GRID_EXPERIMENT = AxisDefaults(planners=("SC", "PP", "SC-MP", "EXACT"), risk_model="sphere", sensing="radius")
 
 #: ``experiment ablation``: the paper's three methods (EXACT is no part of Table I).
-ABLATION = AxisDefaults(planners=("SC", "PP", "SC-MP"), risk_model="sphere")
+ABLATION = AxisDefaults(planners=("SC", "PP", "SC-MP"), risk_model="sphere", sensing="radius")
 
 #: ``experiment NAME --sim``: each grid episode's mission flown in the simulator. The oracle
 #: senses as the grid model does, so the comparison isolates physics and the camera coupling
@@ -57,8 +61,10 @@ ABLATION = AxisDefaults(planners=("SC", "PP", "SC-MP"), risk_model="sphere")
 SIM_EXPERIMENT = AxisDefaults(planners=("SC", "PP", "SC-MP", "EXACT"), perception="oracle", link="sim")
 
 #: ``experiment city``: real cities under the camera risk model (what the gimbal camera resolves
-#: of each yard), all four planners on the grid; ``--sim K`` flies SC-MP and PP with the shipped
-#: detector, the product's own loop, beside them.
+#: of each yard), all four planners on the grid, sensing with the risk model's own sensing model
+#: (``camera`` under the camera model, what the camera can find; ``radius`` under ``--risk-model
+#: sphere``); ``--sim K`` flies SC-MP and PP with the shipped detector, the product's own loop,
+#: beside them.
 CITY_EXPERIMENT = AxisDefaults(planners=("SC", "PP", "SC-MP", "EXACT"), perception="yolo", link="sim",
                                risk_model="camera")
 CITY_SIM_PLANNERS = ("SC-MP", "PP")

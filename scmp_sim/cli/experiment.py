@@ -26,6 +26,7 @@ import zlib
 from pathlib import Path
 
 from planner.online import PLANNERS
+from planner.sensing import SENSING_MODELS
 
 from scmp_sim.cli import options
 from scmp_sim.cli.worlds import load_world, print_world_warnings
@@ -59,6 +60,15 @@ def _needs_city(risk_model: str) -> bool:
     """Whether ``--risk-model`` names a model that needs buildings and yards (an unknown name is
     the registry's one-line error)."""
     return RISK_MODELS.capabilities(risk_model).needs_city
+
+
+def _check_grid_sensing(args, family) -> None:
+    """The paper's grid experiments draw random voxel worlds and sense with ``family.sensing``
+    only (the view radius R is their axis): another ``--sensing`` is a one-line error."""
+    if args.sensing and SENSING_MODELS.canonical(args.sensing) != family.sensing:
+        raise UserError(f"--sensing {args.sensing}: {args.name} senses with {family.sensing} only (the paper's grid "
+                        "model on random voxel worlds, which have no buildings to see); use it with --sim --worlds "
+                        "CITY, or run `scmp-sim experiment city`")
 
 
 def _sweep_options(args, jobs: int) -> SweepOptions:
@@ -114,6 +124,7 @@ def cmd_experiment(args) -> int:
         if args.profile or args.set:
             raise UserError("--profile and --set are for the grid experiment (without --sim)")
         return cmd_experiment_sim(args)
+    _check_grid_sensing(args, GRID_EXPERIMENT)
     if args.risk_model and _needs_city(args.risk_model):
         raise UserError(f"--risk-model {args.risk_model} needs a city (buildings and their yards); {args.name} draws "
                         "random voxel worlds with none: use it with --sim --worlds CITY, or run `scmp-sim experiment "
@@ -150,6 +161,7 @@ def cmd_experiment_ablation(args) -> int:
                         "--risk-model camera)")
     if args.profile or args.set:
         raise UserError("experiment ablation runs every profile variant itself (no --profile or --set)")
+    _check_grid_sensing(args, ABLATION)
     runs = _check_runs(args.runs if args.runs is not None else GRID_DEFAULT_RUNS)
     jobs = args.jobs if args.jobs and args.jobs > 0 else (os.cpu_count() or 1)
     planners = _planners(args, ABLATION)
@@ -183,7 +195,7 @@ def cmd_experiment_sim(args) -> int:
         raise UserError(f"--coupling must be on, off or both, got {args.coupling!r}")
     planners = _planners(args, SIM_EXPERIMENT)
     for w in worlds:
-        sc = load_world(w, args.data_dir, risk_model=args.risk_model)   # fails fast, one line, before anything flies
+        sc = load_world(w, args.data_dir, risk_model=args.risk_model, sensing=args.sensing)  # one line, before flying
         if sc.city is None:
             raise UserError(f"--worlds: {w} is a pure grid world with no city to fly in")
     out = Path(args.out) if args.out else Path("out") / f"{args.name}-sim"
@@ -191,7 +203,8 @@ def cmd_experiment_sim(args) -> int:
     jobs = args.jobs if args.jobs and args.jobs > 0 else 1
     opts = _sweep_options(args, jobs)
     return _print(sim_experiment(args.name, worlds, runs, args.seed, planners, perceptions, args.coupling, conds,
-                                 args.data_dir, args.cache_dir, out, opts, risk_model=args.risk_model))
+                                 args.data_dir, args.cache_dir, out, opts, risk_model=args.risk_model,
+                                 sensing=args.sensing))
 
 
 def _city_worlds(args) -> tuple[list[str], dict[str, str]]:
@@ -230,7 +243,7 @@ def cmd_experiment_city(args) -> int:
     for w in worlds:
         from scmp_sim.experiments.workers import cached_world  # trimesh via world.mesh: keep `--help` fast
 
-        sc = cached_world(w, args.data_dir, risk_model)   # one line, before anything runs; the driver reuses it
+        sc = cached_world(w, args.data_dir, risk_model, args.sensing)   # one line, before anything runs; reused
         print_world_warnings(sc)
         if sc.city is None or sc.grid is None:
             raise UserError(f"--worlds: {w} is a pure grid world with no city (experiment city needs buildings)")
@@ -239,7 +252,8 @@ def cmd_experiment_city(args) -> int:
     out = Path(args.out) if args.out else Path("out") / ("city" if risk_model == CITY_EXPERIMENT.risk_model
                                                          else f"city-{risk_model}")
     return _print(city_experiment(worlds, runs, args.seed, planners, risk_model, args.data_dir, args.cache_dir, out,
-                                  opts, sim_runs=sim, perception=perception, notes=notes, layer=args.layer))
+                                  opts, sim_runs=sim, perception=perception, notes=notes, layer=args.layer,
+                                  sensing=args.sensing))
 
 
 def register(sub) -> None:
@@ -268,6 +282,8 @@ def register(sub) -> None:
                                          f"{','.join(CITY_EXPERIMENT.planners)})")
     options.risk_model(p, None, f"{GRID_EXPERIMENT.risk_model} for table1/table2/fig3 (a model that needs a city: "
                                 f"with --sim only), {CITY_EXPERIMENT.risk_model} for city, the world file's with --sim")
+    options.sensing(p, None, f"{GRID_EXPERIMENT.sensing} for table1/table2/fig3 and ablation (their only one), the "
+                             "risk model's for city (camera: camera, sphere: radius), the world file's with --sim")
     p.add_argument("--out", default=None,
                    help="output folder (default out/<name>; --sim: out/<name>-sim; city --risk-model sphere: "
                         "out/city-sphere)")

@@ -2,7 +2,7 @@
 
 Each function adds one option to an argparse parser; the commands' modules call them instead of
 spelling the option out. The extension axes' options (``--planner(s)``, ``--perception``,
-``--link``, ``--risk-model``) take their names, aliases and descriptions from the axis's registry
+``--link``, ``--risk-model``, ``--sensing``) take their names, aliases and descriptions from the axis's registry
 and their defaults from a command family of :mod:`scmp_sim.command_defaults`; the value is
 checked where it is used (the registry's one-line error), not by argparse, so that every
 spelling the registry accepts (any case, aliases) is accepted.
@@ -15,6 +15,7 @@ the light registries (:mod:`planner.online`, :mod:`scmp_sim.sensing.factory`,
 from __future__ import annotations
 
 from planner.online import PLANNERS
+from planner.sensing import SENSING_MODELS
 
 from scmp_sim.command_defaults import AxisDefaults
 from scmp_sim.links import LINKS
@@ -76,6 +77,17 @@ def risk_model(p, family: AxisDefaults | None = None, default_text: str | None =
     text = default_text or (default if default else f"the world file's [risk] model, else {DEFAULT_RISK_MODEL}")
     p.add_argument("--risk-model", default=default, metavar="NAME",
                    help=f"privacy risk model: {RISK_MODELS.help_text()}; default: {text}")
+
+
+def sensing(p, family: AxisDefaults | None = None, default_text: str | None = None) -> None:
+    """``--sensing NAME``: the grid sensing model the mission senses with
+    (:data:`planner.sensing.SENSING_MODELS`, any case or an alias); default ``family.sensing``
+    (None: the world file's [mission] sensing, else its risk model's)."""
+    default = family.sensing if family is not None else None
+    text = default_text or (default if default else
+                            "the world file's [mission] sensing, else its risk model's (sphere: radius, camera: camera)")
+    p.add_argument("--sensing", default=default, metavar="NAME",
+                   help=f"grid sensing model: {SENSING_MODELS.help_text()}; default: {text}")
 
 
 def planner(p, family: AxisDefaults, extra: str = "") -> None:

@@ -31,7 +31,8 @@ def _fmt_path(cells: np.ndarray, modes: np.ndarray, nominal: int) -> str:
 
 
 def cmd_plan(args) -> int:
-    sc = load_world(args.mission, args.data_dir, args.seed, flight=False, risk_model=args.risk_model)
+    sc = load_world(args.mission, args.data_dir, args.seed, flight=False, risk_model=args.risk_model,
+                    sensing=args.sensing)
     mission = sc.mission
     view_radius = sc.view_radius if args.view_radius is None else args.view_radius
     if view_radius < 0:
@@ -46,7 +47,7 @@ def cmd_plan(args) -> int:
     b = mission.budget
     print(f"mission {sc.source}: grid {w.shape}, {int(w.obstacles.sum())} obstacle cells, "
           f"{w.n_regions} private regions ({int(sc.prior.sum())} known before flight), "
-          f"start {w.start} goal {w.goal}, T_b {b.t_b:g} T_plan {b.t_plan:g}, R {view_radius:g}")
+          f"start {w.start} goal {w.goal}, T_b {b.t_b:g} T_plan {b.t_plan:g}, R {view_radius:g}, sensing {sc.sensing}")
     print(f"reference path ((4) on the prior map; {ref.steps} steps, prior-map risk {ref.risk:.3f}): "
           f"{_fmt_path(ref.path, np.zeros(len(ref.path), dtype=int), 0)}")
     full = Knowledge(mission.world, mission.camera, np.ones(w.n_regions, dtype=bool))
@@ -93,6 +94,7 @@ def register(sub) -> None:
                        description=__doc__.splitlines()[0])
     options.world_arg(p, dest="mission")
     options.risk_model(p, PLAN)
+    options.sensing(p, PLAN)
     options.data_dir(p)
     p.add_argument("--gps", action="store_true", help="also print the reference waypoints as lat/lon/alt")
     options.planner(p, PLAN, "(s), comma-separated, or 'all'")

@@ -95,7 +95,8 @@ def _run(args, made: MadeDirs) -> int:
                    exploration_rate=args.exploration_rate,
                    config=MissionConfig(couple_camera=not args.decouple_camera, pose_hz=args.pose_hz))
     _check_options(args)
-    sc = load_world(args.world, args.data_dir, args.seed if not args.world else 0, risk_model=args.risk_model)
+    sc = load_world(args.world, args.data_dir, args.seed if not args.world else 0, risk_model=args.risk_model,
+                    sensing=args.sensing)
     check_flyable(sc)
     name = f"{sc.name}-{spec.planner.lower()}-{spec.perception}-seed{args.seed}"
     perception = make_run_perception(sc, spec)
@@ -150,6 +151,7 @@ def register(sub) -> None:
                        epilog=__doc__.split("\n\n", 1)[1], formatter_class=argparse.RawDescriptionHelpFormatter)
     options.world_arg(p)
     options.risk_model(p, FLIGHT)
+    options.sensing(p, FLIGHT)
     options.planner(p, FLIGHT)
     options.perception(p, FLIGHT)
     p.add_argument("--seed", type=int, default=0, help="seed of the prior-map draw (and of the default world)")

@@ -40,9 +40,10 @@ def print_world_warnings(sc: Scenario) -> None:
 
 
 def load_world(world: str | None, data_dir: str | None = None, seed: int = 0, *, flight: bool = True,
-               risk_model: str | None = None, check_endpoints: bool = True) -> Scenario:
+               risk_model: str | None = None, check_endpoints: bool = True, sensing: str | None = None) -> Scenario:
     """:func:`scmp_sim.world.defaults.load_world` (same arguments), then its warnings on stderr
     (:func:`print_world_warnings`)."""
-    sc = _load_world(world, data_dir, seed, flight=flight, risk_model=risk_model, check_endpoints=check_endpoints)
+    sc = _load_world(world, data_dir, seed, flight=flight, risk_model=risk_model, check_endpoints=check_endpoints,
+                     sensing=sensing)
     print_world_warnings(sc)
     return sc

@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import math
 import zlib
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -181,9 +181,8 @@ def pair_mission(scenario, pair: Pair) -> Mission:
     m = scenario.mission
     if (pair.start, pair.goal) == (tuple(m.world.start), tuple(m.world.goal)):
         return m
-    w = m.world
-    gw = GridWorld(w.obstacles, w.region_centres, w.region_classes, pair.start, pair.goal, w.risk_classes, w.stencils)
-    return Mission(gw, TimeBudget(pair.t_b, m.budget.delta, m.budget.eta), m.camera)
+    gw = replace(m.world, start=pair.start, goal=pair.goal)     # stencils and views kept
+    return Mission(gw, TimeBudget(pair.t_b, m.budget.delta, m.budget.eta), m.camera, sensing=m.sensing)
 
 
 def seconds_at_levels(levels: np.ndarray, cells: np.ndarray, modes: np.ndarray, step_seconds: float,
@@ -214,21 +213,27 @@ def _pair_tag(index: int, layer: int | None) -> str:
     return f"p{index}" + ("" if layer is None else f"L{int(layer)}")
 
 
+def _models(risk_model: str, sensing: str | None) -> str:
+    """``<risk model>``, with ``+<sensing>`` where a grid sensing model was named."""
+    return risk_model + (f"+{sensing}" if sensing else "")
+
+
 def city_episode_id(world: str, risk_model: str, index: int, planner: str, seed: int,
-                    layer: int | None = None) -> str:
-    return f"city/{world}/{risk_model}/{_pair_tag(index, layer)}/{planner}@{seed}"
+                    layer: int | None = None, sensing: str | None = None) -> str:
+    return f"city/{world}/{_models(risk_model, sensing)}/{_pair_tag(index, layer)}/{planner}@{seed}"
 
 
 def city_sim_episode_id(world: str, risk_model: str, index: int, planner: str, perception: str, seed: int,
-                        layer: int | None = None) -> str:
-    return f"city-sim/{world}/{risk_model}/{_pair_tag(index, layer)}/{planner}/{perception}@{seed}"
+                        layer: int | None = None, sensing: str | None = None) -> str:
+    return f"city-sim/{world}/{_models(risk_model, sensing)}/{_pair_tag(index, layer)}/{planner}/{perception}@{seed}"
 
 
 def _base(sc, risk_model: str, pair: Pair, pseed: int, er: float) -> dict:
     return {"world": sc.name, "risk_model": risk_model, "pair": pair.index,
             "start": ",".join(str(v) for v in pair.start), "goal": ",".join(str(v) for v in pair.goal),
             "distance": manhattan(pair.start, pair.goal), "t_b": pair.t_b, "prior_seed": pseed,
-            "exploration_rate": er, "view_radius": float(sc.view_radius), "step_seconds": float(sc.step_seconds)}
+            "exploration_rate": er, "view_radius": float(sc.view_radius), "step_seconds": float(sc.step_seconds),
+            "sensing": sc.mission.sensing}
 
 
 def run_city_pair(sc, truth, levels: np.ndarray, risk_model: str, pair: Pair, seed: int,

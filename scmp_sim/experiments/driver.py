@@ -244,16 +244,18 @@ def ablation_experiment(runs: int, seed: int, planners: tuple[str, ...], out: Pa
 def sim_experiment(name: str, worlds: list[str], runs: int, seed: int, planners: tuple[str, ...],
                    perceptions: list[str], coupling: str, conditions: list[tuple[float, float]],
                    data_dir: str | None, cache_dir: str | None, out: Path, opts: SweepOptions,
-                   risk_model: str | None = None) -> ExperimentOutput:
+                   risk_model: str | None = None, sensing: str | None = None) -> ExperimentOutput:
     """``experiment NAME --sim``: each (R, ER) of ``conditions`` flown ``runs`` times (prior-map
     seeds ``seed * 1000 + i``) on each of ``worlds`` in the full simulation, per planner,
     perception and camera coupling (``coupling``: a key of COUPLINGS), each mission beside its
     grid episode. A perception that reads no pixels (the oracle) ignores the camera, so with both
     couplings it flies coupled only.
-    ``risk_model``: sphere | camera for every world (None: each world file's own)."""
+    ``risk_model``: sphere | camera for every world (None: each world file's own); ``sensing``
+    likewise the grid sensing model."""
     prepare_out(out)
     couplings = COUPLINGS[coupling]
-    tasks = sim_tasks([(w, data_dir, cache_dir, seed * 1000 + i, r, er, p, per, cp, SIM_CONTROL_HZ, risk_model)
+    tasks = sim_tasks([(w, data_dir, cache_dir, seed * 1000 + i, r, er, p, per, cp, SIM_CONTROL_HZ, risk_model,
+                        sensing)
                        for w in worlds for (r, er) in conditions for i in range(runs) for per in perceptions
                        for cp in couplings for p in planners
                        if not (cp is False and True in couplings and not PERCEPTIONS.capabilities(per).needs_images)])
@@ -266,7 +268,7 @@ def sim_experiment(name: str, worlds: list[str], runs: int, seed: int, planners:
 
     summary = summarise_sim(rows)
     meta = {"experiment": name, "mode": "sim", "worlds": worlds, "runs": runs, "seed": seed,
-            "risk_model": risk_model,
+            "risk_model": risk_model, "sensing": sensing,
             "planners": list(planners), "perception": perceptions, "coupling": coupling,
             "missions": len(tasks), "failed": rep.failed_episodes, "executor": sw.where, "wall_s": sw.wall_s,
             "conditions": [{"view_radius": r, "exploration_rate": e} for r, e in conditions]}
@@ -281,13 +283,14 @@ def sim_experiment(name: str, worlds: list[str], runs: int, seed: int, planners:
 def city_experiment(worlds: list[str], runs: int, seed: int, planners: tuple[str, ...], risk_model: str,
                     data_dir: str | None, cache_dir: str | None, out: Path, opts: SweepOptions, sim_runs: int = 0,
                     perception: str = "yolo", notes: dict[str, str] | None = None,
-                    layer: int | None = None) -> ExperimentOutput:
+                    layer: int | None = None, sensing: str | None = None) -> ExperimentOutput:
     """``experiment city``: on each world, ``runs`` start/goal pairs each with its own prior map
     (:mod:`scmp_sim.experiments.city`), every planner on each under ``risk_model``; with
     ``sim_runs`` K > 0 the first K pairs of each world are also flown in the SIL loop (SC-MP and
     PP, ``perception``) beside their grid episodes. ``notes``: per world name, text appended to
     its table title (e.g. the embedded city standing in for missing data); ``layer``: the grid
-    layer the pairs are flown on (None: each world's own start layer). The worlds are loaded
+    layer the pairs are flown on (None: each world's own start layer); ``sensing``: the grid
+    sensing model (None: each world's, its risk model's). The worlds are loaded
     here first (a one-line error before anything runs), which also builds and disk-caches their
     stencils and DORI level fields once, so that pool workers only read the cache."""
     # the worker caches import trimesh (scmp_sim.world.mesh): only for the city experiment
@@ -297,8 +300,10 @@ def city_experiment(worlds: list[str], runs: int, seed: int, planners: tuple[str
     pairs: dict[str, list] = {}
     info = []
     name_notes: dict[str, str] = {}
+    sensed_with: dict[str, str] = {}
     for w in worlds:
-        sc = cached_world(w, data_dir, risk_model)
+        sc = cached_world(w, data_dir, risk_model, sensing)
+        sensed_with[w] = sc.mission.sensing
         level_names(sc)
         cached_levels(sc)
         pairs[w] = draw_pairs(sc, seed, runs, layer)
@@ -308,15 +313,15 @@ def city_experiment(worlds: list[str], runs: int, seed: int, planners: tuple[str
                      "regions": int(sc.mission.world.n_regions), "exploration_rate": exploration_rate(sc),
                      "view_radius": float(sc.view_radius), "step_seconds": float(sc.step_seconds),
                      "pairs": [p.as_json() for p in pairs[w]]})
-    tasks = city_tasks(pairs, data_dir, risk_model, seed, planners, layer)
+    tasks = city_tasks(pairs, data_dir, risk_model, seed, planners, layer, sensing, sensed_with)
     sim_planners = CITY_SIM_PLANNERS
     if sim_runs > 0:
         tasks += city_sim_tasks({w: ps[:sim_runs] for w, ps in pairs.items()}, data_dir, cache_dir, risk_model, seed,
-                                sim_planners, perception, SIM_CONTROL_HZ, layer)
+                                sim_planners, perception, SIM_CONTROL_HZ, layer, sensing, sensed_with)
     sw = run_tasks(tasks, out, opts)
     rows, rep = sw.rows, sw.report
     summary = summarise_city(rows)
-    meta = {"experiment": "city", "risk_model": risk_model, "worlds": info, "runs": runs, "seed": seed,
+    meta = {"experiment": "city", "risk_model": risk_model, "sensing": sensed_with, "worlds": info, "runs": runs, "seed": seed,
             "layer": layer,
             "planners": list(planners), "sim_runs": sim_runs, "sim_planners": list(sim_planners) if sim_runs else [],
             "perception": perception if sim_runs else None, "episodes": len(rows), "failed": rep.failed_episodes,

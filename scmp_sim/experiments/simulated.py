@@ -42,14 +42,14 @@ from scmp_sim.outputs.report import ReportCollector, privacy_report
 
 def sim_task(world: str, data_dir: str | None, cache_dir: str | None, run_seed: int, view_radius: float,
              er: float, planner: str, perception: str, coupled: bool, control_hz: int,
-             risk_model: str | None = None) -> list[dict]:
+             risk_model: str | None = None, sensing: str | None = None) -> list[dict]:
     """One SIL mission and, on the same world and prior map, its grid episode (two rows).
 
     view_radius: cells (the oracle's and the grid model's); er: exploration rate in [0, 1];
     coupled: the gimbal really moves (False: perception through the nominal camera);
     control_hz: the flight controller's rate, a divisor of the 240 Hz physics; risk_model:
-    sphere | camera (None: the world file's)."""
-    sc = cached_world(world, data_dir, risk_model)
+    sphere | camera (None: the world file's); sensing: the grid sensing model (None: the world's)."""
+    sc = cached_world(world, data_dir, risk_model, sensing)
     n = sc.mission.world.n_regions
     prior = prior_mask(np.random.default_rng(run_seed), n, er)
     base = {"world": sc.name, "run_seed": run_seed, "view_radius": view_radius, "exploration_rate": er,
@@ -93,11 +93,11 @@ def summarise_sim(rows: list[dict]) -> list[dict]:
 
 
 def city_sim_task(world: str, data_dir: str | None, cache_dir: str | None, risk_model: str, pair: Pair, seed: int,
-                  planner: str, perception: str, control_hz: int) -> list[dict]:
+                  planner: str, perception: str, control_hz: int, sensing: str | None = None) -> list[dict]:
     """One SIL mission of a city pair (see the module docstring) and its grid episode: two rows,
     ``mode`` ``grid-paired`` and ``sim``. The mission flies the pair's start/goal and budget, the
     prior map of the grid episode (``run_mission(seed=prior_seed)`` with the world's ER)."""
-    sc = cached_world(world, data_dir, risk_model)
+    sc = cached_world(world, data_dir, risk_model, sensing)
     levels = cached_levels(sc)
     g = run_city_pair(sc, cached_truth(sc), levels, risk_model, pair, seed, (planner,))[0]
     g["mode"] = "grid-paired"

@@ -11,8 +11,9 @@ start/goal pair and prior map of a real city (:func:`scmp_sim.experiments.city.r
 episode: ``grid/<group>/w<index>/R<r>/ER<er>/<planner>@<seed>[/<choices>]`` (``<choices>`` the non-paper
 choices, ``planner.choices.Choices.key``),
 ``sim/<world>/R<r>/ER<er>/<planner>/<perception>/<coupled|nominal>/s<seed>/<grid|sim>``,
-``city/<world>/<risk model>/p<pair>[L<layer>]/<planner>@<seed>`` and
-``city-sim/<world>/<risk model>/p<pair>[L<layer>]/<planner>/<perception>@<seed>/<grid|sim>``
+``city/<world>/<risk model>[+<sensing>]/p<pair>[L<layer>]/<planner>@<seed>`` and
+``city-sim/<world>/<risk model>[+<sensing>]/p<pair>[L<layer>]/<planner>/<perception>@<seed>/<grid|sim>``
+(``+<sensing>``: the grid sensing model the world sensed with)
 (``L<layer>`` where --layer chose the flight layer).
 
 The runners (``run_grid_task``, ``run_sim_task``, ``run_city_task``, ``run_city_sim_task``) are
@@ -84,17 +85,18 @@ def run_grid_task(params: dict) -> list[dict]:
 
 
 #: The parameters of a sim-episode task: :func:`sim_task`'s arguments, in order (the last,
-#: ``risk_model``, may be left out: the world file's model).
+#: ``risk_model`` and ``sensing``, may be left out: the world file's models).
 SIM_ARGS = ("world", "data_dir", "cache_dir", "run_seed", "view_radius", "er", "planner", "perception", "coupled",
-            "control_hz", "risk_model")
+            "control_hz", "risk_model", "sensing")
 
 
 def sim_episode_id(a: dict) -> str:
-    """The id; ``/<risk model>`` is appended only where --risk-model chose one (so results of
-    the world files' own models keep their ids)."""
-    rm = a.get("risk_model")
+    """The id; ``/<risk model>`` and ``/sensing-<model>`` are appended only where --risk-model or
+    --sensing chose one (so results of the world files' own models keep their ids)."""
+    rm, se = a.get("risk_model"), a.get("sensing")
     return (f"sim/{a['world']}/R{_num(a['view_radius'])}/ER{_num(a['er'])}/{a['planner']}/{a['perception']}/"
-            f"{'coupled' if a['coupled'] else 'nominal'}/s{a['run_seed']}" + (f"/{rm}" if rm else ""))
+            f"{'coupled' if a['coupled'] else 'nominal'}/s{a['run_seed']}" + (f"/{rm}" if rm else "")
+            + (f"/sensing-{se}" if se else ""))
 
 
 def sim_tasks(arg_tuples) -> list[Task]:
@@ -103,6 +105,7 @@ def sim_tasks(arg_tuples) -> list[Task]:
     for t in arg_tuples:
         a = dict(zip(SIM_ARGS, t))
         a.setdefault("risk_model", None)
+        a.setdefault("sensing", None)
         a["coupled"] = bool(a["coupled"])
         eid = sim_episode_id(a)
         tasks.append(Task("sim-episode", a, (eid + "/grid", eid + "/sim")))
@@ -124,16 +127,20 @@ def run_sim_task(params: dict) -> list[dict]:
 
 
 def city_tasks(worlds: dict[str, list[Pair]], data_dir: str | None, risk_model: str, seed: int,
-               planners: tuple[str, ...], layer: int | None = None) -> list[Task]:
+               planners: tuple[str, ...], layer: int | None = None, sensing: str | None = None,
+               sensed_with: dict[str, str] | None = None) -> list[Task]:
     """One task per (world, pair): every planner on the pair and its prior map. ``worlds`` maps a
-    world name (as --worlds gives it) to its drawn pairs; ``layer``: --layer (None: the worlds' own)."""
+    world name (as --worlds gives it) to its drawn pairs; ``layer``: --layer (None: the worlds' own);
+    ``sensing``: --sensing (None: each world's); ``sensed_with``: per world, the sensing model it
+    resolved to, named in the episode ids (a result sensed otherwise is never taken for it)."""
     tasks = []
     for w, pairs in worlds.items():
+        sw = (sensed_with or {}).get(w)
         for pr in pairs:
-            eps = tuple(city_episode_id(w, risk_model, pr.index, p, seed, layer) for p in planners)
+            eps = tuple(city_episode_id(w, risk_model, pr.index, p, seed, layer, sw) for p in planners)
             tasks.append(Task("city-pair", {"world": w, "data_dir": data_dir, "risk_model": risk_model,
                                             "seed": int(seed), "pair": pr.as_json(), "planners": list(planners),
-                                            "layer": layer}, eps))
+                                            "layer": layer, "sensing": sensing, "sensed_with": sw}, eps))
     return tasks
 
 
@@ -143,28 +150,31 @@ def run_city_task(params: dict) -> list[dict]:
     # scmp_sim.world.mesh (trimesh) through the worker caches: only for city tasks
     from scmp_sim.experiments.workers import cached_levels, cached_truth, cached_world
 
-    sc = cached_world(params["world"], params["data_dir"], params["risk_model"])
+    sc = cached_world(params["world"], params["data_dir"], params["risk_model"], params.get("sensing"))
     pair = Pair.from_json(params["pair"])
     rows = run_city_pair(sc, cached_truth(sc), cached_levels(sc), params["risk_model"], pair, params["seed"],
                          tuple(params["planners"]))
-    ids = [city_episode_id(params["world"], params["risk_model"], pair.index, p, params["seed"], params.get("layer"))
-           for p in params["planners"]]
+    ids = [city_episode_id(params["world"], params["risk_model"], pair.index, p, params["seed"], params.get("layer"),
+                           params.get("sensed_with")) for p in params["planners"]]
     return [{"episode": e, **r} for e, r in zip(ids, rows)]
 
 
 def city_sim_tasks(worlds: dict[str, list[Pair]], data_dir: str | None, cache_dir: str | None, risk_model: str,
                    seed: int, planners: tuple[str, ...], perception: str, control_hz: int,
-                   layer: int | None = None) -> list[Task]:
-    """One task per (world, pair, planner) SIL mission (two records: its grid episode and the mission)."""
+                   layer: int | None = None, sensing: str | None = None,
+                   sensed_with: dict[str, str] | None = None) -> list[Task]:
+    """One task per (world, pair, planner) SIL mission (two records: its grid episode and the
+    mission); ``sensing``, ``sensed_with`` as in :func:`city_tasks`."""
     tasks = []
     for w, pairs in worlds.items():
+        sw = (sensed_with or {}).get(w)
         for pr in pairs:
             for p in planners:
-                eid = city_sim_episode_id(w, risk_model, pr.index, p, perception, seed, layer)
+                eid = city_sim_episode_id(w, risk_model, pr.index, p, perception, seed, layer, sw)
                 tasks.append(Task("city-sim", {"world": w, "data_dir": data_dir, "cache_dir": cache_dir,
                                                "risk_model": risk_model, "seed": int(seed), "pair": pr.as_json(),
                                                "planner": p, "perception": perception, "control_hz": control_hz,
-                                               "layer": layer},
+                                               "layer": layer, "sensing": sensing, "sensed_with": sw},
                                   (eid + "/grid", eid + "/sim")))
     return tasks
 
@@ -177,9 +187,9 @@ def run_city_sim_task(params: dict) -> list[dict]:
 
     rows = city_sim_task(params["world"], params["data_dir"], params["cache_dir"], params["risk_model"],
                          Pair.from_json(params["pair"]), params["seed"], params["planner"], params["perception"],
-                         params["control_hz"])
+                         params["control_hz"], params.get("sensing"))
     eid = city_sim_episode_id(params["world"], params["risk_model"], params["pair"]["index"], params["planner"],
-                              params["perception"], params["seed"], params.get("layer"))
+                              params["perception"], params["seed"], params.get("layer"), params.get("sensed_with"))
     by_mode = {r["mode"]: r for r in rows}
     return [{"episode": eid + "/grid", **by_mode["grid-paired"]},
             {"episode": eid + "/sim", **by_mode["sim"], "worker_loads": dict(LOADS)}]

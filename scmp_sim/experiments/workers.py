@@ -33,12 +33,13 @@ _LEVELS: dict = {}
 LOADS = {"worlds": 0, "meshes": 0, "detectors": 0}
 
 
-def cached_world(world: str, data_dir: str | None, risk_model: str | None = None):
+def cached_world(world: str, data_dir: str | None, risk_model: str | None = None, sensing: str | None = None):
     """The Scenario of ``world`` (a name under worlds/ or a file; 'default' the embedded flight
-    default) under ``risk_model`` (None: the world file's), imported once per process."""
-    key = (world, data_dir, risk_model)
+    default) under ``risk_model`` and grid sensing model ``sensing`` (None: the world file's),
+    imported once per process."""
+    key = (world, data_dir, risk_model, sensing)
     if key not in _WORLDS:
-        _WORLDS[key] = load_world(world, data_dir, risk_model=risk_model)
+        _WORLDS[key] = load_world(world, data_dir, risk_model=risk_model, sensing=sensing)
         LOADS["worlds"] += 1
     return _WORLDS[key]
 

@@ -1,7 +1,9 @@
 """A run's event stream without the simulator: a grid-level flight with the real planner.
 
 :func:`grid_events` flies a scenario's mission the way ``planner.episode.run_episode`` does
-(sense every region within the view radius, plan with SC-MP / PP / SC / EXACT, move one cell),
+(sense through the mission's grid sensing model, as the grid episode does: the paper's view
+radius, or the camera's view table under the camera model; plan with SC-MP / PP / SC / EXACT,
+move one cell),
 and publishes the same events the physical mission loop does (``scmp_sim.mission.events``): RunStarted
 with the real buildings, regions and reference plan, PlanChanged with the phase that produced
 each change, StepArrived, MapUpdate, and PoseSample at ``pose_hz`` along straight moves between
@@ -9,8 +11,8 @@ cell centres at the cruise speed (heading along the move, gimbal at the camera m
 
 Why: the viewers, the video recorder and their tests need a real-looking run (real world, real
 plans, real phases) without paying for physics; it also previews a world's flight in a viewer
-in seconds. It is not a simulation: there is no dynamics, no camera and no perception (regions
-are found by the view radius, as in the grid evaluation).
+in seconds. It is not a simulation: there is no dynamics, no camera images and no perception (regions
+are found by the grid sensing model, as in the grid evaluation).
 """
 
 from __future__ import annotations
@@ -106,7 +108,7 @@ def grid_events(scenario, planner: str = "SC-MP", pose_hz: float = 5.0, seed: in
     centre = lambda c: origin + (np.asarray(c, dtype=float) + 0.5) * cs     # noqa: E731
     truth = GroundTruth(mission)
     knowledge = Knowledge(w, mission.camera, sc.prior)
-    sensor = make_sensor(w, sc.view_radius)
+    sensor = make_sensor(w, sc.view_radius, mission.sensing)
     pl = make_planner(planner)
     ref = pl.start(mission, knowledge)
     t = 0.0

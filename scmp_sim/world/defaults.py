@@ -42,17 +42,19 @@ def flight_default_data(seed: int = 0) -> dict:
 
 
 def load_world(world: str | None, data_dir: str | None = None, seed: int = 0, *,
-               flight: bool = True, risk_model: str | None = None, check_endpoints: bool = True) -> Scenario:
+               flight: bool = True, risk_model: str | None = None, check_endpoints: bool = True,
+               sensing: str | None = None) -> Scenario:
     """The scenario of ``world`` (a name under worlds/ or a world file), or, for None or
     ``'default'``, the embedded default of seed ``seed``: the flight default (``flight=True``,
     ``scmp-sim run``) or the grid default (``scmp-sim plan``). Bad input raises a one-line
     :class:`~scmp_sim.world.city.WorldDataError`; ``check_endpoints`` False loads a world whose
-    start or goal is not free, to be described (``Scenario.blocked_endpoints``)."""
+    start or goal is not free, to be described (``Scenario.blocked_endpoints``); ``sensing``: the
+    grid sensing model (None: the world file's, else its risk model's)."""
     if world and world != "default":
-        return load_scenario(world, data_dir, risk_model=risk_model, check_endpoints=check_endpoints)
+        return load_scenario(world, data_dir, risk_model=risk_model, check_endpoints=check_endpoints, sensing=sensing)
     if flight:
         return scenario_from_dict(flight_default_data(seed), "default",
                                   f"<embedded synthetic city, seed {seed}, layer {FLIGHT_LAYER}>", None,
-                                  risk_model=risk_model, check_endpoints=check_endpoints)
+                                  risk_model=risk_model, check_endpoints=check_endpoints, sensing=sensing)
     return scenario_from_dict(grid_default_data(seed), "default", f"<embedded synthetic city, seed {seed}>", None,
-                              risk_model=risk_model, check_endpoints=check_endpoints)
+                              risk_model=risk_model, check_endpoints=check_endpoints, sensing=sensing)

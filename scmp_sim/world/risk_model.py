@@ -41,12 +41,16 @@ class RiskModelTraits:
     [camera_modes]); r_high_spheres: a region's risk is eq (1)'s sphere, so the viewers draw the
     r_high spheres (else only the r_low zones, presence denied, and the yards); region_split:
     the planner's risk is a sum of per-region stencils whose split the mission loop logs per step
-    (``region_risk``), which the privacy report sums per region."""
+    (``region_risk``), which the privacy report sums per region; sensing: the grid sensing model
+    (a name of :data:`planner.sensing.SENSING_MODELS`) a world planning with it senses with when
+    neither the command nor the world file names one: the model whose geometry matches (the
+    sphere model's view radius R; the camera model's camera)."""
 
     needs_city: bool
     needs_camera_modes: bool
     r_high_spheres: bool
     region_split: bool
+    sensing: str = "radius"
 
 
 def _sphere(gmap, world, camera_risk):
@@ -67,10 +71,10 @@ def _camera(gmap, world, camera_risk):
 RISK_MODELS: Registry[RiskModelTraits] = Registry("risk model", WorldDataError, "--risk-model", RiskModelTraits)
 RISK_MODELS.register("sphere", _sphere, "the paper's eq (1): risk spheres r_high around each region's centre cell",
                      capabilities=RiskModelTraits(needs_city=False, needs_camera_modes=False, r_high_spheres=True,
-                                                  region_split=False))
+                                                  region_split=False, sensing="radius"))
 RISK_MODELS.register("camera", _camera, "what the gimbal camera resolves of each region's yard, in DORI levels",
                      capabilities=RiskModelTraits(needs_city=True, needs_camera_modes=True, r_high_spheres=False,
-                                                  region_split=True))
+                                                  region_split=True, sensing="camera"))
 
 #: A world file's model when its ``[risk] model`` is absent: the paper's.
 DEFAULT_RISK_MODEL = "sphere"

@@ -51,6 +51,8 @@ obstacle_density?``)::
     delta = 0.125
     eta = 1.0
     view_radius = 3           # cells
+    sensing = "camera"        # grid sensing model (planner.sensing.SENSING_MODELS); default: the
+                              #   risk model's (sphere: radius, camera: camera)
     exploration_rate = 0.5    # ER: share of regions known before flight
     seed = 0                  # draws the prior map
     cruise_speed = 5.0        # m/s; one step = cell_size / cruise_speed seconds
@@ -76,12 +78,13 @@ import numpy as np
 import shapely
 
 from planner.generate import prior_mask, random_world
-from planner.model import BlockedEndpoint, CameraConfig, CameraMode, GridWorld, PlannerInputError, TimeBudget, manhattan
+from planner.model import BlockedEndpoint, CameraConfig, CameraMode, PlannerInputError, TimeBudget, manhattan
 from planner.online import Mission
+from planner.sensing import SENSING_MODELS
 
 from scmp_sim.resources import WORLDS_DIR, data_dir
 from scmp_sim.schema import INTEGER, NUMBER, STRING, Table, TableArray, array_of, check, read_toml, variants
-from scmp_sim.vehicle.camera_modes import CameraModeError, load_camera_modes, load_privacy
+from scmp_sim.vehicle.camera_modes import CameraModeError, load_camera_modes, load_privacy, load_sensing
 from scmp_sim.world.city import Building, BuildingClass, City, WorldDataError
 from scmp_sim.world.geo import GeoFrame
 from scmp_sim.world.geojson import load_geojson
@@ -116,7 +119,7 @@ CITY_GRID = Table({"cell_size": NUMBER, "shape": array_of(INTEGER), "centre": ar
                    "origin": array_of(NUMBER), "start": _CELL, "goal": _CELL})
 FRAME = Table({"lat": NUMBER, "lon": NUMBER, "alt": NUMBER})
 MISSION = Table({"t_b": NUMBER, "delta": NUMBER, "eta": NUMBER, "view_radius": NUMBER, "exploration_rate": NUMBER,
-                 "seed": INTEGER, "cruise_speed": NUMBER,
+                 "seed": INTEGER, "cruise_speed": NUMBER, "sensing": STRING,
                  "reference_via": array_of(array_of(INTEGER), "an array of [x, y, z] cells")})
 #: [risk]: which risk model the planner plans against, and the camera model's constants
 #: (defaults: assets/m100/params.toml [privacy]).
@@ -163,6 +166,14 @@ class Scenario:
     #: cell: only a world loaded with ``check_endpoints=False`` (``world info``, ``world map``) has
     #: any, and its mission is then only to be described (``Mission.describe_only``)
     blocked_endpoints: tuple[BlockedEndpoint, ...] = ()
+    #: the camera sensing model's view table build (scmp_sim.world.camera_sensing.CameraViews:
+    #: views, seconds, cache hit) when the mission senses with a model that needs views
+    sensing_build: object | None = None
+
+    @property
+    def sensing(self) -> str:
+        """The grid sensing model the mission senses with (``mission.sensing``)."""
+        return self.mission.sensing
 
     @property
     def step_seconds(self) -> float:
@@ -224,15 +235,15 @@ def _cell(t: dict, key: str, default) -> tuple[int, int, int]:
 
 
 def load_scenario(world: str | Path, data: str | Path | None = None, risk_model: str | None = None, *,
-                  check_endpoints: bool = True) -> Scenario:
+                  check_endpoints: bool = True, sensing: str | None = None) -> Scenario:
     """The world ``world`` (a name under worlds/ or a path) with its data files under ``data``
-    (default ``$SCMP_DATA_DIR``); ``risk_model`` and ``check_endpoints`` as in
+    (default ``$SCMP_DATA_DIR``); ``risk_model``, ``sensing`` and ``check_endpoints`` as in
     :func:`scenario_from_dict`. Bad input is a one-line WorldDataError naming the world file."""
     path = resolve_world(world)
     doc = read_toml(path, WorldDataError)
     try:
         return scenario_from_dict(doc, path.stem, str(path), data_dir(data), risk_model=risk_model,
-                                  check_endpoints=check_endpoints)
+                                  check_endpoints=check_endpoints, sensing=sensing)
     except (WorldDataError, PlannerInputError, ValueError) as e:
         msg = str(e)
         raise WorldDataError(msg if msg.startswith(str(path)) else f"{path}: {msg}") from None
@@ -290,10 +301,14 @@ def _boxes_city(src: dict, frame: GeoFrame, name: str) -> City:
 
 
 def scenario_from_dict(doc: dict, name: str, source: str, ddir: Path | None,
-                       risk_model: str | None = None, *, check_endpoints: bool = True) -> Scenario:
+                       risk_model: str | None = None, *, check_endpoints: bool = True,
+                       sensing: str | None = None) -> Scenario:
     """A world file's parsed TOML (or the same as a dict) -> :class:`Scenario`. ``source`` names
     the file in messages; ``ddir``: the data directory for osm/geojson files; ``risk_model``
-    overrides the file's ``[risk] model`` (``--risk-model``). The document is checked against
+    overrides the file's ``[risk] model`` (``--risk-model``), ``sensing`` its ``[mission] sensing``
+    (``--sensing``; neither given: the risk model's, :class:`RiskModelTraits` ``sensing``). A
+    sensing model that needs views (the camera's) has them built here (cached), which needs a
+    city and physical camera modes. The document is checked against
     :func:`world_schema` of its kind first. A start or goal that is not free to fly is a
     one-line error naming the cause and the nearest free cell; with ``check_endpoints`` False
     the world is loaded all the same, to be described (``Scenario.blocked_endpoints``)."""
@@ -318,21 +333,31 @@ def scenario_from_dict(doc: dict, name: str, source: str, ddir: Path | None,
         raise WorldDataError(f"{where} {model_name!r} is not one of {', '.join(RISK_MODELS)}"
                              f"{RISK_MODELS.hint(model_name)}")
     model_name, traits = model.name, model.capabilities
+    m = doc.get("mission", {})
+    sensing_name = sensing or m.get("sensing") or traits.sensing
+    sensing_entry = SENSING_MODELS.find(sensing_name)
+    if sensing_entry is None:
+        where = "--sensing" if sensing else "mission.sensing"
+        raise WorldDataError(f"{where} {sensing_name!r} is not one of {SENSING_MODELS.names_text()}"
+                             f"{SENSING_MODELS.hint(sensing_name)}")
+    sensing_name = sensing_entry.name
 
     if kind == "grid":
         if traits.needs_city:
             cityless = ", ".join(m for m in RISK_MODELS if not RISK_MODELS[m].capabilities.needs_city)
             raise WorldDataError(f"the {model_name} risk model needs a city (buildings and their yards); "
                                  f"a grid world has cells only: use {cityless}")
+        if sensing_entry.capabilities.needs_views:
+            raise WorldDataError(f"the {sensing_name} sensing model needs a city (buildings the camera sees); "
+                                 f"a grid world has cells only: use {_viewless()}")
         try:
             gm = parse_grid_mission(doc, source, check_endpoints)
         except GridFileError as e:
             raise WorldDataError(str(e)) from None
-        return Scenario(name, kind, source, description, gm.mission, gm.prior, gm.view_radius, 10.0, 5.0,
-                        blocked_endpoints=gm.blocked)
+        return Scenario(name, kind, source, description, replace(gm.mission, sensing=sensing_name), gm.prior,
+                        gm.view_radius, 10.0, 5.0, blocked_endpoints=gm.blocked)
 
     g = doc.get("grid", {})
-    m = doc.get("mission", {})
     cell = _num(g, "cell_size", 10.0, "grid")
     if cell <= 0:
         raise WorldDataError(f"grid.cell_size must be > 0 m, got {cell:g}")
@@ -412,13 +437,25 @@ def scenario_from_dict(doc: dict, name: str, source: str, ddir: Path | None,
     camera_risk = camera_risk_of(camera, risk_t, required=traits.needs_camera_modes)
     build = model(gmap, world, camera_risk)
     if build is not None:
-        world = GridWorld(world.obstacles, world.region_centres, world.region_classes, world.start, world.goal,
-                          world.risk_classes, build.stencils)
+        world = replace(world, stencils=build.stencils)
+    views = None
+    if sensing_entry.capabilities.needs_views:
+        if camera_risk is None:
+            raise WorldDataError(f"the {sensing_name} sensing model needs every camera mode's physical setting "
+                                 f"(assets/m100/params.toml [camera_modes]); this world's modes lack one: use "
+                                 f"{_viewless()}")
+        from scmp_sim.world.camera_sensing import camera_views  # numba: only for the camera sensing model
+
+        try:
+            views = camera_views(gmap, world.region_centres, camera_risk, load_sensing())
+        except CameraModeError as e:
+            raise WorldDataError(str(e)) from None
+        world = replace(world, views=views.views)
     via_v = m.get("reference_via", [])
     if not all(len(c) == 3 for c in via_v):
         raise WorldDataError("mission.reference_via must be a list of [x, y, z] cells")
     mission = Mission(world, budget, camera, tuple(tuple(int(v) for v in c) for c in via_v),
-                      describe_only=bool(blocked))
+                      describe_only=bool(blocked), sensing=sensing_name)
     er = _num(m, "exploration_rate", 0.5, "mission")
     prior = prior_mask(np.random.default_rng(seed), world.n_regions, er)
     view_radius = _num(m, "view_radius", 3.0, "mission", lo=0.0)
@@ -426,7 +463,12 @@ def scenario_from_dict(doc: dict, name: str, source: str, ddir: Path | None,
     if speed <= 0:
         raise WorldDataError(f"mission.cruise_speed must be > 0 m/s, got {speed:g}")
     return Scenario(name, kind, source, description, mission, prior, view_radius, cell, speed, city, gmap, warnings,
-                    model_name, camera_risk, build, blocked)
+                    model_name, camera_risk, build, blocked, views)
+
+
+def _viewless() -> str:
+    """The sensing models that need no view table (what a world without a city can sense with)."""
+    return ", ".join(e.name for e in SENSING_MODELS.entries() if not e.capabilities.needs_views)
 
 
 def camera_model_config():
