@@ -153,6 +153,13 @@ def test_command_family_defaults_name_registered_entries():
         assert d.perception is None or d.perception in PERCEPTIONS.names, family
         assert d.link is None or d.link in LINKS.names, family
         assert d.risk_model is None or d.risk_model in RISK_MODELS.names, family
+        assert d.sensing is None or d.sensing in SENSING_MODELS.names, family
+    # a world's own sensing default is its risk model's: a registered model, one that a world of
+    # that risk model can build (a model that needs views needs the camera modes' settings)
+    for name, entry in RISK_MODELS.items():
+        sensing = SENSING_MODELS[entry.capabilities.sensing]
+        assert sensing.name == entry.capabilities.sensing, name
+        assert not sensing.capabilities.needs_views or entry.capabilities.needs_camera_modes, name
     assert set(command_defaults.CITY_SIM_PLANNERS) <= set(command_defaults.CITY_EXPERIMENT.planners)
     # the grid experiments fly random voxel worlds, which have no yards
     assert not RISK_MODELS[command_defaults.GRID_EXPERIMENT.risk_model].capabilities.needs_city
@@ -243,10 +250,27 @@ def test_the_mission_loop_refuses_an_unknown_planner_as_a_mission_error():
 # ----------------------------------------------------------------------------- grid sensing models
 
 
+def _sensing_missions(name: str) -> tuple[list[tuple[Mission, np.ndarray, float]], object]:
+    """The missions a sensing model's contract is checked on, and the small city its oracle is
+    checked on. A model built from a view table (``needs_views``) gets its data the way a run
+    does: the small city loaded with it, which computes the table from the buildings and the
+    camera modes; the grid missions have none, and building it there is a one-line error."""
+    if SENSING_MODELS[name].capabilities.needs_views:
+        sc = scenario_from_dict(CITY, "registry-city", "<registry test city>", None, risk_model="camera", sensing=name)
+        assert sc.mission.sensing == name and sc.mission.world.views is not None
+        for mission, _, radius in MISSIONS:
+            with pytest.raises(PlannerInputError) as e:
+                make_sensor(mission.world, radius, name)
+            assert "\n" not in str(e.value)
+        return [(sc.mission, sc.prior, sc.view_radius)], sc
+    return MISSIONS, _city()
+
+
 @pytest.mark.parametrize("name", SENSING_MODELS.names)
 def test_sensing_model_contract(name):
     traits = SENSING_MODELS[name].capabilities
-    for mission, prior, radius in MISSIONS:
+    missions, sc = _sensing_missions(name)
+    for mission, prior, radius in missions:
         w = mission.world
         n = w.n_regions
         rng = np.random.default_rng(7)
@@ -261,16 +285,20 @@ def test_sensing_model_contract(name):
                 by_mode.append(got.tolist())
             if not traits.uses_camera_mode:
                 assert all(m == by_mode[0] for m in by_mode)
+            # mode not known: what some mode senses
+            assert set(make_sensor(w, radius, name).sense(pos).tolist()) == {r for m in by_mode for r in m}
         truth = GroundTruth(mission)
         r = run_episode(mission, PLANNERS["SC-MP"](), prior, radius, truth, record=True, sensing=name)
         check_flight("SC-MP", r, mission, truth)
     # the SIL oracle senses through the same model: at a cell centre it senses what the grid does
-    sc = _city()
     orc = OraclePerception(sc, 2.5, report="visible", sensing=name)
     sensor = make_sensor(sc.mission.world, 2.5, name)
     for cell in ([0, 0, 1], [4, 4, 1], [8, 3, 2]):
         got = orc.observe_position(sc.grid.cell_centre_local(np.array(cell)), 0.0)
         assert sorted(u.track_id for u in got) == sensor.sense(np.array(cell)).tolist()
+        for mode in range(len(sc.mission.camera.modes)):
+            got = orc.observe_position(sc.grid.cell_centre_local(np.array(cell)), 0.0, mode)
+            assert sorted(u.track_id for u in got) == sensor.sense(np.array(cell), mode).tolist()
 
 
 # ----------------------------------------------------------------------------- risk models
