@@ -4,7 +4,10 @@ The paper's grid experiments draw random voxel worlds; this one flies real city 
 default Portland's Gateway district, 100x100 and 50x50 cells of 10 m) under the camera risk model
 (or the sphere model, ``--risk-model sphere``), with many start/goal pairs and prior maps per
 world, and reports what a resident would care about: for how many seconds the camera saw some
-private area at each DORI level (IEC EN 62676-4: detect, observe, recognise, identify).
+private area at each DORI level (IEC EN 62676-4: detect, observe, recognise, identify). The grid
+episodes sense with the world's sensing model (``--sensing``; default the risk model's:
+``camera``, what the mode flown can find, under the camera model; the paper's ``radius`` under
+the sphere model); each row records it (``sensing``) and the episode ids name it.
 
 Episodes. Run ``i`` of a world flies start/goal pair ``i`` (:func:`draw_pairs`; pair 0 is the
 world file's own) with the prior map ``prior_mask(default_rng(seed * 1000 + i), N, ER)`` (ER the
