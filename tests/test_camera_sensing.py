@@ -292,3 +292,24 @@ def test_a_bad_sensing_name_is_one_line_and_exit_2(argv, capsys):
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "camera" in err and "radius" in err
     assert SENSING_MODELS.canonical("disc") == "radius"
+
+
+def test_the_sensing_constants_come_from_params_toml_and_bad_ones_are_one_line(tmp_path):
+    from scmp_sim.resources import M100_PARAMS
+    from scmp_sim.vehicle.camera_modes import CameraModeError
+
+    p = load_sensing()
+    assert (p.min_pixels, p.min_surface_fraction, p.detector_width_px) == (10.0, 0.1, 416)
+    text = M100_PARAMS.read_text()
+    for bad, msg in (("min_surface_fraction = 0.1", "min_surface_fraction must be in \\(0, 1\\], got 1.5"),
+                     ("min_pixels = 10.0", "min_pixels must be > 0 px, got -1")):
+        value = "1.5" if "fraction" in bad else "-1.0"
+        f = tmp_path / f"{len(msg)}.toml"
+        f.write_text(text.replace(bad, bad.split("=")[0] + "= " + value))
+        with pytest.raises(CameraModeError, match=msg) as e:
+            load_sensing(f)
+        assert "\n" not in str(e.value) and "[sensing]" in str(e.value)
+    f = tmp_path / "typo.toml"
+    f.write_text(text.replace("min_pixels = 10.0", "min_pixel = 10.0"))
+    with pytest.raises(CameraModeError, match="did you mean min_pixels"):
+        load_sensing(f)

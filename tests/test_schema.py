@@ -295,7 +295,7 @@ def _one_line_error(call, error: type[Exception], prefix: str, pattern: str) -> 
     ("key", "mass_kg = 2.355", "mas_kg = 2.355",
      r"body: unknown key 'mas_kg' \(known: arm_length_m, .*\); did you mean mass_kg\?"),
     ("table", "[rotor]", "[rotr]", r"unknown table \[rotr\] \(known: aero, body, camera, camera_modes, controller, "
-                                   r"gimbal, privacy, rotor\); did you mean \[rotor\]\?"),
+                                   r"gimbal, privacy, rotor, sensing\); did you mean \[rotor\]\?"),
     ("type", "mass_kg = 2.355", 'mass_kg = "2.355"', r"body\.mass_kg must be a finite number, got '2\.355'"),
     ("int", "physics_hz = 240", "physics_hz = 240.5", r"controller\.physics_hz must be an integer, got 240\.5"),
     ("tuple", "mount_offset_m = [0.10, 0.0, -0.10]", "mount_offset_m = [0.10, 0.0]",
