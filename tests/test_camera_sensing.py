@@ -174,13 +174,23 @@ def test_privacy_mode_senses_nothing_of_houses_below_its_frame():
         assert len(sensor.sense(cell, k)) == 0
 
 
-def test_privacy_mode_sees_a_block_that_rises_above_its_lower_edge():
-    """Geometry, not a rule: a 30 m block 20 m from a camera 5 m up rises 51 deg above it, well
-    into the pitched-up frame, and is found in privacy mode."""
+def test_a_frame_without_ground_senses_nothing_even_of_a_block_rising_into_it():
+    """A 30 m block 20 m from a camera 5 m up rises 51 deg above it, well into the pitched-up
+    frame: the geometry alone would find it, but a frame that shows no ground gives no detection
+    (a box's ray to the building's base must meet the ground), so privacy mode senses nothing.
+    The nadir modes, whose frames show ground, do find the block from above it."""
+    from scmp_sim.world.camera_sensing import shows_ground
+    from scmp_sim.world.exposure import mode_arrays
     block = {"min": [40.0, 40.0], "max": [60.0, 60.0], "height": 30.0, "class": "dense"}
     sc = _scenario(block)
-    k = [m.name for m in sc.mission.camera.modes].index("privacy")
-    assert 0 in make_sensor(sc.mission.world, 3.0, "camera").sense((1, 5, 0), k).tolist()
+    names = [m.name for m in sc.mission.camera.modes]
+    axes, tans, _ = mode_arrays(sc.camera_risk.modes)
+    assert [shows_ground(axes[m], tans[m]) for m in range(len(names))] == [n != "privacy" for n in names]
+    v = sc.mission.world.views
+    k = names.index("privacy")
+    assert v.ptr[k, -1] - v.ptr[k, 0] == 0
+    assert v.ptr[sc.mission.camera.nominal, -1] - v.ptr[sc.mission.camera.nominal, 0] > 0
+    assert len(make_sensor(sc.mission.world, 3.0, "camera").sense((1, 5, 0), k)) == 0
 
 
 def test_the_cache_round_trip(tmp_path):

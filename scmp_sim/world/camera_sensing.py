@@ -18,9 +18,12 @@ detector boxes buildings). From a camera at the centre of cell c in mode k, b is
   width`` (the frame downscaled to the detector's 416 px).
 
 N, f_min and the detector width are params.toml ``[sensing]`` (estimates until the detector's
-calibration measures them). A mode whose frustum holds no surface sees nothing; ``privacy``
-(pitched 30 deg up, its lower edge 6 deg above the horizon) sees only what rises above that
-edge, so over low houses it senses nothing.
+calibration measures them). A mode whose frame shows no ground (every ray of it at or above the
+horizon: ``privacy``, pitched 30 deg up, its lower edge 6 deg above the horizon) senses nothing,
+whatever rises into it: a detection counts only where its box's ray down to the building's base
+meets the ground (the perception's rule against ghosts, issue 26), and a building the frame cuts
+off above the horizon gives none. By geometry alone such a frame would see a block taller than
+the camera (a 30 m block 20 m away, from 5 m up); over Portland's low houses nothing at all.
 
 The result reaches the planner as data: a :class:`planner.model.RegionViews` (per mode, a CSR map
 from flat cell index to region indices), attached as ``GridWorld.views``; the planner's ``camera``
@@ -62,11 +65,11 @@ from planner.model import RegionViews
 from ..resources import cache_dir
 from ..vehicle.camera_modes import SensingParams
 from .camera_risk import CameraRisk
-from .exposure import NEAR_M, candidate_cells, height_map, mode_arrays, sample_area
+from .exposure import NEAR_M, candidate_cells, footprint_offsets, height_map, mode_arrays, sample_area
 from .grid import GridMap
 
 #: Bump when the model, the sampling or the cache layout change: old entries go stale.
-VIEWS_FORMAT_VERSION = 1
+VIEWS_FORMAT_VERSION = 2
 #: Largest spacing (m) of a building's surface samples, and about the most samples per building.
 MAX_SPACING_M = 1.0
 MAX_POINTS = 400
@@ -427,8 +430,17 @@ def compute_views(gmap: GridMap, centres: np.ndarray, model: CameraRisk, params:
                     views_out.append(np.column_stack([np.full(int(sel.sum()) * len(regs), m),
                                                       np.repeat(flat[sel], len(regs)),
                                                       np.tile(regs, int(sel.sum()))]))
-    return views_from_triples(model.mode_names, (X, Y, Z), len(rb),
-                              np.concatenate(views_out) if views_out else np.zeros((0, 3), dtype=np.int64))
+    triples = np.concatenate(views_out) if views_out else np.zeros((0, 3), dtype=np.int64)
+    blind = [m for m in range(K) if not shows_ground(axes_all[m], tans_all[m])]
+    if blind and len(triples):
+        triples = triples[~np.isin(triples[:, 0], blind)]
+    return views_from_triples(model.mode_names, (X, Y, Z), len(rb), triples)
+
+
+def shows_ground(axes: np.ndarray, tans: np.ndarray) -> bool:
+    """Whether some ray of a frame (camera ``axes``, tan half-FOVs ``tans``) points below the
+    horizon, so that part of the frame shows the ground (at any altitude above it)."""
+    return footprint_offsets(axes, tans, 1.0, math.inf) is not None
 
 
 def views_from_triples(modes, shape, n_regions: int, triples: np.ndarray) -> RegionViews:
