@@ -158,7 +158,7 @@ def inside_mask(world: GridWorld, camera: CameraConfig) -> np.ndarray:
 def cost_field(world: GridWorld, region_ids: np.ndarray | None = None) -> np.ndarray:
     """The world's mode-independent presence cost alone (``world.cost_stencils``, e.g. noise),
     summed over ``region_ids`` (default all): (X, Y, Z) float64, zeros when the world has none.
-    ``true_fields`` minus this is the risk model's own field (the camera risk alone)."""
+    ``true_fields(..., costs=True)`` minus this is the risk model's own field, ``true_fields``."""
     out = np.zeros(world.shape, dtype=np.float64)
     if world.cost_stencils is not None:
         ids = np.arange(world.n_regions) if region_ids is None else region_ids
@@ -202,7 +202,8 @@ class RiskMap:
     Fields are updated incrementally by :meth:`add`, costing only the new regions' stencils.
     """
 
-    def __init__(self, world: GridWorld, camera: CameraConfig, known: np.ndarray | None = None):
+    def __init__(self, world: GridWorld, camera: CameraConfig, known: np.ndarray | None = None,
+                 costs: bool = True):
         self.world = world
         self.camera = camera
         self.known = np.zeros(world.n_regions, dtype=bool)
@@ -212,7 +213,9 @@ class RiskMap:
         self._rows = None if st is None else [st.row(m.name) for m in camera.modes]
         if st is not None:  # per-region extent of the stencils, for box_of
             self._ext = st.extent
-        self._cost = world.cost_stencils   # mode-independent presence costs, added to every mode's field
+        # mode-independent presence costs (noise), added to every mode's field: the planner's
+        # objective J; costs=False leaves the risk model's own field (the privacy risk)
+        self._cost = world.cost_stencils if costs else None
         if known is not None:
             self.add(np.flatnonzero(known))
 
@@ -282,6 +285,10 @@ class RiskMap:
         return best, modes
 
 
-def true_fields(world: GridWorld, camera: CameraConfig) -> np.ndarray:
-    """Fields of all the world's regions, one per camera mode: the ground truth for metrics."""
-    return RiskMap(world, camera, np.ones(world.n_regions, dtype=bool)).fields
+def true_fields(world: GridWorld, camera: CameraConfig, costs: bool = False) -> np.ndarray:
+    """Fields of all the world's regions, one per camera mode: the ground truth for metrics.
+    The privacy risk alone (the risk model's field: what PR, eq (4), sums) unless ``costs``: then
+    with the world's presence costs added (``world.cost_stencils``: the objective J the planners
+    minimise, risk + weighted noise). The noise is reported on its own (seconds above the limit,
+    :func:`cost_field`), not folded into PR, so that PR stays comparable across noise settings."""
+    return RiskMap(world, camera, np.ones(world.n_regions, dtype=bool), costs=costs).fields

@@ -169,10 +169,12 @@ def test_the_scenario_plans_against_risk_plus_noise_in_every_mode_and_keeps_them
     assert sc.noise_model == "spherical" and sc.noise_build is not None
     w, cam = sc.mission.world, sc.mission.camera
     alone = GridWorld(w.obstacles, w.region_centres, w.region_classes, w.start, w.goal, w.risk_classes, w.stencils)
-    both, risk, cost = true_fields(w, cam), true_fields(alone, cam), cost_field(w)
+    both, risk, cost = true_fields(w, cam, costs=True), true_fields(alone, cam), cost_field(w)
     assert cost.max() > 0
     for k in range(len(cam.modes)):
         np.testing.assert_allclose(both[k], risk[k] + cost)
+    # the metrics' ground truth (PR) is the privacy risk alone: noise is reported on its own
+    np.testing.assert_array_equal(true_fields(w, cam), risk)
     # step seconds: cell / cruise speed (10 m at 5 m/s); weight: params.toml's
     assert sc.noise_build.step_s == 2.0 and sc.noise_build.weight == load_noise().weight
     assert _city(risk_model="camera", noise_weight=0.5).noise_build.weight == 0.5
@@ -320,7 +322,8 @@ def test_plan_reports_the_noise_and_the_altitude_profile(tmp_path, capsys, monke
         assert r["noise_seconds_above_limit"] >= 0
     assert on["noise_weight"] == load_noise().weight and off["noise_weight"] is None
     # the objective is risk + noise: the risk alone and the noise cost add up to the episode's PR
-    assert on["risk"] == pytest.approx(on["risk_alone"] + on["noise_cost"])
+    # PR is the privacy risk alone; the noise is reported beside it, not folded in
+    assert on["risk"] == pytest.approx(on["risk_alone"]) and on["noise_cost"] > 0
     assert off["noise_cost"] == 0.0 and off["risk"] == pytest.approx(off["risk_alone"])
 
 
@@ -341,7 +344,7 @@ def test_experiment_city_plans_a_pair_with_the_noise_and_reports_it():
         assert sum(r[f"layer_share_{k}"] for k in range(6)) == pytest.approx(1.0)
         if nm == "none":
             assert r["noise_cost"] == 0.0
-        else:   # the cost of the cells flown, and the episode's PR holds it
-            assert r["risk"] >= r["noise_cost"] >= 0.0
+        else:   # the cost of the cells flown, reported beside PR (the privacy risk alone)
+            assert r["risk"] >= 0.0 and r["noise_cost"] > 0.0
         text = format_city(summarise_city(rows), ("SC-MP",))
         assert f"noise {nm} (day)" in text and "noise s" in text and "height m" in text

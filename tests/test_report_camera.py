@@ -18,14 +18,17 @@ import pytest
 from scmp_sim.cli import main
 from scmp_sim.cli.worlds import load_world
 from scmp_sim.outputs.flightlog import read_log
-from scmp_sim.outputs.report import DORI_HEX, privacy_report, render_html
+from scmp_sim.outputs.report import DORI_HEX, NoiseContext, add_noise, privacy_report, render_html
 from scmp_sim.outputs.viewer.browser import colour_fraction, find_chromium, page_requests, screenshot
 
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     out = tmp_path_factory.mktemp("camera-report") / "run"
-    rc = main(["run", "--perception", "oracle", "--no-video", "--no-html", "--no-progress", "--out", str(out)])
+    # without the noise model in the plan: a low flight, whose yards reach every DORI level (the
+    # page's colours all drawn); the report measures what the yards heard all the same
+    rc = main(["run", "--perception", "oracle", "--noise-model", "none", "--no-video", "--no-html", "--no-progress",
+               "--out", str(out)])
     assert rc == 0
     rep = json.loads((out / "privacy_report.json").read_text())
     page = (out / "privacy_report.html").read_text()
@@ -67,8 +70,15 @@ def test_a_camera_run_leads_with_dori_seconds_and_px_per_m(run):
     radii = re.findall(r'<circle [^>]*r="([\d.]+)"', page)
     assert radii and set(radii) == {"2.5"}
     assert "planned with the <b>camera</b> model" in page
-    # nothing about noise without the noise model's figures
-    assert "noise" not in page.lower() and "dBA" not in page
+    # the run measured what the yards heard (the default noise model under the camera model):
+    # its headline rows follow the DORI ones and give the report's own figures
+    nz = tot["noise"]
+    assert nz["model"] == "none" and nz["time_of_day"] == "day" and nz["limit_dba"] == 55.0
+    noise_rows = dict(_summary_rows(page))
+    assert noise_rows["time the nearest yard was above the noise limit (55 dBA, day)"] == \
+        f"{nz['seconds_nearest_yard_above_limit']:.1f} s"
+    heard = [r["noise_max_dba"] for r in rep["regions"] if r.get("noise_max_dba") is not None]
+    assert heard and noise_rows["loudest drone noise at any yard"] == f"{max(heard):.1f} dBA"
     assert page.startswith("<!DOCTYPE html>") and "<script" not in page
     assert not re.search(r"""(src|href)\s*=\s*["']?(https?:)?//""", page)
 
@@ -102,7 +112,11 @@ def test_houses_are_sorted_by_exposure(run):
     table = page.split("<h2 id='exposure'>", 1)[1]
     order = [int(i) for i in re.findall(r"<tr data-region='(\d+)'>", table)]
     want = _exposure_order(rep["regions"], levels)
-    assert order == want and len(order) == rep["totals"]["regions_seen"] > 3
+    # then the houses no frame saw whose yard was above the noise limit (the run measured it)
+    loud_unseen = sorted((r["index"] for r in rep["regions"]
+                          if not r["frames_seen"] and (r.get("noise_seconds_above_limit") or 0) > 0),
+                         key=lambda i: (-next(r for r in rep["regions"] if r["index"] == i)["noise_seconds_above_limit"], i))
+    assert order == want + loud_unseen and len(want) == rep["totals"]["regions_seen"] > 3
     by = {r["index"]: r for r in rep["regions"]}
     assert by[order[0]]["top_level"] == "identify"
     # not the sphere page's order (accrued risk, then distance), which would differ here
@@ -118,8 +132,9 @@ def test_houses_are_sorted_by_exposure(run):
 
 
 def test_a_report_rebuilt_from_the_log_alone_marks_the_yards_centres(run):
-    _, rep, page, records, _ = run
-    assert json.loads(json.dumps(privacy_report(records))) == rep
+    _, rep, page, records, sc = run
+    rebuilt = add_noise(privacy_report(records), records, NoiseContext(sc.private_areas(), "day", "none"))
+    assert json.loads(json.dumps(rebuilt)) == rep
     bare = render_html(rep, records)
     assert 'class="yard"' not in bare
     assert len(re.findall(r'<rect class="yard-centre"', bare)) == rep["totals"]["regions_seen"]
@@ -163,7 +178,7 @@ def test_noise_columns_and_headline_appear_with_the_keys(run):
                           if not r["frames_seen"] and r["noise_seconds_above_limit"] > 0),
                          key=lambda i: (-by[i]["noise_seconds_above_limit"], i))
     assert loud_unseen and order == seen + loud_unseen      # houses above the limit, unseen, come after
-    for i in (seen[0], loud_unseen[0]):
+    for i in (next(i for i in seen if by[i]["noise_max_dba"] is not None), loud_unseen[0]):
         cells = re.findall(r"<td[^>]*>(.*?)</td>", re.search(rf"<tr data-region='{i}'>(.*?)</tr>", table).group(1))
         assert cells[10:12] == [f"{by[i]['noise_max_dba']:.1f}", f"{by[i]['noise_seconds_above_limit']:.1f}"]
     quiet = next(i for i in seen if by[i]["noise_max_dba"] is None)

@@ -53,7 +53,7 @@ def noise_line(sc, mission, cells: np.ndarray, modes: np.ndarray) -> tuple[str, 
     risk_all = true_fields(w, mission.camera)
     f = cells.T
     noise_cost = float(np.sum(cost[f[0], f[1], f[2]])) if len(cells) else 0.0
-    risk_alone = float(np.sum(risk_all[modes, f[0], f[1], f[2]] - cost[f[0], f[1], f[2]])) if len(cells) else 0.0
+    risk_alone = float(np.sum(risk_all[modes, f[0], f[1], f[2]])) if len(cells) else 0.0
     lim = f"{nb.limit_dba:g} dBA {nb.time_of_day}, {nb.rated_limit_dba:g} rated"
     above = nb.seconds_above_limit(cells, sc.step_seconds)
     doc.update({"time_of_day": nb.time_of_day, "limit_dba": nb.limit_dba, "rated_limit_dba": nb.rated_limit_dba,
@@ -91,7 +91,12 @@ def cmd_plan(args) -> int:
     if isinstance(ex, Infeasible):
         print(f"exact path: {ex}")
     else:
-        print(f"exact path ((8) with every region known; {ex.steps} steps, PR {ex.risk:.3f}, "
+        # PR: the privacy risk alone along it (ex.risk is the field it minimised: with a noise
+        # model, risk + weighted noise)
+        entered = ex.path[1:].T
+        pr_ex = float(np.sum(true_fields(w, mission.camera)[ex.modes, entered[0], entered[1], entered[2]]))
+        cost_note = "" if w.cost_stencils is None else f", risk + noise {ex.risk:.3f}"
+        print(f"exact path ((8) with every region known; {ex.steps} steps, PR {pr_ex:.3f}{cost_note}, "
               f"objective {ex.objective:.3f}): {_fmt_path(ex.path, np.concatenate([[0], ex.modes]), mission.camera.nominal)}")
     if args.gps and sc.grid is not None:
         gps = sc.grid.cell_to_gps(ref.path)

@@ -37,7 +37,7 @@ from scmp_sim.mission.config import MissionConfig
 from scmp_sim.outputs.files import HTML_NAME, LOG_NAME, VIDEO_NAME, MadeDirs, pick_out_dir
 from scmp_sim.outputs.flightlog import FlightLog
 from scmp_sim.outputs.progress import Progress
-from scmp_sim.outputs.report import ReportCollector, screen_summary, write_privacy_report, write_summary
+from scmp_sim.outputs.report import NoiseContext, ReportCollector, screen_summary, write_privacy_report, write_summary
 from scmp_sim.world.risk_model import risk_model_traits
 
 
@@ -141,7 +141,10 @@ def _run(args, made: MadeDirs) -> int:
     write_summary(out, res.summary)
     # the yards for the HTML report's map of a model without r_high spheres (the camera model's)
     areas = None if risk_model_traits(sc.risk_model).r_high_spheres else sc.private_areas()
-    pj, ph = write_privacy_report(out, collector.records, areas)
+    # what the yards heard, measured whatever the run planned with (the noise model's physics)
+    yards = sc.private_areas()
+    noise = None if yards is None else NoiseContext(yards, sc.time_of_day, sc.noise_model)
+    pj, ph = write_privacy_report(out, collector.records, areas, noise)
     files[1:1] = [out / "summary.json", pj, ph]
     files = [f for f in files if f.exists()]
     print(screen_summary(res.summary, out, files))

@@ -48,6 +48,7 @@ from __future__ import annotations
 import html
 import json
 import math
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -725,11 +726,54 @@ def write_summary(out_dir: str | Path, summary: dict) -> Path:
     return p
 
 
-def write_privacy_report(out_dir: str | Path, records: list[dict], private_areas=None) -> tuple[Path, Path]:
+@dataclass(frozen=True)
+class NoiseContext:
+    """What the report needs to measure what residents heard: the world's yards (a PrivateAreas,
+    one per region), the time of day whose limit applies, and the noise model the run planned
+    with (its name; ``none`` is measured all the same, with the same physics, and says so)."""
+
+    areas: Any
+    time_of_day: str
+    model: str
+
+
+def add_noise(report: dict, records: list[dict], ctx: NoiseContext) -> dict:
+    """Put the noise figures into ``report`` (in place; returned): per region
+    :data:`NOISE_REGION_KEYS` (:func:`scmp_sim.world.noise.house_noise` over the run's pose
+    samples, each standing for 1 / pose rate seconds) and ``totals['noise']``
+    (:data:`NOISE_TOTAL_KEYS`; the time the nearest, i.e. loudest, yard was above the limit)."""
+    # shapely and the noise model: only for a run with yards
+    from scmp_sim.vehicle.acoustics import load_noise
+    from scmp_sim.world.noise import house_noise, level_at_nearest_yard
+
+    rs = next(r for r in records if r.get("kind") == "run_started")
+    dt = 1.0 / float((rs.get("settings") or {}).get("pose_hz") or 5.0)
+    pos = np.array([p["position"] for p in records if p.get("kind") == "pose"], dtype=float).reshape(-1, 3)
+    params = load_noise()
+    houses = house_noise(pos, dt, ctx.areas, params, ctx.time_of_day)
+    for o in report["regions"]:
+        i = int(o["index"])                      # the world's region index: the areas' order
+        if 0 <= i < len(houses):
+            o["noise_max_dba"] = None if houses[i]["noise_max_dba"] is None else round(houses[i]["noise_max_dba"], 2)
+            o["noise_seconds_above_limit"] = round(houses[i]["noise_seconds_above_limit"], 3)
+    rated = params.rated_limit_dba(ctx.time_of_day)
+    above = sum(1 for q in pos if level_at_nearest_yard(q, ctx.areas, params)[0] > rated)
+    report["totals"]["noise"] = {"model": ctx.model, "limit_dba": params.limit_dba(ctx.time_of_day),
+                                 "source_lwa_db": params.source_lwa_db, "time_of_day": ctx.time_of_day,
+                                 "seconds_nearest_yard_above_limit": round(above * dt, 3),
+                                 "rated_limit_dba": rated}
+    return report
+
+
+def write_privacy_report(out_dir: str | Path, records: list[dict], private_areas=None,
+                         noise: NoiseContext | None = None) -> tuple[Path, Path]:
     """``privacy_report.json`` and ``privacy_report.html`` of a run's records; ``private_areas``
     (the world's, one per region: ``Scenario.private_areas()``) are drawn on the HTML map of a
-    model without r_high spheres (see :func:`render_html`)."""
+    model without r_high spheres (see :func:`render_html`); ``noise``: measure what the yards
+    heard (:func:`add_noise`)."""
     rep = privacy_report(records)
+    if noise is not None:
+        add_noise(rep, records, noise)
     pj = Path(out_dir) / REPORT_JSON
     ph = Path(out_dir) / REPORT_HTML
     _write(pj, json.dumps(rep, indent=1, default=_default))
