@@ -47,7 +47,7 @@ from .exact import Infeasible
 from .model import GridWorld
 from .online import Knowledge, Mission, OnlinePlanner, StepInfo, Trajectory
 from .risk import inside_mask, true_fields
-from .sensing import make_sensor
+from .sensing import SENSING_MODELS, make_sensor
 
 
 @dataclass(frozen=True, eq=False)
@@ -70,6 +70,10 @@ class EpisodeResult:
     reference: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), dtype=np.int64))
     intrusions: int = 0  # flown cells counted as intrusions (intrusion_rate = intrusions / steps)
     loops_cut: int = 0   # loop_check: plans whose loop back to the current cell was cut
+    #: true regions known at the end (prior included), and believed regions that do not exist
+    #: added by the sensor's false alarms (``camera-detector``; 0 for the other models)
+    regions_known: int = 0
+    false_alarms: int = 0
 
     @property
     def reached(self) -> bool:
@@ -113,15 +117,22 @@ def _loop_back(traj: Trajectory, knowledge: Knowledge) -> Trajectory | None:
 
 def run_episode(mission: Mission, planner: OnlinePlanner, prior: np.ndarray, view_radius: float,
                 truth: GroundTruth | None = None, max_steps: int | None = None,
-                record: bool = False, choices: Choices | None = None, sensing: str | None = None) -> EpisodeResult:
+                record: bool = False, choices: Choices | None = None, sensing: str | None = None,
+                seed: int = 0) -> EpisodeResult:
     """Fly one grid mission with ``planner``; ``prior`` marks the regions known before flight.
     ``choices``: the loop's and the metric's choices (module docstring); ``sensing``: the grid
-    sensing model (:data:`planner.sensing.SENSING_MODELS`; None: the mission's, ``mission.sensing``)."""
+    sensing model (:data:`planner.sensing.SENSING_MODELS`; None: the mission's, ``mission.sensing``);
+    ``seed``: the draws of a sensing model that draws (``camera-detector``). Its false alarms
+    become believed regions appended to the knowledge's world (never to the truth scored)."""
     ch = choices or Choices()
     world = mission.world
     truth = truth or GroundTruth(mission)
     knowledge = Knowledge(world, mission.camera, prior)
-    sensor = make_sensor(world, view_radius, mission.sensing if sensing is None else sensing)
+    model = mission.sensing if sensing is None else sensing
+    sensor = make_sensor(world, view_radius, model, seed=seed)
+    reports_false = SENSING_MODELS.capabilities(model).false_alarms
+    phantoms: list[tuple[int, int, int]] = []
+    phantom_class = int(np.argmax(np.bincount(world.region_classes))) if world.n_regions else 0
     nominal = mission.camera.nominal
     cap = max_steps if max_steps is not None else int(4 * mission.budget.t_plan) + 10
 
@@ -148,7 +159,19 @@ def run_episode(mission: Mission, planner: OnlinePlanner, prior: np.ndarray, vie
             break
         if not frozen:
             if ch.sense_in_privacy or int(traj.modes[0]) == nominal:
-                knowledge.detect(sensor.sense(pos, int(traj.modes[0])))
+                found = sensor.sense(pos, int(traj.modes[0]))
+                new_fa = [tuple(int(v) for v in c) for c in sensor.last_false_alarms] if reports_false else []
+                new_fa = [c for c in new_fa if c not in phantoms]
+                if new_fa:
+                    # a believed region that does not exist: the knowledge's world grows by it
+                    phantoms.extend(new_fa)
+                    known = np.zeros(world.n_regions + len(phantoms), dtype=bool)
+                    known[:world.n_regions] = knowledge.known[:world.n_regions]
+                    known[world.n_regions:] = True
+                    bw = world.with_extra_regions(np.array(phantoms, dtype=np.int64),
+                                                  np.full(len(phantoms), phantom_class, dtype=np.int64))
+                    knowledge = Knowledge(bw, mission.camera, known)
+                knowledge.detect(found)
             else:
                 knowledge.in_view = np.zeros(0, dtype=np.int64)  # the camera is off: nothing in view
             if ch.loop_check:
@@ -211,4 +234,5 @@ def run_episode(mission: Mission, planner: OnlinePlanner, prior: np.ndarray, vie
         modes if record else np.zeros(0, dtype=np.int8),
         reference if record else np.zeros((0, 3), dtype=np.int64),
         intrusions=intrusions, loops_cut=loops_cut,
+        regions_known=int(knowledge.known[:world.n_regions].sum()), false_alarms=len(phantoms),
     )

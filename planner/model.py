@@ -297,6 +297,12 @@ class RegionViews:
     indices). ``ptr`` is (K, X*Y*Z + 1) into one shared ``regions`` array, so
     ``ptr[k, 0]`` is where mode k's block starts. ``n_regions``: the world's region count the
     table indexes (regions appended later, detections the map lacks, are never in it).
+
+    A model that draws detections (``camera-detector``) also needs the detector's measured rates,
+    computed outside the planner from its sensing table: ``prob`` (float, one per entry of
+    ``regions``: the probability (0..1) that one frame from that cell in that mode detects that
+    region) and ``false_alarms`` (float, one per mode: false alarms per frame, each a believed
+    region that does not exist). None: not given (the geometric ``camera`` model needs neither).
     """
 
     modes: tuple[str, ...]
@@ -304,6 +310,8 @@ class RegionViews:
     n_regions: int
     ptr: np.ndarray
     regions: np.ndarray
+    prob: np.ndarray | None = None
+    false_alarms: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         modes = tuple(str(m) for m in self.modes)
@@ -326,6 +334,18 @@ class RegionViews:
             raise PlannerInputError(f"region views: region indices must lie in [0, {n})")
         for a in (ptr, reg):
             a.setflags(write=False)
+        if self.prob is not None:
+            pr = np.asarray(self.prob, dtype=np.float64).reshape(-1)
+            if pr.shape != reg.shape or not np.all((pr >= 0) & (pr <= 1)):
+                raise PlannerInputError(f"region views: prob must be {len(reg)} probabilities in [0, 1]")
+            pr.setflags(write=False)
+            object.__setattr__(self, "prob", pr)
+        if self.false_alarms is not None:
+            fa = np.asarray(self.false_alarms, dtype=np.float64).reshape(-1)
+            if fa.shape != (len(modes),) or not np.all(np.isfinite(fa) & (fa >= 0)):
+                raise PlannerInputError(f"region views: false_alarms must be {len(modes)} rates >= 0 per frame")
+            fa.setflags(write=False)
+            object.__setattr__(self, "false_alarms", fa)
         object.__setattr__(self, "modes", modes)
         object.__setattr__(self, "shape", shape)
         object.__setattr__(self, "n_regions", n)
@@ -335,6 +355,14 @@ class RegionViews:
     def found(self, mode: int, flat: int) -> np.ndarray:
         """The regions found from flat cell ``flat`` in mode index ``mode`` (a view, ascending)."""
         return self.regions[self.ptr[mode, flat]:self.ptr[mode, flat + 1]]
+
+    def found_prob(self, mode: int, flat: int) -> np.ndarray:
+        """The detection probabilities of :meth:`found`'s regions (``prob`` must be given)."""
+        return self.prob[self.ptr[mode, flat]:self.ptr[mode, flat + 1]]
+
+    def with_rates(self, prob, false_alarms) -> "RegionViews":
+        """The same table with the detector's rates (class docstring)."""
+        return RegionViews(self.modes, self.shape, self.n_regions, self.ptr, self.regions, prob, false_alarms)
 
     def subset(self, mask_or_ids) -> "RegionViews":
         """The table of the given regions (a bool mask over regions or indices), renumbered in
@@ -353,12 +381,13 @@ class RegionViews:
         # within one (mode, cell) the renumbered regions keep ascending order only if ids do
         m, o = mapped[keep], owner[keep]
         order = np.lexsort((m, o))
-        return RegionViews(self.modes, self.shape, len(ids), ptr, m[order])
+        prob = None if self.prob is None else self.prob[keep][order]
+        return RegionViews(self.modes, self.shape, len(ids), ptr, m[order], prob, self.false_alarms)
 
     def extended(self, n_more: int) -> "RegionViews":
         """The same table for a world with ``n_more`` regions appended (never found by it)."""
         return self if n_more <= 0 else RegionViews(self.modes, self.shape, self.n_regions + int(n_more),
-                                                    self.ptr, self.regions)
+                                                    self.ptr, self.regions, self.prob, self.false_alarms)
 
 
 @dataclass(frozen=True, eq=False)

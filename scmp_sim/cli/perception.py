@@ -7,6 +7,9 @@
 - eval: mAP@0.5 and mAP@0.5:0.95 (pycocotools) and precision/recall at the operating threshold.
 - calibrate: the operating threshold for a private-region recall target, written into the weights
   file only when the target is reached (or with --force).
+- sensing-table: the detector's measured detection probability (per pixel extent and off-nadir
+  angle) and false-alarm rate per camera mode on rendered frames, written beside the weights
+  (scmp_sim.datagen.sensing_table; what the ``camera-detector`` grid sensing model draws with).
 - detect: boxes on an image, drawn into a copy (default in the current directory, so that a data
   set's image folder never gains files the next training run would read as frames).
 """
@@ -164,6 +167,34 @@ def cmd_detect(args) -> int:
     return 0
 
 
+def cmd_sensing_table(args) -> int:
+    # the data-set renderer (pybullet) and the detector (torch): heavy
+    from scmp_sim.datagen.sensing_table import measure
+    from scmp_sim.world.detector_table import table_path, write_table
+
+    if args.frames < 1:
+        raise UserError(f"--frames must be >= 1, got {args.frames}")
+    weights = Path(args.weights)
+    if not weights.is_file():
+        raise UserError(f"--weights {weights}: no such file")
+    out = Path(args.out) if args.out else table_path(weights)
+    cmd = "scmp-sim perception sensing-table" + "".join(
+        f" {k} {v}" for k, v in (("--world", args.world), ("--frames", args.frames), ("--seed", args.seed)))
+    t = measure(args.world, args.frames, data_dir=args.data_dir, weights=weights, seed=args.seed, command=cmd,
+                progress=not args.no_progress, cache_dir=args.cache_dir)
+    write_table(t, out)
+    p = t.p_detect
+    print(f"{sum(t.frames.values())} frames, {int(t.n_truth.sum())} private buildings in view, "
+          f"{int(t.n_detected.sum())} detected; {t.seconds:.0f} s -> {out}")
+    for i in range(p.shape[0]):
+        lo, hi = t.extent_bins_px[i], t.extent_bins_px[i + 1]
+        cells = "  ".join(f"{t.n_detected[i, j]}/{t.n_truth[i, j]}" for j in range(p.shape[1]))
+        print(f"  extent {lo:g}-{hi:g} px: {cells}")
+    print("  false alarms per frame: " + ", ".join(f"{m} {t.false_alarm_rate(m):.3f} ({t.false_alarms[m]}/{t.frames[m]})"
+                                                  for m in t.frames))
+    return 0
+
+
 def _model_and_split_options(q, data_help: str) -> None:
     """DATA, --weights, --split, --nms: what eval and calibrate read (see _model_and_split)."""
     q.add_argument("data", help=data_help)
@@ -228,6 +259,17 @@ def register(sub) -> None:
                    help="write the file even when the target is not reached (at the lowest threshold, 0.01; exit 1)")
     options.no_progress(q)
     q.set_defaults(func=cmd_calibrate)
+
+    q = ps.add_parser("sensing-table", help="measure the detector's detection probability and false-alarm rate on "
+                                            "rendered frames (the camera-detector sensing model's table)")
+    q.add_argument("--world", default="portland-gateway-50", help="world whose city is rendered (default portland-gateway-50)")
+    q.add_argument("--frames", type=int, default=300, help="frames to render (default 300; modes round robin)")
+    q.add_argument("--seed", type=int, default=0)
+    q.add_argument("--weights", default=str(DEFAULT_WEIGHTS), help="weights file (default the shipped one)")
+    q.add_argument("--out", default=None, help="table to write (default beside the weights: <stem>.sensing.json)")
+    options.world_dirs(q)
+    options.no_progress(q)
+    q.set_defaults(func=cmd_sensing_table)
 
     q = ps.add_parser("detect", help="detect buildings in an image and draw the boxes")
     q.add_argument("image")

@@ -504,3 +504,55 @@ def camera_views(gmap: GridMap, centres: np.ndarray, model: CameraRisk, params: 
         tmp.write_bytes(buf.getvalue())
         os.replace(tmp, path)
     return CameraViews(v, time.perf_counter() - t0, False, key)
+
+
+# --- the detector's measured rates ----------------------------------------------------------
+
+def entry_geometry(views: RegionViews, gmap: GridMap, centres: np.ndarray, model: CameraRisk,
+                   params: SensingParams) -> tuple[np.ndarray, np.ndarray]:
+    """Per entry of ``views`` (mode, cell, region): the region's building's least extent in the
+    detector's input (px: ``footprint_extent * focal_det / depth``, depth along the mode's optical
+    axis from the cell's centre to the footprint's centroid at mid-height) and its off-nadir
+    angle (deg, 0 straight down), as ``scmp-sim perception sensing-table`` bins its buildings."""
+    city = gmap.city
+    K = len(views.modes)
+    C = int(np.prod(views.shape))
+    n = len(views.regions)
+    if n == 0:
+        return np.zeros(0), np.zeros(0)
+    counts = np.diff(views.ptr, axis=1).reshape(-1)
+    row = np.repeat(np.arange(K * C), counts)
+    mode, flat = row // C, row % C
+    i, j, k = np.unravel_index(flat, views.shape)
+    cs = gmap.spec.cell_size
+    e0, n0 = gmap.spec.origin
+    cam = np.column_stack([e0 + (i + 0.5) * cs, n0 + (j + 0.5) * cs, (k + 0.5) * cs])
+    rb = region_buildings(gmap, centres)
+    blds = np.unique(rb[rb >= 0])
+    cen = np.zeros((len(rb), 3))
+    ext = np.zeros(len(rb))
+    for bi in blds:
+        b = city.buildings[int(bi)]
+        c = b.footprint.centroid
+        sel = rb == bi
+        cen[sel] = (c.x, c.y, b.base + 0.5 * b.height)
+        ext[sel] = footprint_extent(b.footprint)
+    axes, _, _ = mode_arrays(model.modes)
+    focal = detector_focal_px(model, params)
+    v = cen[views.regions] - cam
+    depth = np.einsum("ij,ij->i", v, axes[mode, 0])
+    px = ext[views.regions] * focal[mode] / np.maximum(depth, 0.1)
+    ang = np.degrees(np.arccos(np.clip(-v[:, 2] / np.maximum(np.linalg.norm(v, axis=1), 1e-9), -1.0, 1.0)))
+    return px, ang
+
+
+def detection_probabilities(views: RegionViews, gmap: GridMap, centres: np.ndarray, model: CameraRisk,
+                            params: SensingParams, table) -> RegionViews:
+    """``views`` with the detector's measured rates (``prob`` per entry from ``table``, a
+    :class:`scmp_sim.world.detector_table.SensingTable`, at :func:`entry_geometry`; the false-alarm
+    rate per frame of each mode, 0 for a mode the table did not measure): what the planner's
+    ``camera-detector`` model draws with."""
+    px, ang = entry_geometry(views, gmap, centres, model, params)
+    prob = np.clip(table.lookup(px, ang), 0.0, 1.0) if len(px) else np.zeros(0)
+    fa = np.array([table.false_alarm_rate(m) for m in views.modes], dtype=np.float64)
+    return views.with_rates(prob, fa)

@@ -86,6 +86,7 @@ from scmp_sim.resources import WORLDS_DIR, data_dir
 from scmp_sim.schema import INTEGER, NUMBER, STRING, Table, TableArray, array_of, check, read_toml, variants
 from scmp_sim.vehicle.camera_modes import CameraModeError, load_camera_modes, load_privacy, load_sensing
 from scmp_sim.world.city import Building, BuildingClass, City, WorldDataError
+from scmp_sim.world.detector_table import load_table
 from scmp_sim.world.geo import GeoFrame
 from scmp_sim.world.geojson import load_geojson
 from scmp_sim.world.grid import GridMap, GridSpec, discretise
@@ -450,6 +451,14 @@ def scenario_from_dict(doc: dict, name: str, source: str, ddir: Path | None,
             views = camera_views(gmap, world.region_centres, camera_risk, load_sensing())
         except CameraModeError as e:
             raise WorldDataError(str(e)) from None
+        if sensing_entry.capabilities.draws:
+            # the detector's measured rates (its sensing table beside the shipped weights; a stale
+            # table is one line naming the command that regenerates it)
+            from scmp_sim.world.camera_sensing import detection_probabilities  # numba: as above
+
+            rated = detection_probabilities(views.views, gmap, world.region_centres, camera_risk, load_sensing(),
+                                            load_table())
+            views = replace(views, views=rated)
         world = replace(world, views=views.views)
     via_v = m.get("reference_via", [])
     if not all(len(c) == 3 for c in via_v):
