@@ -251,8 +251,10 @@ def run_city_pair(sc, truth, levels: np.ndarray, risk_model: str, pair: Pair, se
     prior = prior_mask(np.random.default_rng(pseed), mission.world.n_regions, er)
     rows = []
     for name in planners:
-        r = run_episode(mission, make_planner(name), prior, sc.view_radius, truth, record=True)
+        # seed: a drawing sensing model's (camera-detector) draws, the prior's seed (paired across planners)
+        r = run_episode(mission, make_planner(name), prior, sc.view_radius, truth, record=True, seed=pseed)
         row = {**_base(sc, risk_model, pair, pseed, er), **r.metrics(),
+               "regions_known": r.regions_known, "false_alarms": r.false_alarms,
                "completion_s": r.steps * float(sc.step_seconds), "levels": ",".join(names)}
         for s in ("reached", "infeasible", "collision", "timeout"):
             row[s] = float(r.status == s)
