@@ -67,7 +67,7 @@ def cmd_plan(args) -> int:
         levels = tuple(sc.camera_risk.privacy.levels)
     results = []
     for p in planners:
-        r = run_episode(mission, p, sc.prior, view_radius, truth, record=True)
+        r = run_episode(mission, p, sc.prior, view_radius, truth, record=True, seed=args.seed)
         results.append(r)
         print(f"\n{r.planner}: {r.status}" + (f" ({r.detail})" if r.detail else ""))
         print(f"  path ({r.steps} steps; * = camera reconfigured): "
@@ -75,6 +75,8 @@ def cmd_plan(args) -> int:
         print(f"  PR {r.risk:.3f}  intrusion {100 * r.intrusion_rate:.1f}%  exposure {100 * r.exposure_rate:.1f}%"
               f"  reconfigured {100 * r.reconfiguration_rate:.1f}%  replanned {100 * r.replanning_rate:.1f}%"
               f"  planning {1000 * r.plan_time_mean_s:.3f} ms/step")
+        print(f"  regions known at the end {r.regions_known} of {mission.world.n_regions} "
+              f"({int(sc.prior.sum())} before flight); false alarms believed {r.false_alarms}")
         if build is not None:
             secs = seconds_at_levels(build.levels, r.path, r.modes, sc.step_seconds, len(levels))
             print(f"  seconds with a yard in view at each DORI level (camera model; flight {r.steps * sc.step_seconds:.0f} s): "
@@ -99,6 +101,6 @@ def register(sub) -> None:
     p.add_argument("--gps", action="store_true", help="also print the reference waypoints as lat/lon/alt")
     options.planner(p, PLAN, "(s), comma-separated, or 'all'")
     p.add_argument("--view-radius", type=float, default=None, help="override the sensing radius R (cells)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the embedded synthetic default world")
+    p.add_argument("--seed", type=int, default=0, help="seed of the embedded synthetic default world, and of a drawing sensing model's draws (camera-detector)")
     p.add_argument("--json", default=None, help="also write the result as JSON to this file")
     p.set_defaults(func=cmd_plan)
