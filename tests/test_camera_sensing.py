@@ -267,7 +267,7 @@ def test_a_world_files_unknown_sensing_model_is_one_line():
     doc["mission"]["sensing"] = "camra"
     with pytest.raises(WorldDataError) as e:
         scenario_from_dict(doc, "h", "<h>", None)
-    assert str(e.value) == "mission.sensing 'camra' is not one of radius (disc), camera; did you mean camera?"
+    assert str(e.value) == "mission.sensing 'camra' is not one of radius (disc), camera, camera-detector; did you mean camera?"
     doc["mission"]["sensng"] = "radius"
     del doc["mission"]["sensing"]
     with pytest.raises(WorldDataError, match="sensng"):
