@@ -129,7 +129,7 @@ class DetectorSensor:
         self.hi = np.array(views.shape, dtype=np.int64) - 1
         self.obstacles = world.obstacles
         self.region_cells = {tuple(int(v) for v in c) for c in world.region_centres}
-        self.seed = int(seed)
+        self.seed = int(seed) % (1 << 63)       # numpy seeds are >= 0; a negative seed is a seed too
         #: the cells of the false alarms the last ``sense`` reported, (k, 3)
         self.last_false_alarms = np.zeros((0, 3), dtype=np.int64)
         #: false alarms drawn so far (before cells collapse), and frames sensed
