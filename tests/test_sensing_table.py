@@ -166,3 +166,24 @@ def test_needs_rates():
         w.views.with_rates(np.full(len(w.views.regions), 1.5), [0.0, 0.0])
     sub = w.views.subset(np.array([False, True]))
     assert sub.prob is not None and len(sub.prob) == len(sub.regions) == 1 and sub.false_alarms is not None
+
+
+def test_sensing_table_command_bad_input_is_one_line(tmp_path):
+    from cli_helpers import run
+
+    r = run("perception", "sensing-table", "--frames", "0")
+    assert r.returncode == 2 and "--frames must be >= 1" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    r = run("perception", "sensing-table", "--weights", str(tmp_path / "none.pt"))
+    assert r.returncode == 2 and "no such file" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+def test_the_shipped_table_is_refused_for_changed_weights(tmp_path):
+    """The shipped table beside weights one byte longer than the shipped file: one line naming
+    the regenerating command (the loader the scenario uses for camera-detector)."""
+    w = tmp_path / "buildings.pt"
+    w.write_bytes(DEFAULT_WEIGHTS.read_bytes() + b"\0")
+    table = read_table(table_path(DEFAULT_WEIGHTS))
+    write_table(table, table_path(w))
+    with pytest.raises(SensingTableError) as e:
+        load_table(w)
+    assert "\n" not in str(e.value) and REGENERATE in str(e.value)
