@@ -251,3 +251,27 @@ def test_flown_mode_prefers_the_commanded_then_the_last_mode_among_tied_pitches(
     # no tie: the nearest pitch, whatever was commanded
     assert flown_mode(math.radians(29.0), pitch, commanded=1, last=1) == 2
     assert flown_mode(math.radians(-80.0), pitch, commanded=2, last=2) == 0
+
+
+def test_the_video_hud_shows_the_noise_at_the_nearest_yard(run, tmp_path):
+    """The HUD's noise line: the level at the nearest yard (the noise model's, computed from the
+    pose), red above the rated limit; absent without a noise function."""
+    import functools
+
+    from scmp_sim.world.defaults import load_world
+    from scmp_sim.world.noise import level_at_nearest_yard
+
+    _, _, events, _, _, _, _ = run
+    pose = next(ev for ev in events if ev.kind == "pose")
+    yards = load_world(None, risk_model="camera").private_areas()
+    at = functools.partial(level_at_nearest_yard, areas=yards)
+    level, _ = at(np.asarray(pose.position, dtype=float))
+    box = (slice(44, 64), slice(640 - 260, 640))
+    plain = VideoRecorder(tmp_path / "a.mp4", size=(640, 360)).compose(pose)
+    quiet = VideoRecorder(tmp_path / "b.mp4", size=(640, 360), noise_at=at, noise_limit_dba=level + 10).compose(pose)
+    loud = VideoRecorder(tmp_path / "c.mp4", size=(640, 360), noise_at=at, noise_limit_dba=level - 10).compose(pose)
+    assert np.any(quiet[box] != plain[box], axis=2).sum() > 30          # the line is drawn
+    red = np.array((255, 80, 60))
+    def reddish(img):
+        return int((np.abs(img[box].astype(int) - red).sum(axis=2) < 60).sum())
+    assert reddish(loud) > 5 * max(1, reddish(quiet))                    # red only above the limit

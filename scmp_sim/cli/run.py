@@ -24,6 +24,7 @@ risk spheres reach and the nadir camera sees them), ER 0.3, with YOLO in the loo
 from __future__ import annotations
 
 import argparse
+import functools
 import math
 import sys
 from pathlib import Path
@@ -38,6 +39,8 @@ from scmp_sim.outputs.files import HTML_NAME, LOG_NAME, VIDEO_NAME, MadeDirs, pi
 from scmp_sim.outputs.flightlog import FlightLog
 from scmp_sim.outputs.progress import Progress
 from scmp_sim.outputs.report import NoiseContext, ReportCollector, screen_summary, write_privacy_report, write_summary
+from scmp_sim.vehicle.acoustics import load_noise
+from scmp_sim.world.noise import level_at_nearest_yard
 from scmp_sim.world.risk_model import risk_model_traits
 
 
@@ -58,6 +61,17 @@ def _check_options(args) -> None:
         if not parent.is_dir():
             what = "is not a directory" if parent.exists() else "does not exist"
             raise UserError(f"{flag}: directory {parent} {what} (only directories under --out are created)")
+
+
+def noise_hud(sc) -> dict:
+    """The video HUD's noise line for scenario ``sc``: the level at the nearest yard of each pose
+    (:func:`scmp_sim.world.noise.level_at_nearest_yard`, picklable for the video's own process)
+    and the rated limit at the mission's time of day; nothing for a world without yards."""
+    yards = sc.private_areas()
+    if yards is None:
+        return {}
+    return {"noise_at": functools.partial(level_at_nearest_yard, areas=yards),
+            "noise_limit_dba": load_noise().rated_limit_dba(sc.time_of_day)}
 
 
 def _make_parents(paths: dict[str, Path | None], made: MadeDirs) -> None:
@@ -124,7 +138,7 @@ def _run(args, made: MadeDirs) -> int:
             run.subscribe(HtmlRecorder(html_path, private_areas=sc.private_areas()))
             files.append(html_path)
         if video_path is not None:
-            run.subscribe(video_recorder(run.vehicle, video_path, separate=video_apart, fps=10))
+            run.subscribe(video_recorder(run.vehicle, video_path, separate=video_apart, fps=10, **noise_hud(sc)))
             files.append(video_path)
         view = None
         if args.meshcat:

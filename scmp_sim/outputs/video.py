@@ -141,7 +141,8 @@ class VideoRecorder:
 
     def __init__(self, path, chase: Callable | None = None, fps: float = 10, size: tuple[int, int] = VIDEO_SIZE,
                  *, crf: int = CRF, preset: str = PRESET, x264_params: tuple[str, ...] = X264_PARAMS,
-                 yuv_in_process: bool = True, match_pose_rate: bool = True) -> None:
+                 yuv_in_process: bool = True, match_pose_rate: bool = True,
+                 noise_at: Callable | None = None, noise_limit_dba: float | None = None) -> None:
         w, h = (int(size[0]), int(size[1]))
         if w < 64 or h < 64 or w % 2 or h % 2:
             raise ValueError(f"video size must be even and at least 64x64, got {size!r}")
@@ -175,6 +176,10 @@ class VideoRecorder:
         #: DORI level of the onboard frame shown (FrameExposed.exposure.top_level, "none" below
         #: every level; None: the frame was not measured), drawn in the HUD
         self.dori: str | None = None
+        #: (position m) -> (dBA, region) at the nearest yard (:func:`scmp_sim.world.noise.level_at_nearest_yard`
+        #: over the world's yards), drawn in the HUD beside the rated limit (dBA; red above it)
+        self.noise_at = noise_at
+        self.noise_limit_dba = noise_limit_dba
         self._panel = None            # (the onboard panel without its caption, the _onboard it shows)
         self._writer = None
         self._map = None
@@ -388,6 +393,15 @@ class VideoRecorder:
             (tw, _), _ = cv2.getTextSize(txt, FONT, 0.45 * self.ui, self.stroke)
             col = DORI_COLOURS.get(self.dori, (255, 80, 60))
             self._text(img, txt, (w - tw - u(8), u(38)), 0.45, col)
+        if self.noise_at is not None:
+            cv2 = _cv2()
+            level, _ = self.noise_at(np.asarray(pose.position, dtype=float))
+            if math.isfinite(level):
+                loud = self.noise_limit_dba is not None and level > self.noise_limit_dba
+                lim = "" if self.noise_limit_dba is None else f" (rated limit {self.noise_limit_dba:g})"
+                txt = f"nearest yard {level:.0f} dBA{lim}"
+                (tw, _), _ = cv2.getTextSize(txt, FONT, 0.45 * self.ui, self.stroke)
+                self._text(img, txt, (w - tw - u(8), u(58)), 0.45, (255, 80, 60) if loud else (200, 230, 255))
         ev = self.started
         if ev is not None:
             label = f"{ev.planner} | {ev.world}" + (f" | {self.status}" if self.status else "")
