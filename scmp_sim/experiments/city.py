@@ -346,7 +346,7 @@ def format_city(summary: list[dict], planners: tuple[str, ...], notes: dict[str,
     notes = notes or {}
     lines = ["Real cities: mean ± 95% CI over the reached episodes (reach over all); seconds = flight time during "
              "which some private area was seen at >= that DORI level (camera-model level field, same units under "
-             "either model); PR in the planning model's own units (risk + noise cost where it plans with noise); "
+             "either model); PR the privacy risk alone in the risk model's units (the noise it plans with is not in it); "
              "noise s = flight time with some yard above the noise limit (spherical model, measured under either); "
              "height m = mean flight height"]
     blocks: dict[tuple, dict] = {}
@@ -382,13 +382,14 @@ def format_city(summary: list[dict], planners: tuple[str, ...], notes: dict[str,
     return "\n".join(lines)
 
 
-def format_city_sim(summary: list[dict], planners: tuple[str, ...]) -> str:
+def format_city_sim(summary: list[dict], planners: tuple[str, ...], perception: str = "yolo") -> str:
     """The --sim table: per (world, risk model, planner), the SIL missions' measured seconds at each
-    DORI level beside the modelled seconds of the same flown path, and the grid episodes'."""
+    DORI level beside the modelled seconds of the same flown path, and the grid episodes'.
+    ``perception``: the kind the SIL missions flew with (named in the heading)."""
     by: dict[tuple, dict] = {}
     for s in summary:
         by.setdefault((s["world"], s["risk_model"], s["planner"]), {})[s.get("mode", "grid")] = s
-    lines = ["SIL missions (YOLO in the loop) beside their grid episodes: seconds at each DORI level, modelled "
+    lines = [f"SIL missions (perception {perception} in the loop) beside their grid episodes: seconds at each DORI level, modelled "
              "(level field on the flown cells and modes) and measured (rendered frames: segmentation + depth)"]
     for (world, rm, p), d in by.items():
         sim = d.get("sim")

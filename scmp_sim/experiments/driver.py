@@ -334,7 +334,7 @@ def city_experiment(worlds: list[str], runs: int, seed: int, planners: tuple[str
     write_results(out, rows, summary, meta)
     res = ExperimentOutput(out, [format_city(summary, planners, name_notes)], failure_lines(rep))
     if sim_runs > 0:
-        res.blocks.append("\n" + format_city_sim(summary, sim_planners))
+        res.blocks.append("\n" + format_city_sim(summary, sim_planners, perception))
     n_grid = sum(1 for r in rows if r.get("mode", "grid") == "grid")
     res.blocks.append(
         f"\n{n_grid} grid episodes on {len(worlds)} world(s), {runs} start/goal pairs x prior maps each"
