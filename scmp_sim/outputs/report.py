@@ -311,19 +311,29 @@ def _svg(records: list[dict], report: dict, size: int = 520) -> str:
         col = "#b42318" if risk > 0 else ("#f79009" if r["time_inside_r_high_s"] > 0 else "#98a2b3")
         parts.append(f'<circle cx="{x:.1f}" cy="{y:.1f}" r="{max(1.5, r["r_high_m"] * s):.1f}" fill="{col}" '
                      f'fill-opacity="0.25" stroke="{col}" stroke-width="0.5"/>')
+    parts.extend(_track_svg(rs, records, xy, (ox, oy), cs))
+    parts.append("</svg>")
+    return "".join(parts)
+
+
+def _track_svg(rs: dict, records: list[dict], xy, origin: tuple[float, float], cs: float) -> list[str]:
+    """The map's flight overlay, the same on both pages: the reference path (dashed, cell centres
+    from the grid ``origin`` (m) and cell size ``cs`` (m)), the flown poses, and a dot at each step
+    flown in a non-nominal camera mode; ``xy`` maps metres to the map's pixels."""
+    out = []
+    ox, oy = origin
     ref = rs.get("reference") or []
     if ref:
         pts = " ".join("%.1f,%.1f" % xy([ox + (c[0] + 0.5) * cs, oy + (c[1] + 0.5) * cs]) for c in ref)
-        parts.append(f'<polyline points="{pts}" fill="none" stroke="#000" stroke-width="1" stroke-dasharray="4 3"/>')
+        out.append(f'<polyline points="{pts}" fill="none" stroke="#000" stroke-width="1" stroke-dasharray="4 3"/>')
     poses = [r["position"] for r in records if r.get("kind") == "pose"]
     if poses:
         pts = " ".join("%.1f,%.1f" % xy(p) for p in poses)
-        parts.append(f'<polyline points="{pts}" fill="none" stroke="#1570ef" stroke-width="1.5"/>')
+        out.append(f'<polyline points="{pts}" fill="none" stroke="#1570ef" stroke-width="1.5"/>')
     for st in (r for r in records if r.get("kind") == "step" and r.get("mode_index", 0) != 0):
         x, y = xy(st["position"])
-        parts.append(f'<circle cx="{x:.1f}" cy="{y:.1f}" r="2.5" fill="#12b76a"/>')
-    parts.append("</svg>")
-    return "".join(parts)
+        out.append(f'<circle cx="{x:.1f}" cy="{y:.1f}" r="2.5" fill="#12b76a"/>')
+    return out
 
 
 def render_html(report: dict, records: list[dict] | None = None, private_areas=None) -> str:
@@ -493,17 +503,7 @@ def _svg_camera(records: list[dict], report: dict, private_areas, size: int = 52
             x, y = xy(r["centre_m"])
             parts.append(f'<rect class="yard-centre" data-region="{r["index"]}" x="{x - 2:.1f}" y="{y - 2:.1f}" '
                          f'width="4" height="4" fill="{col}"><title>{tip}</title></rect>')
-    ref = rs.get("reference") or []
-    if ref:
-        pts = " ".join("%.1f,%.1f" % xy([ox + (c[0] + 0.5) * cs, oy + (c[1] + 0.5) * cs]) for c in ref)
-        parts.append(f'<polyline points="{pts}" fill="none" stroke="#000" stroke-width="1" stroke-dasharray="4 3"/>')
-    poses = [r["position"] for r in records if r.get("kind") == "pose"]
-    if poses:
-        pts = " ".join("%.1f,%.1f" % xy(p) for p in poses)
-        parts.append(f'<polyline points="{pts}" fill="none" stroke="#1570ef" stroke-width="1.5"/>')
-    for st in (r for r in records if r.get("kind") == "step" and r.get("mode_index", 0) != 0):
-        x, y = xy(st["position"])
-        parts.append(f'<circle cx="{x:.1f}" cy="{y:.1f}" r="2.5" fill="#12b76a"/>')
+    parts.extend(_track_svg(rs, records, xy, (ox, oy), cs))
     parts.append("</svg>")
     return "".join(parts)
 
