@@ -97,16 +97,20 @@ class ViewsSensor:
         self.views = views
         self.hi = np.array(views.shape, dtype=np.int64) - 1
 
-    def sense(self, position, mode: int | None = None) -> np.ndarray:
+    def _cell(self, position) -> tuple[np.ndarray, int]:
+        """The grid cell nearest ``position`` (rounded, clipped to the grid) and its flat index."""
         c = np.clip(np.rint(np.asarray(position, dtype=np.float64)).astype(np.int64), 0, self.hi)
-        flat = int(np.ravel_multi_index(tuple(c), self.views.shape))
+        return c, int(np.ravel_multi_index(tuple(c), self.views.shape))
+
+    def sense(self, position, mode: int | None = None) -> np.ndarray:
+        _, flat = self._cell(position)
         if mode is None:
             found = [self.views.found(k, flat) for k in range(len(self.views.modes))]
             return np.unique(np.concatenate(found)).astype(np.int64)
         return self.views.found(int(mode), flat).astype(np.int64, copy=True)
 
 
-class DetectorSensor:
+class DetectorSensor(ViewsSensor):
     """Calibrated draws on the camera's view table (module docstring): from the cell nearest
     ``position`` in mode ``mode`` (None: every mode), each listed region is detected when a
     uniform draw falls under its entry's probability, and Poisson(rate of the mode) false alarms
@@ -137,8 +141,7 @@ class DetectorSensor:
         self.frames = 0
 
     def sense(self, position, mode: int | None = None) -> np.ndarray:
-        c = np.clip(np.rint(np.asarray(position, dtype=np.float64)).astype(np.int64), 0, self.hi)
-        flat = int(np.ravel_multi_index(tuple(c), self.views.shape))
+        c, flat = self._cell(position)
         modes = range(len(self.views.modes)) if mode is None else (int(mode),)
         found, n_fa = [], 0
         for k in modes:
